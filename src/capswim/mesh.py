@@ -1,0 +1,438 @@
+"""Triangulated closed surfaces: the icosphere, topology and geometry.
+
+Conventions (MODEL.md section 1-2, DESIGN.md):
+
+- ``nodes`` is ``(N, 3) float64``, ``faces`` is ``(M, 3) int64`` with the
+  corners of every face ordered counter-clockwise seen from outside, so that
+  ``(x1 - x0) x (x2 - x0)`` points outward.
+- Lengths are in the units of the caller (capswim uses the squirmer radius).
+- Geometry is computed by pure functions of ``(nodes, faces)``; :class:`Mesh`
+  is a thin frozen wrapper that caches them. Topology depends on ``faces``
+  only and is shared between a reference mesh and its deformed copies
+  (:meth:`Mesh.with_nodes`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import cached_property
+
+import numpy as np
+
+__all__ = [
+    "Mesh",
+    "Topology",
+    "icosphere",
+    "face_areas",
+    "face_normals",
+    "face_area_vectors",
+    "mixed_area_shares",
+    "mixed_areas",
+    "barycentric_areas",
+    "enclosed_volume",
+]
+
+
+# ---------------------------------------------------------------------------
+# pure geometry
+# ---------------------------------------------------------------------------
+
+def face_area_vectors(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area vectors ``(x1 - x0) x (x2 - x0) / 2`` of every face, ``(M, 3)``.
+
+    Their norm is the face area, their direction the outward unit normal.
+    """
+    x0 = nodes[faces[:, 0]]
+    return 0.5 * np.cross(nodes[faces[:, 1]] - x0, nodes[faces[:, 2]] - x0)
+
+
+def face_areas(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Area of every face, ``(M,)``."""
+    return np.linalg.norm(face_area_vectors(nodes, faces), axis=1)
+
+
+def face_normals(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Outward unit normal of every face, ``(M, 3)``."""
+    a = face_area_vectors(nodes, faces)
+    return a / np.linalg.norm(a, axis=1, keepdims=True)
+
+
+def barycentric_areas(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Nodal areas by barycentric thirds, ``(N,)``: one third of each adjacent face.
+
+    For a P1 density ``f`` these are the exact weights of its integral:
+    ``integral f dS = sum_i f_i A_i``.
+    """
+    a = face_areas(nodes, faces) / 3.0
+    out = np.zeros(len(nodes))
+    np.add.at(out, faces.ravel(), np.repeat(a, 3))
+    return out
+
+
+def mixed_area_shares(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Mixed Voronoi share of each face's corners (Meyer et al. 2003), ``(M, 3)``.
+
+    For a non-obtuse face the share of corner P is its Voronoi region,
+    ``(|PR|^2 cot Q + |PQ|^2 cot R) / 8``; for an obtuse face the obtuse
+    corner gets half the face area and the two others a quarter each. The
+    shares of a face add up to its area.
+    """
+    x = nodes[faces]                                   # (M, 3, 3)
+    e = np.stack([x[:, 2] - x[:, 1], x[:, 0] - x[:, 2], x[:, 1] - x[:, 0]], axis=1)
+    # e[:, k] is the edge opposite corner k
+    l2 = np.einsum("mkd,mkd->mk", e, e)
+    area = face_areas(nodes, faces)
+    # cot of the angle at corner k: dot(-e[k+1], e[k+2]) / (2 A)
+    dots = np.stack([
+        -np.einsum("md,md->m", e[:, 1], e[:, 2]),
+        -np.einsum("md,md->m", e[:, 2], e[:, 0]),
+        -np.einsum("md,md->m", e[:, 0], e[:, 1]),
+    ], axis=1)
+    cot = dots / (2.0 * area[:, None])
+    # Voronoi share of corner k: (l2[k+1] cot[k+1] + l2[k+2] cot[k+2]) / 8
+    vor = np.stack([
+        l2[:, 1] * cot[:, 1] + l2[:, 2] * cot[:, 2],
+        l2[:, 2] * cot[:, 2] + l2[:, 0] * cot[:, 0],
+        l2[:, 0] * cot[:, 0] + l2[:, 1] * cot[:, 1],
+    ], axis=1) / 8.0
+    obtuse = dots < 0.0                                # angle at corner k > 90 deg
+    any_obtuse = obtuse.any(axis=1)
+    shares = np.where(any_obtuse[:, None],
+                      np.where(obtuse, 0.5, 0.25) * area[:, None], vor)
+    return shares
+
+
+def mixed_areas(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Mixed Voronoi nodal areas (Meyer et al. 2003), ``(N,)``.
+
+    The area MODEL.md section 2 prescribes for the membrane load density: on
+    an inscribed sphere mesh ``grad(area)_i / A_i = (2/R) n_i`` at every node.
+    """
+    out = np.zeros(len(nodes))
+    np.add.at(out, faces.ravel(), mixed_area_shares(nodes, faces).ravel())
+    return out
+
+
+def enclosed_volume(nodes: np.ndarray, faces: np.ndarray) -> float:
+    """Volume enclosed by a closed, outward-oriented surface (divergence theorem)."""
+    x0, x1, x2 = nodes[faces[:, 0]], nodes[faces[:, 1]], nodes[faces[:, 2]]
+    return float(np.einsum("md,md->", x0, np.cross(x1, x2)) / 6.0)
+
+
+# ---------------------------------------------------------------------------
+# topology
+# ---------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Topology:
+    """Connectivity of a triangle mesh, built once from ``faces``.
+
+    Attributes
+    ----------
+    faces : (M, 3) int64
+    n_nodes : int
+    edges : (E, 2) int64, unique undirected edges with ``edges[:, 0] < edges[:, 1]``
+    edge_faces : (E, 2) int64, the two faces sharing each edge (-1 if boundary)
+    face_edges : (M, 3) int64, edge index opposite each corner... of the face,
+        i.e. ``face_edges[m, k]`` joins corners ``k+1`` and ``k+2``
+    vertex_faces_ptr, vertex_faces : CSR lists of the faces around each node
+    neighbors_ptr, neighbors : CSR lists of each node's one-ring nodes (sorted)
+    """
+
+    faces: np.ndarray
+    n_nodes: int
+
+    @cached_property
+    def _edge_data(self):
+        f = self.faces
+        half = np.concatenate([f[:, [1, 2]], f[:, [2, 0]], f[:, [0, 1]]])   # opposite corner 0,1,2
+        key = np.sort(half, axis=1)
+        edges, inverse = np.unique(key, axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        m = len(f)
+        face_edges = inverse.reshape(3, m).T.copy()
+        face_of_half = np.tile(np.arange(m), 3)
+        order = np.argsort(inverse, kind="stable")
+        counts = np.bincount(inverse, minlength=len(edges))
+        edge_faces = -np.ones((len(edges), 2), dtype=np.int64)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        edge_faces[:, 0] = face_of_half[order[starts]]
+        two = counts >= 2
+        edge_faces[two, 1] = face_of_half[order[starts[two] + 1]]
+        return edges.astype(np.int64), edge_faces, face_edges.astype(np.int64), counts
+
+    @property
+    def edges(self) -> np.ndarray:
+        return self._edge_data[0]
+
+    @property
+    def edge_faces(self) -> np.ndarray:
+        return self._edge_data[1]
+
+    @property
+    def face_edges(self) -> np.ndarray:
+        return self._edge_data[2]
+
+    @cached_property
+    def is_closed(self) -> bool:
+        """Every edge is shared by exactly two faces."""
+        return bool(np.all(self._edge_data[3] == 2))
+
+    @cached_property
+    def is_consistently_oriented(self) -> bool:
+        """Each edge is traversed once in each direction by its two faces."""
+        f = self.faces
+        directed = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+        return len(np.unique(directed, axis=0)) == len(directed)
+
+    @property
+    def euler_characteristic(self) -> int:
+        return int(self.n_nodes - len(self.edges) + len(self.faces))
+
+    @cached_property
+    def _vertex_faces(self):
+        f = self.faces.ravel()
+        order = np.argsort(f, kind="stable")
+        ptr = np.zeros(self.n_nodes + 1, dtype=np.int64)
+        ptr[1:] = np.cumsum(np.bincount(f, minlength=self.n_nodes))
+        return ptr, (order // 3).astype(np.int64)
+
+    @property
+    def vertex_faces_ptr(self) -> np.ndarray:
+        return self._vertex_faces[0]
+
+    @property
+    def vertex_faces(self) -> np.ndarray:
+        return self._vertex_faces[1]
+
+    @cached_property
+    def _neighbors(self):
+        e = self.edges
+        both = np.concatenate([e, e[:, ::-1]])
+        order = np.lexsort((both[:, 1], both[:, 0]))
+        both = both[order]
+        ptr = np.zeros(self.n_nodes + 1, dtype=np.int64)
+        ptr[1:] = np.cumsum(np.bincount(both[:, 0], minlength=self.n_nodes))
+        return ptr, both[:, 1].copy()
+
+    @property
+    def neighbors_ptr(self) -> np.ndarray:
+        return self._neighbors[0]
+
+    @property
+    def neighbors(self) -> np.ndarray:
+        return self._neighbors[1]
+
+    def one_ring(self, i: int) -> np.ndarray:
+        """Nodes adjacent to node ``i``, sorted, ``(k,)``."""
+        p = self.neighbors_ptr
+        return self.neighbors[p[i]:p[i + 1]]
+
+    def faces_of(self, i: int) -> np.ndarray:
+        """Faces having node ``i`` as a corner, ``(k,)``."""
+        p = self.vertex_faces_ptr
+        return self.vertex_faces[p[i]:p[i + 1]]
+
+    @cached_property
+    def valence(self) -> np.ndarray:
+        """Number of one-ring neighbours of each node, ``(N,)``."""
+        return np.diff(self.neighbors_ptr)
+
+
+# ---------------------------------------------------------------------------
+# the mesh object
+# ---------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Mesh:
+    """A closed triangulated surface: positions plus shared topology.
+
+    Parameters
+    ----------
+    nodes : (N, 3) float64
+        Node positions.
+    faces : (M, 3) int64
+        Corner indices, outward (counter-clockwise) orientation.
+    topology : Topology, optional
+        Shared connectivity; built from ``faces`` when omitted.
+    """
+
+    nodes: np.ndarray
+    faces: np.ndarray
+    topology: Topology = dataclasses.field(default=None, repr=False)
+
+    def __post_init__(self):
+        nodes = np.ascontiguousarray(self.nodes, dtype=np.float64)
+        faces = np.ascontiguousarray(self.faces, dtype=np.int64)
+        if nodes.ndim != 2 or nodes.shape[1] != 3:
+            raise ValueError(f"nodes must have shape (N, 3), got {nodes.shape}")
+        if faces.ndim != 2 or faces.shape[1] != 3:
+            raise ValueError(f"faces must have shape (M, 3), got {faces.shape}")
+        if not np.all(np.isfinite(nodes)):
+            raise ValueError("nodes contain NaN or infinite values")
+        if faces.size and (faces.min() < 0 or faces.max() >= len(nodes)):
+            raise ValueError(f"faces index nodes outside 0..{len(nodes) - 1}")
+        object.__setattr__(self, "nodes", nodes)
+        object.__setattr__(self, "faces", faces)
+        if self.topology is None:
+            object.__setattr__(self, "topology", Topology(faces, len(nodes)))
+        elif self.topology.n_nodes != len(nodes):
+            raise ValueError("topology and nodes disagree on the number of nodes")
+
+    def with_nodes(self, nodes: np.ndarray) -> "Mesh":
+        """The same surface (same topology object) at new positions ``(N, 3)``."""
+        nodes = np.asarray(nodes, dtype=np.float64)
+        if nodes.shape != self.nodes.shape:
+            raise ValueError(f"nodes must have shape {self.nodes.shape}, got {nodes.shape}")
+        return Mesh(nodes, self.faces, self.topology)
+
+    # sizes --------------------------------------------------------------
+    @property
+    def n_nodes(self) -> int:
+        return len(self.nodes)
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.faces)
+
+    # geometry (cached) -----------------------------------------------------
+    @cached_property
+    def face_area_vectors(self) -> np.ndarray:
+        """``(M, 3)`` area-weighted outward normals."""
+        return face_area_vectors(self.nodes, self.faces)
+
+    @cached_property
+    def face_areas(self) -> np.ndarray:
+        """``(M,)`` face areas."""
+        return np.linalg.norm(self.face_area_vectors, axis=1)
+
+    @cached_property
+    def face_normals(self) -> np.ndarray:
+        """``(M, 3)`` outward unit normals of the faces."""
+        return self.face_area_vectors / self.face_areas[:, None]
+
+    @cached_property
+    def face_centroids(self) -> np.ndarray:
+        """``(M, 3)`` face centroids."""
+        return self.nodes[self.faces].mean(axis=1)
+
+    @cached_property
+    def barycentric_areas(self) -> np.ndarray:
+        """``(N,)`` nodal areas by barycentric thirds."""
+        out = np.zeros(self.n_nodes)
+        np.add.at(out, self.faces.ravel(), np.repeat(self.face_areas / 3.0, 3))
+        return out
+
+    @cached_property
+    def mixed_area_shares(self) -> np.ndarray:
+        """``(M, 3)`` mixed Voronoi shares of each face's corners."""
+        return mixed_area_shares(self.nodes, self.faces)
+
+    @cached_property
+    def mixed_areas(self) -> np.ndarray:
+        """``(N,)`` mixed Voronoi nodal areas (Meyer et al. 2003)."""
+        out = np.zeros(self.n_nodes)
+        np.add.at(out, self.faces.ravel(), self.mixed_area_shares.ravel())
+        return out
+
+    @cached_property
+    def vertex_normals(self) -> np.ndarray:
+        """``(N, 3)`` outward unit normals at the nodes (area-weighted face normals)."""
+        out = np.zeros((self.n_nodes, 3))
+        for k in range(3):
+            np.add.at(out, self.faces[:, k], self.face_area_vectors)
+        return out / np.linalg.norm(out, axis=1, keepdims=True)
+
+    @property
+    def area(self) -> float:
+        """Total surface area."""
+        return float(self.face_areas.sum())
+
+    @property
+    def volume(self) -> float:
+        """Enclosed volume (positive for outward orientation)."""
+        return enclosed_volume(self.nodes, self.faces)
+
+    @cached_property
+    def edge_lengths(self) -> np.ndarray:
+        """``(E,)`` lengths of the unique edges."""
+        e = self.topology.edges
+        return np.linalg.norm(self.nodes[e[:, 1]] - self.nodes[e[:, 0]], axis=1)
+
+    @property
+    def mean_edge_length(self) -> float:
+        """Mean length of the unique edges (the mesh size ``h``)."""
+        return float(self.edge_lengths.mean())
+
+    @property
+    def centroid(self) -> np.ndarray:
+        """``(3,)`` centroid of the enclosed volume."""
+        x0, x1, x2 = (self.nodes[self.faces[:, k]] for k in range(3))
+        v = np.einsum("md,md->m", x0, np.cross(x1, x2)) / 6.0
+        return (v[:, None] * (x0 + x1 + x2) / 4.0).sum(axis=0) / v.sum()
+
+
+# ---------------------------------------------------------------------------
+# the icosphere
+# ---------------------------------------------------------------------------
+
+def _icosahedron():
+    t = (1.0 + 5.0 ** 0.5) / 2.0
+    v = np.array([
+        [-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0],
+        [0, -1, t], [0, 1, t], [0, -1, -t], [0, 1, -t],
+        [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1],
+    ], dtype=np.float64)
+    f = np.array([
+        [0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11],
+        [1, 5, 9], [5, 11, 4], [11, 10, 2], [10, 7, 6], [7, 1, 8],
+        [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9],
+        [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1],
+    ], dtype=np.int64)
+    return v / np.linalg.norm(v, axis=1, keepdims=True), f
+
+
+def _subdivide(nodes: np.ndarray, faces: np.ndarray):
+    """Split every triangle into four through its edge midpoints (projected on the unit sphere)."""
+    topo = Topology(faces, len(nodes))
+    edges = topo.edges
+    mid = nodes[edges[:, 0]] + nodes[edges[:, 1]]
+    mid /= np.linalg.norm(mid, axis=1, keepdims=True)
+    new_nodes = np.concatenate([nodes, mid])
+    m = len(nodes) + topo.face_edges            # midpoint node opposite each corner
+    a, b, c = faces[:, 0], faces[:, 1], faces[:, 2]
+    mab, mbc, mca = m[:, 2], m[:, 0], m[:, 1]
+    new_faces = np.concatenate([
+        np.stack([a, mab, mca], 1), np.stack([b, mbc, mab], 1),
+        np.stack([c, mca, mbc], 1), np.stack([mab, mbc, mca], 1),
+    ])
+    return new_nodes, new_faces
+
+
+def icosphere(level: int, radius: float = 1.0, center=(0.0, 0.0, 0.0)) -> Mesh:
+    """The icosahedron subdivided ``level`` times, nodes on a sphere.
+
+    Level ``L`` has ``10 * 4**L + 2`` nodes and ``20 * 4**L`` faces
+    (L = 3: 642 / 1 280; L = 5: 10 242 / 20 480), outward orientation.
+
+    Parameters
+    ----------
+    level : int >= 0
+    radius : float > 0
+        Sphere radius (length units of the caller).
+    center : (3,) float
+        Sphere centre.
+    """
+    if isinstance(level, bool) or not isinstance(level, (int, np.integer)):
+        raise ValueError(f"level must be an integer >= 0, got {level!r}")
+    if level < 0 or level > 8:
+        raise ValueError(f"level must be between 0 and 8, got {level}")
+    if not np.isfinite(radius) or radius <= 0:
+        raise ValueError(f"radius must be a positive finite number, got {radius!r}")
+    center = np.asarray(center, dtype=np.float64)
+    if center.shape != (3,) or not np.all(np.isfinite(center)):
+        raise ValueError(f"center must be 3 finite numbers, got {center!r}")
+    nodes, faces = _icosahedron()
+    for _ in range(int(level)):
+        nodes, faces = _subdivide(nodes, faces)
+    return Mesh(nodes * float(radius) + center, faces)
