@@ -1,0 +1,430 @@
+"""Membrane mechanics: neo-Hookean P1 triangles with isotropic brittle damage.
+
+MODEL.md section 2. The membrane is a closed triangulated surface whose
+stress-free reference shape is the mesh it was built from. On each flat (P1)
+triangle the in-plane deformation gradient maps reference edge vectors to
+current ones,
+
+    F = [x1 - x0, x2 - x0] D^{-1}                       (3x2)
+
+with ``D`` the 2x2 matrix of the reference edge vectors written in an
+orthonormal tangent basis of the reference triangle. From it
+
+    C  = F^T F                                          (2x2, right Cauchy-Green)
+    I1 = tr C - 2 = l1^2 + l2^2 - 2
+    I2 = det C - 1 = l1^2 l2^2 - 1 = J_s^2 - 1
+    w_NH = (G_s / 2) (I1 - 1 + 1 / (I2 + 1))            (energy per reference area)
+    S  = 2 dw_NH/dC = G_s (Id - C^{-1} / det C)         (second Piola-Kirchhoff)
+
+The total (damaged) energy is ``E = sum_e A0_e (1 - d_e) w_NH_e`` and the
+nodal force of corner ``a`` of element ``e`` is
+
+    F_a = - dE/dx_a = - A0_e (1 - d_e) F S grad N_a,    grad N_a in the reference basis,
+
+i.e. the force the membrane exerts ON THE FLUID (sign convention of the whole
+package: loads are what a surface exerts on the fluid). The damage ``d_e`` is
+held fixed in the derivative.
+
+Damage law (Grandmaison, Brancherie & Salsac 2021; MODEL.md section 2):
+
+    w_max_e(t) = max over tau <= t of w_NH_e(tau)       (never decreases)
+    d_e        = clip((w_max_e - Y_D) / Y_C, 0, 1)
+
+so the Cauchy tension of a damaged element is ``(1 - d_e)`` times the
+undamaged one. States from ``d_max = max_e d_e``: undamaged (0), damaged
+(0 < d_max < 0.9), ruptured (d_max >= 0.9) (MODEL.md section 7).
+
+Units: lengths by the squirmer radius, the shear modulus ``G_s`` in
+``mu U0`` (``G_s = 1/Ca``), energies per area like ``G_s``, forces in
+``mu U0 a_s``.
+
+The fast path :func:`membrane_forces` is a Numba kernel parallel over
+elements (corner forces) and then over nodes (gather through a CSR
+node -> (face, corner) list, race-free); :func:`membrane_forces_direct` is
+its vectorised NumPy twin with the same signature, used by the tests.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from numbers import Real
+
+import numba
+import numpy as np
+
+from .mesh import Mesh
+
+__all__ = [
+    "MembraneReference",
+    "membrane_reference",
+    "membrane_forces",
+    "membrane_forces_direct",
+    "membrane_energy",
+    "principal_stretches",
+    "update_history",
+    "damage",
+    "membrane_state",
+]
+
+
+# ---------------------------------------------------------------------------
+# reference geometry, built once
+# ---------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MembraneReference:
+    """What the P1 elements need from the stress-free reference mesh.
+
+    Attributes
+    ----------
+    faces : (M, 3) int64
+        Corner indices (outward orientation).
+    n_nodes : int
+        Number of nodes ``N``.
+    area0 : (M,) float64
+        Reference area ``A0_e`` of each triangle (length^2).
+    inv_edge_matrix : (M, 2, 2) float64
+        ``D^{-1}``, the inverse of the reference edge matrix
+        ``D = [[t1.(X1-X0), t1.(X2-X0)], [t2.(X1-X0), t2.(X2-X0)]]`` with
+        ``(t1, t2)`` an orthonormal tangent basis of the reference triangle.
+        Row ``k`` is the reference gradient of the shape function of corner
+        ``k + 1``; corner 0 has minus their sum.
+    node_ptr, node_face, node_corner : (N+1,), (3M,), (3M,) int64
+        CSR list of the (face, corner) pairs at each node, for the race-free
+        gather of corner forces.
+    """
+
+    faces: np.ndarray
+    n_nodes: int
+    area0: np.ndarray
+    inv_edge_matrix: np.ndarray
+    node_ptr: np.ndarray
+    node_face: np.ndarray
+    node_corner: np.ndarray
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.faces)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    a.setflags(write=False)
+    return a
+
+
+def membrane_reference(mesh: Mesh) -> MembraneReference:
+    """Build the :class:`MembraneReference` of the stress-free ``mesh`` (once per run).
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The reference (stress-free) configuration; no degenerate triangles.
+    """
+    if not isinstance(mesh, Mesh):
+        raise ValueError(f"mesh must be a capswim Mesh, got {type(mesh).__name__}")
+    X = mesh.nodes[mesh.faces]                               # (M, 3, 3)
+    e1 = X[:, 1] - X[:, 0]
+    e2 = X[:, 2] - X[:, 0]
+    normal = np.cross(e1, e2)
+    twice_area = np.linalg.norm(normal, axis=1)
+    if np.any(~(twice_area > 0.0)):
+        raise ValueError("mesh has degenerate (zero-area) triangles; no reference state")
+    t1 = e1 / np.linalg.norm(e1, axis=1, keepdims=True)
+    t2 = np.cross(normal / twice_area[:, None], t1)
+    D = np.empty((len(X), 2, 2))
+    D[:, 0, 0] = np.einsum("md,md->m", t1, e1)
+    D[:, 0, 1] = np.einsum("md,md->m", t1, e2)
+    D[:, 1, 0] = np.einsum("md,md->m", t2, e1)               # = 0 by construction
+    D[:, 1, 1] = np.einsum("md,md->m", t2, e2)
+    faces = mesh.faces
+    order = np.argsort(faces.ravel(), kind="stable")
+    ptr = np.zeros(mesh.n_nodes + 1, dtype=np.int64)
+    ptr[1:] = np.cumsum(np.bincount(faces.ravel(), minlength=mesh.n_nodes))
+    return MembraneReference(
+        faces=_readonly(faces.astype(np.int64)),
+        n_nodes=int(mesh.n_nodes),
+        area0=_readonly(0.5 * twice_area),
+        inv_edge_matrix=_readonly(np.linalg.inv(D)),
+        node_ptr=_readonly(ptr),
+        node_face=_readonly((order // 3).astype(np.int64)),
+        node_corner=_readonly((order % 3).astype(np.int64)),
+    )
+
+
+# ---------------------------------------------------------------------------
+# input validation at the public boundary
+# ---------------------------------------------------------------------------
+
+def _as_reference(reference) -> MembraneReference:
+    if isinstance(reference, MembraneReference):
+        return reference
+    if isinstance(reference, Mesh):
+        return membrane_reference(reference)
+    raise ValueError(
+        f"reference must be a MembraneReference or a Mesh, got {type(reference).__name__}")
+
+
+def _check_nodes(nodes, n_nodes: int) -> np.ndarray:
+    nodes = np.asarray(nodes, dtype=np.float64)
+    if nodes.shape != (n_nodes, 3):
+        raise ValueError(f"nodes must have shape ({n_nodes}, 3), got {nodes.shape}")
+    if not np.all(np.isfinite(nodes)):
+        raise ValueError("nodes must be finite (found NaN or inf)")
+    return np.ascontiguousarray(nodes)
+
+
+def _check_modulus(shear_modulus) -> float:
+    if isinstance(shear_modulus, bool) or not isinstance(shear_modulus, Real):
+        raise ValueError(f"shear_modulus must be a real number > 0, got {shear_modulus!r}")
+    g = float(shear_modulus)
+    if not (np.isfinite(g) and g > 0.0):
+        raise ValueError(f"shear_modulus must be finite and > 0, got {shear_modulus!r}")
+    return g
+
+
+def _check_damage(damage, n_faces: int) -> np.ndarray:
+    if damage is None:
+        return np.zeros(n_faces)
+    d = np.asarray(damage, dtype=np.float64)
+    if d.shape != (n_faces,):
+        raise ValueError(f"damage must have shape ({n_faces},), got {d.shape}")
+    if not np.all(np.isfinite(d)) or d.min(initial=0.0) < 0.0 or d.max(initial=0.0) > 1.0:
+        raise ValueError("damage must be finite and within [0, 1]")
+    return np.ascontiguousarray(d)
+
+
+# ---------------------------------------------------------------------------
+# kinematics and the direct (NumPy) twin
+# ---------------------------------------------------------------------------
+
+def _right_cauchy_green(ref: MembraneReference, nodes: np.ndarray):
+    """Deformation gradient ``F (M, 3, 2)`` and ``C = F^T F (M, 2, 2)``."""
+    x = nodes[ref.faces]                                     # (M, 3, 3)
+    E = np.stack([x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]], axis=2)   # (M, 3, 2)
+    F = E @ ref.inv_edge_matrix
+    C = np.einsum("mia,mib->mab", F, F)
+    return F, C
+
+
+def _neo_hookean(C: np.ndarray, g: float):
+    """``w_NH (M,)`` and ``S = 2 dw/dC (M, 2, 2)`` of right Cauchy-Green tensors ``C``."""
+    tr = C[:, 0, 0] + C[:, 1, 1]
+    det = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] * C[:, 1, 0]
+    w = 0.5 * g * (tr - 3.0 + 1.0 / det)
+    # C^{-1} / det C = adj(C) / det^2
+    adj = np.empty_like(C)
+    adj[:, 0, 0] = C[:, 1, 1]
+    adj[:, 1, 1] = C[:, 0, 0]
+    adj[:, 0, 1] = -C[:, 0, 1]
+    adj[:, 1, 0] = -C[:, 1, 0]
+    S = g * (np.eye(2) - adj / (det * det)[:, None, None])
+    return w, S
+
+
+def membrane_forces_direct(reference, nodes, *, shear_modulus, damage=None):
+    """Vectorised NumPy twin of :func:`membrane_forces` (same signature and results).
+
+    Scatters with ``np.add.at``; meant for tests and as the readable statement
+    of the element formula.
+    """
+    ref = _as_reference(reference)
+    nodes = _check_nodes(nodes, ref.n_nodes)
+    g = _check_modulus(shear_modulus)
+    d = _check_damage(damage, ref.n_faces)
+    F, C = _right_cauchy_green(ref, nodes)
+    w, S = _neo_hookean(C, g)
+    B = ref.inv_edge_matrix                                  # rows: grad N_1, grad N_2
+    grad_n = np.concatenate([-B.sum(axis=1, keepdims=True), B], axis=1)   # (M, 3, 2)
+    P = F @ S                                                # (M, 3, 2) first Piola-Kirchhoff
+    corner = -np.einsum("mia,mka->mki", P, grad_n) * (ref.area0 * (1.0 - d))[:, None, None]
+    forces = np.zeros((ref.n_nodes, 3))
+    np.add.at(forces, ref.faces.ravel(), corner.reshape(-1, 3))
+    return forces, w
+
+
+# ---------------------------------------------------------------------------
+# the Numba fast path
+# ---------------------------------------------------------------------------
+
+@numba.njit(cache=True, fastmath=False, parallel=True)
+def _corner_forces_kernel(nodes, faces, inv_edge, area0, damage, g, corner, w):
+    """Per-element corner forces ``corner (M, 3, 3)`` and energies ``w (M,)`` (in place)."""
+    for m in numba.prange(faces.shape[0]):
+        i0, i1, i2 = faces[m, 0], faces[m, 1], faces[m, 2]
+        b00, b01 = inv_edge[m, 0, 0], inv_edge[m, 0, 1]
+        b10, b11 = inv_edge[m, 1, 0], inv_edge[m, 1, 1]
+        F = np.empty((3, 2))
+        for i in range(3):
+            ea = nodes[i1, i] - nodes[i0, i]
+            eb = nodes[i2, i] - nodes[i0, i]
+            F[i, 0] = ea * b00 + eb * b10
+            F[i, 1] = ea * b01 + eb * b11
+        c00 = F[0, 0] * F[0, 0] + F[1, 0] * F[1, 0] + F[2, 0] * F[2, 0]
+        c11 = F[0, 1] * F[0, 1] + F[1, 1] * F[1, 1] + F[2, 1] * F[2, 1]
+        c01 = F[0, 0] * F[0, 1] + F[1, 0] * F[1, 1] + F[2, 0] * F[2, 1]
+        det = c00 * c11 - c01 * c01
+        w[m] = 0.5 * g * (c00 + c11 - 3.0 + 1.0 / det)
+        inv_det2 = 1.0 / (det * det)
+        s00 = g * (1.0 - c11 * inv_det2)
+        s11 = g * (1.0 - c00 * inv_det2)
+        s01 = g * (c01 * inv_det2)
+        scale = -area0[m] * (1.0 - damage[m])
+        # grad N of corners 1, 2 are the rows of inv_edge; corner 0 minus their sum
+        gn1a, gn1b = b00, b01
+        gn2a, gn2b = b10, b11
+        for i in range(3):
+            p0 = F[i, 0] * s00 + F[i, 1] * s01
+            p1 = F[i, 0] * s01 + F[i, 1] * s11
+            f1 = scale * (p0 * gn1a + p1 * gn1b)
+            f2 = scale * (p0 * gn2a + p1 * gn2b)
+            corner[m, 1, i] = f1
+            corner[m, 2, i] = f2
+            corner[m, 0, i] = -(f1 + f2)
+
+
+@numba.njit(cache=True, fastmath=False, parallel=True)
+def _gather_kernel(corner, node_ptr, node_face, node_corner, out):
+    """Race-free sum of corner forces into nodal forces ``out (N, 3)`` (in place)."""
+    for n in numba.prange(out.shape[0]):
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        for p in range(node_ptr[n], node_ptr[n + 1]):
+            m = node_face[p]
+            k = node_corner[p]
+            s0 += corner[m, k, 0]
+            s1 += corner[m, k, 1]
+            s2 += corner[m, k, 2]
+        out[n, 0] = s0
+        out[n, 1] = s1
+        out[n, 2] = s2
+
+
+def membrane_forces(reference, nodes, *, shear_modulus, damage=None):
+    """Neo-Hookean nodal forces on the fluid and undamaged energies (MODEL.md section 2).
+
+    Parameters
+    ----------
+    reference : MembraneReference or Mesh
+        The stress-free reference. A ``Mesh`` is turned into a reference on the
+        fly (convenient, but it costs a pass over the mesh): callers in a time
+        loop build :func:`membrane_reference` once and pass it.
+    nodes : (N, 3) float64
+        Current node positions (length units).
+    shear_modulus : float > 0
+        ``G_s`` (units ``mu U0``; ``G_s = 1/Ca``).
+    damage : (M,) float64 in [0, 1], optional
+        Per-element damage ``d_e``; None means undamaged.
+
+    Returns
+    -------
+    forces : (N, 3) float64
+        Force each node exerts ON THE FLUID, ``-dE/dx_i`` with
+        ``E = sum_e A0_e (1 - d_e) w_NH_e`` (``d`` held fixed). They sum to
+        zero and have zero net torque. Divide by the current mixed Voronoi
+        areas for the load density (MODEL.md section 2).
+    w_nh : (M,) float64
+        UNDAMAGED neo-Hookean energy per reference area of each element,
+        ``(G_s/2)(I1 - 1 + 1/(I2 + 1))``: what the damage history tracks.
+    """
+    ref = _as_reference(reference)
+    nodes = _check_nodes(nodes, ref.n_nodes)
+    g = _check_modulus(shear_modulus)
+    d = _check_damage(damage, ref.n_faces)
+    corner = np.empty((ref.n_faces, 3, 3))
+    w = np.empty(ref.n_faces)
+    _corner_forces_kernel(nodes, ref.faces, ref.inv_edge_matrix, ref.area0, d, g, corner, w)
+    forces = np.empty((ref.n_nodes, 3))
+    _gather_kernel(corner, ref.node_ptr, ref.node_face, ref.node_corner, forces)
+    return forces, w
+
+
+def membrane_energy(reference, nodes, *, shear_modulus, damage=None) -> float:
+    """Total damaged elastic energy ``E = sum_e A0_e (1 - d_e) w_NH_e`` (units ``mu U0 a_s^2``).
+
+    Same arguments as :func:`membrane_forces`; the forces are ``-dE/dx``.
+    """
+    ref = _as_reference(reference)
+    nodes = _check_nodes(nodes, ref.n_nodes)
+    g = _check_modulus(shear_modulus)
+    d = _check_damage(damage, ref.n_faces)
+    _, C = _right_cauchy_green(ref, nodes)
+    w, _ = _neo_hookean(C, g)
+    return float(np.sum(ref.area0 * (1.0 - d) * w))
+
+
+def principal_stretches(reference, nodes) -> np.ndarray:
+    """Principal in-plane stretches ``(lambda_1, lambda_2)`` of every element, ``(M, 2)``.
+
+    ``lambda_1 >= lambda_2 > 0``, the square roots of the eigenvalues of ``C``
+    (dimensionless). ``reference`` is a :class:`MembraneReference` or a ``Mesh``.
+    """
+    ref = _as_reference(reference)
+    nodes = _check_nodes(nodes, ref.n_nodes)
+    _, C = _right_cauchy_green(ref, nodes)
+    half_tr = 0.5 * (C[:, 0, 0] + C[:, 1, 1])
+    half_diff = 0.5 * (C[:, 0, 0] - C[:, 1, 1])
+    rad = np.hypot(half_diff, C[:, 0, 1])
+    big = half_tr + rad
+    det = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] ** 2
+    small = det / big                                        # stable for the small root
+    return np.sqrt(np.stack([big, small], axis=1))
+
+
+# ---------------------------------------------------------------------------
+# damage law (Grandmaison, Brancherie & Salsac 2021)
+# ---------------------------------------------------------------------------
+
+def update_history(w_max, w_nh) -> np.ndarray:
+    """New history ``max(w_max, w_nh)``, ``(M,)``: the largest undamaged energy seen so far.
+
+    Called once per accepted time step (MODEL.md section 7); never decreases.
+    """
+    w_max = np.asarray(w_max, dtype=np.float64)
+    w_nh = np.asarray(w_nh, dtype=np.float64)
+    if w_max.shape != w_nh.shape:
+        raise ValueError(f"w_max and w_nh must have the same shape, got {w_max.shape} and {w_nh.shape}")
+    if not (np.all(np.isfinite(w_max)) and np.all(np.isfinite(w_nh))):
+        raise ValueError("w_max and w_nh must be finite")
+    return np.maximum(w_max, w_nh)
+
+
+def damage(w_max, *, threshold, hardening) -> np.ndarray:
+    """Damage ``d = clip((w_max - Y_D) / Y_C, 0, 1)`` of each element, ``(M,)``.
+
+    Parameters
+    ----------
+    w_max : (M,) float64
+        Energy history (energy per reference area, units of ``G_s``).
+    threshold : float >= 0
+        ``Y_D`` in energy per area (the caller multiplies ``Y_D/G_s = 0.2`` by ``G_s``).
+    hardening : float > 0
+        ``Y_C`` in energy per area (``Y_C/G_s = 2.0`` times ``G_s``).
+    """
+    w_max = np.asarray(w_max, dtype=np.float64)
+    if not np.all(np.isfinite(w_max)):
+        raise ValueError("w_max must be finite")
+    for name, value, low_ok in (("threshold", threshold, True), ("hardening", hardening, False)):
+        if isinstance(value, bool) or not isinstance(value, Real) or not np.isfinite(value):
+            raise ValueError(f"{name} must be a finite real number, got {value!r}")
+        if value < 0 or (value == 0 and not low_ok):
+            raise ValueError(f"{name} must be {'>= 0' if low_ok else '> 0'}, got {value!r}")
+    return np.clip((w_max - float(threshold)) / float(hardening), 0.0, 1.0)
+
+
+def membrane_state(d_max, *, rupture_damage=0.9) -> str:
+    """``"undamaged"`` (d_max = 0), ``"damaged"`` (0 < d_max < rupture) or ``"ruptured"``.
+
+    MODEL.md section 7; ``d_max = max_e d_e`` in [0, 1], ``rupture_damage`` in (0, 1].
+    """
+    if isinstance(d_max, bool) or not isinstance(d_max, Real) or not (0.0 <= d_max <= 1.0):
+        raise ValueError(f"d_max must be a number in [0, 1], got {d_max!r}")
+    if (isinstance(rupture_damage, bool) or not isinstance(rupture_damage, Real)
+            or not (0.0 < rupture_damage <= 1.0)):
+        raise ValueError(f"rupture_damage must be a number in (0, 1], got {rupture_damage!r}")
+    if d_max >= rupture_damage:
+        return "ruptured"
+    if d_max > 0.0:
+        return "damaged"
+    return "undamaged"
