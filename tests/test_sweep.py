@@ -1,0 +1,254 @@
+"""Sweeps on Dask: the plan (values, names, validation) and its execution.
+
+The execution tests use a stand-in runner (cheap, deterministic, counts its
+calls) on a local cluster of two worker processes; the end-to-end tests at
+the bottom run the real ``capswim sweep`` command on tiny meshes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+import types
+from pathlib import Path
+
+import cloudpickle
+import numpy as np
+import pytest
+
+from capswim import sweep
+from capswim.config import ConfigError, config_to_toml
+
+# The stand-in runner below must reach spawned worker processes, which cannot
+# import this test module: pickle its functions by value.
+cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+
+# ---------------------------------------------------------------------------
+# values and names
+# ---------------------------------------------------------------------------
+
+def test_range_tables_include_stop_and_round():
+    assert sweep.expand_values("k", {"start": 0.05, "stop": 0.15, "num": 5}) == \
+        [0.05, 0.075, 0.1, 0.125, 0.15]
+    # 0.1 + 2*0.1 is 0.30000000000000004 in floats: rounded to 12 digits
+    assert sweep.expand_values("k", {"start": 0.1, "stop": 0.3, "step": 0.1}) == [0.1, 0.2, 0.3]
+    assert sweep.expand_values("k", {"start": 0, "stop": 60, "step": 15}) == [0, 15, 30, 45, 60]
+    assert sweep.expand_values("k", {"start": 3, "stop": -3, "step": -3}) == [3, 0, -3]
+    assert sweep.expand_values("k", {"start": 0.2, "stop": 0.2, "num": 1}) == [0.2]
+    # a stop that the step does not reach is not passed
+    assert sweep.expand_values("k", {"start": 0.0, "stop": 1.0, "step": 0.3}) == [0.0, 0.3, 0.6, 0.9]
+    assert sweep.expand_values("k", [1, "a"]) == [1, "a"]
+
+
+@pytest.mark.parametrize("spec, match", [
+    ([], "empty list"),
+    ({"start": 0, "stop": 1}, "exactly one of num or step"),
+    ({"start": 0, "stop": 1, "num": 2, "step": 1}, "exactly one of num or step"),
+    ({"start": 0, "stop": 1, "num": 0}, "num must be an integer >= 1"),
+    ({"start": 0, "stop": 1, "step": -0.5}, "step must be a non-zero number"),
+    ({"start": 0, "stop": 1, "step": 0}, "step must be a non-zero number"),
+    ({"start": "a", "stop": 1, "num": 3}, "start and stop must be numbers"),
+    (0.1, "expected a list of values or a range table"),
+])
+def test_bad_value_specs_name_the_key(spec, match):
+    with pytest.raises(sweep.SweepError, match=match) as info:
+        sweep.expand_values("vary.capsule.Ca", spec)
+    assert "vary.capsule.Ca" in str(info.value)
+
+
+def test_case_names_are_short_stable_and_unique():
+    cases = [{"capsule.Ca": 0.1, "squirmer.beta": -3.0}, {"capsule.Ca": 0.05, "squirmer.beta": 3}]
+    assert sweep.case_names(cases) == ["Ca=0.1_beta=-3", "Ca=0.05_beta=3"]
+    assert sweep.case_names(cases) == sweep.case_names([dict(c) for c in cases])
+    # two keys with the same last part: whole keys
+    assert sweep.case_names([{"capsule.radius": 4.0, "squirmer.radius": 1.0}]) == \
+        ["capsule.radius=4_squirmer.radius=1"]
+    # values that sanitise to the same text get a hash each
+    names = sweep.case_names([{"field.kind": "a b"}, {"field.kind": "a/b"}])
+    assert names[0].startswith("kind=a-b_") and names[1].startswith("kind=a-b_")
+    assert names[0] != names[1] and all(len(n) == len("kind=a-b_") + 8 for n in names)
+    # too long: cut and hashed, still unique
+    long = [{"squirmer.position": [float(i), 1.2345678901234, 2.3456789012345]} for i in range(3)]
+    names = sweep.case_names([dict(c, **{"run.t_end": 1.23456789012}) for c in long])
+    assert all(len(n) <= 80 for n in names) and len(set(names)) == 3
+    assert sweep.format_value([0, 2.0, 0]) == "0,2,0" and sweep.format_value(True) == "true"
+
+
+# ---------------------------------------------------------------------------
+# the plan
+# ---------------------------------------------------------------------------
+
+def test_plan_is_the_product_of_vary_times_zip(tmp_path):
+    base = tmp_path / "base.toml"
+    base.write_text('[squirmer]\nbeta = 1.0\n[run]\nt_end = 3.0\n')
+    data = {
+        "base": "base.toml",
+        "fixed": {"squirmer.theta_deg": 20},
+        "vary": {"capsule.Ca": [0.05, 0.1], "squirmer.beta": {"start": -3, "stop": 3, "num": 3}},
+        "zip": {"field.amplitude": [10, 20], "field.t_on": [1, 2]},
+    }
+    plan = sweep.parse_sweep(data, base_dir=tmp_path, sets=["run.dt=0.004"])
+    assert plan.varied == ("capsule.Ca", "squirmer.beta", "field.amplitude", "field.t_on")
+    assert len(plan.cases) == 2 * 3 * 2
+    seen = {(c.params["capsule.Ca"], c.params["squirmer.beta"], c.params["field.amplitude"])
+            for c in plan.cases}
+    assert len(seen) == 12
+    for c in plan.cases:
+        cfg = c.config
+        assert cfg.capsule.Ca == c.params["capsule.Ca"]
+        assert cfg.squirmer.beta == c.params["squirmer.beta"]
+        # zipped: amplitude 10 goes with t_on 1, 20 with 2
+        assert cfg.field.t_on == {10: 1.0, 20: 2.0}[c.params["field.amplitude"]]
+        assert cfg.squirmer.theta_deg == 20.0 and cfg.run.t_end == 3.0 and cfg.run.dt == 0.004
+    assert plan.effective["base"] == str(base.resolve())
+    assert plan.effective["fixed"] == {"squirmer.theta_deg": 20, "run.dt": 0.004}
+
+
+def test_preset_of_the_command_line_wins(tmp_path):
+    data = {"preset": "quick", "vary": {"capsule.Ca": [0.1]}}
+    assert sweep.parse_sweep(data).cases[0].config.capsule.mesh_level == 3
+    assert sweep.parse_sweep(data, preset="paper").cases[0].config.capsule.mesh_level == 5
+
+
+@pytest.mark.parametrize("data, error, match", [
+    ({"vary": {"capsule.Cx": [0.1]}}, ConfigError, r"capsule\.Cx"),
+    ({"vary": {"capsule.Ca": []}}, sweep.SweepError, "empty list"),
+    ({"vary": {"capsule.Ca": [0.1, -0.1]}}, ConfigError, r"case Ca=-0\.1: capsule\.Ca = -0\.1"),
+    ({"vary": {"squirmer.theta_deg": [10, 80]}}, ConfigError, "theta_deg = 80"),
+    ({"zip": {"capsule.Ca": [0.1, 0.2], "squirmer.beta": [1]}}, sweep.SweepError, "unequal length"),
+    ({"vary": {"capsule.Ca": [0.1]}, "fixed": {"capsule.Ca": 0.2}}, sweep.SweepError, "both fixed and varied"),
+    ({"vary": {"capsule.Ca": [0.1]}, "zip": {"capsule.Ca": [0.2]}}, sweep.SweepError, "varied twice"),
+    ({"fixed": {"capsule.Ca": 0.2}}, sweep.SweepError, "nothing to vary"),
+    ({"vary": {"capsule.Ca": [0.1]}, "bogus": 1}, sweep.SweepError, "unknown sweep key"),
+    ({"vary": {"Ca": [0.1]}}, sweep.SweepError, "'section.key'"),
+    ({"vary": {"capsule.Ca": [0.1]}, "preset": "fast"}, ConfigError, "preset"),
+])
+def test_bad_sweeps_are_rejected_with_the_reason(data, error, match):
+    with pytest.raises(error, match=match):
+        sweep.parse_sweep(data)
+
+
+# ---------------------------------------------------------------------------
+# execution with a stand-in runner on two local worker processes
+# ---------------------------------------------------------------------------
+
+def fake_run(config, out_dir, *, resume, progress):
+    """A run that writes a run directory like capswim.run.run, in ~0.3 s.
+
+    Its state depends on Ca; Ca = 0.13 raises (a numerical failure) and
+    Ca = 0.17 kills its worker process. Every call appends to calls.log.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "calls.log", "a") as fh:
+        fh.write(f"resume={resume} pid={os.getpid()}\n")
+    (out / "config.toml").write_text(config_to_toml(config))
+    ca = config.capsule.Ca
+    if ca == 0.17:
+        os._exit(1)
+    time.sleep(0.3)
+    if ca == 0.13:
+        raise FloatingPointError("step 12: capsule crossed the squirmer")
+    d_max = min(1.0, 10.0 * max(0.0, ca - 0.04))
+    state = "ruptured" if d_max >= 0.9 else ("damaged" if d_max > 0 else "undamaged")
+    summary = {"state": state, "d_max": d_max, "t_rupture": 1.5 if state == "ruptured" else None,
+               "t_end": config.run.t_end, "steps": 7, "min_gap": 0.25, "wall_seconds": 0.3,
+               "status": "completed", "failure_reason": None,
+               "numba_threads": os.environ.get("NUMBA_NUM_THREADS")}
+    (out / "summary.json").write_text(json.dumps(summary))
+    return types.SimpleNamespace(summary=summary, timeseries={})
+
+
+@pytest.fixture(scope="module")
+def client():
+    """Two local worker processes, as ``capswim sweep --workers 2`` opens them;
+    a task whose worker died once is failed (the default is 3 retries)."""
+    import dask
+
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
+            sweep.open_client(workers=2) as c:
+        yield c
+
+
+def calls(case_dir: Path) -> int:
+    path = case_dir / "calls.log"
+    return len(path.read_text().splitlines()) if path.exists() else 0
+
+
+def _plan(values):
+    return sweep.parse_sweep({"fixed": {"run.t_end": 2.0}, "vary": {"capsule.Ca": values}})
+
+
+def test_every_case_runs_once_and_results_are_recorded(tmp_path, client):
+    plan = _plan([0.05, 0.1, 0.13, 0.15])
+    res = sweep.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
+    rows = {r["name"]: r for r in sweep.read_results(tmp_path)}
+    assert list(rows) == ["Ca=0.05", "Ca=0.1", "Ca=0.13", "Ca=0.15"]
+    for name, row in rows.items():
+        assert calls(tmp_path / "cases" / name) == 1, name
+    assert rows["Ca=0.05"]["state"] == "damaged" and rows["Ca=0.05"]["d_max"] == pytest.approx(0.1)
+    assert rows["Ca=0.1"]["state"] == "damaged" and rows["Ca=0.1"]["status"] == "completed"
+    assert rows["Ca=0.15"]["state"] == "ruptured" and rows["Ca=0.15"]["t_rupture"] == 1.5
+    assert rows["Ca=0.13"]["status"] == "failed"
+    assert rows["Ca=0.13"]["reason"] == "FloatingPointError: step 12: capsule crossed the squirmer"
+    assert rows["Ca=0.05"]["capsule.Ca"] == 0.05 and rows["Ca=0.15"]["t_end"] == 2.0
+    assert (res.n_completed, res.n_failed, res.reused) == (3, 1, 0)
+    # one thread per case in the workers
+    summary = sweep.read_summary(tmp_path / "cases" / "Ca=0.1")
+    assert summary["numba_threads"] == "1"
+    # the plan and the sweep file are written beside the cases
+    cases = (tmp_path / "cases.csv").read_text().splitlines()
+    assert cases == ["name,capsule.Ca", "Ca=0.05,0.05", "Ca=0.1,0.1", "Ca=0.13,0.13", "Ca=0.15,0.15"]
+    assert "capsule.Ca" in (tmp_path / "sweep.toml").read_text()
+
+    # re-running: finished cases are read (the failed one too), nothing recomputed
+    res2 = sweep.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
+    assert res2.reused == 3
+    assert all(calls(tmp_path / "cases" / n) == 1 for n in rows if n != "Ca=0.13")
+    # the failure was an exception of the runner (no summary): run again, resumed
+    assert calls(tmp_path / "cases" / "Ca=0.13") == 2
+    assert "resume=True" in (tmp_path / "cases" / "Ca=0.13" / "calls.log").read_text()
+    assert sweep.read_results(tmp_path) == list(rows.values())
+
+
+def test_a_dying_worker_is_a_failed_case_not_a_failed_sweep(tmp_path, client):
+    plan = _plan([0.05, 0.17, 0.15])
+    res = sweep.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
+    rows = {r["name"]: r for r in sweep.read_results(tmp_path)}
+    assert rows["Ca=0.17"]["status"] == "failed" and "KilledWorker" in rows["Ca=0.17"]["reason"]
+    assert rows["Ca=0.05"]["status"] == rows["Ca=0.15"]["status"] == "completed"
+    assert res.n_failed == 1
+    # the cluster is still usable after the death
+    assert client.submit(sum, [1, 2], pure=False).result(timeout=60) == 3
+
+
+def test_a_case_directory_of_another_configuration_is_refused(tmp_path, client):
+    sweep.run_sweep(_plan([0.05]), tmp_path, client=client, runner=fake_run, progress=False)
+    other = sweep.parse_sweep({"fixed": {"run.t_end": 3.0}, "vary": {"capsule.Ca": [0.05]}})
+    with pytest.raises(sweep.SweepError, match="another configuration"):
+        sweep.run_sweep(other, tmp_path, client=client, runner=fake_run, progress=False)
+    assert calls(tmp_path / "cases" / "Ca=0.05") == 1
+
+
+def test_results_csv_is_rewritten_as_cases_finish(tmp_path, client):
+    """Rows of unfinished cases say pending; the file is never half-written."""
+    plan = _plan([0.05, 0.1, 0.15])
+    seen = []
+    original = sweep._write_atomic
+
+    def spy(path, text):
+        original(path, text)
+        if path.name == "results.csv":
+            seen.append([r["status"] for r in sweep.read_results(tmp_path)])
+
+    sweep._write_atomic = spy
+    try:
+        sweep.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
+    finally:
+        sweep._write_atomic = original
+    assert seen[0] == ["pending"] * 3
+    assert [s.count("completed") for s in seen] == [0, 1, 2, 3]
+    assert not list(tmp_path.glob(".results.csv*"))
