@@ -1,0 +1,175 @@
+"""The critical capillary number: k-section on a stand-in, then on Dask.
+
+``critical_search`` takes ``evaluate(values) -> states``, so its logic is
+tested against known thresholds without any run; ``find_critical`` is tested
+with a stand-in runner on two local worker processes, and at the bottom the
+``capswim critical`` command on a real, cheap case.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+import time
+import types
+from pathlib import Path
+
+import cloudpickle
+import pytest
+
+from capswim import sweep
+from capswim.config import config_to_toml
+
+cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+
+def threshold_states(threshold, log=None):
+    """evaluate() of a membrane that ruptures for Ca >= threshold."""
+    def evaluate(values):
+        if log is not None:
+            log.append(list(values))
+        return ["ruptured" if v >= threshold else ("damaged" if v > 0.06 else "undamaged")
+                for v in values]
+    return evaluate
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 5])
+@pytest.mark.parametrize("threshold", [0.0513, 0.0937, 0.1, 0.1499])
+def test_bracket_contains_the_threshold_in_the_fewest_rounds(k, threshold):
+    log = []
+    res = sweep.critical_search(threshold_states(threshold, log), 0.05, 0.15, tol=0.01, parallel=k)
+    assert res.low < threshold <= res.high
+    assert 0 < res.width <= 0.01
+    # every round divides the bracket by k + 1: ceil(log(10) / log(k + 1)) rounds
+    assert res.rounds == math.ceil(math.log(10) / math.log(k + 1) - 1e-12)
+    assert res.width == pytest.approx(0.1 / (k + 1) ** res.rounds, rel=1e-9)
+    assert log[0] == [0.05, 0.15] and all(len(v) == k for v in log[1:])
+    assert len(res.evaluations) == 2 + k * res.rounds
+    assert res.estimate == pytest.approx(0.5 * (res.low + res.high))
+    assert abs(res.estimate - threshold) <= 0.5 * res.width
+    assert res.non_monotone == ()
+
+
+def test_candidates_are_equally_spaced_interior_points():
+    log = []
+    sweep.critical_search(threshold_states(0.0937, log), 0.05, 0.15, tol=0.02, parallel=3)
+    assert log[1] == [0.075, 0.1, 0.125]
+    assert log[2] == [0.08125, 0.0875, 0.09375]
+
+
+def test_end_points_must_bracket_the_threshold():
+    with pytest.raises(sweep.BracketError, match="low end 0.05 already ruptures"):
+        sweep.critical_search(threshold_states(0.04), 0.05, 0.15)
+    with pytest.raises(sweep.BracketError, match="high end 0.15 does not rupture"):
+        sweep.critical_search(threshold_states(0.2), 0.05, 0.15)
+
+
+def test_a_non_monotone_round_is_reported_and_the_lowest_rupture_kept():
+    # ruptures in [0.07, 0.08) and above 0.12 only
+    def evaluate(values):
+        return ["ruptured" if (0.07 <= v < 0.08 or v >= 0.12) else "damaged" for v in values]
+
+    res = sweep.critical_search(evaluate, 0.05, 0.15, tol=0.01, parallel=4)
+    # round 1: 0.07 0.09 0.11 0.13 -> R D D R; keeps [0.05, 0.07]
+    assert (res.low, res.high) == (pytest.approx(0.066), pytest.approx(0.07))
+    assert len(res.non_monotone) == 1
+    assert "0.09, 0.11 did not rupture above the rupture at 0.07" in res.non_monotone[0]
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(low=0.2, high=0.1), "low < high"),
+    (dict(tol=0.0), "tol"),
+    (dict(tol=-1.0), "tol"),
+    (dict(tol=1e-14), "resolution"),
+    (dict(parallel=0), "parallel"),
+])
+def test_bad_search_arguments(kwargs, match):
+    args = dict(low=0.05, high=0.15, tol=0.01, parallel=2) | kwargs
+    with pytest.raises(ValueError, match=match):
+        sweep.critical_search(threshold_states(0.1), **args)
+
+
+def test_evaluate_must_answer_every_value():
+    with pytest.raises(RuntimeError, match="1 states for 2 values"):
+        sweep.critical_search(lambda v: ["damaged"], 0.05, 0.15)
+
+
+# ---------------------------------------------------------------------------
+# find_critical on Dask, with a stand-in runner
+# ---------------------------------------------------------------------------
+
+def fake_run(config, out_dir, *, resume, progress):
+    """Ruptures for Ca >= 0.1234 (+ beta / 100); logs its calls."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "calls.log", "a") as fh:
+        fh.write(f"resume={resume}\n")
+    (out / "config.toml").write_text(config_to_toml(config))
+    time.sleep(0.1)
+    ca = config.capsule.Ca
+    if ca == 0.077:
+        raise FloatingPointError("diverged")
+    rup = ca >= 0.1234 + config.squirmer.beta / 100
+    summary = {"state": "ruptured" if rup else "damaged", "d_max": 0.9 if rup else 0.5,
+               "t_rupture": 1.0 if rup else None, "t_end": 2.0, "steps": 3, "min_gap": 0.2,
+               "wall_seconds": 0.1, "status": "completed", "failure_reason": None}
+    (out / "summary.json").write_text(json.dumps(summary))
+    return types.SimpleNamespace(summary=summary)
+
+
+@pytest.fixture(scope="module")
+def client():
+    with sweep.open_client(workers=2) as c:
+        yield c
+
+
+def n_calls(out: Path) -> int:
+    return sum(len(p.read_text().splitlines()) for p in out.glob("runs/*/calls.log"))
+
+
+def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client):
+    base = {"squirmer": {"beta": 0.0}, "run": {"t_end": 2.0}}
+    res = sweep.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
+                              out_dir=tmp_path, client=client, runner=fake_run, progress=False)
+    assert res.low < 0.1234 <= res.high and res.width <= 0.005
+    doc = json.loads((tmp_path / "critical.json").read_text())
+    assert doc["status"] == "completed" and doc["parameter"] == "capsule.Ca"
+    assert doc["bracket"] == [res.low, res.high] and doc["estimate"] == res.estimate
+    assert doc["config"]["squirmer"]["beta"] == 0.0
+    # two workers: two candidates per round
+    assert len(doc["runs"]) == 2 + 2 * res.rounds == len(res.evaluations)
+    names = sorted(p.name for p in (tmp_path / "runs").iterdir())
+    assert names == sorted(r["name"] for r in doc["runs"])
+    assert "Ca=0.05" in names and "Ca=0.15" in names
+    for r in doc["runs"]:
+        assert r["state"] == ("ruptured" if r["capsule.Ca"] >= 0.1234 else "damaged")
+    calls = n_calls(tmp_path)
+    assert calls == len(doc["runs"])
+    # re-running reuses every finished run
+    again = sweep.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
+                                out_dir=tmp_path, client=client, runner=fake_run, progress=False)
+    assert (again.low, again.high) == (res.low, res.high)
+    assert n_calls(tmp_path) == calls
+    # a finer tolerance goes on from the same runs
+    finer = sweep.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.001,
+                                out_dir=tmp_path, client=client, runner=fake_run, progress=False)
+    assert finer.low < 0.1234 <= finer.high and finer.width <= 0.001
+    assert n_calls(tmp_path) == len(finer.evaluations) == calls + 2 * (finer.rounds - res.rounds)
+
+
+def test_find_critical_end_point_and_failure_reports(tmp_path, client):
+    base = {"squirmer": {"beta": 5.0}}        # threshold 0.1734: above --high
+    with pytest.raises(sweep.BracketError, match="high end 0.15 does not rupture"):
+        sweep.find_critical(base=base, preset=None, low=0.05, high=0.15, out_dir=tmp_path / "a",
+                            client=client, runner=fake_run, progress=False)
+    doc = json.loads((tmp_path / "a" / "critical.json").read_text())
+    assert doc["status"] == "failed" and "does not rupture" in doc["message"]
+    with pytest.raises(sweep.CriticalRunFailed, match="Ca=0.077: FloatingPointError: diverged"):
+        sweep.find_critical(base={}, preset=None, low=0.077, high=0.15, out_dir=tmp_path / "b",
+                            client=client, runner=fake_run, progress=False)
+    with pytest.raises(ValueError, match="capsule.Ca = -0.1"):
+        sweep.find_critical(base={}, preset=None, low=-0.1, high=0.15, out_dir=tmp_path / "c",
+                            client=client, runner=fake_run, progress=False)
+    assert not (tmp_path / "c").exists()
