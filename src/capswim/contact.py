@@ -1,0 +1,527 @@
+"""Contact between the squirmer and the membrane: distances, repulsion, penetration.
+
+MODEL.md sections 5 and 7b.
+
+Distances. The gap is measured from each squirmer node to the capsule
+surface, either to the exact closest point of the triangulated surface
+(``distance="surface"``, robust on coarse capsule meshes where a squirmer
+node could pass between capsule nodes) or to the nearest capsule node
+(``distance="nodes"``, the reference work's variant).
+
+Repulsion (Brady & Bossis 1985, Ishikawa et al. 2006; MODEL.md section 5).
+For a squirmer node ``x_k`` and its nearest capsule point ``p``,
+``d = x_k - p``, ``r = |d|``:
+
+    F_k = alpha1 * alpha2 * exp(-alpha2 r) / (1 - exp(-alpha2 r)) * d
+        = alpha1 * alpha2 / expm1(alpha2 r) * d
+
+``F_k`` acts on the squirmer node (it points away from the membrane) and
+``-F_k`` on the capsule: on the nearest node (``"nodes"``) or shared among
+the three corners of the nearest triangle with the barycentric weights of
+``p`` (``"surface"``). Pairs with ``r > cutoff`` are skipped.
+
+Both variants conserve momentum exactly (the nodal forces add up to zero)
+and angular momentum too, to rounding: ``p`` is the barycentric combination
+of the corners that receive ``-F_k``, so ``x_k x F_k - sum_a w_a x_a x F_k =
+d x F_k = 0``. These nodal forces are what each surface exerts on the fluid
+(the package's sign convention); the capsule's enter ``f_c`` as ``F / A_i``.
+
+Penetration (MODEL.md section 7b). The generalised winding number of a
+closed outward surface, the sum of the triangles' signed solid angles over
+``4 pi`` (Van Oosterom & Strackee 1983), is 1 inside and 0 outside, and stays
+so on crumpled patches where a test by the nearest triangle's normal gives
+false alarms.
+
+Units: lengths by the squirmer radius ``a_s``; ``alpha1`` in force per
+length (``mu U0``), ``alpha2`` in inverse length, forces in ``mu U0 a_s``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import numba
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .mesh import Mesh
+
+__all__ = [
+    "Repulsion",
+    "closest_point_on_triangle",
+    "nearest_points_on_surface",
+    "repulsion",
+    "repulsion_magnitude",
+    "force_and_torque",
+    "winding_number",
+    "inside",
+]
+
+
+# ---------------------------------------------------------------------------
+# point-triangle closest point (Numba)
+# ---------------------------------------------------------------------------
+
+@numba.njit(cache=True, fastmath=False)
+def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Closest point of triangle abc to p and its barycentric weights.
+
+    Ericson, Real-Time Collision Detection (2005), section 5.1.5: the
+    Voronoi region of p (three vertices, three edges, the face) is found
+    from six dot products. Returns ``(u, v, w)`` with ``q = u a + v b + w c``.
+    """
+    abx, aby, abz = bx - ax, by - ay, bz - az
+    acx, acy, acz = cx - ax, cy - ay, cz - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return 1.0, 0.0, 0.0                                  # vertex a
+    bpx, bpy, bpz = px - bx, py - by, pz - bz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return 0.0, 1.0, 0.0                                  # vertex b
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return 1.0 - v, v, 0.0                                # edge ab
+    cpx, cpy, cpz = px - cx, py - cy, pz - cz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return 0.0, 0.0, 1.0                                  # vertex c
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return 1.0 - w, 0.0, w                                # edge ac
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return 0.0, 1.0 - w, w                                # edge bc
+    denom = 1.0 / (va + vb + vc)
+    v = vb * denom
+    w = vc * denom
+    return 1.0 - v - w, v, w                                  # face interior
+
+
+def closest_point_on_triangle(p, a, b, c):
+    """Closest point of the triangle ``abc`` to the point ``p``.
+
+    Ericson, Real-Time Collision Detection (2005), section 5.1.5.
+
+    Parameters
+    ----------
+    p, a, b, c : (3,) float
+        The query point and the triangle's corners.
+
+    Returns
+    -------
+    closest : (3,) float64
+        The closest point ``q`` of the (closed) triangle.
+    bary : (3,) float64
+        Its barycentric weights ``(u, v, w)``, non-negative, summing to 1,
+        ``q = u a + v b + w c``; exactly one 1 in a vertex region, one exact
+        0 in an edge region.
+    """
+    p, a, b, c = (np.asarray(x, dtype=np.float64).reshape(3) for x in (p, a, b, c))
+    u, v, w = _closest_on_triangle(p[0], p[1], p[2], a[0], a[1], a[2],
+                                   b[0], b[1], b[2], c[0], c[1], c[2])
+    bary = np.array([u, v, w])
+    return bary[0] * a + bary[1] * b + bary[2] * c, bary
+
+
+@numba.njit(cache=True, fastmath=False, parallel=True)
+def _nearest_over_candidates(points, nodes, faces, ptr, cand, max_distance,
+                             dist, face, bary, closest):
+    """For each point, the closest point over its candidate faces ``cand[ptr[k]:ptr[k+1]]``.
+
+    Fills ``dist (K,)``, ``face (K,)``, ``bary (K, 3)``, ``closest (K, 3)``;
+    a point with no candidate within ``max_distance`` gets ``inf``, ``-1``
+    and NaN. Ties keep the first candidate in list order.
+    """
+    for k in numba.prange(points.shape[0]):
+        px, py, pz = points[k, 0], points[k, 1], points[k, 2]
+        best = np.inf
+        bf = -1
+        bu = np.nan
+        bv = np.nan
+        bw = np.nan
+        for j in range(ptr[k], ptr[k + 1]):
+            m = cand[j]
+            i0, i1, i2 = faces[m, 0], faces[m, 1], faces[m, 2]
+            ax, ay, az = nodes[i0, 0], nodes[i0, 1], nodes[i0, 2]
+            bx, by, bz = nodes[i1, 0], nodes[i1, 1], nodes[i1, 2]
+            cx, cy, cz = nodes[i2, 0], nodes[i2, 1], nodes[i2, 2]
+            u, v, w = _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
+            qx = u * ax + v * bx + w * cx
+            qy = u * ay + v * by + w * cy
+            qz = u * az + v * bz + w * cz
+            r2 = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+            if r2 < best:
+                best = r2
+                bf = m
+                bu, bv, bw = u, v, w
+        r = np.sqrt(best)
+        if bf >= 0 and r <= max_distance:
+            dist[k] = r
+            face[k] = bf
+            bary[k, 0], bary[k, 1], bary[k, 2] = bu, bv, bw
+            i0, i1, i2 = faces[bf, 0], faces[bf, 1], faces[bf, 2]
+            for d in range(3):
+                closest[k, d] = bu * nodes[i0, d] + bv * nodes[i1, d] + bw * nodes[i2, d]
+        else:
+            dist[k] = np.inf
+            face[k] = -1
+            for d in range(3):
+                bary[k, d] = np.nan
+                closest[k, d] = np.nan
+
+
+def _run_nearest(points, mesh, ptr, cand, max_distance):
+    k = len(points)
+    dist = np.empty(k)
+    face = np.empty(k, dtype=np.int64)
+    bary = np.empty((k, 3))
+    closest = np.empty((k, 3))
+    _nearest_over_candidates(points, mesh.nodes, mesh.faces, ptr.astype(np.int64),
+                             cand.astype(np.int64), float(max_distance),
+                             dist, face, bary, closest)
+    return dist, face, bary, closest
+
+
+def _csr(lists):
+    """CSR pointer and flat index array of a sequence of index lists."""
+    lengths = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+    ptr = np.zeros(len(lists) + 1, dtype=np.int64)
+    np.cumsum(lengths, out=ptr[1:])
+    flat = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(ptr[-1]))
+    return ptr, flat
+
+
+def _face_radius(mesh: Mesh) -> float:
+    """Largest centroid-to-corner distance of the mesh's faces."""
+    x = mesh.nodes[mesh.faces]
+    return float(np.linalg.norm(x - mesh.face_centroids[:, None, :], axis=2).max())
+
+
+def _check_points(name, points):
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (K, 3), got {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return np.ascontiguousarray(points)
+
+
+def _check_mesh(name, mesh):
+    if not isinstance(mesh, Mesh):
+        raise ValueError(f"{name} must be a capswim.mesh.Mesh, got {type(mesh).__name__}")
+    return mesh
+
+
+def nearest_points_on_surface(points, mesh: Mesh, *, max_distance: float = np.inf):
+    """Exact closest point of each point to a triangulated surface.
+
+    Point-triangle closest point (Ericson 2005, section 5.1.5) over
+    candidate triangles found with a k-d tree on the face centroids: a
+    triangle within ``max_distance`` of ``x`` has its centroid within
+    ``max_distance + rho`` of ``x``, ``rho`` the largest centroid-to-corner
+    distance. With ``max_distance = inf`` the exact distance to the faces of
+    the nearest node bounds the distance from above by ``D``, and the
+    candidates are the faces with a centroid within ``D + rho``.
+
+    Parameters
+    ----------
+    points : (K, 3) float
+        Query points (length units of the mesh).
+    mesh : Mesh
+        The surface (any triangulation; closedness is not needed).
+    max_distance : float > 0 or inf, keyword-only
+        Points farther than this from every triangle are reported as
+        "not found".
+
+    Returns
+    -------
+    distance : (K,) float64
+        Euclidean distance to the surface; ``inf`` where not found.
+    face : (K,) int64
+        Index of the face holding the closest point (the first in candidate
+        order on ties, e.g. a closest point at a node); ``-1`` where not found.
+    bary : (K, 3) float64
+        Barycentric weights of the closest point on ``face`` (corner order of
+        ``mesh.faces[face]``); NaN where not found.
+    closest : (K, 3) float64
+        The closest points; NaN where not found.
+    """
+    points = _check_points("points", points)
+    mesh = _check_mesh("mesh", mesh)
+    max_distance = float(max_distance)
+    if not (max_distance > 0.0):
+        raise ValueError(f"max_distance must be > 0 (or inf), got {max_distance!r}")
+    if len(points) == 0:
+        return (np.empty(0), np.empty(0, dtype=np.int64), np.empty((0, 3)), np.empty((0, 3)))
+    rho = _face_radius(mesh)
+    tree = cKDTree(mesh.face_centroids)
+    if np.isfinite(max_distance):
+        radius = max_distance + rho
+    else:
+        # upper bound: exact distance to the faces around the nearest node
+        _, near = cKDTree(mesh.nodes).query(points)
+        topo = mesh.topology
+        vptr = topo.vertex_faces_ptr
+        lists = [topo.vertex_faces[vptr[i]:vptr[i + 1]] for i in near]
+        ptr, cand = _csr(lists)
+        bound, *_ = _run_nearest(points, mesh, ptr, cand, np.inf)
+        radius = bound + rho
+    radius = radius * (1.0 + 1e-12) + 1e-12         # rounding margin
+    lists = tree.query_ball_point(points, radius)
+    ptr, cand = _csr(lists)
+    return _run_nearest(points, mesh, ptr, cand, max_distance)
+
+
+# ---------------------------------------------------------------------------
+# repulsion
+# ---------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Repulsion:
+    """Nodal repulsion forces between the squirmer and the membrane (MODEL.md 5).
+
+    Attributes
+    ----------
+    on_squirmer : (K, 3) float64
+        Force on each squirmer node, pointing away from the membrane
+        (``mu U0 a_s``); the force that node exerts on the fluid.
+    on_capsule : (N, 3) float64
+        Force on each capsule node (the reaction, shared by barycentric
+        weights for ``distance="surface"``); the force it exerts on the fluid.
+    min_gap : float
+        Smallest distance between a squirmer node and the capsule, measured
+        like the repulsion's ``distance`` (``a_s``), reported also when it is
+        beyond the cut-off (no force then).
+    n_pairs : int
+        Number of squirmer nodes within the cut-off (that receive a force).
+    """
+
+    on_squirmer: np.ndarray
+    on_capsule: np.ndarray
+    min_gap: float
+    n_pairs: int
+
+
+def repulsion_magnitude(r, *, alpha1: float, alpha2: float):
+    """Force per unit separation ``alpha1 alpha2 exp(-alpha2 r) / (1 - exp(-alpha2 r))``.
+
+    The force on a squirmer node is this factor times ``d`` (so its norm is
+    the factor times ``r``); written ``alpha1 alpha2 / expm1(alpha2 r)`` for
+    accuracy at small and large ``alpha2 r``. MODEL.md section 5.
+
+    Parameters
+    ----------
+    r : float or (K,) float, > 0
+        Separations (``a_s``).
+    alpha1, alpha2 : float > 0
+        Strength (``mu U0``) and inverse range (``1/a_s``).
+    """
+    return alpha1 * alpha2 / np.expm1(alpha2 * np.asarray(r, dtype=np.float64))
+
+
+def _positive(name, value, allow_inf=False):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
+    if not (v > 0.0) or (np.isinf(v) and not allow_inf):
+        allowed = "> 0 (inf allowed)" if allow_inf else "finite and > 0"
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+    return v
+
+
+def _min_gap_surface(points, mesh):
+    """Smallest exact point-to-surface distance over all points.
+
+    Pruned: the nearest-node distance bounds it from above by ``U``; a
+    point whose nearest face centroid is farther than ``U + rho`` cannot
+    attain it; the rest are measured exactly within ``U``.
+    """
+    upper = float(cKDTree(mesh.nodes).query(points)[0].min())
+    rho = _face_radius(mesh)
+    dc, _ = cKDTree(mesh.face_centroids).query(points)
+    keep = dc - rho <= upper * (1.0 + 1e-12) + 1e-12
+    dist, *_ = nearest_points_on_surface(points[keep], mesh,
+                                         max_distance=upper * (1.0 + 1e-12) + 1e-12)
+    return float(dist.min())
+
+
+def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: float,
+              cutoff: float, distance: str = "surface") -> Repulsion:
+    """Short-range repulsion between the squirmer's nodes and the capsule (MODEL.md 5).
+
+    ``F_k = alpha1 alpha2 exp(-alpha2 r) / (1 - exp(-alpha2 r)) d``,
+    ``d = x_k - p``, ``r = |d|``, on squirmer node ``k``; ``-F_k`` on the
+    capsule node nearest to ``x_k`` (``distance="nodes"``) or shared among the
+    corners of the nearest triangle by the barycentric weights of the closest
+    point ``p`` (``distance="surface"``). Pairs with ``r > cutoff`` are
+    skipped. Newton's third law and the balance of moments hold exactly
+    (module docstring).
+
+    Parameters
+    ----------
+    squirmer_nodes : (K, 3) float
+        Squirmer node positions (``a_s``).
+    capsule_mesh : Mesh
+        The deformed capsule (``N`` nodes).
+    alpha1 : float > 0, keyword-only
+        Strength (``mu U0``; paper 1000).
+    alpha2 : float > 0, keyword-only
+        Inverse range (``1/a_s``; paper 50).
+    cutoff : float > 0 (inf allowed), keyword-only
+        Largest separation that gets a force (``a_s``).
+    distance : {"surface", "nodes"}, keyword-only
+        How the separation is measured.
+
+    Returns
+    -------
+    Repulsion
+
+    Raises
+    ------
+    ValueError
+        For bad arguments, and when a squirmer node lies exactly on the
+        membrane (``r = 0``, where the force is infinite).
+    """
+    x = _check_points("squirmer_nodes", squirmer_nodes)
+    mesh = _check_mesh("capsule_mesh", capsule_mesh)
+    alpha1 = _positive("alpha1", alpha1)
+    alpha2 = _positive("alpha2", alpha2)
+    cutoff = _positive("cutoff", cutoff, allow_inf=True)
+    if distance not in ("surface", "nodes"):
+        raise ValueError(f"distance must be 'surface' or 'nodes', got {distance!r}")
+    on_squirmer = np.zeros_like(x)
+    on_capsule = np.zeros((mesh.n_nodes, 3))
+    if len(x) == 0:
+        return Repulsion(on_squirmer, on_capsule, np.inf, 0)
+
+    if distance == "nodes":
+        r_all, near = cKDTree(mesh.nodes).query(x)
+        near = np.asarray(near, dtype=np.int64)
+        min_gap = float(r_all.min())
+        hit = r_all <= cutoff
+        p = mesh.nodes[near[hit]]
+    else:
+        r_all, face, bary, p_all = nearest_points_on_surface(x, mesh, max_distance=cutoff)
+        hit = np.isfinite(r_all)
+        min_gap = float(r_all[hit].min()) if hit.any() else _min_gap_surface(x, mesh)
+        p = p_all[hit]
+
+    if min_gap == 0.0:
+        raise ValueError("a squirmer node lies exactly on the membrane (r = 0): "
+                         "the repulsion is infinite there")
+    d = x[hit] - p
+    r = np.linalg.norm(d, axis=1)
+    forces = repulsion_magnitude(r, alpha1=alpha1, alpha2=alpha2)[:, None] * d
+    on_squirmer[hit] = forces
+    if distance == "nodes":
+        np.add.at(on_capsule, near[hit], -forces)
+    else:
+        corners = mesh.faces[face[hit]]                       # (P, 3)
+        w = bary[hit]                                         # (P, 3)
+        for a in range(3):
+            np.add.at(on_capsule, corners[:, a], -w[:, a, None] * forces)
+    return Repulsion(on_squirmer, on_capsule, min_gap, int(hit.sum()))
+
+
+def force_and_torque(forces, points, center):
+    """Net force and moment about ``center`` of nodal forces.
+
+    Parameters
+    ----------
+    forces : (K, 3) float
+        Nodal forces (e.g. :attr:`Repulsion.on_squirmer`).
+    points : (K, 3) float
+        Where they act.
+    center : (3,) float
+        Moment centre (e.g. the squirmer centre ``x_g``).
+
+    Returns
+    -------
+    F : (3,) float64
+        ``sum_k F_k`` (enters ``F_ext``, MODEL.md section 3).
+    T : (3,) float64
+        ``sum_k (x_k - center) x F_k`` (enters ``T_ext``).
+    """
+    forces = _check_points("forces", forces)
+    points = _check_points("points", points)
+    if forces.shape != points.shape:
+        raise ValueError(f"forces {forces.shape} and points {points.shape} must have the same shape")
+    center = np.asarray(center, dtype=np.float64)
+    if center.shape != (3,) or not np.all(np.isfinite(center)):
+        raise ValueError(f"center must be 3 finite numbers, got {center!r}")
+    return forces.sum(axis=0), np.cross(points - center, forces).sum(axis=0)
+
+
+# ---------------------------------------------------------------------------
+# winding number (penetration test)
+# ---------------------------------------------------------------------------
+
+@numba.njit(cache=True, fastmath=False, parallel=True)
+def _winding(points, nodes, faces, out):
+    """Sum of signed solid angles / (4 pi), Van Oosterom & Strackee (1983).
+
+    ``tan(Omega/2) = a.(b x c) / (|a||b||c| + (a.b)|c| + (a.c)|b| + (b.c)|a|)``
+    with ``a, b, c`` the corners relative to the point.
+    """
+    m = faces.shape[0]
+    for k in numba.prange(points.shape[0]):
+        px, py, pz = points[k, 0], points[k, 1], points[k, 2]
+        total = 0.0
+        for f in range(m):
+            i0, i1, i2 = faces[f, 0], faces[f, 1], faces[f, 2]
+            ax, ay, az = nodes[i0, 0] - px, nodes[i0, 1] - py, nodes[i0, 2] - pz
+            bx, by, bz = nodes[i1, 0] - px, nodes[i1, 1] - py, nodes[i1, 2] - pz
+            cx, cy, cz = nodes[i2, 0] - px, nodes[i2, 1] - py, nodes[i2, 2] - pz
+            la = np.sqrt(ax * ax + ay * ay + az * az)
+            lb = np.sqrt(bx * bx + by * by + bz * bz)
+            lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+            det = (ax * (by * cz - bz * cy) - ay * (bx * cz - bz * cx)
+                   + az * (bx * cy - by * cx))
+            den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
+                   + (ax * cx + ay * cy + az * cz) * lb + (bx * cx + by * cy + bz * cz) * la)
+            total += 2.0 * np.arctan2(det, den)
+        out[k] = total / (4.0 * np.pi)
+
+
+def winding_number(points, mesh: Mesh) -> np.ndarray:
+    """Generalised winding number of each point with respect to a closed surface.
+
+    ``w(x) = (1 / 4 pi) sum_faces Omega_f(x)``, ``Omega_f`` the signed solid
+    angle of face ``f`` seen from ``x`` (Van Oosterom & Strackee 1983). For a
+    closed, outward-oriented (counter-clockwise seen from outside) surface
+    ``w = 1`` inside and ``0`` outside, to rounding, however close to the
+    surface and however crumpled it is; a point on the surface gets an
+    intermediate value. MODEL.md section 7b. Cost ``K x M`` (parallel
+    over points).
+
+    Parameters
+    ----------
+    points : (K, 3) float
+    mesh : Mesh
+        A closed, consistently outward-oriented surface.
+
+    Returns
+    -------
+    (K,) float64
+    """
+    points = _check_points("points", points)
+    mesh = _check_mesh("mesh", mesh)
+    out = np.empty(len(points))
+    if len(points):
+        _winding(points, mesh.nodes, mesh.faces, out)
+    return out
+
+
+def inside(points, mesh: Mesh) -> np.ndarray:
+    """``(K,) bool``: points inside the closed surface (winding number > 0.5)."""
+    return winding_number(points, mesh) > 0.5
