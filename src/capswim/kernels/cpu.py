@@ -1,0 +1,116 @@
+"""Free-space Stokeslet sums on the CPU (Numba, all cores) and their direct twin.
+
+The velocity that point forces ``F_j`` (exerted on the fluid, force units) at
+``y_j`` induce at ``x_k`` (MODEL.md section 4):
+
+    u(x_k) = 1/(8 pi mu) sum_j J(x_k - y_j) F_j,   J(r) = I/|r| + r r^T/|r|^3
+
+Pairs at zero distance (a target on its own source) are skipped: the self
+term of the single layer is the singular quadrature's job.
+
+The fast kernel works on a structure-of-arrays copy, one target per
+iteration of a parallel loop and a branch-free inner loop over the sources
+that LLVM vectorises (``fastmath`` with reassociation, but without the
+no-NaN/no-Inf flags, so the zero-distance select stays exact).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = ["stokeslet_sum", "stokeslet_sum_direct"]
+
+_FASTMATH = {"reassoc", "contract", "arcp", "nsz"}
+
+
+@numba.njit(parallel=True, fastmath=_FASTMATH, cache=True, boundscheck=False)
+def _stokeslet_soa(sx, sy, sz, fx, fy, fz, tx, ty, tz, ux, uy, uz):
+    n = sx.shape[0]
+    for k in numba.prange(tx.shape[0]):
+        xk = tx[k]
+        yk = ty[k]
+        zk = tz[k]
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for j in range(n):
+            dx = xk - sx[j]
+            dy = yk - sy[j]
+            dz = zk - sz[j]
+            r2 = dx * dx + dy * dy + dz * dz
+            nz = r2 > 0.0
+            rinv = 1.0 / np.sqrt(r2 if nz else 1.0)
+            rinv = rinv if nz else 0.0
+            fr = (dx * fx[j] + dy * fy[j] + dz * fz[j]) * rinv * rinv
+            ax += (fx[j] + fr * dx) * rinv
+            ay += (fy[j] + fr * dy) * rinv
+            az += (fz[j] + fr * dz) * rinv
+        ux[k] = ax
+        uy[k] = ay
+        uz[k] = az
+
+
+def _check(name, a, shape_last=3):
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != shape_last:
+        raise ValueError(f"{name} must have shape (n, 3), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    return a
+
+
+def _prepare(sources, forces, targets, mu):
+    sources = _check("sources", sources)
+    forces = _check("forces", forces)
+    if forces.shape != sources.shape:
+        raise ValueError(f"forces must have the shape of sources {sources.shape}, got {forces.shape}")
+    targets = sources if targets is None else _check("targets", targets)
+    if not (np.isfinite(mu) and mu > 0):
+        raise ValueError(f"mu must be a positive finite number, got {mu!r}")
+    return sources, forces, targets
+
+
+def stokeslet_sum(sources, forces, targets=None, *, mu=1.0):
+    """Velocity ``(K, 3)`` induced at ``targets`` by point forces (fast kernel).
+
+    Parameters
+    ----------
+    sources : (N, 3) float64
+        Positions of the point forces.
+    forces : (N, 3) float64
+        Forces exerted on the fluid (force units, e.g. ``f_j A_j``).
+    targets : (K, 3) float64, optional
+        Evaluation points; the sources themselves when omitted.
+    mu : float
+        Viscosity.
+
+    Returns
+    -------
+    (K, 3) float64, ``1/(8 pi mu) sum_j J(x_k - y_j) F_j`` skipping zero distances.
+    """
+    sources, forces, targets = _prepare(sources, forces, targets, mu)
+    s = np.ascontiguousarray(sources.T)
+    f = np.ascontiguousarray(forces.T)
+    t = np.ascontiguousarray(targets.T)
+    u = np.empty_like(t)
+    _stokeslet_soa(s[0], s[1], s[2], f[0], f[1], f[2], t[0], t[1], t[2], u[0], u[1], u[2])
+    return u.T / (8.0 * np.pi * mu)
+
+
+def stokeslet_sum_direct(sources, forces, targets=None, *, mu=1.0, block=256):
+    """Direct NumPy twin of :func:`stokeslet_sum` (same signature and result).
+
+    Plain broadcasting over blocks of targets; used by tests and benchmarks as
+    the reference.
+    """
+    sources, forces, targets = _prepare(sources, forces, targets, mu)
+    out = np.empty((len(targets), 3))
+    for a in range(0, len(targets), block):
+        d = targets[a:a + block, None, :] - sources[None, :, :]        # (B, N, 3)
+        r = np.sqrt(np.einsum("bnd,bnd->bn", d, d))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rinv = np.where(r > 0, 1.0 / r, 0.0)
+        fd = np.einsum("bnd,nd->bn", d, forces)
+        out[a:a + block] = rinv @ forces + np.einsum("bn,bnd->bd", fd * rinv**3, d)
+    return out / (8.0 * np.pi * mu)

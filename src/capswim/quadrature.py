@@ -1,0 +1,634 @@
+"""Singular and near-singular quadrature of the single layer (MODEL.md section 4).
+
+The single layer of a P1 density ``f`` (force per area exerted on the fluid)
+over a triangulated surface S is
+
+    u(x) = 1/(8 pi mu) integral_S J(x - y) f(y) dS_y,   J(r) = I/|r| + r r^T/|r|^3.
+
+It is evaluated as a far field of nodal point forces ``F_j = f_j w_j`` (fast
+Stokeslet sum, :mod:`capswim.kernels`) plus, for the triangles close to a
+target, a correction that replaces their point-force contribution by an
+accurate integral of the linearly interpolated density:
+
+- singular (target at a corner of the triangle, the one-ring of an
+  on-surface node): Duffy's transformation about that corner,
+  ``y = P0 + u (P1 - P0 + v (P2 - P1))``, which turns ``J dS`` into the smooth
+  ``2 A J(s(v)) du dv``; the density is linear in ``u`` so the ``u`` integral
+  is exact, and ``v`` takes an n-point Gauss-Legendre rule;
+- near field of an on-surface node (triangles within ``near_field_radius``
+  mean edges): the 7-point degree-5 Gauss rule on each triangle;
+- near-singular (an off-surface target within ``near_singular_radius``
+  mean edges): adaptive subdivision of the triangle into four until each
+  piece is smaller than ``subdivision_ratio`` times its distance to the
+  target, then the 7-point rule on each piece.
+
+Each correction subtracts exactly what the far field added for the same
+triangle: the triangle's share ``w_{t,a}`` of each corner weight, with
+``w_j = sum_t w_{t,j}`` (barycentric thirds or mixed Voronoi shares,
+MODEL.md section 7b), so nothing is counted twice.
+
+All lengths in the caller's units; ``mu`` the viscosity. The functions here
+return velocities *without* the background flow.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numba
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .kernels import stokeslet_sum
+from .mesh import Mesh
+
+__all__ = [
+    "QuadratureSettings",
+    "SelfPlan",
+    "self_plan",
+    "corner_shares",
+    "self_correction",
+    "target_correction",
+    "near_pairs",
+    "single_layer",
+    "single_layer_matrix",
+    "GAUSS7_BARY",
+    "GAUSS7_WEIGHTS",
+]
+
+# Dunavant's 7-point rule (degree 5): barycentric points, weights summing to 1.
+_a1, _b1 = 0.0597158717897698, 0.4701420641051151
+_a2, _b2 = 0.7974269853530873, 0.1012865073234563
+GAUSS7_BARY = np.array([
+    [1 / 3, 1 / 3, 1 / 3],
+    [_a1, _b1, _b1], [_b1, _a1, _b1], [_b1, _b1, _a1],
+    [_a2, _b2, _b2], [_b2, _a2, _b2], [_b2, _b2, _a2],
+])
+GAUSS7_WEIGHTS = np.array([0.225] + [0.1323941527885062] * 3 + [0.1259391805448272] * 3)
+
+
+@dataclasses.dataclass(frozen=True)
+class QuadratureSettings:
+    """Numerical settings of the single-layer quadrature (``[numerics]`` in the config).
+
+    near_field_radius : float
+        Radius, in mean edge lengths, of the triangles around an on-surface
+        node that take the 7-point rule instead of point forces.
+    near_singular_radius : float
+        Radius, in mean edge lengths, of the triangles around an off-surface
+        target that are integrated by adaptive subdivision.
+    singular_points : int
+        Gauss-Legendre points along the angular direction of the Duffy rule.
+    max_subdivision : int
+        Depth limit of the adaptive subdivision.
+    subdivision_ratio : float
+        A piece is a leaf once its size is below this times its distance.
+    """
+
+    near_field_radius: float = 3.0
+    near_singular_radius: float = 3.0
+    singular_points: int = 8
+    max_subdivision: int = 8
+    subdivision_ratio: float = 1.0
+
+    def __post_init__(self):
+        for name in ("near_field_radius", "near_singular_radius"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if not (2 <= int(self.singular_points) <= 32):
+            raise ValueError(f"singular_points must be in 2..32, got {self.singular_points!r}")
+        if not (0 <= int(self.max_subdivision) <= 12):
+            raise ValueError(f"max_subdivision must be in 0..12, got {self.max_subdivision!r}")
+        if not (np.isfinite(self.subdivision_ratio) and self.subdivision_ratio > 0):
+            raise ValueError(f"subdivision_ratio must be > 0, got {self.subdivision_ratio!r}")
+
+
+def corner_shares(mesh: Mesh, weights: str) -> np.ndarray:
+    """Share ``w_{t,a}`` of each face's corners in the nodal weights, ``(M, 3)``.
+
+    ``weights`` is ``"barycentric"`` (a third of the face area: the exact
+    integral of a P1 density) or ``"mixed"`` (mixed Voronoi shares: the
+    membrane, whose load density is nodal force over mixed area).
+    """
+    if weights == "barycentric":
+        return np.repeat(mesh.face_areas[:, None] / 3.0, 3, axis=1)
+    if weights == "mixed":
+        return mesh.mixed_area_shares
+    raise ValueError(f"weights must be 'barycentric' or 'mixed', got {weights!r}")
+
+
+# ---------------------------------------------------------------------------
+# neighbour lists
+# ---------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SelfPlan:
+    """Which triangles take which rule around each node of a surface (built once).
+
+    ring_ptr, ring_faces, ring_corner : CSR over nodes
+        The faces around each node and the node's local corner index in each.
+    near_ptr, near_faces : CSR over nodes
+        Faces within ``near_field_radius`` mean edges of the node (by centroid,
+        in the geometry the plan was built from), one-ring excluded.
+    radius : float
+        That radius in length units.
+    """
+
+    ring_ptr: np.ndarray
+    ring_faces: np.ndarray
+    ring_corner: np.ndarray
+    near_ptr: np.ndarray
+    near_faces: np.ndarray
+    radius: float
+
+
+def _csr_from_lists(lists, n):
+    lengths = np.fromiter((len(x) for x in lists), dtype=np.int64, count=n)
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(lengths, out=ptr[1:])
+    flat = np.fromiter((j for x in lists for j in x), dtype=np.int64, count=int(ptr[-1]))
+    return ptr, flat
+
+
+def self_plan(mesh: Mesh, *, near_field_radius: float = 3.0) -> SelfPlan:
+    """Neighbour lists for on-surface evaluation at the nodes of ``mesh``.
+
+    Build it once from the reference geometry of a deforming surface: the
+    lists are Lagrangian (they follow the material), so a stretched region
+    keeps more, a compressed one fewer, neighbours in length units.
+    """
+    topo = mesh.topology
+    ptr = topo.vertex_faces_ptr
+    ring_faces = topo.vertex_faces
+    owner = np.repeat(np.arange(mesh.n_nodes), np.diff(ptr))
+    ring_corner = np.argmax(mesh.faces[ring_faces] == owner[:, None], axis=1).astype(np.int64)
+    radius = float(near_field_radius) * mesh.mean_edge_length
+    if radius > 0:
+        tree = cKDTree(mesh.face_centroids)
+        lists = tree.query_ball_point(mesh.nodes, radius, return_sorted=True)
+        near = []
+        for i, faces in enumerate(lists):
+            ring = ring_faces[ptr[i]:ptr[i + 1]]
+            near.append(np.setdiff1d(np.asarray(faces, dtype=np.int64), ring, assume_unique=True))
+        near_ptr, near_faces = _csr_from_lists(near, mesh.n_nodes)
+    else:
+        near_ptr = np.zeros(mesh.n_nodes + 1, dtype=np.int64)
+        near_faces = np.zeros(0, dtype=np.int64)
+    return SelfPlan(ptr.copy(), ring_faces.copy(), ring_corner, near_ptr, near_faces, radius)
+
+
+def near_pairs(mesh: Mesh, targets: np.ndarray, radius: float):
+    """Faces of ``mesh`` whose centroid lies within ``radius`` of each target.
+
+    Returns CSR arrays ``(ptr (K+1,), faces)``. Targets far from the mesh's
+    bounding sphere are skipped without a tree query.
+    """
+    k = len(targets)
+    if radius <= 0 or k == 0:
+        return np.zeros(k + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    c = mesh.face_centroids
+    centre = c.mean(axis=0)
+    reach = np.sqrt(((c - centre) ** 2).sum(axis=1).max()) + radius
+    dist = np.sqrt(((targets - centre) ** 2).sum(axis=1))
+    # targets inside a closed convex-ish surface can be near it too: keep the
+    # shell test two-sided using the distance from the centre to the faces
+    inner = np.sqrt(((c - centre) ** 2).sum(axis=1).min()) - radius
+    cand = np.nonzero((dist <= reach) & (dist >= inner))[0]
+    lists = [[] for _ in range(k)]
+    if len(cand):
+        tree = cKDTree(c)
+        found = tree.query_ball_point(targets[cand], radius, return_sorted=True)
+        for i, faces in zip(cand, found):
+            lists[i] = faces
+    return _csr_from_lists(lists, k)
+
+
+# ---------------------------------------------------------------------------
+# Numba kernels
+# ---------------------------------------------------------------------------
+
+@numba.njit(inline="always")
+def _jf(dx, dy, dz, fx, fy, fz):
+    """``J(d) f`` for one pair; ``d`` non-zero."""
+    r2 = dx * dx + dy * dy + dz * dz
+    rinv = 1.0 / np.sqrt(r2)
+    fr = (dx * fx + dy * fy + dz * fz) * rinv * rinv
+    return (fx + fr * dx) * rinv, (fy + fr * dy) * rinv, (fz + fr * dz) * rinv
+
+
+@numba.njit(inline="always")
+def _jf_safe(dx, dy, dz, fx, fy, fz):
+    """``J(d) f``, zero when ``d`` is exactly zero (as the far-field kernel skips it)."""
+    r2 = dx * dx + dy * dy + dz * dz
+    if r2 == 0.0:
+        return 0.0, 0.0, 0.0
+    return _jf(dx, dy, dz, fx, fy, fz)
+
+
+@numba.njit(inline="always")
+def _duffy(x, p1, p2, f0, f1, f2, area, gv, gw):
+    """Singular integral ``int_T J(x - y) f(y) dS`` with ``x`` the corner P0 of T.
+
+    ``A int_0^1 J(s(v)) [f0 + (1 - v) f1 + v f2] dv``, ``s(v) = P1 - P0 + v (P2 - P1)``.
+    """
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    e1x = p1[0] - x[0]
+    e1y = p1[1] - x[1]
+    e1z = p1[2] - x[2]
+    e2x = p2[0] - p1[0]
+    e2y = p2[1] - p1[1]
+    e2z = p2[2] - p1[2]
+    for q in range(gv.shape[0]):
+        v = gv[q]
+        gx = f0[0] + (1.0 - v) * f1[0] + v * f2[0]
+        gy = f0[1] + (1.0 - v) * f1[1] + v * f2[1]
+        gz = f0[2] + (1.0 - v) * f1[2] + v * f2[2]
+        jx, jy, jz = _jf(e1x + v * e2x, e1y + v * e2y, e1z + v * e2z, gx, gy, gz)
+        ax += gw[q] * jx
+        ay += gw[q] * jy
+        az += gw[q] * jz
+    return area * ax, area * ay, area * az
+
+
+@numba.njit(parallel=True, cache=True)
+def _self_correction_kernel(nodes, faces, f, fshare, areas, ring_ptr, ring_faces, ring_corner,
+                            near_ptr, near_faces, xq, fq, gv, gw):
+    n = nodes.shape[0]
+    out = np.zeros((n, 3))
+    for i in numba.prange(n):
+        x = nodes[i]
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for k in range(ring_ptr[i], ring_ptr[i + 1]):
+            t = ring_faces[k]
+            c = ring_corner[k]
+            b = faces[t, (c + 1) % 3]
+            d = faces[t, (c + 2) % 3]
+            sx, sy, sz = _duffy(x, nodes[b], nodes[d], f[i], f[b], f[d], areas[t], gv, gw)
+            ax += sx
+            ay += sy
+            az += sz
+            for a in ((c + 1) % 3, (c + 2) % 3):
+                j = faces[t, a]
+                jx, jy, jz = _jf_safe(x[0] - nodes[j, 0], x[1] - nodes[j, 1], x[2] - nodes[j, 2],
+                                      fshare[t, a, 0], fshare[t, a, 1], fshare[t, a, 2])
+                ax -= jx
+                ay -= jy
+                az -= jz
+        for k in range(near_ptr[i], near_ptr[i + 1]):
+            t = near_faces[k]
+            for q in range(xq.shape[1]):
+                jx, jy, jz = _jf(x[0] - xq[t, q, 0], x[1] - xq[t, q, 1], x[2] - xq[t, q, 2],
+                                 fq[t, q, 0], fq[t, q, 1], fq[t, q, 2])
+                ax += jx
+                ay += jy
+                az += jz
+            for a in range(3):
+                j = faces[t, a]
+                jx, jy, jz = _jf_safe(x[0] - nodes[j, 0], x[1] - nodes[j, 1], x[2] - nodes[j, 2],
+                                      fshare[t, a, 0], fshare[t, a, 1], fshare[t, a, 2])
+                ax -= jx
+                ay -= jy
+                az -= jz
+        out[i, 0] = ax
+        out[i, 1] = ay
+        out[i, 2] = az
+    return out
+
+
+@numba.njit(cache=True)
+def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth):
+    """``int_T J(x - y) f(y) dS`` by adaptive 4-way subdivision and the 7-point rule.
+
+    A piece is a leaf when its longest edge is below ``ratio`` times the
+    distance from ``x`` to its nearest corner or centroid, or at ``max_depth``.
+    Pieces are kept as barycentric corner coordinates of the parent triangle.
+    """
+    area0 = 0.5 * np.sqrt(
+        ((p1[1] - p0[1]) * (p2[2] - p0[2]) - (p1[2] - p0[2]) * (p2[1] - p0[1])) ** 2
+        + ((p1[2] - p0[2]) * (p2[0] - p0[0]) - (p1[0] - p0[0]) * (p2[2] - p0[2])) ** 2
+        + ((p1[0] - p0[0]) * (p2[1] - p0[1]) - (p1[1] - p0[1]) * (p2[0] - p0[0])) ** 2)
+    cap = 4 * max_depth + 8
+    stack = np.empty((cap, 3, 3))      # piece corners in barycentric coordinates
+    depth = np.empty(cap, dtype=np.int64)
+    stack[0] = np.eye(3)
+    depth[0] = 0
+    top = 1
+    ax = 0.0
+    ay = 0.0
+    az = 0.0
+    pts = np.empty((3, 3))
+    while top > 0:
+        top -= 1
+        b = stack[top].copy()
+        dep = depth[top]
+        for a in range(3):
+            for c in range(3):
+                pts[a, c] = b[a, 0] * p0[c] + b[a, 1] * p1[c] + b[a, 2] * p2[c]
+        size2 = 0.0
+        for a in range(3):
+            e = 0.0
+            for c in range(3):
+                e += (pts[(a + 1) % 3, c] - pts[a, c]) ** 2
+            size2 = max(size2, e)
+        dist2 = 1e300
+        for a in range(4):
+            e = 0.0
+            for c in range(3):
+                y = pts[a, c] if a < 3 else (pts[0, c] + pts[1, c] + pts[2, c]) / 3.0
+                e += (x[c] - y) ** 2
+            dist2 = min(dist2, e)
+        if dep >= max_depth or size2 <= ratio * ratio * dist2:
+            area = area0 / 4.0 ** dep
+            for q in range(bary.shape[0]):
+                l0 = bary[q, 0] * b[0, 0] + bary[q, 1] * b[1, 0] + bary[q, 2] * b[2, 0]
+                l1 = bary[q, 0] * b[0, 1] + bary[q, 1] * b[1, 1] + bary[q, 2] * b[2, 1]
+                l2 = bary[q, 0] * b[0, 2] + bary[q, 1] * b[1, 2] + bary[q, 2] * b[2, 2]
+                w = wts[q] * area
+                jx, jy, jz = _jf_safe(
+                    x[0] - (l0 * p0[0] + l1 * p1[0] + l2 * p2[0]),
+                    x[1] - (l0 * p0[1] + l1 * p1[1] + l2 * p2[1]),
+                    x[2] - (l0 * p0[2] + l1 * p1[2] + l2 * p2[2]),
+                    w * (l0 * f0[0] + l1 * f1[0] + l2 * f2[0]),
+                    w * (l0 * f0[1] + l1 * f1[1] + l2 * f2[1]),
+                    w * (l0 * f0[2] + l1 * f1[2] + l2 * f2[2]))
+                ax += jx
+                ay += jy
+                az += jz
+        else:
+            m01 = 0.5 * (b[0] + b[1])
+            m12 = 0.5 * (b[1] + b[2])
+            m20 = 0.5 * (b[2] + b[0])
+            for child in range(4):
+                if child == 0:
+                    stack[top, 0], stack[top, 1], stack[top, 2] = b[0], m01, m20
+                elif child == 1:
+                    stack[top, 0], stack[top, 1], stack[top, 2] = m01, b[1], m12
+                elif child == 2:
+                    stack[top, 0], stack[top, 1], stack[top, 2] = m20, m12, b[2]
+                else:
+                    stack[top, 0], stack[top, 1], stack[top, 2] = m12, m20, m01
+                depth[top] = dep + 1
+                top += 1
+    return ax, ay, az
+
+
+@numba.njit(parallel=True, cache=True)
+def _target_correction_kernel(targets, nodes, faces, f, fshare, ptr, near_faces,
+                              bary, wts, ratio, max_depth):
+    k = targets.shape[0]
+    out = np.zeros((k, 3))
+    for i in numba.prange(k):
+        x = targets[i]
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for m in range(ptr[i], ptr[i + 1]):
+            t = near_faces[m]
+            a0, a1, a2 = faces[t, 0], faces[t, 1], faces[t, 2]
+            sx, sy, sz = _adaptive(x, nodes[a0], nodes[a1], nodes[a2], f[a0], f[a1], f[a2],
+                                   bary, wts, ratio, max_depth)
+            ax += sx
+            ay += sy
+            az += sz
+            for a in range(3):
+                j = faces[t, a]
+                jx, jy, jz = _jf_safe(x[0] - nodes[j, 0], x[1] - nodes[j, 1], x[2] - nodes[j, 2],
+                                      fshare[t, a, 0], fshare[t, a, 1], fshare[t, a, 2])
+                ax -= jx
+                ay -= jy
+                az -= jz
+        out[i, 0] = ax
+        out[i, 1] = ay
+        out[i, 2] = az
+    return out
+
+
+@numba.njit(parallel=True, cache=True)
+def _face_quadrature(nodes, faces, f, areas, shares, bary, wts):
+    """Per face: corner point forces ``w_{t,a} f_a (M,3,3)``, 7-point positions
+    ``(M,7,3)`` and weighted densities ``w_q A_t f(y_q) (M,7,3)``."""
+    m = faces.shape[0]
+    nq = bary.shape[0]
+    fshare = np.empty((m, 3, 3))
+    xq = np.empty((m, nq, 3))
+    fq = np.empty((m, nq, 3))
+    for t in numba.prange(m):
+        for a in range(3):
+            for c in range(3):
+                fshare[t, a, c] = shares[t, a] * f[faces[t, a], c]
+        for q in range(nq):
+            w = wts[q] * areas[t]
+            for c in range(3):
+                y = 0.0
+                g = 0.0
+                for a in range(3):
+                    y += bary[q, a] * nodes[faces[t, a], c]
+                    g += bary[q, a] * f[faces[t, a], c]
+                xq[t, q, c] = y
+                fq[t, q, c] = w * g
+    return fshare, xq, fq
+
+
+# ---------------------------------------------------------------------------
+# corrections (velocities times 8 pi mu)
+# ---------------------------------------------------------------------------
+
+def _gauss_legendre01(n):
+    x, w = np.polynomial.legendre.leggauss(int(n))
+    return 0.5 * (x + 1.0), 0.5 * w
+
+
+def self_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, plan: SelfPlan,
+                    settings: QuadratureSettings) -> np.ndarray:
+    """Singular and near-field correction at the nodes, ``(N, 3)``, times ``8 pi mu``.
+
+    ``density (N, 3)`` P1 force per area; ``shares (M, 3)`` the far field's
+    corner weights (:func:`corner_shares`).
+    """
+    nodes, faces = mesh.nodes, mesh.faces
+    fshare, xq, fq = _face_quadrature(nodes, faces, density, mesh.face_areas, shares,
+                                      GAUSS7_BARY, GAUSS7_WEIGHTS)
+    gv, gw = _gauss_legendre01(settings.singular_points)
+    return _self_correction_kernel(nodes, faces, density, fshare, mesh.face_areas,
+                                   plan.ring_ptr, plan.ring_faces, plan.ring_corner,
+                                   plan.near_ptr, plan.near_faces, xq, fq, gv, gw)
+
+
+def target_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, targets: np.ndarray,
+                      settings: QuadratureSettings, pairs=None) -> np.ndarray:
+    """Near-singular correction at off-surface ``targets (K, 3)``, times ``8 pi mu``."""
+    if pairs is None:
+        pairs = near_pairs(mesh, targets, settings.near_singular_radius * mesh.mean_edge_length)
+    ptr, near = pairs
+    if len(near) == 0:
+        return np.zeros((len(targets), 3))
+    fshare = shares[:, :, None] * density[mesh.faces]
+    return _target_correction_kernel(targets, mesh.nodes, mesh.faces, density, fshare, ptr, near,
+                                     GAUSS7_BARY, GAUSS7_WEIGHTS, float(settings.subdivision_ratio),
+                                     int(settings.max_subdivision))
+
+
+# ---------------------------------------------------------------------------
+# dense matrix of the on-surface operator (the squirmer's system)
+# ---------------------------------------------------------------------------
+
+@numba.njit(inline="always")
+def _add_block(mat, i, j, w, dx, dy, dz):
+    """``mat[i, :, j, :] += w J(d)``."""
+    r2 = dx * dx + dy * dy + dz * dz
+    rinv = 1.0 / np.sqrt(r2)
+    r3 = w * rinv * rinv * rinv
+    d = (dx, dy, dz)
+    for a in range(3):
+        for b in range(3):
+            mat[i, a, j, b] += r3 * d[a] * d[b]
+        mat[i, a, j, a] += w * rinv
+
+
+@numba.njit(parallel=True, cache=True)
+def _self_matrix_kernel(nodes, faces, weights, shares, areas, ring_ptr, ring_faces, ring_corner,
+                        near_ptr, near_faces, bary, wts, gv, gw):
+    n = nodes.shape[0]
+    mat = np.zeros((n, 3, n, 3))
+    for i in numba.prange(n):
+        x = nodes[i]
+        for j in range(n):
+            if j != i:
+                _add_block(mat, i, j, weights[j], x[0] - nodes[j, 0], x[1] - nodes[j, 1],
+                           x[2] - nodes[j, 2])
+        for k in range(ring_ptr[i], ring_ptr[i + 1]):
+            t = ring_faces[k]
+            c = ring_corner[k]
+            b = faces[t, (c + 1) % 3]
+            d = faces[t, (c + 2) % 3]
+            e1 = nodes[b] - x
+            e2 = nodes[d] - nodes[b]
+            for q in range(gv.shape[0]):
+                v = gv[q]
+                s0 = e1[0] + v * e2[0]
+                s1 = e1[1] + v * e2[1]
+                s2 = e1[2] + v * e2[2]
+                w = gw[q] * areas[t]
+                _add_block(mat, i, i, w, s0, s1, s2)
+                _add_block(mat, i, b, w * (1.0 - v), s0, s1, s2)
+                _add_block(mat, i, d, w * v, s0, s1, s2)
+            for a in ((c + 1) % 3, (c + 2) % 3):
+                j = faces[t, a]
+                _add_block(mat, i, j, -shares[t, a], x[0] - nodes[j, 0], x[1] - nodes[j, 1],
+                           x[2] - nodes[j, 2])
+        for k in range(near_ptr[i], near_ptr[i + 1]):
+            t = near_faces[k]
+            for q in range(bary.shape[0]):
+                y0 = 0.0
+                y1 = 0.0
+                y2 = 0.0
+                for a in range(3):
+                    j = faces[t, a]
+                    y0 += bary[q, a] * nodes[j, 0]
+                    y1 += bary[q, a] * nodes[j, 1]
+                    y2 += bary[q, a] * nodes[j, 2]
+                for a in range(3):
+                    _add_block(mat, i, faces[t, a], wts[q] * areas[t] * bary[q, a],
+                               x[0] - y0, x[1] - y1, x[2] - y2)
+            for a in range(3):
+                j = faces[t, a]
+                _add_block(mat, i, j, -shares[t, a], x[0] - nodes[j, 0], x[1] - nodes[j, 1],
+                           x[2] - nodes[j, 2])
+    return mat
+
+
+def single_layer_matrix(mesh: Mesh, *, mu: float = 1.0, weights: str = "barycentric",
+                        plan: SelfPlan | None = None,
+                        settings: QuadratureSettings = QuadratureSettings()) -> np.ndarray:
+    """Dense matrix ``(3N, 3N)`` of the on-surface single layer at the nodes.
+
+    ``(matrix @ density.ravel()).reshape(N, 3)`` equals
+    ``single_layer(mesh, density, weights=weights, plan=plan, settings=settings)``
+    (row ``3 i + alpha``, column ``3 j + beta``). Memory ``72 N^2`` bytes.
+    """
+    if plan is None:
+        plan = self_plan(mesh, near_field_radius=settings.near_field_radius)
+    shares = corner_shares(mesh, weights)
+    w = np.zeros(mesh.n_nodes)
+    np.add.at(w, mesh.faces.ravel(), shares.ravel())
+    gv, gw = _gauss_legendre01(settings.singular_points)
+    mat = _self_matrix_kernel(mesh.nodes, mesh.faces, w, shares, mesh.face_areas,
+                              plan.ring_ptr, plan.ring_faces, plan.ring_corner,
+                              plan.near_ptr, plan.near_faces, GAUSS7_BARY, GAUSS7_WEIGHTS, gv, gw)
+    n = mesh.n_nodes
+    return mat.reshape(3 * n, 3 * n) / (8.0 * np.pi * mu)
+
+
+# ---------------------------------------------------------------------------
+# the operator
+# ---------------------------------------------------------------------------
+
+def _check_density(mesh, density):
+    density = np.asarray(density, dtype=np.float64)
+    if density.shape != (mesh.n_nodes, 3):
+        raise ValueError(f"density must have shape ({mesh.n_nodes}, 3), got {density.shape}")
+    if not np.all(np.isfinite(density)):
+        raise ValueError("density contains NaN or infinite values")
+    return density
+
+
+def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
+                 weights: str = "barycentric", plan: SelfPlan | None = None,
+                 settings: QuadratureSettings = QuadratureSettings(), pairs=None) -> np.ndarray:
+    """Velocity induced by the single layer of a P1 density (MODEL.md section 4).
+
+    ``u(x) = 1/(8 pi mu) int_S J(x - y) f(y) dS_y``.
+
+    Parameters
+    ----------
+    mesh : Mesh
+        The source surface.
+    density : (N, 3) float64
+        Force per area exerted on the fluid at the nodes (P1 over the faces).
+    targets : (K, 3) float64, optional
+        Evaluation points off the surface (inside, outside, or close to it);
+        the surface's own nodes when omitted (singular evaluation).
+    mu : float
+        Viscosity.
+    weights : {"barycentric", "mixed"}
+        Nodal weights of the far-field point forces ``F_j = f_j w_j``:
+        barycentric thirds (the exact P1 integral) or mixed Voronoi areas
+        (the membrane, whose density is nodal force over mixed area, so that
+        the point forces are the nodal forces themselves).
+    plan : SelfPlan, optional
+        Prebuilt on-surface neighbour lists (:func:`self_plan`); built from
+        the current geometry when omitted.
+    settings : QuadratureSettings
+    pairs : (ptr, faces), optional
+        Prebuilt near-singular lists for ``targets`` (:func:`near_pairs`).
+
+    Returns
+    -------
+    (N, 3) or (K, 3) float64 velocity.
+    """
+    if not isinstance(mesh, Mesh):
+        raise ValueError(f"mesh must be a capswim Mesh, got {type(mesh).__name__}")
+    density = _check_density(mesh, density)
+    if not (np.isfinite(mu) and mu > 0):
+        raise ValueError(f"mu must be a positive finite number, got {mu!r}")
+    shares = corner_shares(mesh, weights)
+    w = np.zeros(mesh.n_nodes)
+    np.add.at(w, mesh.faces.ravel(), shares.ravel())
+    forces = density * w[:, None]
+    if targets is None:
+        if plan is None:
+            plan = self_plan(mesh, near_field_radius=settings.near_field_radius)
+        u = stokeslet_sum(mesh.nodes, forces, mu=mu)
+        return u + self_correction(mesh, density, shares, plan, settings) / (8.0 * np.pi * mu)
+    targets = np.asarray(targets, dtype=np.float64)
+    if targets.ndim != 2 or targets.shape[1] != 3:
+        raise ValueError(f"targets must have shape (K, 3), got {targets.shape}")
+    if not np.all(np.isfinite(targets)):
+        raise ValueError("targets contain NaN or infinite values")
+    u = stokeslet_sum(mesh.nodes, forces, targets, mu=mu)
+    return u + target_correction(mesh, density, shares, targets, settings, pairs) / (8.0 * np.pi * mu)

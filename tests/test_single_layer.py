@@ -1,0 +1,222 @@
+"""The single-layer operator against the analytic checks of MODEL.md section 10.
+
+Translating sphere: a uniform density f on a sphere of radius a induces the
+uniform velocity 2 a f / (3 mu) on and inside it and the Stokes solution
+outside; rotating sphere: f = 3 mu (Omega x n) induces Omega x x on it.
+"""
+
+import numpy as np
+import pytest
+
+from capswim import icosphere
+from capswim.kernels import stokeslet_sum
+from capswim.mesh import Mesh
+from capswim.quadrature import (QuadratureSettings, corner_shares, self_plan, single_layer,
+                                single_layer_matrix)
+
+MU = 1.3
+
+
+def translating_error(level, radius=1.0, settings=QuadratureSettings()):
+    m = icosphere(level, radius)
+    f = np.tile([0.4, -1.0, 0.7], (m.n_nodes, 1))
+    u = single_layer(m, f, mu=MU, settings=settings)
+    exact = 2 * radius * f[0] / (3 * MU)
+    return m.mean_edge_length, np.linalg.norm(u - exact, axis=1).max() / np.linalg.norm(exact)
+
+
+def rotating_error(level, radius=1.0):
+    m = icosphere(level, radius)
+    omega = np.array([0.3, -0.5, 0.8])
+    n = m.nodes / radius
+    u = single_layer(m, 3 * MU * np.cross(omega, n), mu=MU)
+    exact = np.cross(omega, m.nodes)
+    return m.mean_edge_length, np.linalg.norm(u - exact, axis=1).max() / (np.linalg.norm(omega) * radius)
+
+
+def stokes_outside(x, U, a):
+    """Velocity outside a sphere of radius a translating with U (centre at origin)."""
+    r = np.linalg.norm(x, axis=1)[:, None]
+    n = x / r
+    un = (n @ U)[:, None]
+    return 0.75 * a / r * (U + un * n) + 0.25 * a**3 / r**3 * (U - 3 * un * n)
+
+
+def test_translating_sphere_level3_within_1_percent_and_level5_within_02_percent():
+    assert translating_error(3)[1] < 1e-2
+    assert translating_error(3, radius=4.0)[1] < 1e-2
+    assert translating_error(5)[1] < 2e-3
+
+
+def test_rotating_sphere_level3_and_level5():
+    assert rotating_error(3)[1] < 1e-2
+    assert rotating_error(5)[1] < 2e-3
+
+
+def test_on_surface_error_falls_with_refinement_at_a_fitted_rate():
+    levels = [2, 3, 4]
+    for fn in (translating_error, rotating_error):
+        h, e = np.array([fn(L) for L in levels]).T
+        slope = np.polyfit(np.log(h), np.log(e), 1)[0]
+        assert 1.2 < slope < 3.0, (fn.__name__, slope, e)
+
+
+def test_quadrature_beyond_the_one_ring_matters():
+    # the near-field 7-point rule must beat the bare nodal rule outside the one-ring
+    bare = translating_error(4, settings=QuadratureSettings(near_field_radius=0.0))[1]
+    full = translating_error(4)[1]
+    assert full < 0.6 * bare, (full, bare)
+
+
+@pytest.mark.parametrize("level,tol", [(2, 3e-2), (3, 1e-2)])
+def test_off_surface_translating_sphere_inside_and_outside(level, tol):
+    m = icosphere(level)
+    h = m.mean_edge_length
+    rng = np.random.default_rng(4)
+    d = rng.normal(size=(150, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    f = np.tile([1.0, 0.5, -0.2], (m.n_nodes, 1))
+    U = 2 * f[0] / (3 * MU)
+    for dist in (2.0, 0.5, 0.1):
+        xin, xout = d * (1 - dist * h), d * (1 + dist * h)
+        ein = np.linalg.norm(single_layer(m, f, xin, mu=MU) - U, axis=1).max() / np.linalg.norm(U)
+        eout = np.linalg.norm(single_layer(m, f, xout, mu=MU) - stokes_outside(xout, U, 1.0),
+                              axis=1).max() / np.linalg.norm(U)
+        assert ein < tol and eout < tol, (dist, ein, eout)
+
+
+def test_off_surface_error_falls_with_refinement_close_to_the_surface():
+    errs, hs = [], []
+    rng = np.random.default_rng(5)
+    d = rng.normal(size=(100, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    for level in (2, 3, 4):
+        m = icosphere(level)
+        h = m.mean_edge_length
+        f = np.tile([0.0, 0.0, 1.0], (m.n_nodes, 1))
+        x = d * (1 + 0.1 * h)
+        u = single_layer(m, f, x)
+        U = np.array([0, 0, 2 / 3])
+        errs.append(np.linalg.norm(u - stokes_outside(x, U, 1.0), axis=1).max() / (2 / 3))
+        hs.append(h)
+    slope = np.polyfit(np.log(hs), np.log(errs), 1)[0]
+    assert 1.2 < slope < 3.0, (slope, errs)
+
+
+def test_near_singular_beats_point_forces_close_to_the_surface():
+    m = icosphere(3)
+    h = m.mean_edge_length
+    x = np.array([[0.0, 0.0, 1.0 + 0.05 * h], [0.3, 0.4, 0.0]])
+    x[1] *= (1 - 0.05 * h) / np.linalg.norm(x[1])
+    f = np.tile([1.0, 0.0, 0.0], (m.n_nodes, 1))
+    u = single_layer(m, f, x)
+    bare = stokeslet_sum(m.nodes, f * m.barycentric_areas[:, None], x)
+    exact = np.vstack([stokes_outside(x[:1], np.array([2 / 3, 0, 0]), 1.0), [[2 / 3, 0, 0]]])
+    err = np.linalg.norm(u - exact, axis=1) / (2 / 3)
+    err_bare = np.linalg.norm(bare - exact, axis=1) / (2 / 3)
+    assert np.all(err < 1e-2) and np.all(err_bare > 5 * err), (err, err_bare)
+
+
+def test_matrix_equals_operator():
+    m = icosphere(2)
+    rng = np.random.default_rng(6)
+    f = rng.normal(size=(m.n_nodes, 3))
+    for weights in ("barycentric", "mixed"):
+        a = single_layer_matrix(m, mu=MU, weights=weights)
+        u = single_layer(m, f, mu=MU, weights=weights)
+        np.testing.assert_allclose(a @ f.ravel(), u.ravel(), rtol=0, atol=1e-12 * np.abs(u).max())
+
+
+def test_mixed_weights_make_point_forces_the_nodal_forces():
+    # with mixed weights the far field of density F/A_mixed is the Stokeslet sum of F itself
+    m = icosphere(3)
+    F = np.random.default_rng(7).normal(size=(m.n_nodes, 3))
+    f = F / m.mixed_areas[:, None]
+    far_targets = np.array([[10.0, 0.0, 0.0], [0.0, -30.0, 5.0]])
+    u = single_layer(m, f, far_targets, weights="mixed")
+    np.testing.assert_allclose(u, stokeslet_sum(m.nodes, F, far_targets), rtol=1e-12)
+    np.testing.assert_allclose(corner_shares(m, "mixed").sum(1), m.face_areas, rtol=1e-12)
+
+
+def test_rotation_covariance():
+    from scipy.spatial.transform import Rotation
+    m = icosphere(2)
+    rng = np.random.default_rng(8)
+    f = rng.normal(size=(m.n_nodes, 3))
+    R = Rotation.random(random_state=9).as_matrix()
+    mr = m.with_nodes(m.nodes @ R.T)
+    u = single_layer(m, f)
+    ur = single_layer(mr, f @ R.T)
+    np.testing.assert_allclose(ur, u @ R.T, atol=1e-12)
+    x = rng.normal(size=(20, 3)) * 1.2
+    np.testing.assert_allclose(single_layer(mr, f @ R.T, x @ R.T), single_layer(m, f, x) @ R.T,
+                               atol=1e-12)
+
+
+def test_one_surface_on_another_by_targets():
+    # velocity that a translating unit sphere induces on the nodes of a second sphere
+    src = icosphere(3)
+    tgt = icosphere(2, radius=0.5, center=(2.0, 0.0, 0.0))
+    f = np.tile([1.0, 0, 0], (src.n_nodes, 1))
+    u = single_layer(src, f, tgt.nodes)
+    exact = stokes_outside(tgt.nodes, np.array([2 / 3, 0, 0]), 1.0)
+    assert np.linalg.norm(u - exact, axis=1).max() / (2 / 3) < 5e-3
+
+
+def test_bad_input_names_the_argument():
+    m = icosphere(1)
+    with pytest.raises(ValueError, match="density"):
+        single_layer(m, np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="density"):
+        single_layer(m, np.full((m.n_nodes, 3), np.nan))
+    with pytest.raises(ValueError, match="targets"):
+        single_layer(m, np.zeros((m.n_nodes, 3)), np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="mu"):
+        single_layer(m, np.zeros((m.n_nodes, 3)), mu=0.0)
+    with pytest.raises(ValueError, match="weights"):
+        single_layer(m, np.zeros((m.n_nodes, 3)), weights="thirds")
+    with pytest.raises(ValueError, match="mesh"):
+        single_layer(m.nodes, np.zeros((m.n_nodes, 3)))
+    with pytest.raises(ValueError, match="singular_points"):
+        QuadratureSettings(singular_points=1)
+
+
+def _polar_reference(p0, p1, p2, f0, f1, f2):
+    """int_T J(p0 - y) f(y) dS in polar coordinates about p0, by scipy's adaptive quad."""
+    from scipy.integrate import quad
+    e1, e2 = p1 - p0, p2 - p0
+    n = np.cross(e1, e2)
+    area2 = np.linalg.norm(n)
+    a = e1 / np.linalg.norm(e1)
+    b = np.cross(n / area2, a)
+    phimax = np.arctan2(e2 @ b, e2 @ a)
+    # barycentric coordinates of y = p0 + rho w(phi): solve [e1 e2] (l1, l2) = rho w
+    E = np.stack([e1, e2], axis=1)
+    pinv = np.linalg.pinv(E)
+    out = np.zeros(3)
+    for comp in range(3):
+        def inner(phi):
+            w = np.cos(phi) * a + np.sin(phi) * b
+            l = pinv @ w                      # barycentric rates per unit rho
+            rho_max = 1.0 / l.sum()           # where l1 + l2 = 1 (the far edge)
+            J = np.eye(3) + np.outer(w, w)    # J(rho w) rho = J(w)
+            # f(rho) = f0 + rho (l1 (f1 - f0) + l2 (f2 - f0)); integrate over rho exactly
+            g = l[0] * (f1 - f0) + l[1] * (f2 - f0)
+            return (J @ (f0 * rho_max + g * rho_max**2 / 2))[comp]
+        out[comp] = quad(inner, 0.0, phimax, epsabs=1e-13, epsrel=1e-12)[0]
+    return out
+
+
+def test_duffy_rule_against_an_independent_polar_integral():
+    from capswim.quadrature import _duffy, _gauss_legendre01
+    rng = np.random.default_rng(10)
+    gv, gw = _gauss_legendre01(8)
+    for _ in range(5):
+        p0, p1, p2 = rng.normal(size=(3, 3))
+        f0, f1, f2 = rng.normal(size=(3, 3))
+        area = 0.5 * np.linalg.norm(np.cross(p1 - p0, p2 - p0))
+        if area < 0.2:
+            continue
+        got = np.array(_duffy(p0, p1, p2, f0, f1, f2, area, gv, gw))
+        ref = _polar_reference(p0, p1, p2, f0, f1, f2)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-5 * np.abs(ref).max())
