@@ -1,0 +1,269 @@
+"""Config: defaults, presets, overrides, round trip, and every class of bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from capswim.config import (
+    DEFAULTS, MIN_START_GAP, PRESETS, Config, ConfigError, config_from_dict, config_to_dict,
+    config_to_toml, load_config, parse_override,
+)
+
+
+def write(tmp_path, text, name="c.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+# ---------------------------------------------------------------------------
+# defaults and presets
+# ---------------------------------------------------------------------------
+
+def test_defaults_are_the_reference_setting():
+    c = load_config()
+    assert c.preset == "quick"
+    assert (c.capsule.radius, c.capsule.Ca, c.capsule.bending) == (4.0, 0.1, 0.01)
+    assert (c.capsule.damage_threshold, c.capsule.damage_hardening, c.capsule.rupture_damage) == (0.2, 2.0, 0.9)
+    assert (c.squirmer.radius, c.squirmer.B1, c.squirmer.beta, c.squirmer.theta_deg) == (1.0, 1.5, -3.0, 30.0)
+    assert c.squirmer.position is None and c.squirmer.orientation == (1.0, 0.0, 0.0)
+    assert (c.repulsion.alpha1, c.repulsion.alpha2, c.repulsion.cutoff, c.repulsion.distance) == (
+        1000.0, 50.0, 0.5, "surface")
+    assert c.field.kind == "none" and c.flow.kind == "none" and c.run.stop_on_rupture is True
+    assert c.numerics == dataclasses.replace(
+        c.numerics, backend="cpu", precision="float64", near_field_radius=4.0,
+        near_singular_radius=3.0, singular_points=8, max_subdivision=8, volume_correction=False)
+    # the quick preset
+    assert (c.capsule.mesh_level, c.squirmer.mesh_level) == (3, 2)
+    assert (c.run.dt, c.run.t_end, c.run.output_interval, c.run.snapshot_interval,
+            c.run.checkpoint_interval) == (2e-3, 20.0, 0.05, 1.0, 2.0)
+
+
+def test_derived_quantities():
+    c = load_config(overrides=["capsule.Ca=0.05", "squirmer.beta=3"])
+    assert c.capsule.shear_modulus == pytest.approx(20.0, rel=1e-15)
+    assert c.capsule.bending_modulus == pytest.approx(0.2, rel=1e-15)          # 0.01 * G_s * a_s^2
+    assert c.capsule.damage_threshold_energy == pytest.approx(4.0, rel=1e-15)  # 0.2 * G_s
+    assert c.capsule.damage_hardening_energy == pytest.approx(40.0, rel=1e-15)
+    assert c.squirmer.B2 == pytest.approx(4.5, rel=1e-15)
+    assert c.squirmer.swimming_speed == pytest.approx(1.0, rel=1e-15)
+    # MODEL.md section 1: theta = 30 deg gives y0 = a_c sin(theta) = 2 a_s
+    np.testing.assert_allclose(c.initial_position(), [0.0, 2.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(c.field.unit_direction, [math.sqrt(3) / 2, 0.5, 0.0], atol=1e-15)
+
+
+def test_orientation_and_position_helpers():
+    c = load_config(overrides=["squirmer.orientation=[3, 4, 0]", "squirmer.position=[0.5, -1, 0.25]"])
+    assert c.squirmer.orientation == (3.0, 4.0, 0.0)       # stored as written
+    np.testing.assert_allclose(c.initial_orientation(), [0.6, 0.8, 0.0], rtol=1e-15)
+    np.testing.assert_array_equal(c.initial_position(), [0.5, -1.0, 0.25])   # overrides theta_deg
+    c = load_config(overrides=["squirmer.theta_deg=-20"])
+    np.testing.assert_allclose(c.initial_position(), [0.0, -4.0 * math.sin(math.radians(20)), 0.0],
+                               rtol=1e-15)
+
+
+def test_paper_preset_and_its_precedence(tmp_path):
+    c = load_config(preset="paper")
+    assert (c.capsule.mesh_level, c.squirmer.mesh_level) == (5, 3)
+    assert (c.run.dt, c.run.t_end, c.run.output_interval, c.run.snapshot_interval,
+            c.run.checkpoint_interval) == (5e-4, 150.0, 0.1, 5.0, 5.0)
+    path = write(tmp_path, 'preset = "paper"\n[run]\ndt = 1e-3\n')
+    from_file = load_config(path)
+    assert from_file.preset == "paper" and from_file.run.dt == 1e-3 and from_file.run.t_end == 150.0
+    argument_wins = load_config(path, preset="quick")
+    assert argument_wins.preset == "quick" and argument_wins.run.t_end == 20.0
+    assert argument_wins.run.dt == 1e-3                                   # the file still wins over the preset
+    with pytest.raises(ConfigError, match=r"preset = 'fast' is not allowed: expected one of 'quick', 'paper'"):
+        load_config(preset="fast")
+
+
+def test_presets_cover_every_preset_dependent_key():
+    for name, preset in PRESETS.items():
+        for section, keys in preset.items():
+            assert not set(keys) & set(DEFAULTS[section]), (name, section)
+        config_from_dict({}, preset=name)                                 # complete and valid
+
+
+# ---------------------------------------------------------------------------
+# overrides
+# ---------------------------------------------------------------------------
+
+def test_overrides_apply_after_the_file(tmp_path):
+    path = write(tmp_path, "[capsule]\nCa = 0.15\nbending = 0.0\n[field]\nkind = \"static\"\n")
+    c = load_config(path, overrides=["capsule.Ca=0.05", "field.kind=rotating", "capsule.mesh_level=2"])
+    assert (c.capsule.Ca, c.capsule.bending, c.field.kind, c.capsule.mesh_level) == (0.05, 0.0, "rotating", 2)
+
+
+@pytest.mark.parametrize("text, section, key, value", [
+    ("capsule.Ca=1", "capsule", "Ca", 1),
+    (" capsule.Ca = 0.05 ", "capsule", "Ca", 0.05),
+    ("field.kind=static", "field", "kind", "static"),         # a bare word is a string
+    ('field.kind="static"', "field", "kind", "static"),
+    ("squirmer.position=[0,0,0]", "squirmer", "position", [0, 0, 0]),
+    ("run.stop_on_rupture=false", "run", "stop_on_rupture", False),
+    ("capsule.Ca=1e-2", "capsule", "Ca", 0.01),
+])
+def test_parse_override(text, section, key, value):
+    s, k, v = parse_override(text)
+    assert (s, k) == (section, key) and v == value and type(v) is type(value)
+
+
+def test_int_accepted_for_float_and_converted():
+    c = load_config(overrides=["capsule.Ca=1", "squirmer.position=[0,1,0]"])
+    assert type(c.capsule.Ca) is float and c.capsule.Ca == 1.0
+    assert c.squirmer.position == (0.0, 1.0, 0.0) and all(type(v) is float for v in c.squirmer.position)
+
+
+# ---------------------------------------------------------------------------
+# round trip
+# ---------------------------------------------------------------------------
+
+def test_round_trip_of_defaults_and_of_a_full_config(tmp_path):
+    for overrides in ([], ["squirmer.position=[0.1, 0.2, 0.3]", "squirmer.orientation=[0, 0.6, 0.8]",
+                           "field.kind=rotating", "field.direction=[0.1, 0.7, 0.123456789012345678]",
+                           "capsule.Ca=0.123456789", "run.dt=1e-3", "numerics.volume_correction=true",
+                           "flow.kind=shear", "flow.shear_rate=-0.3", "capsule.enabled=false"]):
+        c = load_config(preset="paper", overrides=overrides)
+        text = config_to_toml(c)
+        again = load_config(write(tmp_path, text))
+        assert again == c
+        assert config_from_dict(config_to_dict(c)) == c
+        assert ("position" in text) == (c.squirmer.position is not None)
+
+
+def test_toml_is_fully_resolved():
+    d = config_to_dict(load_config())
+    assert d["preset"] == "quick"
+    assert set(d) == {"preset", "capsule", "squirmer", "repulsion", "field", "flow", "run", "numerics"}
+    assert d["run"]["dt"] == 2e-3 and d["capsule"]["mesh_level"] == 3
+    assert "position" not in d["squirmer"] and len(d["capsule"]) == 8 and len(d["numerics"]) == 7
+
+
+# ---------------------------------------------------------------------------
+# bad input: the message names the key, the value and what is allowed
+# ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("override, message", [
+    # wrong types
+    ('capsule.Ca="x"', r"capsule\.Ca = 'x' is not allowed: expected a finite number > 0"),
+    ("capsule.Ca=true", r"capsule\.Ca = true is not allowed: expected a finite number > 0"),
+    ("capsule.mesh_level=3.0", r"capsule\.mesh_level = 3\.0 is not allowed: expected an integer in \[0, 7\]"),
+    ("capsule.mesh_level=true", r"capsule\.mesh_level = true is not allowed"),
+    ("capsule.enabled=1", r"capsule\.enabled = 1 is not allowed: expected true or false"),
+    ("squirmer.position=[0, 0]", r"squirmer\.position = \[0, 0\] is not allowed: expected a list of 3"),
+    ("squirmer.position=[0, true, 0]", r"squirmer\.position = \[0, True, 0\] is not allowed"),
+    ("squirmer.orientation=1", r"squirmer\.orientation = 1 is not allowed"),
+    ("field.kind=magnetic", r"field\.kind = 'magnetic' is not allowed: expected one of 'none', 'static', 'rotating'"),
+    ("repulsion.distance=3", r"repulsion\.distance = 3 is not allowed: expected one of 'surface', 'nodes'"),
+    # out of range, at and beyond the limits
+    ("capsule.Ca=0", r"capsule\.Ca = 0 is not allowed: expected > 0"),
+    ("capsule.radius=-4", r"capsule\.radius = -4 is not allowed: expected > 0"),
+    ("capsule.bending=-1e-9", r"capsule\.bending = -1e-09 is not allowed: expected >= 0"),
+    ("capsule.damage_hardening=0", r"capsule\.damage_hardening = 0 is not allowed: expected > 0"),
+    ("capsule.rupture_damage=0", r"capsule\.rupture_damage = 0 is not allowed: expected in \(0, 1\]"),
+    ("capsule.rupture_damage=1.0001", r"capsule\.rupture_damage = 1\.0001 is not allowed"),
+    ("capsule.mesh_level=8", r"capsule\.mesh_level = 8 is not allowed: expected an integer in \[0, 7\]"),
+    ("squirmer.mesh_level=-1", r"squirmer\.mesh_level = -1 is not allowed"),
+    ("squirmer.B1=0", r"squirmer\.B1 = 0 is not allowed: expected > 0"),
+    ("squirmer.B1=inf", r"squirmer\.B1 = inf is not allowed: expected a finite number"),
+    ("squirmer.beta=nan", r"squirmer\.beta = nan is not allowed: expected a finite number"),
+    ("squirmer.theta_deg=-90.5", r"squirmer\.theta_deg = -90\.5 is not allowed: expected in \[-90, 90\]"),
+    ("squirmer.orientation=[0, 0, 0]", r"squirmer\.orientation = \[0, 0, 0\] is not allowed: .*not all zero"),
+    ("repulsion.alpha1=-1", r"repulsion\.alpha1 = -1 is not allowed: expected >= 0"),
+    ("repulsion.alpha2=0", r"repulsion\.alpha2 = 0 is not allowed: expected > 0"),
+    ("repulsion.cutoff=0", r"repulsion\.cutoff = 0 is not allowed: expected > 0"),
+    ("field.amplitude=-30", r"field\.amplitude = -30 is not allowed: expected >= 0"),
+    ("field.direction=[0.0, 0.0, 0.0]", r"field\.direction = \[0\.0, 0\.0, 0\.0\] is not allowed"),
+    ("field.omega=inf", r"field\.omega = inf is not allowed"),
+    ("flow.shear_rate=nan", r"flow\.shear_rate = nan is not allowed"),
+    ("run.dt=0", r"run\.dt = 0 is not allowed: expected > 0"),
+    ("run.t_end=-1", r"run\.t_end = -1 is not allowed: expected > 0"),
+    ("run.snapshot_interval=0", r"run\.snapshot_interval = 0 is not allowed: expected > 0"),
+    ("run.checkpoint_interval=-2", r"run\.checkpoint_interval = -2 is not allowed: expected > 0"),
+    ("run.output_interval=1e-3", r"run\.output_interval = 0\.001 is not allowed: expected >= run\.dt = 0\.002"),
+    ("numerics.backend=cuda", r"numerics\.backend = 'cuda' is not allowed: expected one of 'cpu'"),
+    ("numerics.precision=float32", r"numerics\.precision = 'float32' is not allowed: expected one of 'float64'"),
+    ("numerics.singular_points=1", r"numerics\.singular_points = 1 is not allowed: expected an integer in \[2, 32\]"),
+    ("numerics.singular_points=33", r"numerics\.singular_points = 33 is not allowed"),
+    ("numerics.max_subdivision=13", r"numerics\.max_subdivision = 13 is not allowed: expected an integer in \[0, 12\]"),
+    ("numerics.near_field_radius=0", r"numerics\.near_field_radius = 0 is not allowed: expected > 0"),
+    ("numerics.volume_correction=yes", r"numerics\.volume_correction = 'yes' is not allowed: expected true or false"),
+    # consistency across keys
+    ("squirmer.radius=4", r"squirmer\.radius = 4\.0 is not allowed: expected < capsule\.radius = 4\.0"),
+    ("squirmer.theta_deg=47", r"squirmer\.theta_deg = 47\.0 is not allowed: .*\|theta_deg\| <= 46\.47"),
+    ("squirmer.position=[2.5, 2.0, 0.0]", r"squirmer\.position = \[2\.5, 2\.0, 0\.0\] is not allowed: the squirmer must fit"),
+    # bad --set syntax and unknown names
+    ("capsule.Ca", r"bad override 'capsule\.Ca': expected section\.key=value"),
+    ("Ca=0.1", r"bad override 'Ca=0\.1': the name must be section\.key"),
+    ("capsule.Ca.x=0.1", r"the name must be section\.key"),
+    ("capsule.Ca=", r"bad override 'capsule\.Ca=': no value after '='"),
+    ("capsule.Ca=[1, 2", r"bad override 'capsule\.Ca=\[1, 2': '\[1, 2' is not a TOML value"),
+    ("capsule.ca=0.1", r"unknown key capsule\.ca \(did you mean 'Ca'\?\)"),
+    ("capsule.damage_treshold=0.1", r"unknown key capsule\.damage_treshold \(did you mean 'damage_threshold'\?\)"),
+    ("squirmr.beta=0", r"unknown section \[squirmr\] \(did you mean 'squirmer'\?\)"),
+    ("capsule.xyzzy=0", r"unknown key capsule\.xyzzy; allowed in \[capsule\]: enabled, radius"),
+])
+def test_bad_input_is_named(override, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(overrides=[override])
+
+
+@pytest.mark.parametrize("override", [
+    "capsule.bending=0", "capsule.damage_threshold=0", "capsule.rupture_damage=1",
+    "capsule.mesh_level=0", "capsule.mesh_level=7", "squirmer.theta_deg=46",
+    "squirmer.theta_deg=-46", "squirmer.beta=-5", "repulsion.alpha1=0", "field.amplitude=0",
+    "numerics.singular_points=2", "numerics.singular_points=32", "numerics.max_subdivision=0",
+    "numerics.max_subdivision=12", "run.output_interval=2e-3", "flow.shear_rate=0",
+    "squirmer.position=[0, 0, 2.9]", "capsule.enabled=false",
+])
+def test_limits_that_are_allowed(override):
+    load_config(overrides=[override])
+
+
+def test_start_limit_follows_the_gap():
+    """theta_max = asin((a_c - a_s - gap) / a_c): just inside passes, just outside fails."""
+    theta_max = math.degrees(math.asin((4.0 - 1.0 - MIN_START_GAP) / 4.0))
+    load_config(overrides=[f"squirmer.theta_deg={theta_max - 1e-6}"])
+    with pytest.raises(ConfigError, match="squirmer.theta_deg"):
+        load_config(overrides=[f"squirmer.theta_deg={theta_max + 1e-6}"])
+    # a free squirmer (no capsule) may start anywhere
+    load_config(overrides=["capsule.enabled=false", "squirmer.theta_deg=90"])
+
+
+def test_both_bodies_disabled():
+    with pytest.raises(ConfigError, match="at least one of the capsule and the squirmer must be enabled"):
+        load_config(overrides=["capsule.enabled=false", "squirmer.enabled=false"])
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(ConfigError, match=r"cannot read config file '.*missing\.toml'"):
+        load_config(tmp_path / "missing.toml")
+    with pytest.raises(ConfigError, match=r"is not valid TOML"):
+        load_config(write(tmp_path, "[capsule\nCa = 0.1\n"))
+    with pytest.raises(ConfigError, match=r"unknown key capsule\.Caa \(did you mean 'Ca'\?\)"):
+        load_config(write(tmp_path, "[capsule]\nCaa = 0.1\n"))
+    with pytest.raises(ConfigError, match=r"unknown section \[runs\] \(did you mean 'run'\?\)"):
+        load_config(write(tmp_path, "[runs]\ndt = 0.1\n"))
+    with pytest.raises(ConfigError, match=r"capsule must be a table \[capsule\] of keys, got 1"):
+        load_config(write(tmp_path, "capsule = 1\n"))
+    with pytest.raises(ConfigError, match=r"unknown section \[dt\]"):
+        load_config(write(tmp_path, "dt = 0.1\n"))
+    with pytest.raises(ConfigError, match=r"capsule\.Ca = 'small' is not allowed"):
+        load_config(write(tmp_path, "[capsule]\nCa = \"small\"\n"))
+
+
+def test_config_error_is_a_value_error_and_overrides_must_be_a_sequence():
+    assert issubclass(ConfigError, ValueError)
+    with pytest.raises(ConfigError, match="sequence of 'section.key=value' strings"):
+        load_config(overrides="capsule.Ca=0.1")
+
+
+def test_config_objects_are_frozen():
+    c = load_config()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.capsule.Ca = 1.0
+    assert isinstance(c, Config) and hash(c) == hash(load_config())
