@@ -1,0 +1,467 @@
+"""The run directory: what a run writes, how, and how it is read back.
+
+Layout of a run directory (everything opens without capswim)::
+
+    config.toml       the fully resolved configuration (capswim.config)
+    summary.json      outcome and provenance; rewritten at every checkpoint
+    timeseries.csv    one row per output interval, appended and flushed
+    snapshots/snap_NNNNNN.h5   one HDF5 file per snapshot: /capsule, /squirmer
+    capsule.xdmf      Xdmf 3 temporal collections over the snapshots
+    squirmer.xdmf     (ParaView opens each as a time series)
+    checkpoint.npz    the state and the loop's bookkeeping, to resume
+    plots/            figures made from the files above (capswim.plots)
+    run.log           what the run did (start, resume, checkpoints, warnings)
+
+Every file that is rewritten is written to a temporary name in the same
+folder and moved into place with ``os.replace``, so a killed run leaves
+either the old or the new version, never a torn one. The time series is the
+exception: it is appended row by row (flushed at every row, fsynced at every
+checkpoint), and a resume truncates it to the rows the checkpoint counted.
+
+Snapshot HDF5 layout, per body group (``/capsule``, ``/squirmer``):
+``points (N, 3) float64`` (a_s), ``cells (M, 3) int64`` (counter-clockwise
+from outside), ``cell_data/<name> (M,) or (M, 3)``, ``point_data/<name> (N,)
+or (N, 3)``; file attributes ``time`` (a_s / U0) and ``step``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+import re
+import shutil
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import h5py
+import numpy as np
+
+__all__ = [
+    "RunDirectoryError",
+    "CONFIG_FILE", "SUMMARY_FILE", "TIMESERIES_FILE", "CHECKPOINT_FILE",
+    "SNAPSHOT_DIR", "PLOTS_DIR", "LOG_FILE", "BODIES",
+    "atomic_write_text", "write_json", "read_json", "json_safe",
+    "create_run_directory",
+    "TimeseriesWriter", "read_timeseries", "truncate_timeseries",
+    "SnapshotRecord", "snapshot_path", "write_snapshot", "read_snapshot", "list_snapshots",
+    "remove_snapshots", "write_xdmf",
+    "save_checkpoint", "load_checkpoint", "remove_outputs",
+]
+
+
+class RunDirectoryError(ValueError):
+    """A run directory that cannot be used as asked (exists, is missing, or does not match)."""
+
+
+CONFIG_FILE = "config.toml"
+SUMMARY_FILE = "summary.json"
+TIMESERIES_FILE = "timeseries.csv"
+CHECKPOINT_FILE = "checkpoint.npz"
+SNAPSHOT_DIR = "snapshots"
+PLOTS_DIR = "plots"
+LOG_FILE = "run.log"
+BODIES = ("capsule", "squirmer")
+
+_SNAPSHOT_NAME = re.compile(r"^snap_(\d{6})\.h5$")
+_CHECKPOINT_FORMAT = 1
+
+
+# ---------------------------------------------------------------------------
+# atomic files
+# ---------------------------------------------------------------------------
+
+def _tmp_name(path: Path) -> Path:
+    return path.with_name(f".{path.name}.tmp")
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename durable (best effort: not every platform opens folders)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
+    path = Path(path)
+    tmp = _tmp_name(path)
+    with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+    return path
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` with NumPy scalars and arrays made plain and non-finite floats made None (JSON null)."""
+    if isinstance(obj, Mapping):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def write_json(path: str | Path, obj: Mapping[str, Any]) -> Path:
+    """Write a JSON object atomically (NaN and infinities written as null)."""
+    return atomic_write_text(path, json.dumps(json_safe(obj), indent=2, allow_nan=False) + "\n")
+
+
+def read_json(path: str | Path) -> dict[str, Any]:
+    with open(path, encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+def create_run_directory(out_dir: str | Path) -> Path:
+    """Create a new, empty run directory; refuse an existing non-empty one.
+
+    Raises :class:`RunDirectoryError` when ``out_dir`` exists and is not an
+    empty folder: a run directory is never silently overwritten.
+    """
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise RunDirectoryError(f"output directory {str(out)!r} exists and is not a directory; "
+                                f"choose another --out")
+    if out.is_dir() and any(out.iterdir()):
+        raise RunDirectoryError(f"output directory {str(out)!r} exists and is not empty; "
+                                f"use --resume {out} to continue that run, or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+# ---------------------------------------------------------------------------
+# time series (CSV, appended)
+# ---------------------------------------------------------------------------
+
+def _format_value(v: Any) -> str:
+    """A float written so that it reads back to the same bits (``repr``)."""
+    return repr(float(v))
+
+
+class TimeseriesWriter:
+    """Append rows to ``timeseries.csv``: header once, one flushed line per row.
+
+    ``columns`` fixes the header of a new file; an existing file keeps its
+    own header (a resumed run) and rows are written in its column order, a
+    missing value as ``nan``. Use as a context manager.
+    """
+
+    def __init__(self, path: str | Path, columns: Iterable[str] | None = None):
+        self.path = Path(path)
+        if self.path.exists() and self.path.stat().st_size > 0:
+            with open(self.path, newline="", encoding="utf-8") as fh:
+                self.columns = next(csv.reader(fh))
+            self._fh = open(self.path, "a", newline="", encoding="utf-8")
+        else:
+            if columns is None:
+                raise ValueError("columns: required to start a new time series")
+            self.columns = list(columns)
+            self._fh = open(self.path, "w", newline="", encoding="utf-8")
+            self._fh.write(",".join(self.columns) + "\n")
+            self._fh.flush()
+
+    def write_row(self, row: Mapping[str, Any]) -> None:
+        """Append one row (``{column: value}``) and flush it to the OS."""
+        line = ",".join(_format_value(row.get(c, math.nan)) for c in self.columns)
+        self._fh.write(line + "\n")
+        self._fh.flush()
+
+    def sync(self) -> None:
+        """Flush and fsync (at checkpoints): the rows so far survive a power cut."""
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.close()
+
+    def __enter__(self) -> "TimeseriesWriter":
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        self.close()
+
+
+def _timeseries_lines(path: Path) -> tuple[str, list[str]]:
+    text = path.read_text(encoding="utf-8")
+    lines = text.split("\n")
+    header, body = lines[0], lines[1:]
+    if not text.endswith("\n") and body:
+        body = body[:-1]            # a torn last line (the run was killed mid-write)
+    return header, [ln for ln in body if ln]
+
+
+def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
+    """Read ``timeseries.csv`` into ``{column: (rows,) float64}`` (a torn last line is dropped)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / TIMESERIES_FILE
+    header, body = _timeseries_lines(path)
+    columns = header.split(",")
+    rows = [ln.split(",") for ln in body]
+    data = np.array([[float(v) for v in r] for r in rows if len(r) == len(columns)],
+                    dtype=float).reshape(-1, len(columns))
+    return {c: data[:, i].copy() for i, c in enumerate(columns)}
+
+
+def truncate_timeseries(path: str | Path, n_rows: int) -> None:
+    """Keep the header and the first ``n_rows`` rows of a time series (atomic rewrite)."""
+    path = Path(path)
+    header, body = _timeseries_lines(path)
+    if len(body) < n_rows:
+        raise RunDirectoryError(f"{str(path)!r} has {len(body)} rows but the checkpoint "
+                                f"counted {n_rows}: the run directory is damaged")
+    atomic_write_text(path, "\n".join([header, *body[:n_rows]]) + "\n")
+
+
+# ---------------------------------------------------------------------------
+# snapshots (HDF5) and their XDMF indexes
+# ---------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class SnapshotRecord:
+    """One snapshot file: its index, path and simulated time."""
+
+    index: int
+    path: Path
+    time: float
+
+
+_UNITS = {"points": "a_s", "velocity": "U0", "load": "mu U0 / a_s (force per area on the fluid)",
+          "traction": "mu U0 / a_s (force per area on the fluid)", "damage": "1",
+          "strain_energy": "mu U0 (energy per reference area)"}
+
+
+def snapshot_path(run_dir: str | Path, index: int) -> Path:
+    return Path(run_dir) / SNAPSHOT_DIR / f"snap_{index:06d}.h5"
+
+
+def write_snapshot(run_dir: str | Path, index: int, *, time: float, step: int,
+                   snapshot: Mapping[str, Mapping[str, Any]]) -> Path:
+    """Write one snapshot (``sim.snapshot`` output) to ``snapshots/snap_<index>.h5`` atomically.
+
+    ``snapshot`` maps a body name to ``{"points": (N, 3), "cells": (M, 3),
+    "cell_data": {name: (M, ...)}, "point_data": {name: (N, ...)}}``.
+    """
+    path = snapshot_path(run_dir, index)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _tmp_name(path)
+    with h5py.File(tmp, "w") as h5:
+        h5.attrs["time"] = float(time)
+        h5.attrs["step"] = int(step)
+        h5.attrs["time_units"] = "a_s / U0"
+        for body, data in snapshot.items():
+            if body not in BODIES:
+                raise ValueError(f"snapshot: unknown body {body!r}, expected one of {BODIES}")
+            _write_body(h5.create_group(body), data)
+        h5.flush()
+    os.replace(tmp, path)
+    return path
+
+
+def _write_body(group: h5py.Group, data: Mapping[str, Any]) -> None:
+    points = np.asarray(data["points"], dtype=np.float64)
+    cells = np.asarray(data["cells"], dtype=np.int64)
+    group.create_dataset("points", data=points).attrs["units"] = _UNITS["points"]
+    group.create_dataset("cells", data=cells)
+    for kind, n in (("cell_data", len(cells)), ("point_data", len(points))):
+        sub = group.create_group(kind)
+        for name, values in data.get(kind, {}).items():
+            values = np.asarray(values, dtype=np.float64)
+            if values.shape[0] != n:
+                raise ValueError(f"snapshot: {group.name}/{kind}/{name} has {values.shape[0]} "
+                                 f"rows, expected {n}")
+            sub.create_dataset(name, data=values).attrs["units"] = _UNITS.get(name, "")
+
+
+def read_snapshot(path: str | Path) -> dict[str, Any]:
+    """Read a snapshot file back: ``{"time", "step", <body>: {"points", "cells", "cell_data", "point_data"}}``."""
+    out: dict[str, Any] = {}
+    with h5py.File(path, "r") as h5:
+        out["time"] = float(h5.attrs["time"])
+        out["step"] = int(h5.attrs["step"])
+        for body in BODIES:
+            if body in h5:
+                g = h5[body]
+                out[body] = {
+                    "points": g["points"][()], "cells": g["cells"][()],
+                    "cell_data": {k: v[()] for k, v in g["cell_data"].items()},
+                    "point_data": {k: v[()] for k, v in g["point_data"].items()},
+                }
+    return out
+
+
+def list_snapshots(run_dir: str | Path) -> list[SnapshotRecord]:
+    """The snapshot files of a run directory, by index (temporary files ignored)."""
+    folder = Path(run_dir) / SNAPSHOT_DIR
+    records = []
+    if folder.is_dir():
+        for p in folder.iterdir():
+            m = _SNAPSHOT_NAME.match(p.name)
+            if m:
+                with h5py.File(p, "r") as h5:
+                    t = float(h5.attrs["time"])
+                records.append(SnapshotRecord(int(m.group(1)), p, t))
+    return sorted(records, key=lambda r: r.index)
+
+
+def remove_snapshots(run_dir: str | Path, first_index: int) -> list[Path]:
+    """Delete the snapshot files with index >= ``first_index`` (and stray temporary files)."""
+    folder = Path(run_dir) / SNAPSHOT_DIR
+    removed = []
+    if folder.is_dir():
+        for p in folder.iterdir():
+            m = _SNAPSHOT_NAME.match(p.name)
+            if (m and int(m.group(1)) >= first_index) or p.name.endswith(".tmp"):
+                p.unlink()
+                removed.append(p)
+    return removed
+
+
+def _data_item(parent: ET.Element, ref: str, dataset: h5py.Dataset) -> None:
+    number = "Int" if np.issubdtype(dataset.dtype, np.integer) else "Float"
+    item = ET.SubElement(parent, "DataItem", DataType=number,
+                         Precision=str(dataset.dtype.itemsize),
+                         Dimensions=" ".join(str(n) for n in dataset.shape), Format="HDF")
+    item.text = f"{ref}:{dataset.name}"
+
+
+def _attribute_type(shape: tuple[int, ...]) -> str:
+    if len(shape) == 1:
+        return "Scalar"
+    return {3: "Vector", 9: "Tensor"}.get(shape[1], "Matrix")
+
+
+def _xdmf_grid(collection: ET.Element, body: str, record: SnapshotRecord,
+               g: h5py.Group, ref: str) -> None:
+    grid = ET.SubElement(collection, "Grid", Name=f"{body}_{record.index:06d}", GridType="Uniform")
+    ET.SubElement(grid, "Time", Value=repr(record.time))
+    topo = ET.SubElement(grid, "Topology", TopologyType="Triangle",
+                         NumberOfElements=str(g["cells"].shape[0]), NodesPerElement="3")
+    _data_item(topo, ref, g["cells"])
+    geo = ET.SubElement(grid, "Geometry", GeometryType="XYZ")
+    _data_item(geo, ref, g["points"])
+    for kind, center in (("point_data", "Node"), ("cell_data", "Cell")):
+        for name, ds in g[kind].items():
+            attr = ET.SubElement(grid, "Attribute", Name=name,
+                                 AttributeType=_attribute_type(ds.shape), Center=center)
+            _data_item(attr, ref, ds)
+
+
+def write_xdmf(run_dir: str | Path) -> list[Path]:
+    """(Re)write ``<body>.xdmf`` for every body present in the snapshots, atomically.
+
+    Each file is an Xdmf 3 temporal collection with one uniform grid per
+    snapshot (its own geometry, so moving meshes play back), referencing the
+    HDF5 datasets by paths relative to the run directory. Per-element data
+    are Cell attributes, per-node data Node attributes.
+    """
+    run_dir = Path(run_dir)
+    records = list_snapshots(run_dir)
+    written = []
+    for body in BODIES:
+        root = ET.Element("Xdmf", Version="3.0")
+        domain = ET.SubElement(root, "Domain")
+        collection = ET.SubElement(domain, "Grid", Name=body, GridType="Collection",
+                                   CollectionType="Temporal")
+        for rec in records:
+            with h5py.File(rec.path, "r") as h5:
+                if body in h5:
+                    ref = rec.path.relative_to(run_dir).as_posix()
+                    _xdmf_grid(collection, body, rec, h5[body], ref)
+        if len(collection):
+            ET.indent(root)
+            text = '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+            written.append(atomic_write_text(run_dir / f"{body}.xdmf", text))
+        elif (run_dir / f"{body}.xdmf").exists():
+            (run_dir / f"{body}.xdmf").unlink()
+    return written
+
+
+# ---------------------------------------------------------------------------
+# checkpoints
+# ---------------------------------------------------------------------------
+
+def _field_kind(value: Any) -> str:
+    if value is None:
+        return "none"
+    if isinstance(value, (bool, np.bool_)):
+        return "bool"
+    if isinstance(value, (int, np.integer)):
+        return "int"
+    if isinstance(value, (float, np.floating)):
+        return "float"
+    if isinstance(value, np.ndarray):
+        return "array"
+    raise TypeError(f"checkpoint: cannot store a state field of type {type(value).__name__}")
+
+
+_FROM_KIND = {"bool": lambda a: bool(a), "int": lambda a: int(a), "float": lambda a: float(a),
+              "array": lambda a: a}
+
+
+def save_checkpoint(path: str | Path, state: Any, bookkeeping: Mapping[str, Any]) -> Path:
+    """Save a state dataclass and the loop's bookkeeping to ``checkpoint.npz`` atomically.
+
+    Arrays are stored bit for bit (``np.savez``, no pickling); scalar fields
+    keep their Python type; ``bookkeeping`` must be JSON-serialisable
+    (floats round-trip exactly through ``repr``).
+    """
+    path = Path(path)
+    kinds = {f.name: _field_kind(getattr(state, f.name)) for f in dataclasses.fields(state)}
+    arrays = {f"state.{name}": np.asarray(getattr(state, name))
+              for name, kind in kinds.items() if kind != "none"}
+    meta = {"format": _CHECKPOINT_FORMAT, "state_fields": kinds,
+            "bookkeeping": dict(bookkeeping)}
+    arrays["meta"] = np.array(json.dumps(meta, allow_nan=True))
+    tmp = _tmp_name(path)
+    with open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+    return path
+
+
+def load_checkpoint(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Read ``checkpoint.npz``: ``(state_fields, bookkeeping)``; build the state with ``State(**state_fields)``."""
+    with np.load(path, allow_pickle=False) as npz:
+        meta = json.loads(str(npz["meta"][()]))
+        if meta.get("format") != _CHECKPOINT_FORMAT:
+            raise RunDirectoryError(f"{str(path)!r}: unknown checkpoint format {meta.get('format')!r}")
+        fields = {}
+        for name, kind in meta["state_fields"].items():
+            fields[name] = None if kind == "none" else _FROM_KIND[kind](npz[f"state.{name}"][()])
+    return fields, meta["bookkeeping"]
+
+
+def remove_outputs(run_dir: str | Path) -> None:
+    """Delete everything a run wrote except ``config.toml`` (restart of a run killed before its first checkpoint)."""
+    run_dir = Path(run_dir)
+    for name in (SUMMARY_FILE, TIMESERIES_FILE, CHECKPOINT_FILE, "capsule.xdmf", "squirmer.xdmf"):
+        (run_dir / name).unlink(missing_ok=True)
+    for folder in (SNAPSHOT_DIR, PLOTS_DIR):
+        shutil.rmtree(run_dir / folder, ignore_errors=True)
