@@ -1,0 +1,683 @@
+"""Figures of studies: phase diagrams, damage histories, trajectories, damage fields.
+
+Every function reads directories only (run, sweep and critical-search
+directories written by :mod:`capswim.run` and :mod:`capswim.sweep`), never
+live state, and writes PNG and PDF files, by default under the directory's
+``plots/`` folder. ``capswim plot DIR`` dispatches on what ``DIR`` is:
+
+- a run directory (``summary.json``): :func:`capswim.plots.plot_run`, plus
+  damage-field panels when ``--times`` is given;
+- a sweep directory (``cases.csv``): the phase diagram of the final states
+  over two swept parameters (one panel per value of the other swept
+  parameters), ``d_max(t)`` and trajectories of its cases, and damage fields
+  at ``--times``;
+- a critical-search directory (``critical.json``): the states of its runs
+  against the searched parameter with the bracket, and their ``d_max(t)``.
+
+Units (MODEL.md section 1): lengths in a_s, time in a_s/U0, Ca = mu U0/G_s,
+beta = B2/B1, theta in degrees, A_m in mu a_s^2 U0, omega_m in U0/a_s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import sys
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "STATE_STYLE",
+    "axis_label",
+    "plot_directory",
+    "phase_points",
+    "phase_diagram",
+    "critical_marks",
+    "view_towards_damage",
+    "damage_histories",
+    "trajectories",
+    "damage_fields",
+    "critical_plot",
+    "plot_sweep",
+    "add_plot_parser",
+]
+
+#: Marker, colour and legend text of each final state (and of runs without one).
+STATE_STYLE: dict[str, dict[str, Any]] = {
+    "undamaged": dict(marker="o", color="#1f77b4", label="undamaged"),
+    "damaged": dict(marker="s", color="#ff7f0e", label="damaged"),
+    "ruptured": dict(marker="X", color="#d62728", label="ruptured"),
+    "failed": dict(marker="x", color="#555555", label="run failed"),
+    "pending": dict(marker=".", color="#bbbbbb", label="not run yet"),
+}
+
+_LABELS = {
+    "capsule.Ca": r"$Ca = \mu U_0 / G_s$",
+    "squirmer.beta": r"$\beta = B_2 / B_1$",
+    "squirmer.theta_deg": r"incidence angle $\theta$ (deg)",
+    "field.amplitude": r"$A_m$ ($\mu a_s^2 U_0$)",
+    "field.omega": r"$\omega_m$ ($U_0 / a_s$)",
+    "field.t_on": r"$t_{on}$ ($a_s / U_0$)",
+    "flow.shear_rate": r"$\dot\gamma$ ($U_0 / a_s$)",
+    "capsule.radius": r"$a_c$ ($a_s$)",
+    "capsule.bending": r"$E_b$ ($\mu U_0 a_s^2$)",
+    "capsule.mesh_level": "capsule mesh level",
+    "squirmer.B1": r"$B_1$ ($U_0$)",
+    "repulsion.alpha1": r"$\alpha_1$",
+    "repulsion.alpha2": r"$\alpha_2$ ($1/a_s$)",
+}
+_SYMBOLS = {"capsule.Ca": "Ca", "squirmer.beta": r"\beta", "squirmer.theta_deg": r"\theta",
+            "field.amplitude": "A_m", "field.omega": r"\omega_m"}
+_FORMATS = ("png", "pdf")
+_MAX_LINES = 12
+
+
+def axis_label(key: str) -> str:
+    """Axis label with units for a ``section.key`` parameter."""
+    return _LABELS.get(key, key)
+
+
+def _symbol(key: str) -> str:
+    return _SYMBOLS.get(key, key.rsplit(".", 1)[-1].replace("_", r"\_"))
+
+
+# ---------------------------------------------------------------------------
+# reading directories
+# ---------------------------------------------------------------------------
+
+def _read_json(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def _run_config(run_dir: Path) -> dict:
+    try:
+        return tomllib.loads((run_dir / "config.toml").read_text())
+    except (OSError, tomllib.TOMLDecodeError):
+        return {}
+
+
+def _config_value(cfg: Mapping, key: str) -> Any:
+    for part in key.split("."):
+        if not isinstance(cfg, Mapping) or part not in cfg:
+            return None
+        cfg = cfg[part]
+    return cfg
+
+
+def _timeseries(run_dir: Path) -> dict[str, np.ndarray] | None:
+    from capswim import io
+
+    path = run_dir / io.TIMESERIES_FILE
+    if not path.exists():
+        return None
+    data = io.read_timeseries(path)
+    return data if len(data.get("t", ())) else None
+
+
+def _kind(path: Path) -> str:
+    path = Path(path)
+    if (path / "cases.csv").exists():
+        return "sweep"
+    if (path / "critical.json").exists():
+        return "critical"
+    if (path / "summary.json").exists() or (path / "timeseries.csv").exists():
+        return "run"
+    raise ValueError(f"DIR: {str(path)!r} is not a run, sweep or critical-search directory "
+                     "(no summary.json, cases.csv or critical.json)")
+
+
+def _sweep_rows(sweep_dir: Path) -> tuple[list[str], list[dict]]:
+    """Varied parameter names and rows (results.csv, else the plan)."""
+    from capswim.sweep import RESULT_COLUMNS, read_results
+
+    rows = read_results(sweep_dir)
+    with open(sweep_dir / "cases.csv") as fh:
+        header = fh.readline().strip().split(",")
+    varied = [c for c in header[1:] if c not in RESULT_COLUMNS]
+    for r in rows:
+        r.setdefault("status", "pending")
+        r["_state"] = _state_of(r)
+    return varied, rows
+
+
+def _state_of(row: Mapping) -> str:
+    if row.get("status") == "completed" and row.get("state") in STATE_STYLE:
+        return row["state"]
+    if row.get("status") in ("failed",):
+        return "failed"
+    return "pending"
+
+
+def _save(fig, out_dir: Path, stem: str, formats: Sequence[str]) -> list[Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for ext in formats:
+        p = out_dir / f"{stem}.{ext}"
+        fig.savefig(p, dpi=150, bbox_inches="tight")
+        paths.append(p)
+    return paths
+
+
+def _figure(ncols=1, nrows=1, *, size=(4.8, 3.8), **kw):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(size[0] * ncols, size[1] * nrows), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
+    return fig, axes
+
+
+# ---------------------------------------------------------------------------
+# phase diagram
+# ---------------------------------------------------------------------------
+
+def _numeric(values: Iterable[Any]) -> bool:
+    return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+
+
+def _use_log(values: Sequence[float]) -> bool:
+    vals = [v for v in values if v is not None]
+    return bool(vals) and min(vals) > 0 and max(vals) / min(vals) >= 20
+
+
+def _critical_docs(sweep_dir: Path, extra: Iterable[Path]) -> list[dict]:
+    paths = [sweep_dir / "critical.json", *sorted(sweep_dir.glob("*/critical.json"))]
+    for p in extra:
+        p = Path(p)
+        paths.append(p / "critical.json" if p.is_dir() else p)
+    docs = []
+    for p in dict.fromkeys(paths):
+        doc = _read_json(p) if p.exists() else None
+        if doc and doc.get("bracket"):
+            docs.append(doc)
+    return docs
+
+
+def phase_points(rows: Sequence[Mapping[str, Any]], *, x: str, y: str | None,
+                 facets: Sequence[str] = ()) -> dict[tuple, dict[str, list[tuple]]]:
+    """Group sweep rows into ``{facet values: {state: [(x, y), ...]}}``.
+
+    The state of a row is its final state when it completed, "failed" or
+    "pending" otherwise; ``y`` None puts every point at 0 (a strip).
+    """
+    out: dict[tuple, dict[str, list[tuple]]] = {}
+    for r in rows:
+        group = out.setdefault(tuple(r[k] for k in facets), {})
+        group.setdefault(_state_of(r), []).append((r[x], r[y] if y else 0.0))
+    return out
+
+
+def phase_diagram(sweep_dir: Path | str, *, x: str | None = None, y: str | None = None,
+                  critical: Iterable[Path | str] = (), out_dir: Path | str | None = None,
+                  formats: Sequence[str] = _FORMATS) -> list[Path]:
+    """The final state of every case over two swept parameters.
+
+    x, y: ``section.key`` names among the swept ones (default the first two;
+    with one swept parameter, a strip over x). Each combination of the other
+    swept parameters gets its own panel. One marker shape and colour per
+    state (:data:`STATE_STYLE`). The bracketed critical value of every
+    ``critical.json`` found in the sweep directory (or its sub-folders, or
+    given in ``critical``) whose searched parameter is x or y is drawn as an
+    interval with its midpoint, in the panel and at the other coordinate its
+    configuration has (:func:`critical_marks`). Returns the files written
+    (``plots/phase_<x>_<y>.png`` and ``.pdf``).
+    """
+    sweep_dir = Path(sweep_dir)
+    varied, rows = _sweep_rows(sweep_dir)
+    if not varied:
+        raise ValueError(f"{sweep_dir}: cases.csv lists no swept parameter")
+    x = x or varied[0]
+    if y is None and len(varied) > 1:
+        y = next(k for k in varied if k != x)
+    for name, key in (("--x", x), ("--y", y)):
+        if key is not None and key not in varied:
+            raise ValueError(f"{name} {key}: not a swept parameter of this sweep; "
+                             f"swept: {', '.join(varied)}")
+    if x == y:
+        raise ValueError(f"--x and --y: the same parameter {x!r}")
+    facets = [k for k in varied if k not in (x, y)]
+    points = phase_points(rows, x=x, y=y, facets=facets)
+    xcats = None if _numeric([r[x] for r in rows]) else list(dict.fromkeys(str(r[x]) for r in rows))
+    ycats = None if y is None or _numeric([r[y] for r in rows]) else \
+        list(dict.fromkeys(str(r[y]) for r in rows))
+
+    def pos(v, cats):
+        return float(cats.index(str(v))) if cats is not None else float(v)
+
+    ncols = min(3, len(points))
+    nrows = math.ceil(len(points) / ncols)
+    fig, axes = _figure(ncols, nrows, sharex=True, sharey=True)
+    docs = _critical_docs(sweep_dir, critical)
+    seen_states, any_mark = set(), False
+    for ax, (group, by_state) in zip(axes.flat, points.items()):
+        for state, style in STATE_STYLE.items():
+            pts = by_state.get(state)
+            if pts:
+                seen_states.add(state)
+                ax.scatter([pos(a, xcats) for a, _ in pts], [pos(b, ycats) if y else 0.0 for _, b in pts],
+                           s=70, marker=style["marker"], color=style["color"], edgecolors="black",
+                           linewidths=0.5, zorder=3)
+        if xcats is None and (y is None or ycats is None):
+            for axis, at, lo, mid, hi in critical_marks(docs, x=x, y=y, facets=dict(zip(facets, group))):
+                any_mark = True
+                if axis == "x":
+                    ax.errorbar([mid], [at], xerr=[[mid - lo], [hi - mid]], fmt="|", color="black",
+                                markersize=14, lw=2, capsize=4, zorder=4)
+                else:
+                    ax.errorbar([at], [mid], yerr=[[mid - lo], [hi - mid]], fmt="_", color="black",
+                                markersize=14, lw=2, capsize=4, zorder=4)
+        if facets:
+            ax.set_title(", ".join(f"${_symbol(k)}$ = {v}" for k, v in zip(facets, group)),
+                         fontsize=10)
+        ax.grid(True, alpha=0.3)
+    for ax in axes.flat[len(points):]:
+        ax.set_visible(False)
+    for ax in axes[-1, :]:
+        ax.set_xlabel(axis_label(x))
+    for ax in axes[:, 0]:
+        ax.set_ylabel(axis_label(y) if y else "")
+    ax0 = axes.flat[0]
+    if xcats is not None:
+        ax0.set_xticks(range(len(xcats)), xcats)
+    elif _use_log([float(r[x]) for r in rows]):
+        ax0.set_xscale("log")
+    if y is None:
+        ax0.set_yticks([])
+    elif ycats is not None:
+        ax0.set_yticks(range(len(ycats)), ycats)
+    elif _use_log([float(r[y]) for r in rows]):
+        ax0.set_yscale("log")
+    handles = _state_handles([s for s in STATE_STYLE if s in seen_states
+                              or s in ("undamaged", "damaged", "ruptured")])
+    if any_mark:
+        from matplotlib.lines import Line2D
+
+        handles.append(Line2D([], [], color="black", marker="|", markersize=12, lw=2,
+                              label="critical bracket, midpoint"))
+    fig.legend(handles=handles, loc="outside right upper", frameon=False)
+    stem = f"phase_{x.rsplit('.', 1)[-1]}" + (f"_{y.rsplit('.', 1)[-1]}" if y else "")
+    return _save(fig, Path(out_dir) if out_dir else sweep_dir / "plots", stem, formats)
+
+
+def critical_marks(docs: Iterable[Mapping[str, Any]], *, x: str, y: str | None,
+                   facets: Mapping[str, Any]) -> list[tuple[str, float, float, float, float]]:
+    """The critical brackets that belong in one phase-diagram panel.
+
+    docs: parsed ``critical.json`` files. A document belongs when its
+    searched parameter is x or y and its configuration has the panel's
+    facet values. Returns ``(axis, at, low, mid, high)``: the bracket runs
+    along ``axis`` ("x" or "y") at the other coordinate ``at`` (the
+    document's configuration value; 0 on a strip).
+    """
+    marks = []
+    for doc in docs:
+        param, cfg = doc.get("parameter"), doc.get("config", {})
+        if not doc.get("bracket") or param not in (x, y):
+            continue
+        if not all(_config_value(cfg, k) == v for k, v in facets.items()):
+            continue
+        lo, hi = (float(v) for v in doc["bracket"])
+        other = y if param == x else x
+        at = _config_value(cfg, other) if other else 0.0
+        if at is None or not _numeric([at]):
+            continue
+        marks.append(("x" if param == x else "y", float(at), lo, 0.5 * (lo + hi), hi))
+    return marks
+
+
+def _state_handles(states: Iterable[str]):
+    from matplotlib.lines import Line2D
+
+    return [Line2D([], [], ls="", marker=STATE_STYLE[s]["marker"], color=STATE_STYLE[s]["color"],
+                   markeredgecolor="black", markeredgewidth=0.5, markersize=9,
+                   label=STATE_STYLE[s]["label"]) for s in states]
+
+
+# ---------------------------------------------------------------------------
+# damage histories and trajectories of several runs
+# ---------------------------------------------------------------------------
+
+def _labelled_runs(run_dirs: Sequence[Path], labels: Sequence[str] | None):
+    run_dirs = [Path(p) for p in run_dirs]
+    labels = list(labels) if labels is not None else [p.name for p in run_dirs]
+    if len(labels) != len(run_dirs):
+        raise ValueError("labels: one per run directory")
+    return list(zip(run_dirs, labels))
+
+
+def _colors(n: int):
+    from matplotlib import colormaps
+
+    cmap = colormaps["viridis"]
+    return [cmap(0.9 * i / max(1, n - 1)) for i in range(n)]
+
+
+def damage_histories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None = None,
+                     out_dir: Path | str, stem: str = "damage_histories",
+                     formats: Sequence[str] = _FORMATS) -> list[Path]:
+    """``d_max(t)`` of several runs on one axis, with the rupture level.
+
+    The rupture level is each run's ``capsule.rupture_damage`` (0.9 in the
+    paper); a run that ruptured ends with a cross at ``t_rupture``.
+    """
+    runs = _labelled_runs(run_dirs, labels)
+    fig, axes = _figure(size=(6.0, 4.0))
+    ax = axes[0, 0]
+    levels = set()
+    for (run, label), color in zip(runs, _colors(len(runs))):
+        ts = _timeseries(run)
+        if ts is None or "d_max" not in ts:
+            continue
+        ax.plot(ts["t"], ts["d_max"], color=color, label=label)
+        levels.add(_config_value(_run_config(run), "capsule.rupture_damage") or 0.9)
+        summary = _read_json(run / "summary.json") or {}
+        if summary.get("t_rupture") is not None:
+            ax.plot([summary["t_rupture"]], [summary.get("d_max") or ts["d_max"][-1]],
+                    marker="X", color=color, markeredgecolor="black", ls="")
+    for level in sorted(levels):
+        ax.axhline(level, color="#d62728", ls="--", lw=1)
+    if levels:
+        ax.text(ax.get_xlim()[0], max(levels), " rupture", color="#d62728", va="bottom",
+                fontsize=9)
+    ax.set_xlabel(r"$t$ ($a_s / U_0$)")
+    ax.set_ylabel(r"$d_{max}$, largest element damage")
+    ax.set_ylim(-0.02, 1.05)
+    ax.grid(True, alpha=0.3)
+    if len(runs) <= _MAX_LINES:
+        ax.legend(fontsize=8, frameon=False, loc="upper left")
+    return _save(fig, Path(out_dir), stem, formats)
+
+
+def _field_directions(cfg: Mapping, t: np.ndarray) -> np.ndarray | None:
+    """Unit field direction b(t), ``(T, 3)`` (zero before t_on), or None without a field."""
+    kind = _config_value(cfg, "field.kind")
+    if kind not in ("static", "rotating"):
+        return None
+    from capswim import fields
+
+    amp = 1.0
+    t_on = float(_config_value(cfg, "field.t_on") or 0.0)
+    if kind == "static":
+        proto = fields.StaticField(amp, tuple(_config_value(cfg, "field.direction")), t_on)
+    else:
+        proto = fields.RotatingField(amp, float(_config_value(cfg, "field.omega")), t_on)
+    return np.array([proto(float(s)) for s in t])
+
+
+def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None = None,
+                 out_dir: Path | str, stem: str = "trajectories", arrows: int = 8,
+                 formats: Sequence[str] = _FORMATS) -> list[Path]:
+    """Squirmer paths of several runs projected on the x-y, x-z and y-z planes.
+
+    Arrows show the orientation ``e`` at ``arrows`` instants of each run (and
+    the field direction ``b``, dashed, where the run has a field on); the
+    dotted circle is the undeformed capsule (radius ``capsule.radius``, at
+    the origin); a cross marks the start.
+    """
+    runs = _labelled_runs(run_dirs, labels)
+    planes = [("x", "y"), ("x", "z"), ("y", "z")]
+    fig, axes = _figure(3, 1, size=(4.2, 4.2))
+    radius = None
+    for (run, label), color in zip(runs, _colors(len(runs))):
+        ts = _timeseries(run)
+        if ts is None or not all(k in ts for k in "xyz") or not np.isfinite(ts["x"]).any():
+            continue
+        cfg = _run_config(run)
+        radius = radius or _config_value(cfg, "capsule.radius")
+        picks = np.unique(np.linspace(0, len(ts["t"]) - 1, arrows).astype(int))
+        b = _field_directions(cfg, ts["t"][picks])
+        for ax, (a, c) in zip(axes.flat, planes):
+            ax.plot(ts[a], ts[c], color=color, lw=1.2, label=label)
+            ax.plot(ts[a][:1], ts[c][:1], marker="+", color=color, ms=9)
+            if f"e{a}" in ts:
+                ax.quiver(ts[a][picks], ts[c][picks], ts[f"e{a}"][picks], ts[f"e{c}"][picks],
+                          color=color, angles="xy", scale_units="xy", scale=1.2, width=0.006)
+            if b is not None:
+                ia, ic = "xyz".index(a), "xyz".index(c)
+                ax.quiver(ts[a][picks], ts[c][picks], b[:, ia], b[:, ic], color=color,
+                          angles="xy", scale_units="xy", scale=1.2, width=0.003,
+                          linestyle="--", alpha=0.6, headwidth=4)
+    for ax, (a, c) in zip(axes.flat, planes):
+        if radius:
+            phi = np.linspace(0, 2 * np.pi, 200)
+            ax.plot(radius * np.cos(phi), radius * np.sin(phi), ":", color="grey", lw=1)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel(f"${a}$ ($a_s$)")
+        ax.set_ylabel(f"${c}$ ($a_s$)")
+        ax.grid(True, alpha=0.3)
+    if len(runs) <= _MAX_LINES:
+        axes[0, 0].legend(fontsize=8, frameon=False, loc="best")
+    return _save(fig, Path(out_dir), stem, formats)
+
+
+# ---------------------------------------------------------------------------
+# damage field on the membrane
+# ---------------------------------------------------------------------------
+
+def _damage_of(body: Mapping[str, Any]) -> np.ndarray:
+    cell = body.get("cell_data", {})
+    for name in ("damage", "d"):
+        if name in cell:
+            return np.asarray(cell[name], dtype=float).reshape(-1)
+    raise ValueError("snapshot: the capsule has no cell_data/damage")
+
+
+def view_towards_damage(points: np.ndarray, cells: np.ndarray, d: np.ndarray) -> tuple[float, float]:
+    """Matplotlib ``(elev, azim)`` in degrees that look at the most damaged element
+    from outside (the default view (20, -60) when nothing is damaged)."""
+    if not np.any(d > 0):
+        return 20.0, -60.0
+    hot = points[cells[int(np.argmax(d))]].mean(axis=0) - points.mean(axis=0)
+    return (math.degrees(math.atan2(hot[2], math.hypot(hot[0], hot[1]))),
+            math.degrees(math.atan2(hot[1], hot[0])))
+
+
+def damage_fields(run_dir: Path | str, *, times: Sequence[float], out_dir: Path | str | None = None,
+                  stem: str = "damage_field", formats: Sequence[str] = _FORMATS) -> list[Path]:
+    """The damage ``d_e`` on the membrane at chosen times, one panel per time.
+
+    Each panel shows the snapshot nearest the requested time (its time in
+    the title), coloured by element damage from 0 to 1; every panel is seen
+    from the side of the most damaged element of the most damaged snapshot
+    (where rupture starts).
+    """
+    from capswim import io
+
+    run_dir = Path(run_dir)
+    records = io.list_snapshots(run_dir)
+    if not records:
+        raise ValueError(f"{run_dir}: no snapshots to draw the damage field from")
+    times = list(times)
+    if not times:
+        raise ValueError("times: give at least one time")
+    chosen = [min(records, key=lambda r: abs(r.time - t)) for t in times]
+    fig, axes = _figure(len(chosen), 1, size=(3.8, 3.8), subplot_kw={"projection": "3d"})
+    from matplotlib import colormaps
+    from matplotlib.colors import Normalize
+    from matplotlib.cm import ScalarMappable
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    cmap, norm = colormaps["inferno_r"], Normalize(0.0, 1.0)
+    bodies = []
+    for rec in chosen:
+        body = io.read_snapshot(rec.path).get("capsule")
+        if body is None:
+            raise ValueError(f"{rec.path}: no capsule in this snapshot")
+        bodies.append((body["points"], body["cells"], _damage_of(body)))
+    # one view for every panel: towards the most damaged element of the most damaged one
+    worst = max(bodies, key=lambda b: b[2].max())
+    elev, azim = view_towards_damage(*worst)
+    for ax, rec, (pts, cells, d) in zip(axes.flat, chosen, bodies):
+        tri = pts[cells]
+        centroid = pts.mean(axis=0)
+        coll = Poly3DCollection(tri, facecolors=cmap(norm(d)), edgecolors=(0, 0, 0, 0.15),
+                                linewidths=0.2)
+        ax.add_collection3d(coll)
+        r = float(np.abs(pts - centroid).max())
+        for setlim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centroid):
+            setlim(c - r, c + r)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_title(f"t = {rec.time:.3g}, $d_{{max}}$ = {d.max():.2f}", fontsize=10)
+        ax.set_axis_off()
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=list(axes.flat), shrink=0.7,
+                 label="element damage $d_e$")
+    return _save(fig, Path(out_dir) if out_dir else run_dir / "plots", stem, formats)
+
+
+# ---------------------------------------------------------------------------
+# critical search
+# ---------------------------------------------------------------------------
+
+def critical_plot(critical_dir: Path | str, *, out_dir: Path | str | None = None,
+                  formats: Sequence[str] = _FORMATS) -> list[Path]:
+    """The runs of a critical search: state against the searched value, by round.
+
+    The shaded band is the final bracket, the vertical line its midpoint.
+    """
+    critical_dir = Path(critical_dir)
+    doc = _read_json(critical_dir / "critical.json")
+    if doc is None:
+        raise ValueError(f"{critical_dir}: no readable critical.json")
+    param = doc["parameter"]
+    fig, axes = _figure(size=(6.0, 3.6))
+    ax = axes[0, 0]
+    runs = doc.get("runs", [])
+    seen = set()
+    for k, r in enumerate(runs):
+        state = _state_of(r)
+        seen.add(state)
+        st = STATE_STYLE[state]
+        ax.scatter([r[param]], [k], marker=st["marker"], color=st["color"], s=60,
+                   edgecolors="black", linewidths=0.5, zorder=3)
+    if doc.get("bracket"):
+        lo, hi = doc["bracket"]
+        ax.axvspan(lo, hi, color="grey", alpha=0.25, lw=0)
+        ax.axvline(0.5 * (lo + hi), color="black", lw=1)
+        ax.set_title(f"${_symbol(param)}_0$ in ({lo:.4g}, {hi:.4g}], "
+                     f"estimate {0.5 * (lo + hi):.4g}", fontsize=10)
+    ax.set_xlabel(axis_label(param))
+    ax.set_ylabel("run, in the order of the search")
+    ax.grid(True, alpha=0.3)
+    ax.legend(handles=_state_handles([s for s in STATE_STYLE if s in seen]), fontsize=8,
+              frameon=False, loc="best")
+    out = Path(out_dir) if out_dir else critical_dir / "plots"
+    paths = _save(fig, out, "critical", formats)
+    dirs = [critical_dir / "runs" / r["name"] for r in sorted(runs, key=lambda r: r[param])]
+    dirs = [d for d in dirs if d.is_dir()]
+    if dirs:
+        paths += damage_histories(dirs, out_dir=out, formats=formats)
+    return paths
+
+
+# ---------------------------------------------------------------------------
+# the command
+# ---------------------------------------------------------------------------
+
+def _select_cases(sweep_dir: Path, rows: list[dict], names: Sequence[str] | None) -> list[dict]:
+    if names:
+        by = {r["name"]: r for r in rows}
+        missing = [n for n in names if n not in by]
+        if missing:
+            raise ValueError(f"--cases: no case {', '.join(missing)} in {sweep_dir}")
+        return [by[n] for n in names]
+    done = [r for r in rows if (sweep_dir / "cases" / r["name"] / "timeseries.csv").exists()]
+    if len(done) > _MAX_LINES:
+        picks = np.unique(np.linspace(0, len(done) - 1, _MAX_LINES).astype(int))
+        done = [done[i] for i in picks]
+    return done
+
+
+def plot_sweep(sweep_dir: Path | str, *, x: str | None = None, y: str | None = None,
+               cases: Sequence[str] | None = None, times: Sequence[float] | None = None,
+               critical: Iterable[Path | str] = (), out_dir: Path | str | None = None,
+               formats: Sequence[str] = _FORMATS) -> list[Path]:
+    """All figures of a sweep directory (see the module docstring)."""
+    sweep_dir = Path(sweep_dir)
+    out = Path(out_dir) if out_dir else sweep_dir / "plots"
+    paths = phase_diagram(sweep_dir, x=x, y=y, critical=critical, out_dir=out, formats=formats)
+    varied, rows = _sweep_rows(sweep_dir)
+    chosen = _select_cases(sweep_dir, rows, cases)
+    if chosen:
+        dirs = [sweep_dir / "cases" / r["name"] for r in chosen]
+        labels = [", ".join(f"{k.rsplit('.', 1)[-1]}={r[k]}" for k in varied) for r in chosen]
+        paths += damage_histories(dirs, labels=labels, out_dir=out, formats=formats)
+        paths += trajectories(dirs, labels=labels, out_dir=out, formats=formats)
+        if times:
+            for d in dirs:
+                paths += damage_fields(d, times=times, out_dir=out,
+                                       stem=f"damage_field_{d.name}", formats=formats)
+    return paths
+
+
+def plot_directory(path: Path | str, *, x: str | None = None, y: str | None = None,
+                   cases: Sequence[str] | None = None, times: Sequence[float] | None = None,
+                   critical: Iterable[Path | str] = (), out_dir: Path | str | None = None,
+                   formats: Sequence[str] = _FORMATS) -> list[Path]:
+    """Every figure of a run, sweep or critical-search directory; the files written."""
+    path = Path(path)
+    kind = _kind(path)
+    if kind == "sweep":
+        return plot_sweep(path, x=x, y=y, cases=cases, times=times, critical=critical,
+                          out_dir=out_dir, formats=formats)
+    if kind == "critical":
+        return critical_plot(path, out_dir=out_dir, formats=formats)
+    from capswim.plots import plot_run
+
+    paths = list(plot_run(path))
+    if times:
+        paths += damage_fields(path, times=times, out_dir=out_dir, formats=formats)
+    return paths
+
+
+def _times(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers such as 5,10,20, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError("expected at least one time")
+    return values
+
+
+def add_plot_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``capswim plot DIR`` on an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "plot", help="figures of a run, sweep or critical-search directory",
+        description="Make the figures of a run directory (capswim.plots), of a sweep "
+                    "directory (phase diagram, d_max(t), trajectories, damage fields) or "
+                    "of a critical-search directory, as PNG and PDF under DIR/plots.")
+    p.add_argument("dir", metavar="DIR", help="a run, sweep or critical-search directory")
+    p.add_argument("--x", help="phase diagram abscissa, a swept section.key (default: the first)")
+    p.add_argument("--y", help="phase diagram ordinate (default: the second swept parameter)")
+    p.add_argument("--cases", nargs="+", metavar="NAME",
+                   help="cases of a sweep for d_max(t), trajectories and damage fields "
+                        "(default: up to 12 finished cases)")
+    p.add_argument("--times", type=_times, metavar="T1,T2,...",
+                   help="draw the damage field on the membrane at these times (a_s/U0)")
+    p.add_argument("--critical", nargs="+", default=[], metavar="PATH",
+                   help="critical.json files (or their folders) to draw on the phase diagram")
+    p.add_argument("--out", metavar="FOLDER", help="where the figures go (default DIR/plots)")
+    p.set_defaults(func=cmd_plot)
+    return p
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """``capswim plot``: 0 when the figures were written; bad input raises ValueError."""
+    paths = plot_directory(args.dir, x=args.x, y=args.y, cases=args.cases, times=args.times,
+                           critical=args.critical, out_dir=args.out)
+    for p in paths:
+        print(p)
+    return 0

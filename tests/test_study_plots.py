@@ -1,0 +1,203 @@
+"""Figures of studies, from directories: phase diagrams, histories, trajectories, fields.
+
+The directories are synthetic (written with capswim.io and a stand-in runner
+on an in-process Dask client), so every figure is checked against data whose
+content is known: which state sits where, which bracket belongs to which
+panel, from where the damage is seen.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from capswim import io, study_plots, sweep
+from capswim.config import config_to_toml
+from capswim.mesh import icosphere
+
+
+def state_of(ca: float, beta: float) -> tuple[str, float]:
+    """A synthetic phase diagram: pushers (beta < 0) rupture at lower Ca."""
+    d = min(1.0, max(0.0, 12.0 * (ca - 0.06) - 0.1 * beta))
+    return ("ruptured" if d >= 0.9 else "damaged" if d > 0 else "undamaged"), d
+
+
+def write_run(config, out_dir, *, resume=False, progress=False):
+    """A stand-in for capswim.run.run that writes a complete run directory."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.toml").write_text(config_to_toml(config))
+    state, d = state_of(config.capsule.Ca, config.squirmer.beta)
+    t = np.linspace(0.0, 4.0, 41)
+    with io.TimeseriesWriter(out / "timeseries.csv", columns=["t", "x", "y", "z", "ex", "ey", "ez",
+                                                              "d_max"]) as w:
+        for s in t:
+            phi = 0.3 * s
+            w.write_row({"t": s, "x": 2 * math.sin(phi), "y": 2 * math.cos(phi), "z": 0.1 * s,
+                         "ex": math.cos(phi), "ey": -math.sin(phi), "ez": 0.0,
+                         "d_max": d * s / 4.0})
+    mesh = icosphere(1, radius=config.capsule.radius)
+    for k, s in enumerate((0.0, 2.0, 4.0)):
+        dmg = np.zeros(mesh.n_faces)
+        dmg[np.argmax(mesh.face_centroids[:, 1])] = d * s / 4.0    # damage at +y
+        io.write_snapshot(out, k, time=s, step=k, snapshot={"capsule": {
+            "points": mesh.nodes, "cells": mesh.faces, "cell_data": {"damage": dmg}}})
+    summary = {"status": "completed", "state": state, "d_max": d, "steps": 40, "t_end": 4.0,
+               "t_rupture": 4.0 if state == "ruptured" else None, "min_gap": 0.2,
+               "wall_seconds": 0.01, "failure_reason": None}
+    io.write_json(out / "summary.json", summary)
+    return types.SimpleNamespace(summary=summary)
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client
+
+    with Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def sweep_dir(tmp_path_factory, client):
+    out = tmp_path_factory.mktemp("phase")
+    plan = sweep.parse_sweep({"vary": {"squirmer.beta": [-3, 0, 3],
+                                       "capsule.Ca": [0.05, 0.1, 0.15],
+                                       "squirmer.theta_deg": [20, 30]}})
+    sweep.run_sweep(plan, out, client=client, runner=write_run, progress=False)
+    return out
+
+
+def is_png(p: Path) -> bool:
+    return p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000
+
+
+def is_pdf(p: Path) -> bool:
+    return p.read_bytes()[:5] == b"%PDF-" and p.stat().st_size > 5_000
+
+
+def test_phase_points_put_each_case_under_its_state(sweep_dir):
+    varied, rows = study_plots._sweep_rows(sweep_dir)
+    assert varied == ["squirmer.beta", "capsule.Ca", "squirmer.theta_deg"]
+    pts = study_plots.phase_points(rows, x="capsule.Ca", y="squirmer.beta",
+                                   facets=["squirmer.theta_deg"])
+    assert sorted(pts) == [(20,), (30,)]
+    for panel in pts.values():
+        assert sum(len(v) for v in panel.values()) == 9
+        for state, xy in panel.items():
+            for ca, beta in xy:
+                assert state_of(ca, beta)[0] == state
+    # the synthetic diagram has all three states, ruptured at the largest Ca only
+    assert sorted(pts[(30,)]) == ["damaged", "ruptured", "undamaged"]
+    assert {ca for ca, _ in pts[(30,)]["ruptured"]} == {0.15}
+    assert sorted(pts[(30,)]["undamaged"]) == [(0.05, 0.0), (0.05, 3)]
+
+
+def test_phase_diagram_files(sweep_dir):
+    paths = study_plots.phase_diagram(sweep_dir, x="capsule.Ca", y="squirmer.beta")
+    assert [p.name for p in paths] == ["phase_Ca_beta.png", "phase_Ca_beta.pdf"]
+    assert is_png(paths[0]) and is_pdf(paths[1])
+    with pytest.raises(ValueError, match="--y field.omega: not a swept parameter"):
+        study_plots.phase_diagram(sweep_dir, x="capsule.Ca", y="field.omega")
+    with pytest.raises(ValueError, match="the same parameter"):
+        study_plots.phase_diagram(sweep_dir, x="capsule.Ca", y="capsule.Ca")
+
+
+def test_critical_brackets_go_in_their_panel_at_their_coordinate():
+    def doc(beta, theta, lo, hi, param="capsule.Ca"):
+        return {"parameter": param, "bracket": [lo, hi],
+                "config": {"squirmer": {"beta": beta, "theta_deg": theta}, "capsule": {"Ca": 0.1}}}
+
+    docs = [doc(-3.0, 30.0, 0.08, 0.09), doc(3.0, 30.0, 0.12, 0.13), doc(0.0, 20.0, 0.1, 0.11),
+            {"parameter": "capsule.Ca", "bracket": None, "config": {}}]
+    marks = study_plots.critical_marks(docs, x="capsule.Ca", y="squirmer.beta",
+                                       facets={"squirmer.theta_deg": 30.0})
+    assert marks == [("x", -3.0, 0.08, pytest.approx(0.085), 0.09),
+                     ("x", 3.0, 0.12, pytest.approx(0.125), 0.13)]
+    # transposed axes: the bracket runs along y
+    marks = study_plots.critical_marks(docs, x="squirmer.beta", y="capsule.Ca",
+                                       facets={"squirmer.theta_deg": 20.0})
+    assert marks == [("y", 0.0, 0.1, pytest.approx(0.105), 0.11)]
+    # a bracket of a parameter on neither axis is not drawn
+    assert study_plots.critical_marks([doc(0.0, 20.0, 1.0, 2.0, param="field.amplitude")],
+                                      x="capsule.Ca", y="squirmer.beta", facets={}) == []
+
+
+def test_phase_diagram_draws_a_critical_json_of_the_sweep_folder(sweep_dir, tmp_path):
+    crit = sweep_dir / "crit_beta-3"
+    crit.mkdir(exist_ok=True)
+    (crit / "critical.json").write_text(json.dumps({
+        "parameter": "capsule.Ca", "bracket": [0.0875, 0.0917],
+        "config": {"squirmer": {"beta": -3.0, "theta_deg": 30.0}}}))
+    docs = study_plots._critical_docs(sweep_dir, ())
+    assert len(docs) == 1 and docs[0]["bracket"] == [0.0875, 0.0917]
+    paths = study_plots.phase_diagram(sweep_dir, out_dir=tmp_path)
+    assert paths[0].name == "phase_beta_Ca.png" and is_png(paths[0])
+
+
+def test_view_looks_at_the_most_damaged_element():
+    mesh = icosphere(2, radius=4.0)
+    for target, (elev, azim) in [((0, 1, 0), (0, 90)), ((-1, 0, 0), (0, 180)), ((0, 0, 1), (90, None))]:
+        d = np.zeros(mesh.n_faces)
+        d[np.argmax(mesh.face_centroids @ np.array(target, float))] = 0.5
+        e, a = study_plots.view_towards_damage(mesh.nodes, mesh.faces, d)
+        assert abs(e - elev) < 12, (target, e)
+        if azim is not None:
+            assert abs((a - azim + 180) % 360 - 180) < 12, (target, a)
+    assert study_plots.view_towards_damage(mesh.nodes, mesh.faces, np.zeros(mesh.n_faces)) == (20, -60)
+
+
+def test_damage_fields_histories_and_trajectories(sweep_dir, tmp_path):
+    run = sweep_dir / "cases" / "beta=-3_Ca=0.15_theta_deg=30"
+    paths = study_plots.damage_fields(run, times=[0, 2.2, 9], out_dir=tmp_path)
+    assert is_png(paths[0]) and is_pdf(paths[1])
+    with pytest.raises(ValueError, match="at least one time"):
+        study_plots.damage_fields(run, times=[], out_dir=tmp_path)
+    with pytest.raises(ValueError, match="no snapshots"):
+        study_plots.damage_fields(tmp_path, times=[1.0])
+    runs = sorted((sweep_dir / "cases").iterdir())[:4]
+    assert all(is_png(p) for p in study_plots.damage_histories(runs, out_dir=tmp_path)[:1])
+    assert all(is_png(p) for p in study_plots.trajectories(runs, out_dir=tmp_path)[:1])
+    with pytest.raises(ValueError, match="one per run"):
+        study_plots.trajectories(runs, labels=["a"], out_dir=tmp_path)
+
+
+def test_field_direction_of_a_rotating_field_follows_the_config():
+    cfg = {"field": {"kind": "rotating", "omega": 0.5, "t_on": 0.0, "amplitude": 40.0}}
+    t = np.array([0.0, 1.0, math.pi])
+    b = study_plots._field_directions(cfg, t)
+    np.testing.assert_allclose(b, np.c_[np.cos(0.5 * t), -np.sin(0.5 * t), 0 * t], atol=1e-15)
+    static = {"field": {"kind": "static", "direction": [math.sqrt(3), 1, 0], "t_on": 15.0}}
+    b = study_plots._field_directions(static, np.array([14.0, 15.0]))
+    np.testing.assert_allclose(b, [[0, 0, 0], [math.sqrt(3) / 2, 0.5, 0]], atol=1e-15)
+    assert study_plots._field_directions({"field": {"kind": "none"}}, t) is None
+
+
+def test_plot_directory_dispatches_on_the_kind_of_directory(sweep_dir, tmp_path):
+    paths = study_plots.plot_directory(sweep_dir, x="squirmer.beta", y="capsule.Ca",
+                                       cases=["beta=0_Ca=0.1_theta_deg=20"], times=[4.0],
+                                       out_dir=tmp_path / "s")
+    names = sorted(p.name for p in paths)
+    assert names == sorted(f"{s}.{e}" for s in ("phase_beta_Ca", "damage_histories", "trajectories",
+                                                 "damage_field_beta=0_Ca=0.1_theta_deg=20")
+                           for e in ("png", "pdf"))
+    with pytest.raises(ValueError, match="--cases: no case nope"):
+        study_plots.plot_directory(sweep_dir, cases=["nope"], out_dir=tmp_path / "s")
+    with pytest.raises(ValueError, match="not a run, sweep or critical-search directory"):
+        study_plots.plot_directory(tmp_path / "s")
+    crit = tmp_path / "crit"
+    (crit / "runs").mkdir(parents=True)
+    write_run(sweep.parse_sweep({"vary": {"capsule.Ca": [0.15]}}).cases[0].config,
+              crit / "runs" / "Ca=0.15")
+    (crit / "critical.json").write_text(json.dumps({
+        "parameter": "capsule.Ca", "bracket": [0.1, 0.15], "status": "completed",
+        "runs": [{"name": "Ca=0.05", "capsule.Ca": 0.05, "state": "undamaged", "status": "completed"},
+                 {"name": "Ca=0.15", "capsule.Ca": 0.15, "state": "ruptured", "status": "completed"}]}))
+    paths = study_plots.plot_directory(crit)
+    assert sorted(p.name for p in paths) == ["critical.pdf", "critical.png",
+                                             "damage_histories.pdf", "damage_histories.png"]
+    assert all(p.parent == crit / "plots" for p in paths)
