@@ -167,6 +167,7 @@ def client():
     """Two local worker processes, as ``capswim sweep --workers 2`` opens them;
     a task whose worker died once is failed (the default is 3 retries)."""
     import dask
+    import distributed  # noqa: F401 - loads its config: dask.config.set must not create it
 
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
             sweep.open_client(workers=2) as c:

@@ -517,12 +517,29 @@ def run_case(config: Any, case_dir: str, *, threads: int = 1,
         return _record(done)
     runner = runner or _default_runner
     try:
-        result = runner(config, case_dir, resume=case_dir.exists(), progress=False)
+        result = runner(config, case_dir, resume=_resumable(case_dir), progress=False)
     except Exception as exc:  # noqa: BLE001 - every failure is a result here
         return _record(read_summary(case_dir), status="failed",
                        reason=f"{type(exc).__name__}: {exc}")
     summary = getattr(result, "summary", None) or read_summary(case_dir)
     return _record(summary)
+
+
+def _resumable(case_dir: Path) -> bool:
+    """Whether ``case_dir`` holds a run to resume (it has its ``config.toml``).
+
+    A directory killed before its configuration was written holds nothing
+    but empty folders: those are removed so that the run starts afresh.
+    """
+    if (case_dir / "config.toml").exists():
+        return True
+    if case_dir.is_dir():
+        for sub in sorted(case_dir.rglob("*"), reverse=True):
+            if sub.is_dir() and not any(sub.iterdir()):
+                sub.rmdir()
+        if not any(case_dir.iterdir()):
+            case_dir.rmdir()
+    return False
 
 
 def _finished(summary: Mapping | None, retry_failed: bool) -> Mapping | None:
@@ -654,7 +671,9 @@ def _check_reusable(case: Case, case_dir: Path) -> None:
     except ValueError as exc:
         raise SweepError(f"{case_dir}: unreadable config.toml ({exc}); "
                          "use another output directory") from None
-    if old != config_to_dict(case.config):
+    new = config_to_dict(case.config)
+    old.pop("preset", None), new.pop("preset", None)   # the values decide, not the preset's name
+    if old != new:
         raise SweepError(f"{case_dir} holds a run of another configuration than case "
                          f"{case.name}; use another output directory or remove it")
 
