@@ -1,0 +1,240 @@
+"""Helfrich bending by discrete differential geometry (MODEL.md sections 2 and 10).
+
+Curvatures of a sphere, the 8 pi E_b energy, the vanishing bending force on a
+sphere with fitted rates, the sign of the force against minus the
+finite-difference gradient of the discrete energy, momentum balance and bad
+input. Levels 2..4 only: the fast suite.
+"""
+
+import numpy as np
+import pytest
+
+from capswim import icosphere
+from capswim.bending import (
+    bending_force_density,
+    bending_forces,
+    cotangent_laplacian,
+    gaussian_curvature,
+    helfrich_energy,
+    mean_curvature,
+)
+
+E_B = 0.01 / 0.15         # E_b / (G_s a_s^2) = 0.01 at Ca = 0.15 (G_s = 1/Ca)
+LEVELS = (2, 3, 4)
+
+
+def slope(h, err):
+    """Log-log slope of ``err`` against ``h``."""
+    return np.polyfit(np.log(h), np.log(err), 1)[0]
+
+
+def bumped_sphere(level, *, eps, shape, radius=1.0):
+    """Sphere with ``r = R (1 + eps y(x))``: ``y`` one of "Y20", "Y30" or a seeded off-axis bump."""
+    mesh = icosphere(level, radius=radius)
+    u = mesh.nodes / radius
+    c = u[:, 2]
+    if shape == "Y20":
+        y = 0.5 * (3 * c**2 - 1)
+    elif shape == "Y30":
+        y = 0.5 * (5 * c**3 - 3 * c)
+    else:
+        d = np.random.default_rng(11).standard_normal(3)
+        d /= np.linalg.norm(d)
+        y = np.exp(-np.sum((u - d) ** 2, axis=1) / 0.5)
+    return mesh.with_nodes(mesh.nodes * (1 + eps * y)[:, None])
+
+
+# ---------------------------------------------------------------------------
+# curvatures and energy of a sphere
+# ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("radius", [1.0, 4.0])
+def test_sphere_curvatures_converge_at_second_order(radius):
+    h, err_h, err_k = [], [], []
+    for level in LEVELS:
+        mesh = icosphere(level, radius=radius)
+        H, K = mean_curvature(mesh), gaussian_curvature(mesh)
+        assert np.all(H < 0), "H = -1/R with outward normals"
+        h.append(mesh.mean_edge_length)
+        err_h.append(np.abs(H * radius + 1).max())
+        err_k.append(np.abs(K * radius**2 - 1).max())
+        # Gauss-Bonnet holds exactly for the angle deficit
+        np.testing.assert_allclose(np.sum(K * mesh.mixed_areas), 4 * np.pi, rtol=1e-12)
+    # measured: max |H R + 1| = 1.1e-4, 2.9e-5, 7.2e-6; max |K R^2 - 1| = 2.0e-2, 5.5e-3, 1.4e-3
+    assert 1.9 < slope(h, err_h) < 2.1, slope(h, err_h)
+    assert 1.8 < slope(h, err_k) < 2.1, slope(h, err_k)
+    assert 5e-6 < err_h[-1] < 1e-5
+
+
+@pytest.mark.parametrize("radius", [1.0, 4.0])
+def test_helfrich_energy_of_a_sphere_is_8_pi_e_b(radius):
+    h, err = [], []
+    for level in LEVELS:
+        mesh = icosphere(level, radius=radius)
+        energy = helfrich_energy(mesh, bending_modulus=E_B)
+        h.append(mesh.mean_edge_length)
+        err.append(abs(energy / (8 * np.pi * E_B) - 1))
+    # measured: 1.87e-2, 4.75e-3, 1.19e-3 for every radius (scale invariance)
+    assert 1.9 < slope(h, err) < 2.1, slope(h, err)
+    assert 1.0e-3 < err[-1] < 1.5e-3, err
+
+
+def test_helfrich_energy_is_scale_invariant_and_linear_in_modulus():
+    small, big = icosphere(3, radius=1.0), icosphere(3, radius=4.0)
+    e1 = helfrich_energy(small, bending_modulus=1.0)
+    np.testing.assert_allclose(helfrich_energy(big, bending_modulus=1.0), e1, rtol=1e-12)
+    np.testing.assert_allclose(helfrich_energy(small, bending_modulus=3.5), 3.5 * e1, rtol=1e-14)
+    assert helfrich_energy(small, bending_modulus=0.0) == 0.0
+
+
+# ---------------------------------------------------------------------------
+# the force vanishes on a sphere
+# ---------------------------------------------------------------------------
+
+def test_bending_force_vanishes_on_a_sphere_with_refinement():
+    """``max |q_b| R^3 / E_b`` = 8.8e-2, 2.6e-2, 1.2e-2 and RMS 7.7e-2, 2.0e-2, 5.9e-3 (L = 2..4).
+
+    Beyond level 4 the maximum levels off (8.2e-3 at L = 5, 7.3e-3 at L = 6,
+    along the seams of the projected icosahedron): the cotangent Laplacian of
+    the pointwise H is not consistent on this mesh. The RMS keeps falling.
+    """
+    radius = 4.0
+    h, err_max, err_rms = [], [], []
+    for level in LEVELS:
+        mesh = icosphere(level, radius=radius)
+        q = np.linalg.norm(bending_force_density(mesh, bending_modulus=E_B), axis=1)
+        q *= radius**3 / E_B
+        h.append(mesh.mean_edge_length)
+        err_max.append(q.max())
+        err_rms.append(np.sqrt(np.mean(q**2)))
+    assert 1.3 < slope(h, err_max) < 1.6, slope(h, err_max)
+    assert 1.7 < slope(h, err_rms) < 2.0, slope(h, err_rms)
+    assert 0.01 < err_max[-1] < 0.014, err_max
+
+
+def test_force_density_scales_as_modulus_over_radius_cubed():
+    q1 = bending_force_density(icosphere(3, radius=1.0), bending_modulus=1.0)
+    q4 = bending_force_density(icosphere(3, radius=4.0), bending_modulus=2.0)
+    np.testing.assert_allclose(q4 * 64 / 2.0, q1, rtol=0, atol=1e-10 * np.abs(q1).max())
+
+
+def test_nodal_forces_are_density_times_mixed_areas():
+    mesh = bumped_sphere(3, eps=0.1, shape="bump")
+    q = bending_force_density(mesh, bending_modulus=E_B)
+    np.testing.assert_allclose(bending_forces(mesh, bending_modulus=E_B),
+                               q * mesh.mixed_areas[:, None], rtol=1e-15)
+    # the force is along the outward vertex normal
+    n = mesh.vertex_normals
+    tangential = q - np.einsum("nd,nd->n", q, n)[:, None] * n
+    assert np.abs(tangential).max() < 1e-14 * np.abs(q).max()
+
+
+# ---------------------------------------------------------------------------
+# sign: the force points down the gradient of the discrete energy
+# ---------------------------------------------------------------------------
+
+def minus_fd_gradient(mesh, bending_modulus):
+    """Central finite differences of ``-helfrich_energy`` at every coordinate, ``(N, 3)``."""
+    step = 1e-6 * mesh.mean_edge_length
+    out = np.zeros_like(mesh.nodes)
+    for i in range(mesh.n_nodes):
+        for c in range(3):
+            xp, xm = mesh.nodes.copy(), mesh.nodes.copy()
+            xp[i, c] += step
+            xm[i, c] -= step
+            out[i, c] = -(helfrich_energy(mesh.with_nodes(xp), bending_modulus=bending_modulus)
+                          - helfrich_energy(mesh.with_nodes(xm), bending_modulus=bending_modulus)
+                          ) / (2 * step)
+    return out
+
+
+@pytest.mark.parametrize("shape, min_corr", [("Y20", 0.975), ("Y30", 0.99), ("bump", 0.98)])
+def test_force_points_down_the_energy_gradient(shape, min_corr):
+    """Measured at level 2, eps = 0.1: correlation 0.983 / 0.996 / 0.990, projection 1.12 / 1.09 / 1.11."""
+    mesh = bumped_sphere(2, eps=0.1, shape=shape)
+    forces = bending_forces(mesh, bending_modulus=E_B).ravel()
+    reference = minus_fd_gradient(mesh, E_B).ravel()
+    corr = forces @ reference / (np.linalg.norm(forces) * np.linalg.norm(reference))
+    projection = forces @ reference / (reference @ reference)
+    assert corr > min_corr, corr
+    assert 0.9 < projection < 1.25, projection
+
+
+def test_force_restores_an_outward_bump():
+    """Linear theory: q_b . n = -E_b l(l+1)(l(l+1)-2) eps Y_l / R^4; for l = 3 it is inward where Y > 0."""
+    eps = 0.01
+    mesh = bumped_sphere(3, eps=eps, shape="Y30")
+    qn = np.einsum("nd,nd->n", bending_force_density(mesh, bending_modulus=E_B),
+                   mesh.vertex_normals)
+    c = mesh.nodes[:, 2] / np.linalg.norm(mesh.nodes, axis=1)
+    y = 0.5 * (5 * c**3 - 3 * c)
+    theory = -E_B * 12 * 10 * eps * y
+    # the strongest nodes of the mode: same sign, magnitude within tens of percent
+    strong = np.abs(y) > 0.5 * np.abs(y).max()
+    assert np.all(np.sign(qn[strong]) == np.sign(theory[strong]))
+    ratio = np.median(qn[strong] / theory[strong])
+    assert 0.8 < ratio < 1.2, ratio
+
+
+# ---------------------------------------------------------------------------
+# momentum balance (approximate: a different discretisation from the energy)
+# ---------------------------------------------------------------------------
+
+def test_net_bending_force_is_small_and_falls_with_refinement():
+    """``|sum F| / sum |F|`` on the off-axis bump: 1.9e-3 at level 2, 3.7e-4 at level 3.
+
+    Not zero to rounding: ``q_b n A`` is not the gradient of a translation-
+    invariant energy. Tolerance 5e-3 at level 2, and a drop by a factor 3 to 10.
+    """
+    rel = []
+    for level in (2, 3):
+        f = bending_forces(bumped_sphere(level, eps=0.1, shape="bump"), bending_modulus=E_B)
+        rel.append(np.linalg.norm(f.sum(axis=0)) / np.linalg.norm(f, axis=1).sum())
+    assert rel[0] < 5e-3, rel
+    assert 3.0 < rel[0] / rel[1] < 10.0, rel
+
+
+# ---------------------------------------------------------------------------
+# the Laplacian itself
+# ---------------------------------------------------------------------------
+
+def test_cotangent_laplacian_of_spherical_harmonics():
+    """Unit sphere: L 1 = 0 exactly; L z = -2 z, max error 2.8e-2, 1.5e-2, 7.6e-3 (first order)."""
+    h, err = [], []
+    for level in LEVELS:
+        mesh = icosphere(level)
+        np.testing.assert_allclose(cotangent_laplacian(mesh, np.ones(mesh.n_nodes)), 0.0,
+                                   atol=1e-12)
+        z = mesh.nodes[:, 2]
+        h.append(mesh.mean_edge_length)
+        err.append(np.abs(cotangent_laplacian(mesh, z) + 2 * z).max())
+        lx = cotangent_laplacian(mesh, mesh.nodes)
+        np.testing.assert_allclose(lx[:, 2], cotangent_laplacian(mesh, z), rtol=1e-13)
+    assert 0.85 < slope(h, err) < 1.1, slope(h, err)
+
+
+# ---------------------------------------------------------------------------
+# bad input
+# ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("func", [helfrich_energy, bending_force_density, bending_forces])
+@pytest.mark.parametrize("value", [-1.0, np.nan, np.inf, True, "0.1", None])
+def test_bad_bending_modulus(func, value):
+    with pytest.raises(ValueError, match="bending_modulus"):
+        func(icosphere(1), bending_modulus=value)
+
+
+@pytest.mark.parametrize("func", [mean_curvature, gaussian_curvature])
+def test_bad_mesh(func):
+    with pytest.raises(ValueError, match="mesh"):
+        func(np.zeros((12, 3)))
+    with pytest.raises(ValueError, match="mesh"):
+        helfrich_energy(np.zeros((12, 3)), bending_modulus=1.0)
+
+
+def test_bad_laplacian_values():
+    mesh = icosphere(1)
+    with pytest.raises(ValueError, match="values"):
+        cotangent_laplacian(mesh, np.zeros(5))
+    with pytest.raises(ValueError, match="values"):
+        cotangent_laplacian(mesh, np.full(mesh.n_nodes, np.nan))
