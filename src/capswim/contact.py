@@ -200,10 +200,19 @@ def _csr(lists):
     return ptr, flat
 
 
+def _gather_rows(ptr, data, rows):
+    """CSR (pointer, flat) of the rows ``rows`` of the CSR array ``(ptr, data)``."""
+    lengths = ptr[rows + 1] - ptr[rows]
+    out_ptr = np.zeros(len(rows) + 1, dtype=np.int64)
+    np.cumsum(lengths, out=out_ptr[1:])
+    offsets = np.arange(out_ptr[-1], dtype=np.int64) - np.repeat(out_ptr[:-1], lengths)
+    return out_ptr, data[np.repeat(ptr[rows], lengths) + offsets]
+
+
 def _face_radius(mesh: Mesh) -> float:
     """Largest centroid-to-corner distance of the mesh's faces."""
-    x = mesh.nodes[mesh.faces]
-    return float(np.linalg.norm(x - mesh.face_centroids[:, None, :], axis=2).max())
+    x = mesh.nodes[mesh.faces] - mesh.face_centroids[:, None, :]
+    return float(np.sqrt(np.einsum("mkd,mkd->mk", x, x).max()))
 
 
 def _check_points(name, points):
@@ -248,7 +257,8 @@ def nearest_points_on_surface(points, mesh: Mesh, *, max_distance: float = np.in
         Euclidean distance to the surface; ``inf`` where not found.
     face : (K,) int64
         Index of the face holding the closest point (the first in candidate
-        order on ties, e.g. a closest point at a node); ``-1`` where not found.
+        order, i.e. the lowest index, on ties, e.g. a closest point at a node);
+        ``-1`` where not found.
     bary : (K, 3) float64
         Barycentric weights of the closest point on ``face`` (corner order of
         ``mesh.faces[face]``); NaN where not found.
@@ -270,13 +280,12 @@ def nearest_points_on_surface(points, mesh: Mesh, *, max_distance: float = np.in
         # upper bound: exact distance to the faces around the nearest node
         _, near = cKDTree(mesh.nodes).query(points)
         topo = mesh.topology
-        vptr = topo.vertex_faces_ptr
-        lists = [topo.vertex_faces[vptr[i]:vptr[i + 1]] for i in near]
-        ptr, cand = _csr(lists)
+        ptr, cand = _gather_rows(topo.vertex_faces_ptr, topo.vertex_faces,
+                                 np.asarray(near, dtype=np.int64))
         bound, *_ = _run_nearest(points, mesh, ptr, cand, np.inf)
         radius = bound + rho
     radius = radius * (1.0 + 1e-12) + 1e-12         # rounding margin
-    lists = tree.query_ball_point(points, radius)
+    lists = tree.query_ball_point(points, radius, return_sorted=True)
     ptr, cand = _csr(lists)
     return _run_nearest(points, mesh, ptr, cand, max_distance)
 
@@ -300,7 +309,7 @@ class Repulsion:
     min_gap : float
         Smallest distance between a squirmer node and the capsule, measured
         like the repulsion's ``distance`` (``a_s``), reported also when it is
-        beyond the cut-off (no force then).
+        beyond the cut-off (no force then; found by a pruned exact search).
     n_pairs : int
         Number of squirmer nodes within the cut-off (that receive a force).
     """
@@ -339,20 +348,57 @@ def _positive(name, value, allow_inf=False):
     return v
 
 
-def _min_gap_surface(points, mesh):
-    """Smallest exact point-to-surface distance over all points.
+@numba.njit(cache=True, fastmath=False, parallel=True)
+def _min_distance_pruned(points, nodes, faces, centroids, rho, upper, out):
+    """``out[k] = min(upper, distance of points[k] to the faces)``, skipping
+    faces whose centroid is farther than ``out[k] + rho`` (they cannot be closer)."""
+    for k in numba.prange(points.shape[0]):
+        px, py, pz = points[k, 0], points[k, 1], points[k, 2]
+        best = upper
+        for m in range(faces.shape[0]):
+            dx = px - centroids[m, 0]
+            dy = py - centroids[m, 1]
+            dz = pz - centroids[m, 2]
+            reach = best + rho
+            if dx * dx + dy * dy + dz * dz > reach * reach:
+                continue
+            i0, i1, i2 = faces[m, 0], faces[m, 1], faces[m, 2]
+            ax, ay, az = nodes[i0, 0], nodes[i0, 1], nodes[i0, 2]
+            bx, by, bz = nodes[i1, 0], nodes[i1, 1], nodes[i1, 2]
+            cx, cy, cz = nodes[i2, 0], nodes[i2, 1], nodes[i2, 2]
+            u, v, w = _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz)
+            qx = u * ax + v * bx + w * cx
+            qy = u * ay + v * by + w * cy
+            qz = u * az + v * bz + w * cz
+            r = np.sqrt((px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2)
+            if r < best:
+                best = r
+        out[k] = best
 
-    Pruned: the nearest-node distance bounds it from above by ``U``; a
-    point whose nearest face centroid is farther than ``U + rho`` cannot
-    attain it; the rest are measured exactly within ``U``.
+
+def _min_gap_surface(points, mesh, rho):
+    """Exact smallest point-to-surface distance over all points (any separation).
+
+    ``U``, the distance from the squirmer nodes to the few capsule nodes
+    nearest their centroid ``c``, bounds it from above. A face whose centroid
+    is farther than ``U + rho`` from every point (by the bounding sphere of
+    the points about ``c``) cannot attain it and is dropped; the rest are
+    scanned per point with the running bound (Numba). No k-d tree: its
+    queries are slowest exactly when the surfaces are far and concentric.
     """
-    upper = float(cKDTree(mesh.nodes).query(points)[0].min())
-    rho = _face_radius(mesh)
-    dc, _ = cKDTree(mesh.face_centroids).query(points)
-    keep = dc - rho <= upper * (1.0 + 1e-12) + 1e-12
-    dist, *_ = nearest_points_on_surface(points[keep], mesh,
-                                         max_distance=upper * (1.0 + 1e-12) + 1e-12)
-    return float(dist.min())
+    c = points.mean(axis=0)
+    spread = float(np.sqrt(((points - c) ** 2).sum(axis=1).max()))
+    to_c = np.sqrt(((mesh.nodes - c) ** 2).sum(axis=1))
+    few = mesh.nodes[np.argsort(to_c)[:8]]
+    upper = float(np.sqrt(((points[:, None, :] - few[None, :, :]) ** 2).sum(axis=2).min()))
+    centroids = mesh.face_centroids
+    reach = np.sqrt(((centroids - c) ** 2).sum(axis=1)) - spread
+    keep = np.flatnonzero(reach <= (upper + rho) * (1.0 + 1e-12) + 1e-12)
+    out = np.empty(len(points))
+    _min_distance_pruned(points, mesh.nodes, np.ascontiguousarray(mesh.faces[keep]),
+                         np.ascontiguousarray(centroids[keep]), rho * (1.0 + 1e-12) + 1e-12,
+                         upper, out)
+    return float(out.min())
 
 
 def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: float,
@@ -405,15 +451,19 @@ def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: floa
         return Repulsion(on_squirmer, on_capsule, np.inf, 0)
 
     if distance == "nodes":
-        r_all, near = cKDTree(mesh.nodes).query(x)
-        near = np.asarray(near, dtype=np.int64)
-        min_gap = float(r_all.min())
+        r_all, near = cKDTree(mesh.nodes).query(
+            x, distance_upper_bound=cutoff * (1.0 + 1e-12) + 1e-300)
         hit = r_all <= cutoff
+        near = np.where(hit, near, 0).astype(np.int64)
+        # exact closest pair, queried from the capsule side (fast when far)
+        min_gap = (float(r_all[hit].min()) if hit.any()
+                   else float(cKDTree(x).query(mesh.nodes)[0].min()))
         p = mesh.nodes[near[hit]]
     else:
         r_all, face, bary, p_all = nearest_points_on_surface(x, mesh, max_distance=cutoff)
         hit = np.isfinite(r_all)
-        min_gap = float(r_all[hit].min()) if hit.any() else _min_gap_surface(x, mesh)
+        min_gap = (float(r_all[hit].min()) if hit.any()
+                   else _min_gap_surface(x, mesh, _face_radius(mesh)))
         p = p_all[hit]
 
     if min_gap == 0.0:
