@@ -20,6 +20,10 @@ For a squirmer node ``x_k`` and its nearest capsule point ``p``,
 the three corners of the nearest triangle with the barycentric weights of
 ``p`` (``"surface"``). Pairs with ``r > cutoff`` are skipped.
 
+The law is unsigned: a squirmer node that has crossed the membrane is
+pushed on outwards, through it. Check penetration separately
+(:func:`inside`).
+
 Both variants conserve momentum exactly (the nodal forces add up to zero)
 and angular momentum too, to rounding: ``p`` is the barycentric combination
 of the corners that receive ``-F_k``, so ``x_k x F_k - sum_a w_a x_a x F_k =
