@@ -21,8 +21,23 @@ Conventions:
   forces into load densities (MODEL.md section 2), so
   ``bending_forces = q_b * A_i`` and ``bending_forces / A_i = q_b``.
 
-Everything is vectorised NumPy with ``np.bincount`` scatters (about a
-millisecond or two at 10 242 nodes, see ``benchmarks/bench_membrane.py``).
+Everything is vectorised NumPy with ``np.bincount`` scatters: about 3 ms at
+10 242 nodes once the mesh's mixed areas and vertex normals are cached (which
+the load density needs anyway), see ``benchmarks/bench_membrane.py``.
+
+Accuracy (measured; icosphere, see ``tests/test_bending.py``): ``H`` and
+``K`` of a sphere converge at second order and the energy of a sphere is
+``8 pi E_b`` to 1.2e-3 at level 4. The force is a fourth derivative of the
+positions and the cotangent Laplacian is only first-order consistent
+pointwise on the projected icosphere (``L z = -2 z`` to O(h)), so ``q_b`` is
+not pointwise convergent: on a sphere its maximum levels off near
+``8e-3 E_b / R^3`` from level 5 (the RMS keeps falling), and for a small
+``Y_2`` or ``Y_3`` perturbation the nodal error against linear theory grows
+with refinement (median 10-13 %, maximum growing like ``h^-2``). Minus the
+exact gradient of :func:`helfrich_energy` behaves the same way. The sign and
+the size on smooth shapes are right at the resolutions tested (levels 2-3);
+where bending matters quantitatively a better-consistent discretisation
+(e.g. local surface fitting) would be needed.
 """
 
 from __future__ import annotations

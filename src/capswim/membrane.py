@@ -38,10 +38,12 @@ Units: lengths by the squirmer radius, the shear modulus ``G_s`` in
 ``mu U0`` (``G_s = 1/Ca``), energies per area like ``G_s``, forces in
 ``mu U0 a_s``.
 
-The fast path :func:`membrane_forces` is a Numba kernel parallel over
-elements (corner forces) and then over nodes (gather through a CSR
-node -> (face, corner) list, race-free); :func:`membrane_forces_direct` is
-its vectorised NumPy twin with the same signature, used by the tests.
+The fast path :func:`membrane_forces` is a Numba kernel over elements
+(corner forces) and then over nodes (gather through a CSR
+node -> (face, corner) list, race-free), parallel from
+:data:`PARALLEL_MIN_FACES` elements and serial below (bit-identical);
+:func:`membrane_forces_direct` is its vectorised NumPy twin with the same
+signature, used by the tests.
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ __all__ = [
     "update_history",
     "damage",
     "membrane_state",
+    "PARALLEL_MIN_FACES",
 ]
 
 
@@ -247,58 +250,105 @@ def membrane_forces_direct(reference, nodes, *, shear_modulus, damage=None):
 # the Numba fast path
 # ---------------------------------------------------------------------------
 
+#: Elements from which the parallel kernels are used. Below it the serial
+#: ones are faster: at level 5 (20 480 faces) the serial pass takes ~0.6 ms,
+#: while waking threads costs ~0.05 ms on an idle machine and ~10 ms on a
+#: loaded one (measured: 2 shared cores, OpenMP layer).
+PARALLEL_MIN_FACES = 65_536
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, corner, w, m):
+    """Corner forces ``corner[m] (3, 3)`` and energy ``w[m]`` of element ``m`` (in place)."""
+    # all reads first, then all writes: lets LLVM keep everything in registers
+    i0, i1, i2 = faces[m, 0], faces[m, 1], faces[m, 2]
+    b00, b01 = inv_edge[m, 0, 0], inv_edge[m, 0, 1]
+    b10, b11 = inv_edge[m, 1, 0], inv_edge[m, 1, 1]
+    scale = -area0[m] * (1.0 - damage[m])
+    ax = nodes[i1, 0] - nodes[i0, 0]
+    ay = nodes[i1, 1] - nodes[i0, 1]
+    az = nodes[i1, 2] - nodes[i0, 2]
+    bx = nodes[i2, 0] - nodes[i0, 0]
+    by = nodes[i2, 1] - nodes[i0, 1]
+    bz = nodes[i2, 2] - nodes[i0, 2]
+    # F = [x1 - x0, x2 - x0] D^{-1}, rows x, y, z; columns the reference basis
+    fxa, fxb = ax * b00 + bx * b10, ax * b01 + bx * b11
+    fya, fyb = ay * b00 + by * b10, ay * b01 + by * b11
+    fza, fzb = az * b00 + bz * b10, az * b01 + bz * b11
+    c00 = fxa * fxa + fya * fya + fza * fza                  # C = F^T F
+    c11 = fxb * fxb + fyb * fyb + fzb * fzb
+    c01 = fxa * fxb + fya * fyb + fza * fzb
+    det = c00 * c11 - c01 * c01
+    # S = G (Id - C^{-1} / det C), C^{-1} / det C = adj(C) / det^2
+    inv_det2 = 1.0 / (det * det)
+    s00 = g * (1.0 - c11 * inv_det2)
+    s11 = g * (1.0 - c00 * inv_det2)
+    s01 = g * (c01 * inv_det2)
+    # P = F S; corner force -A0 (1 - d) P grad N_a with grad N_1, grad N_2 the
+    # rows of D^{-1} and grad N_0 minus their sum
+    pxa, pxb = fxa * s00 + fxb * s01, fxa * s01 + fxb * s11
+    pya, pyb = fya * s00 + fyb * s01, fya * s01 + fyb * s11
+    pza, pzb = fza * s00 + fzb * s01, fza * s01 + fzb * s11
+    f1x, f2x = scale * (pxa * b00 + pxb * b01), scale * (pxa * b10 + pxb * b11)
+    f1y, f2y = scale * (pya * b00 + pyb * b01), scale * (pya * b10 + pyb * b11)
+    f1z, f2z = scale * (pza * b00 + pzb * b01), scale * (pza * b10 + pzb * b11)
+    w[m] = 0.5 * g * (c00 + c11 - 3.0 + 1.0 / det)
+    corner[m, 1, 0] = f1x
+    corner[m, 1, 1] = f1y
+    corner[m, 1, 2] = f1z
+    corner[m, 2, 0] = f2x
+    corner[m, 2, 1] = f2y
+    corner[m, 2, 2] = f2z
+    corner[m, 0, 0] = -(f1x + f2x)
+    corner[m, 0, 1] = -(f1y + f2y)
+    corner[m, 0, 2] = -(f1z + f2z)
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _node_gather(corner, node_ptr, node_face, node_corner, out, n):
+    """Sum of the corner forces at node ``n`` into ``out[n] (3,)`` (in place)."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    for p in range(node_ptr[n], node_ptr[n + 1]):
+        m = node_face[p]
+        k = node_corner[p]
+        s0 += corner[m, k, 0]
+        s1 += corner[m, k, 1]
+        s2 += corner[m, k, 2]
+    out[n, 0] = s0
+    out[n, 1] = s1
+    out[n, 2] = s2
+
+
 @numba.njit(cache=True, fastmath=False, parallel=True)
-def _corner_forces_kernel(nodes, faces, inv_edge, area0, damage, g, corner, w):
-    """Per-element corner forces ``corner (M, 3, 3)`` and energies ``w (M,)`` (in place)."""
+def _forces_parallel(nodes, faces, inv_edge, area0, damage, g,
+                     node_ptr, node_face, node_corner, corner, w, out):
+    """Elements in parallel, then nodes in parallel (race-free CSR gather)."""
     for m in numba.prange(faces.shape[0]):
-        i0, i1, i2 = faces[m, 0], faces[m, 1], faces[m, 2]
-        b00, b01 = inv_edge[m, 0, 0], inv_edge[m, 0, 1]
-        b10, b11 = inv_edge[m, 1, 0], inv_edge[m, 1, 1]
-        F = np.empty((3, 2))
-        for i in range(3):
-            ea = nodes[i1, i] - nodes[i0, i]
-            eb = nodes[i2, i] - nodes[i0, i]
-            F[i, 0] = ea * b00 + eb * b10
-            F[i, 1] = ea * b01 + eb * b11
-        c00 = F[0, 0] * F[0, 0] + F[1, 0] * F[1, 0] + F[2, 0] * F[2, 0]
-        c11 = F[0, 1] * F[0, 1] + F[1, 1] * F[1, 1] + F[2, 1] * F[2, 1]
-        c01 = F[0, 0] * F[0, 1] + F[1, 0] * F[1, 1] + F[2, 0] * F[2, 1]
-        det = c00 * c11 - c01 * c01
-        w[m] = 0.5 * g * (c00 + c11 - 3.0 + 1.0 / det)
-        inv_det2 = 1.0 / (det * det)
-        s00 = g * (1.0 - c11 * inv_det2)
-        s11 = g * (1.0 - c00 * inv_det2)
-        s01 = g * (c01 * inv_det2)
-        scale = -area0[m] * (1.0 - damage[m])
-        # grad N of corners 1, 2 are the rows of inv_edge; corner 0 minus their sum
-        gn1a, gn1b = b00, b01
-        gn2a, gn2b = b10, b11
-        for i in range(3):
-            p0 = F[i, 0] * s00 + F[i, 1] * s01
-            p1 = F[i, 0] * s01 + F[i, 1] * s11
-            f1 = scale * (p0 * gn1a + p1 * gn1b)
-            f2 = scale * (p0 * gn2a + p1 * gn2b)
-            corner[m, 1, i] = f1
-            corner[m, 2, i] = f2
-            corner[m, 0, i] = -(f1 + f2)
-
-
-@numba.njit(cache=True, fastmath=False, parallel=True)
-def _gather_kernel(corner, node_ptr, node_face, node_corner, out):
-    """Race-free sum of corner forces into nodal forces ``out (N, 3)`` (in place)."""
+        _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, corner, w, m)
     for n in numba.prange(out.shape[0]):
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
-        for p in range(node_ptr[n], node_ptr[n + 1]):
-            m = node_face[p]
-            k = node_corner[p]
-            s0 += corner[m, k, 0]
-            s1 += corner[m, k, 1]
-            s2 += corner[m, k, 2]
-        out[n, 0] = s0
-        out[n, 1] = s1
-        out[n, 2] = s2
+        _node_gather(corner, node_ptr, node_face, node_corner, out, n)
+
+
+@numba.njit(cache=True, fastmath=False)
+def _forces_serial(nodes, faces, inv_edge, area0, damage, g,
+                   node_ptr, node_face, node_corner, corner, w, out):
+    """Same as :func:`_forces_parallel`, one thread (bit-identical results)."""
+    for m in range(faces.shape[0]):
+        _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, corner, w, m)
+    for n in range(out.shape[0]):
+        _node_gather(corner, node_ptr, node_face, node_corner, out, n)
+
+
+def _forces_fast(ref: MembraneReference, nodes, g, d, *, parallel: bool):
+    corner = np.empty((ref.n_faces, 3, 3))
+    w = np.empty(ref.n_faces)
+    forces = np.empty((ref.n_nodes, 3))
+    kernel = _forces_parallel if parallel else _forces_serial
+    kernel(nodes, ref.faces, ref.inv_edge_matrix, ref.area0, d, g,
+           ref.node_ptr, ref.node_face, ref.node_corner, corner, w, forces)
+    return forces, w
 
 
 def membrane_forces(reference, nodes, *, shear_modulus, damage=None):
@@ -332,12 +382,7 @@ def membrane_forces(reference, nodes, *, shear_modulus, damage=None):
     nodes = _check_nodes(nodes, ref.n_nodes)
     g = _check_modulus(shear_modulus)
     d = _check_damage(damage, ref.n_faces)
-    corner = np.empty((ref.n_faces, 3, 3))
-    w = np.empty(ref.n_faces)
-    _corner_forces_kernel(nodes, ref.faces, ref.inv_edge_matrix, ref.area0, d, g, corner, w)
-    forces = np.empty((ref.n_nodes, 3))
-    _gather_kernel(corner, ref.node_ptr, ref.node_face, ref.node_corner, forces)
-    return forces, w
+    return _forces_fast(ref, nodes, g, d, parallel=ref.n_faces >= PARALLEL_MIN_FACES)
 
 
 def membrane_energy(reference, nodes, *, shear_modulus, damage=None) -> float:
