@@ -64,6 +64,8 @@ GAUSS7_BARY = np.array([
     [_a1, _b1, _b1], [_b1, _a1, _b1], [_b1, _b1, _a1],
     [_a2, _b2, _b2], [_b2, _a2, _b2], [_b2, _b2, _a2],
 ])
+_FASTMATH = {"reassoc", "contract", "arcp", "nsz"}
+
 GAUSS7_WEIGHTS = np.array([0.225] + [0.1323941527885062] * 3 + [0.1259391805448272] * 3)
 
 
@@ -208,7 +210,7 @@ def near_pairs(mesh: Mesh, targets: np.ndarray, radius: float):
 # Numba kernels
 # ---------------------------------------------------------------------------
 
-@numba.njit(inline="always")
+@numba.njit(inline="always", fastmath=_FASTMATH)
 def _jf(dx, dy, dz, fx, fy, fz):
     """``J(d) f`` for one pair; ``d`` non-zero."""
     r2 = dx * dx + dy * dy + dz * dz
@@ -226,7 +228,7 @@ def _jf_safe(dx, dy, dz, fx, fy, fz):
     return _jf(dx, dy, dz, fx, fy, fz)
 
 
-@numba.njit(inline="always")
+@numba.njit(inline="always", fastmath=_FASTMATH)
 def _duffy(x, p1, p2, f0, f1, f2, area, gv, gw):
     """Singular integral ``int_T J(x - y) f(y) dS`` with ``x`` the corner P0 of T.
 
@@ -253,7 +255,7 @@ def _duffy(x, p1, p2, f0, f1, f2, area, gv, gw):
     return area * ax, area * ay, area * az
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
 def _self_correction_kernel(nodes, faces, f, fshare, areas, ring_ptr, ring_faces, ring_corner,
                             near_ptr, near_faces, xq, fq, gv, gw):
     n = nodes.shape[0]
