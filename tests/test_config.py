@@ -4,9 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import shlex
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
 
 from capswim.config import (
     DEFAULTS, MIN_START_GAP, PRESETS, Config, ConfigError, config_from_dict, config_to_dict,
@@ -267,3 +275,43 @@ def test_config_objects_are_frozen():
     with pytest.raises(dataclasses.FrozenInstanceError):
         c.capsule.Ca = 1.0
     assert isinstance(c, Config) and hash(c) == hash(load_config())
+
+
+# ---------------------------------------------------------------------------
+# the configuration reference's examples are valid
+# ---------------------------------------------------------------------------
+
+DOC = Path(__file__).resolve().parents[1] / "docs" / "config.md"
+
+
+def test_docs_example_and_set_lines_are_valid():
+    text = DOC.read_text()
+    example = text.split("## Example", 1)[1].split("```toml", 1)[1].split("```", 1)[0]
+    c = config_from_dict(tomllib.loads(example))
+    assert (c.capsule.Ca, c.squirmer.beta, c.field.kind, c.run.t_end) == (0.05, 3.0, "static", 40.0)
+    commands = [ln.split("#")[0].strip() for ln in text.splitlines() if ln.startswith("    capswim run")]
+    assert len(commands) == 6
+    for line in commands:
+        argv = shlex.split(line)[2:]
+        sets = [argv[i + 1] for i, a in enumerate(argv) if a == "--set"]
+        preset = argv[argv.index("--preset") + 1] if "--preset" in argv else None
+        assert sets
+        load_config(preset=preset, overrides=sets)
+
+
+def test_docs_name_every_key_with_its_default():
+    text = DOC.read_text()
+    full = config_to_dict(load_config(overrides=["squirmer.position=[0, 0, 0]"]))
+    for section, keys in full.items():
+        if section == "preset":
+            continue
+        body = text.split(f"## `[{section}]`", 1)[1].split("\n## ", 1)[0]
+        for key, value in keys.items():
+            row = [ln for ln in body.splitlines() if ln.startswith(f"| `{key}` |")]
+            assert len(row) == 1, f"{section}.{key} missing from docs/config.md"
+            if key not in PRESETS["quick"].get(section, {}) and key != "position":
+                default = DEFAULTS[section][key]
+                shown = {True: "`true`", False: "`false`"}.get(default) if isinstance(default, bool) else None
+                shown = shown or (f'`"{default}"`' if isinstance(default, str) else None)
+                shown = shown or (f"`{default}`".replace("'", "") if isinstance(default, list) else repr(default))
+                assert f"| {shown} " in row[0], (section, key, shown, row[0])
