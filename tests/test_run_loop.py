@@ -342,3 +342,41 @@ def test_sigkill_after_a_checkpoint_then_resume(tmp_path):
     assert done.returncode == 0, done.stderr
     go(cfg, tmp_path / "whole")
     assert_same_run(tmp_path / "whole", cut)
+
+
+# ---------------------------------------------------------------------------
+# progress, figures of one-body runs, runs side by side
+# ---------------------------------------------------------------------------
+
+def test_progress_bar_over_simulated_time(tmp_path, capsys):
+    run(config(), tmp_path / "p", progress=True)
+    err = capsys.readouterr().err
+    assert "t=1.000/1.000" in err and "steps_per_s=" in err and "d_max=0" in err
+    run(config(), tmp_path / "q", progress=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_figures_of_one_body_runs(tmp_path, with_plots):
+    free = go(config("capsule.enabled=false"), tmp_path / "free")
+    assert sorted(p.name for p in (free.out_dir / "plots").iterdir()) == ["trajectory.pdf", "trajectory.png"]
+    assert free.summary["state"] == "undamaged" and free.summary["d_max"] is None
+    assert free.summary["min_gap"] is None and not (free.out_dir / "capsule.xdmf").exists()
+    alone = go(config("squirmer.enabled=false"), tmp_path / "alone")
+    assert sorted(p.name for p in (alone.out_dir / "plots").iterdir()) == [
+        "capsule.pdf", "capsule.png", "damage.pdf", "damage.png"]
+    assert not (alone.out_dir / "squirmer.xdmf").exists()
+
+
+def test_runs_in_threads_keep_their_logs_apart(tmp_path):
+    import threading
+
+    outs = [tmp_path / "a", tmp_path / "b"]
+    threads = [threading.Thread(target=go, args=(config(), out)) for out in outs]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    for out, other in (outs, outs[::-1]):
+        log = (out / "run.log").read_text()
+        assert str(out) in log and str(other) not in log
+        assert json.loads((out / "summary.json").read_text())["status"] == "completed"

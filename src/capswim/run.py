@@ -37,6 +37,7 @@ import logging
 import math
 import os
 import platform
+import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping
@@ -52,6 +53,9 @@ __all__ = ["run", "RunResult", "RunFailed", "membrane_state", "SIMULATION_FACTOR
 SIMULATION_FACTORY_ENV = "CAPSWIM_SIMULATION_FACTORY"
 
 _log = logging.getLogger("capswim.run")
+_log_lock = threading.Lock()
+_active_logs = 0                 # runs logging now (the level is INFO while any is)
+_saved_level = logging.NOTSET
 
 
 @dataclasses.dataclass(frozen=True)
@@ -222,17 +226,30 @@ def _version() -> str:
 
 @contextlib.contextmanager
 def _run_log(out: Path) -> Iterator[None]:
-    """Log this run's events to ``run.log`` in the run directory."""
+    """Log this run's events to ``run.log`` in the run directory.
+
+    Only records from the calling thread reach the file, so that runs in
+    several threads of one process (Dask workers) keep their logs apart.
+    """
     handler = logging.FileHandler(out / io.LOG_FILE, encoding="utf-8")
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
-    old_level = _log.level
-    _log.addHandler(handler)
-    _log.setLevel(logging.INFO)
+    thread = threading.get_ident()
+    handler.addFilter(lambda record: record.thread == thread)
+    global _active_logs, _saved_level
+    with _log_lock:
+        if _active_logs == 0:
+            _saved_level = _log.level
+            _log.setLevel(logging.INFO)
+        _active_logs += 1
+        _log.addHandler(handler)
     try:
         yield
     finally:
-        _log.removeHandler(handler)
-        _log.setLevel(old_level)
+        with _log_lock:
+            _log.removeHandler(handler)
+            _active_logs -= 1
+            if _active_logs == 0:
+                _log.setLevel(_saved_level)
         handler.close()
 
 
