@@ -1,0 +1,170 @@
+"""The coupled time step against analytic results (MODEL.md sections 3-7 and 10).
+
+Free squirmer: straight path at 2 B1/3; magnetic alignment at the rate of the
+rotational mobility of a sphere, and the step-out of a rotating field;
+capsule alone in simple shear: Taylor deformation of the small-deformation
+theory (Barthes-Biesel & Rallison 1981), volume conservation.
+"""
+
+import numpy as np
+import pytest
+
+from capswim.config import config_from_dict
+from capswim.stepper import (NumericalError, State, make_simulation, rotation_exponential,
+                             rotation_from_orientation)
+
+
+def squirmer_alone(level=2, **sections):
+    d = {"capsule": {"enabled": False},
+         "squirmer": {"mesh_level": level, "position": [0.0, 0.0, 0.0]},
+         "run": {"dt": 0.01, "t_end": 1.0, "output_interval": 0.01}}
+    for k, v in sections.items():
+        d.setdefault(k, {}).update(v)
+    return config_from_dict(d)
+
+
+def capsule_in_shear(level, Ca, dt, **numerics):
+    return config_from_dict({
+        "capsule": {"radius": 1.0, "mesh_level": level, "Ca": Ca, "bending": 0.0},
+        "squirmer": {"enabled": False}, "flow": {"kind": "shear", "shear_rate": 1.0},
+        "run": {"dt": dt, "t_end": 10.0, "output_interval": 0.1}, "numerics": numerics})
+
+
+def run_for(sim, t_end, state=None):
+    state = sim.initial_state() if state is None else state
+    rows = [sim.observe(state)]
+    while state.t < t_end - 1e-12:
+        state, _ = sim.step(state)
+        rows.append(sim.observe(state))
+    return state, rows
+
+
+def test_rotation_helpers():
+    for e in ([1, 0, 0], [0, 0, 1], [0.3, -0.4, 0.8], [-1, 0, 0]):
+        R = rotation_from_orientation(e)
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-14)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        np.testing.assert_allclose(R[:, 0], np.asarray(e) / np.linalg.norm(e), atol=1e-15)
+    np.testing.assert_allclose(rotation_from_orientation([1, 0, 0]), np.eye(3))
+    Q = rotation_exponential([0, 0, np.pi / 2])
+    np.testing.assert_allclose(Q @ [1, 0, 0], [0, 1, 0], atol=1e-15)
+
+
+def test_free_squirmer_swims_straight_at_its_speed():
+    cfg = squirmer_alone(squirmer={"orientation": [0.0, 0.6, 0.8], "beta": -3.0})
+    sim = make_simulation(cfg)
+    state, rows = run_for(sim, 1.0)
+    e = np.array([0.0, 0.6, 0.8])
+    speed = sim.squirmer.solve(np.eye(3)).U[0]        # the mesh's own free speed
+    assert speed == pytest.approx(1.0, rel=1e-2)       # 2 B1 / 3 = 1 (level 2: 0.5 % low)
+    np.testing.assert_allclose(state.squirmer_center, speed * 1.0 * e, atol=1e-9)
+    np.testing.assert_allclose(state.squirmer_rotation[:, 0], e, atol=1e-12)
+    assert abs(rows[-1]["Ox"]) + abs(rows[-1]["Oy"]) + abs(rows[-1]["Oz"]) < 1e-12
+
+
+def test_static_field_aligns_at_the_rotational_mobility_rate():
+    # d(phi)/dt = -(A_m / 8 pi mu a^3) sin(phi): tan(phi/2) = tan(phi0/2) exp(-w_c t)
+    A = 8 * np.pi
+    cfg = squirmer_alone(field={"kind": "static", "amplitude": A, "direction": [0.0, 1.0, 0.0],
+                                "t_on": 0.0}, run={"dt": 0.005})
+    sim = make_simulation(cfg)
+    state, rows = run_for(sim, 1.5)
+    t = np.array([r["t"] for r in rows])
+    phi = np.arccos(np.clip([r["ey"] for r in rows], -1, 1))
+    exact = 2 * np.arctan(np.tan(np.pi / 4) * np.exp(-1.0 * t))
+    np.testing.assert_allclose(phi, exact, rtol=0, atol=1e-2)
+    assert phi[-1] < 0.5                                   # from pi/2: it turned towards b
+
+
+@pytest.mark.parametrize("omega,rate", [(0.5, 0.5), (2.0, 2.0 - np.sqrt(3.0))])
+def test_rotating_field_follows_below_step_out_and_slips_above(omega, rate):
+    # step-out frequency w_c = A_m / (8 pi mu a^3) = 1; mean rotation of e:
+    # w below it, w - sqrt(w^2 - w_c^2) above it (Adler's equation)
+    cfg = squirmer_alone(field={"kind": "rotating", "amplitude": 8 * np.pi, "omega": omega,
+                                "t_on": 0.0}, run={"dt": 0.01})
+    sim = make_simulation(cfg)
+    state, rows = run_for(sim, 12.0)
+    ang = np.unwrap(np.arctan2([r["ey"] for r in rows], [r["ex"] for r in rows]))
+    t = np.array([r["t"] for r in rows])
+    # over whole periods of the slip (2 pi / sqrt(w^2 - w_c^2)) or, locked, any window
+    span = 2 * np.pi / np.sqrt(omega**2 - 1.0) * 2 if omega > 1 else 7.5
+    t0 = 2.0 if omega > 1 else 4.0                         # past the locking transient
+    t1 = t0 + span
+    mean_rate = -(np.interp(t1, t, ang) - np.interp(t0, t, ang)) / (t1 - t0)   # clockwise
+    assert mean_rate == pytest.approx(rate, rel=2e-2)
+
+
+def test_capsule_in_shear_taylor_deformation_small_ca():
+    sim = make_simulation(capsule_in_shear(2, 0.02, 0.004))
+    _, rows = run_for(sim, 3.0)
+    d12 = rows[-1]["D12"]
+    theory = 25 / 12 * 0.02
+    assert 0.95 < d12 / theory < 1.02, d12 / theory
+    assert 40.0 < rows[-1]["inclination_deg"] < 46.0
+    assert abs(rows[-1]["volume_change"]) < 3e-3                   # measured -1.6e-3
+    np.testing.assert_allclose([rows[-1]["cx"], rows[-1]["cy"], rows[-1]["cz"]], 0.0, atol=1e-6)
+
+
+def test_capsule_in_shear_deformation_is_linear_in_ca_and_converges():
+    d12 = {}
+    for level, dt in ((2, 0.004), (3, 0.003)):
+        sim = make_simulation(capsule_in_shear(level, 0.02, dt))
+        _, rows = run_for(sim, 1.5)
+        d12[level] = rows[-1]["D12"] / (25 / 12 * 0.02)
+    # the coarse mesh is below theory; refinement moves towards it
+    assert 0.95 < d12[2] < d12[3] < 1.02, d12
+
+
+def test_volume_correction_removes_the_drift():
+    plain = make_simulation(capsule_in_shear(2, 0.05, 0.01))
+    fixed = make_simulation(capsule_in_shear(2, 0.05, 0.01, volume_correction=True))
+    _, r1 = run_for(plain, 2.0)
+    _, r2 = run_for(fixed, 2.0)
+    assert abs(r1[-1]["volume_change"]) > 2e-3
+    assert abs(r2[-1]["volume_change"]) < 0.1 * abs(r1[-1]["volume_change"])
+    assert r2[-1]["D12"] == pytest.approx(r1[-1]["D12"], rel=5e-2)
+
+
+def coupled(**over):
+    d = {"capsule": {"mesh_level": 2, "Ca": 0.15},
+         "squirmer": {"mesh_level": 1, "beta": -3.0},
+         "run": {"dt": 0.01, "t_end": 1.0, "output_interval": 0.1}}
+    for k, v in over.items():
+        d.setdefault(k, {}).update(v)
+    return config_from_dict(d)
+
+
+def test_coupled_step_conserves_momentum_and_moves_the_squirmer():
+    sim = make_simulation(coupled())
+    state, rows = run_for(sim, 0.5)
+    r = rows[-1]
+    assert 0.3 < r["x"] < 0.55 and abs(r["y"] - 2.0) < 0.05
+    # the system is force-free: the capsule's centroid moves little while the
+    # squirmer swims (it drifts with the squirmer's far field only)
+    assert np.hypot(r["cx"], r["cy"]) < 0.05
+    assert r["d_max"] == 0.0 and r["w_max"] > 0.0
+    assert np.isfinite(r["min_gap"]) and r["min_gap"] > 0.5
+
+
+def test_damage_history_never_decreases_and_damage_appears_at_large_ca():
+    # head-on push with a low threshold Y_D/G_s = 0.02, so that 40 steps damage the membrane
+    sim = make_simulation(coupled(squirmer={"position": [2.8, 0.0, 0.0]},
+                                  capsule={"Ca": 0.4, "damage_threshold": 0.02}))
+    state = sim.initial_state()
+    prev = state.w_max
+    for _ in range(40):
+        state, _ = sim.step(state)
+        assert np.all(state.w_max >= prev)
+        prev = state.w_max
+    assert sim.d_max(state) > 0.0
+
+
+def test_penetration_is_a_numerical_error():
+    sim = make_simulation(coupled())
+    s = sim.initial_state()
+    bad = State(s.t, s.step, s.capsule_nodes, s.w_max, np.array([3.9, 0.0, 0.0]), s.squirmer_rotation)
+    with pytest.raises(NumericalError, match="left the capsule"):
+        sim._check(bad)
+    nan = State(s.t, s.step, s.capsule_nodes * np.nan, s.w_max, s.squirmer_center, s.squirmer_rotation)
+    with pytest.raises(NumericalError, match="non-finite"):
+        sim._check(nan)
