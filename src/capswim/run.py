@@ -264,11 +264,11 @@ class _Session:
     any point can still write an honest summary.
     """
 
-    def __init__(self, out: Path, config: Config, sim: Any, progress: bool):
+    def __init__(self, out: Path, config: Config, sim: Any, progress: bool, wall_start: float):
         self.out, self.config, self.sim = out, config, sim
         self.dt = float(getattr(sim, "dt", config.run.dt))
         self.tol = 1e-6 * self.dt
-        self.wall_start = time.perf_counter()
+        self.wall_start = wall_start      # perf_counter() when this session began (set-up included)
         self.io_seconds = 0.0
         self.steps_here = 0
         self.show_progress = progress
@@ -322,6 +322,7 @@ class _Session:
     def advance(self) -> None:
         """Step until ``t_end`` or rupture, with the outputs that fall due."""
         rupture = self.config.capsule.rupture_damage
+        self.loop_start = time.perf_counter()
         with self._progress() as bar:
             while not self._done():
                 self.state, self.info = self.sim.step(self.state)
@@ -442,7 +443,7 @@ class _Session:
         if bar.disable:
             return
         t = min(float(self.state.t), self.config.run.t_end)
-        elapsed = time.perf_counter() - self.wall_start
+        elapsed = time.perf_counter() - self.loop_start
         bar.set_postfix(steps_per_s=f"{self.steps_here / max(elapsed, 1e-9):.1f}",
                         d_max=f"{d_max:.3g}", refresh=False)
         bar.update(t - self._bar_t)
@@ -499,6 +500,7 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
     reason), :class:`~capswim.io.RunDirectoryError` or
     :class:`~capswim.config.ConfigError` (both ``ValueError``) on bad input.
     """
+    wall_start = time.perf_counter()
     if resume:
         if out_dir is None:
             raise ValueError("out_dir: required with resume=True (the run directory to continue)")
@@ -511,13 +513,14 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         out = io.create_run_directory(out_dir if out_dir is not None else _default_out_dir())
         io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
     with _run_log(out):
-        return _execute(cfg, out, resume=resume, progress=progress, field_protocol=field_protocol)
+        return _execute(cfg, out, resume=resume, progress=progress, field_protocol=field_protocol,
+                        wall_start=wall_start)
 
 
 def _execute(cfg: Config, out: Path, *, resume: bool, progress: bool,
-             field_protocol: Callable | None) -> RunResult:
+             field_protocol: Callable | None, wall_start: float) -> RunResult:
     sim = _make_simulation(cfg, field_protocol)
-    session = _Session(out, cfg, sim, progress)
+    session = _Session(out, cfg, sim, progress, wall_start)
     numerical = _numerical_errors()
     try:
         if resume and (out / io.CHECKPOINT_FILE).is_file():
