@@ -382,7 +382,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
 #: Defaults of every key that does not depend on the preset.
 DEFAULTS: dict[str, dict[str, Any]] = {
     "capsule": {
-        "enabled": True, "radius": 4.0, "Ca": 0.1, "bending": 0.01,
+        "enabled": True, "radius": 4.0, "Ca": 0.15, "bending": 0.01,
         "damage_threshold": 0.2, "damage_hardening": 2.0, "rupture_damage": 0.9,
     },
     "squirmer": {
@@ -409,7 +409,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "quick": {
         "capsule": {"mesh_level": 3},
         "squirmer": {"mesh_level": 2},
-        "run": {"dt": 2e-3, "t_end": 20.0, "output_interval": 0.05,
+        "run": {"dt": 5e-3, "t_end": 10.0, "output_interval": 0.05,
                 "snapshot_interval": 1.0, "checkpoint_interval": 2.0},
     },
     "paper": {

@@ -24,6 +24,7 @@ __all__ = [
     "Topology",
     "icosphere",
     "face_areas",
+    "scatter_corners",
     "face_normals",
     "face_area_vectors",
     "mixed_area_shares",
@@ -36,6 +37,21 @@ __all__ = [
 # ---------------------------------------------------------------------------
 # pure geometry
 # ---------------------------------------------------------------------------
+
+def scatter_corners(faces: np.ndarray, values: np.ndarray, n_nodes: int) -> np.ndarray:
+    """Sum per-corner values onto the nodes.
+
+    ``values`` is ``(M, 3)`` (one scalar per face corner) or ``(M, 3, D)``;
+    returns ``(N,)`` or ``(N, D)`` with ``out[i] = sum of values at corners
+    that are node i`` (``np.bincount``, much faster than ``np.add.at``).
+    """
+    idx = faces.ravel()
+    if values.ndim == 2:
+        return np.bincount(idx, weights=values.ravel(), minlength=n_nodes)
+    flat = values.reshape(-1, values.shape[-1])
+    return np.column_stack([np.bincount(idx, weights=flat[:, d], minlength=n_nodes)
+                            for d in range(flat.shape[1])])
+
 
 def face_area_vectors(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Area vectors ``(x1 - x0) x (x2 - x0) / 2`` of every face, ``(M, 3)``.
@@ -63,10 +79,8 @@ def barycentric_areas(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
     For a P1 density ``f`` these are the exact weights of its integral:
     ``integral f dS = sum_i f_i A_i``.
     """
-    a = face_areas(nodes, faces) / 3.0
-    out = np.zeros(len(nodes))
-    np.add.at(out, faces.ravel(), np.repeat(a, 3))
-    return out
+    return scatter_corners(faces, np.repeat(face_areas(nodes, faces)[:, None] / 3.0, 3, axis=1),
+                           len(nodes))
 
 
 def mixed_area_shares(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -108,9 +122,7 @@ def mixed_areas(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
     The area MODEL.md section 2 prescribes for the membrane load density: on
     an inscribed sphere mesh ``grad(area)_i / A_i = (2/R) n_i`` at every node.
     """
-    out = np.zeros(len(nodes))
-    np.add.at(out, faces.ravel(), mixed_area_shares(nodes, faces).ravel())
-    return out
+    return scatter_corners(faces, mixed_area_shares(nodes, faces), len(nodes))
 
 
 def enclosed_volume(nodes: np.ndarray, faces: np.ndarray) -> float:
@@ -319,9 +331,8 @@ class Mesh:
     @cached_property
     def barycentric_areas(self) -> np.ndarray:
         """``(N,)`` nodal areas by barycentric thirds."""
-        out = np.zeros(self.n_nodes)
-        np.add.at(out, self.faces.ravel(), np.repeat(self.face_areas / 3.0, 3))
-        return out
+        return scatter_corners(self.faces, np.repeat(self.face_areas[:, None] / 3.0, 3, axis=1),
+                               self.n_nodes)
 
     @cached_property
     def mixed_area_shares(self) -> np.ndarray:
@@ -331,16 +342,13 @@ class Mesh:
     @cached_property
     def mixed_areas(self) -> np.ndarray:
         """``(N,)`` mixed Voronoi nodal areas (Meyer et al. 2003)."""
-        out = np.zeros(self.n_nodes)
-        np.add.at(out, self.faces.ravel(), self.mixed_area_shares.ravel())
-        return out
+        return scatter_corners(self.faces, self.mixed_area_shares, self.n_nodes)
 
     @cached_property
     def vertex_normals(self) -> np.ndarray:
         """``(N, 3)`` outward unit normals at the nodes (area-weighted face normals)."""
-        out = np.zeros((self.n_nodes, 3))
-        for k in range(3):
-            np.add.at(out, self.faces[:, k], self.face_area_vectors)
+        a = np.repeat(self.face_area_vectors[:, None, :], 3, axis=1)
+        out = scatter_corners(self.faces, a, self.n_nodes)
         return out / np.linalg.norm(out, axis=1, keepdims=True)
 
     @property

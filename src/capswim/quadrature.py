@@ -40,13 +40,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .kernels import stokeslet_sum
-from .mesh import Mesh
+from .mesh import Mesh, scatter_corners
 
 __all__ = [
     "QuadratureSettings",
     "SelfPlan",
     "self_plan",
     "corner_shares",
+    "nodal_weights",
     "self_correction",
     "target_correction",
     "near_pairs",
@@ -120,6 +121,15 @@ def corner_shares(mesh: Mesh, weights: str) -> np.ndarray:
     raise ValueError(f"weights must be 'barycentric' or 'mixed', got {weights!r}")
 
 
+def nodal_weights(mesh: Mesh, weights: str) -> np.ndarray:
+    """Nodal weights ``w_j = sum_t w_{t,j}`` of the far-field point forces, ``(N,)``."""
+    if weights == "barycentric":
+        return mesh.barycentric_areas
+    if weights == "mixed":
+        return mesh.mixed_areas
+    raise ValueError(f"weights must be 'barycentric' or 'mixed', got {weights!r}")
+
+
 # ---------------------------------------------------------------------------
 # neighbour lists
 # ---------------------------------------------------------------------------
@@ -143,6 +153,12 @@ class SelfPlan:
     near_ptr: np.ndarray
     near_faces: np.ndarray
     radius: float
+
+    @property
+    def max_touch(self) -> int:
+        """Upper bound of the distinct corner nodes of one node's listed faces."""
+        per = 3 * (np.diff(self.ring_ptr) + np.diff(self.near_ptr))
+        return int(per.max()) if len(per) else 0
 
 
 def _csr_from_lists(lists, n):
@@ -180,30 +196,62 @@ def self_plan(mesh: Mesh, *, near_field_radius: float = 3.0) -> SelfPlan:
     return SelfPlan(ptr.copy(), ring_faces.copy(), ring_corner, near_ptr, near_faces, radius)
 
 
+@numba.njit(cache=True)
+def _pairs_within(targets, cand_targets, centroids, cand_faces, radius):
+    """CSR lists of the candidate faces within ``radius`` of each candidate target."""
+    k = targets.shape[0]
+    counts = np.zeros(k + 1, dtype=np.int64)
+    r2 = radius * radius
+    for a in range(cand_targets.shape[0]):
+        i = cand_targets[a]
+        for b in range(cand_faces.shape[0]):
+            t = cand_faces[b]
+            d = 0.0
+            for c in range(3):
+                d += (targets[i, c] - centroids[t, c]) ** 2
+            if d <= r2:
+                counts[i + 1] += 1
+    ptr = np.cumsum(counts)
+    faces = np.empty(ptr[-1], dtype=np.int64)
+    fill = ptr[:-1].copy()
+    for a in range(cand_targets.shape[0]):
+        i = cand_targets[a]
+        for b in range(cand_faces.shape[0]):
+            t = cand_faces[b]
+            d = 0.0
+            for c in range(3):
+                d += (targets[i, c] - centroids[t, c]) ** 2
+            if d <= r2:
+                faces[fill[i]] = t
+                fill[i] += 1
+    return ptr, faces
+
+
 def near_pairs(mesh: Mesh, targets: np.ndarray, radius: float):
     """Faces of ``mesh`` whose centroid lies within ``radius`` of each target.
 
-    Returns CSR arrays ``(ptr (K+1,), faces)``. Targets far from the mesh's
-    bounding sphere are skipped without a tree query.
+    Returns CSR arrays ``(ptr (K+1,), faces)``, faces in increasing order.
+    Only the targets within ``radius`` of the faces' bounding box and the
+    faces within ``radius`` of the targets' bounding box are compared (one
+    surface near a small part of another: the squirmer near the membrane).
     """
     k = len(targets)
     if radius <= 0 or k == 0:
         return np.zeros(k + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
     c = mesh.face_centroids
-    centre = c.mean(axis=0)
-    reach = np.sqrt(((c - centre) ** 2).sum(axis=1).max()) + radius
-    dist = np.sqrt(((targets - centre) ** 2).sum(axis=1))
-    # targets inside a closed convex-ish surface can be near it too: keep the
-    # shell test two-sided using the distance from the centre to the faces
-    inner = np.sqrt(((c - centre) ** 2).sum(axis=1).min()) - radius
-    cand = np.nonzero((dist <= reach) & (dist >= inner))[0]
-    lists = [[] for _ in range(k)]
-    if len(cand):
+    lo_f, hi_f = c.min(axis=0) - radius, c.max(axis=0) + radius
+    lo_t, hi_t = targets.min(axis=0) - radius, targets.max(axis=0) + radius
+    cand_t = np.nonzero(np.all((targets >= lo_f) & (targets <= hi_f), axis=1))[0]
+    cand_f = np.nonzero(np.all((c >= lo_t) & (c <= hi_t), axis=1))[0]
+    if len(cand_t) and len(cand_f) and len(cand_t) * len(cand_f) > 4_000_000:
+        # large and overlapping: a k-d tree beats the brute-force scan
         tree = cKDTree(c)
-        found = tree.query_ball_point(targets[cand], radius, return_sorted=True)
-        for i, faces in zip(cand, found):
+        lists = [[] for _ in range(k)]
+        for i, faces in zip(cand_t, tree.query_ball_point(targets[cand_t], radius,
+                                                          return_sorted=True)):
             lists[i] = faces
-    return _csr_from_lists(lists, k)
+        return _csr_from_lists(lists, k)
+    return _pairs_within(targets, cand_t.astype(np.int64), c, cand_f.astype(np.int64), float(radius))
 
 
 # ---------------------------------------------------------------------------
@@ -256,77 +304,97 @@ def _duffy(x, p1, p2, f0, f1, f2, area, gv, gw):
 
 
 @numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
-def _self_correction_kernel(nodes, faces, f, fshare, areas, ring_ptr, ring_faces, ring_corner,
-                            near_ptr, near_faces, xq, fq, gv, gw):
+def _self_correction_kernel(nodes, faces, f, shares, areas, ring_ptr, ring_faces, ring_corner,
+                            near_ptr, near_faces, xq, fq, gv, gw, max_touch, nchunks):
+    """Per node: Duffy on the one-ring, 7-point on the near faces, minus the
+    point forces those faces contributed to the far field. The point forces
+    to remove are gathered per source node first (each node's weight summed
+    over the listed faces it is a corner of), so each is evaluated once."""
     n = nodes.shape[0]
     out = np.zeros((n, 3))
-    for i in numba.prange(n):
-        x = nodes[i]
-        ax = 0.0
-        ay = 0.0
-        az = 0.0
-        for k in range(ring_ptr[i], ring_ptr[i + 1]):
-            t = ring_faces[k]
-            c = ring_corner[k]
-            b = faces[t, (c + 1) % 3]
-            d = faces[t, (c + 2) % 3]
-            sx, sy, sz = _duffy(x, nodes[b], nodes[d], f[i], f[b], f[d], areas[t], gv, gw)
-            ax += sx
-            ay += sy
-            az += sz
-            for a in ((c + 1) % 3, (c + 2) % 3):
-                j = faces[t, a]
-                jx, jy, jz = _jf_safe(x[0] - nodes[j, 0], x[1] - nodes[j, 1], x[2] - nodes[j, 2],
-                                      fshare[t, a, 0], fshare[t, a, 1], fshare[t, a, 2])
+    nchunks = max(1, min(n, nchunks))
+    for chunk in numba.prange(nchunks):
+        coef = np.zeros(n)
+        stamp = np.full(n, -1, dtype=np.int64)
+        touched = np.empty(max_touch, dtype=np.int64)
+        for i in range(chunk * n // nchunks, (chunk + 1) * n // nchunks):
+            x = nodes[i]
+            ax = 0.0
+            ay = 0.0
+            az = 0.0
+            nt = 0
+            for k in range(ring_ptr[i], ring_ptr[i + 1]):
+                t = ring_faces[k]
+                c = ring_corner[k]
+                b = faces[t, (c + 1) % 3]
+                d = faces[t, (c + 2) % 3]
+                sx, sy, sz = _duffy(x, nodes[b], nodes[d], f[i], f[b], f[d], areas[t], gv, gw)
+                ax += sx
+                ay += sy
+                az += sz
+                for a in ((c + 1) % 3, (c + 2) % 3):
+                    j = faces[t, a]
+                    if stamp[j] != i:
+                        stamp[j] = i
+                        coef[j] = 0.0
+                        touched[nt] = j
+                        nt += 1
+                    coef[j] += shares[t, a]
+            for k in range(near_ptr[i], near_ptr[i + 1]):
+                t = near_faces[k]
+                for q in range(xq.shape[1]):
+                    jx, jy, jz = _jf(x[0] - xq[t, q, 0], x[1] - xq[t, q, 1], x[2] - xq[t, q, 2],
+                                     fq[t, q, 0], fq[t, q, 1], fq[t, q, 2])
+                    ax += jx
+                    ay += jy
+                    az += jz
+                for a in range(3):
+                    j = faces[t, a]
+                    if stamp[j] != i:
+                        stamp[j] = i
+                        coef[j] = 0.0
+                        touched[nt] = j
+                        nt += 1
+                    coef[j] += shares[t, a]
+            for k in range(nt):
+                j = touched[k]
+                w = coef[j]
+                jx, jy, jz = _jf(x[0] - nodes[j, 0], x[1] - nodes[j, 1], x[2] - nodes[j, 2],
+                                 w * f[j, 0], w * f[j, 1], w * f[j, 2])
                 ax -= jx
                 ay -= jy
                 az -= jz
-        for k in range(near_ptr[i], near_ptr[i + 1]):
-            t = near_faces[k]
-            for q in range(xq.shape[1]):
-                jx, jy, jz = _jf(x[0] - xq[t, q, 0], x[1] - xq[t, q, 1], x[2] - xq[t, q, 2],
-                                 fq[t, q, 0], fq[t, q, 1], fq[t, q, 2])
-                ax += jx
-                ay += jy
-                az += jz
-            for a in range(3):
-                j = faces[t, a]
-                jx, jy, jz = _jf_safe(x[0] - nodes[j, 0], x[1] - nodes[j, 1], x[2] - nodes[j, 2],
-                                      fshare[t, a, 0], fshare[t, a, 1], fshare[t, a, 2])
-                ax -= jx
-                ay -= jy
-                az -= jz
-        out[i, 0] = ax
-        out[i, 1] = ay
-        out[i, 2] = az
+            out[i, 0] = ax
+            out[i, 1] = ay
+            out[i, 2] = az
     return out
 
 
-@numba.njit(cache=True)
-def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth):
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth, stack, depth, pts):
     """``int_T J(x - y) f(y) dS`` by adaptive 4-way subdivision and the 7-point rule.
 
     A piece is a leaf when its longest edge is below ``ratio`` times the
     distance from ``x`` to its nearest corner or centroid, or at ``max_depth``.
-    Pieces are kept as barycentric corner coordinates of the parent triangle.
+    Pieces are kept as barycentric corner coordinates of the parent triangle;
+    ``stack (4 max_depth + 8, 3, 3)``, ``depth`` and ``pts (3, 3)`` are scratch.
     """
     area0 = 0.5 * np.sqrt(
         ((p1[1] - p0[1]) * (p2[2] - p0[2]) - (p1[2] - p0[2]) * (p2[1] - p0[1])) ** 2
         + ((p1[2] - p0[2]) * (p2[0] - p0[0]) - (p1[0] - p0[0]) * (p2[2] - p0[2])) ** 2
         + ((p1[0] - p0[0]) * (p2[1] - p0[1]) - (p1[1] - p0[1]) * (p2[0] - p0[0])) ** 2)
-    cap = 4 * max_depth + 8
-    stack = np.empty((cap, 3, 3))      # piece corners in barycentric coordinates
-    depth = np.empty(cap, dtype=np.int64)
-    stack[0] = np.eye(3)
+    for a in range(3):
+        for c in range(3):
+            stack[0, a, c] = 1.0 if a == c else 0.0
     depth[0] = 0
     top = 1
     ax = 0.0
     ay = 0.0
     az = 0.0
-    pts = np.empty((3, 3))
+    b = np.empty((3, 3))
     while top > 0:
         top -= 1
-        b = stack[top].copy()
+        b[:, :] = stack[top]
         dep = depth[top]
         for a in range(3):
             for c in range(3):
@@ -379,12 +447,18 @@ def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth):
     return ax, ay, az
 
 
-@numba.njit(parallel=True, cache=True)
+@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
 def _target_correction_kernel(targets, nodes, faces, f, fshare, ptr, near_faces,
                               bary, wts, ratio, max_depth):
     k = targets.shape[0]
     out = np.zeros((k, 3))
+    cap = 4 * max_depth + 8
     for i in numba.prange(k):
+        if ptr[i + 1] == ptr[i]:
+            continue
+        stack = np.empty((cap, 3, 3))
+        depth = np.empty(cap, dtype=np.int64)
+        pts = np.empty((3, 3))
         x = targets[i]
         ax = 0.0
         ay = 0.0
@@ -393,7 +467,7 @@ def _target_correction_kernel(targets, nodes, faces, f, fshare, ptr, near_faces,
             t = near_faces[m]
             a0, a1, a2 = faces[t, 0], faces[t, 1], faces[t, 2]
             sx, sy, sz = _adaptive(x, nodes[a0], nodes[a1], nodes[a2], f[a0], f[a1], f[a2],
-                                   bary, wts, ratio, max_depth)
+                                   bary, wts, ratio, max_depth, stack, depth, pts)
             ax += sx
             ay += sy
             az += sz
@@ -453,12 +527,13 @@ def self_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, plan: S
     corner weights (:func:`corner_shares`).
     """
     nodes, faces = mesh.nodes, mesh.faces
-    fshare, xq, fq = _face_quadrature(nodes, faces, density, mesh.face_areas, shares,
-                                      GAUSS7_BARY, GAUSS7_WEIGHTS)
+    _, xq, fq = _face_quadrature(nodes, faces, density, mesh.face_areas, shares,
+                                 GAUSS7_BARY, GAUSS7_WEIGHTS)
     gv, gw = _gauss_legendre01(settings.singular_points)
-    return _self_correction_kernel(nodes, faces, density, fshare, mesh.face_areas,
+    return _self_correction_kernel(nodes, faces, density, shares, mesh.face_areas,
                                    plan.ring_ptr, plan.ring_faces, plan.ring_corner,
-                                   plan.near_ptr, plan.near_faces, xq, fq, gv, gw)
+                                   plan.near_ptr, plan.near_faces, xq, fq, gv, gw, plan.max_touch,
+                                   8 * numba.get_num_threads())
 
 
 def target_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, targets: np.ndarray,
@@ -556,8 +631,7 @@ def single_layer_matrix(mesh: Mesh, *, mu: float = 1.0, weights: str = "barycent
     if plan is None:
         plan = self_plan(mesh, near_field_radius=settings.near_field_radius)
     shares = corner_shares(mesh, weights)
-    w = np.zeros(mesh.n_nodes)
-    np.add.at(w, mesh.faces.ravel(), shares.ravel())
+    w = scatter_corners(mesh.faces, shares, mesh.n_nodes)
     gv, gw = _gauss_legendre01(settings.singular_points)
     mat = _self_matrix_kernel(mesh.nodes, mesh.faces, w, shares, mesh.face_areas,
                               plan.ring_ptr, plan.ring_faces, plan.ring_corner,
@@ -619,9 +693,7 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
     if not (np.isfinite(mu) and mu > 0):
         raise ValueError(f"mu must be a positive finite number, got {mu!r}")
     shares = corner_shares(mesh, weights)
-    w = np.zeros(mesh.n_nodes)
-    np.add.at(w, mesh.faces.ravel(), shares.ravel())
-    forces = density * w[:, None]
+    forces = density * nodal_weights(mesh, weights)[:, None]
     if targets is None:
         if plan is None:
             plan = self_plan(mesh, near_field_radius=settings.near_field_radius)

@@ -295,7 +295,7 @@ class Simulation:
     def _layer(self, mesh: Mesh, density: np.ndarray, weights: str, targets=None) -> np.ndarray:
         """Single layer of ``density`` on ``mesh``, at its nodes or at ``targets``, timed by part."""
         shares = quadrature.corner_shares(mesh, weights)
-        w = mesh.mixed_areas if weights == "mixed" else mesh.barycentric_areas
+        w = quadrature.nodal_weights(mesh, weights)
         with _timed(self.timing, "far_field"):
             u = stokeslet_sum(mesh.nodes, density * w[:, None], targets, mu=MU)
         with _timed(self.timing, "corrections"):
