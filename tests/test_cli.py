@@ -166,13 +166,13 @@ def test_resume_takes_the_directory_config(capsys, tmp_path, fake, monkeypatch):
     # a differing --set or CONFIG is refused, naming the key
     status, _, err = cli(capsys, "run", "--resume", str(out), "--set", "capsule.Ca=0.2")
     assert_bad_input(status, err, f"cannot resume '{out}' with a different configuration: "
-                                  "capsule.Ca (0.1 in the directory, 0.2 given)")
+                                  "capsule.Ca (0.15 in the directory, 0.2 given)")
     other = tmp_path / "other.toml"
     other.write_text("[capsule]\nmesh_level = 2\n")
     status, _, err = cli(capsys, "run", str(other), "--resume", str(out))
     assert_bad_input(status, err, "capsule.mesh_level (1 in the directory, 2 given)")
     # an identical one is accepted; plain --resume uses DIR/config.toml
-    status, stdout, _ = cli(capsys, "run", "--resume", str(out), "--set", "capsule.Ca=0.1", "--quiet")
+    status, stdout, _ = cli(capsys, "run", "--resume", str(out), "--set", "capsule.Ca=0.15", "--quiet")
     assert status == EXIT_OK and "t_end = 0.5" in stdout
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "completed" and s["sessions"] == 2 and s["steps"] == 50

@@ -35,7 +35,7 @@ def write(tmp_path, text, name="c.toml"):
 def test_defaults_are_the_reference_setting():
     c = load_config()
     assert c.preset == "quick"
-    assert (c.capsule.radius, c.capsule.Ca, c.capsule.bending) == (4.0, 0.1, 0.01)
+    assert (c.capsule.radius, c.capsule.Ca, c.capsule.bending) == (4.0, 0.15, 0.01)
     assert (c.capsule.damage_threshold, c.capsule.damage_hardening, c.capsule.rupture_damage) == (0.2, 2.0, 0.9)
     assert (c.squirmer.radius, c.squirmer.B1, c.squirmer.beta, c.squirmer.theta_deg) == (1.0, 1.5, -3.0, 30.0)
     assert c.squirmer.position is None and c.squirmer.orientation == (1.0, 0.0, 0.0)
@@ -43,12 +43,12 @@ def test_defaults_are_the_reference_setting():
         1000.0, 50.0, 0.5, "surface")
     assert c.field.kind == "none" and c.flow.kind == "none" and c.run.stop_on_rupture is True
     assert c.numerics == dataclasses.replace(
-        c.numerics, backend="cpu", precision="float64", near_field_radius=4.0,
+        c.numerics, backend="cpu", precision="float64", near_field_radius=3.0,
         near_singular_radius=3.0, singular_points=8, max_subdivision=8, volume_correction=False)
     # the quick preset
     assert (c.capsule.mesh_level, c.squirmer.mesh_level) == (3, 2)
     assert (c.run.dt, c.run.t_end, c.run.output_interval, c.run.snapshot_interval,
-            c.run.checkpoint_interval) == (2e-3, 20.0, 0.05, 1.0, 2.0)
+            c.run.checkpoint_interval) == (5e-3, 10.0, 0.05, 1.0, 2.0)
 
 
 def test_derived_quantities():
@@ -83,7 +83,7 @@ def test_paper_preset_and_its_precedence(tmp_path):
     from_file = load_config(path)
     assert from_file.preset == "paper" and from_file.run.dt == 1e-3 and from_file.run.t_end == 150.0
     argument_wins = load_config(path, preset="quick")
-    assert argument_wins.preset == "quick" and argument_wins.run.t_end == 20.0
+    assert argument_wins.preset == "quick" and argument_wins.run.t_end == 10.0
     assert argument_wins.run.dt == 1e-3                                   # the file still wins over the preset
     with pytest.raises(ConfigError, match=r"preset = 'fast' is not allowed: expected one of 'quick', 'paper'"):
         load_config(preset="fast")
@@ -147,7 +147,7 @@ def test_toml_is_fully_resolved():
     d = config_to_dict(load_config())
     assert d["preset"] == "quick"
     assert set(d) == {"preset", "capsule", "squirmer", "repulsion", "field", "flow", "run", "numerics"}
-    assert d["run"]["dt"] == 2e-3 and d["capsule"]["mesh_level"] == 3
+    assert d["run"]["dt"] == 5e-3 and d["capsule"]["mesh_level"] == 3
     assert "position" not in d["squirmer"] and len(d["capsule"]) == 8 and len(d["numerics"]) == 7
 
 
@@ -192,7 +192,7 @@ def test_toml_is_fully_resolved():
     ("run.t_end=-1", r"run\.t_end = -1 is not allowed: expected > 0"),
     ("run.snapshot_interval=0", r"run\.snapshot_interval = 0 is not allowed: expected > 0"),
     ("run.checkpoint_interval=-2", r"run\.checkpoint_interval = -2 is not allowed: expected > 0"),
-    ("run.output_interval=1e-3", r"run\.output_interval = 0\.001 is not allowed: expected >= run\.dt = 0\.002"),
+    ("run.output_interval=1e-3", r"run\.output_interval = 0\.001 is not allowed: expected >= run\.dt = 0\.005"),
     ("numerics.backend=cuda", r"numerics\.backend = 'cuda' is not allowed: expected one of 'cpu'"),
     ("numerics.precision=float32", r"numerics\.precision = 'float32' is not allowed: expected one of 'float64'"),
     ("numerics.singular_points=1", r"numerics\.singular_points = 1 is not allowed: expected an integer in \[2, 32\]"),
@@ -225,7 +225,7 @@ def test_bad_input_is_named(override, message):
     "capsule.mesh_level=0", "capsule.mesh_level=7", "squirmer.theta_deg=46",
     "squirmer.theta_deg=-46", "squirmer.beta=-5", "repulsion.alpha1=0", "field.amplitude=0",
     "numerics.singular_points=2", "numerics.singular_points=32", "numerics.max_subdivision=0",
-    "numerics.max_subdivision=12", "run.output_interval=2e-3", "flow.shear_rate=0",
+    "numerics.max_subdivision=12", "run.output_interval=5e-3", "flow.shear_rate=0",
     "squirmer.position=[0, 0, 2.9]", "capsule.enabled=false",
 ])
 def test_limits_that_are_allowed(override):

@@ -295,7 +295,7 @@ def test_resume_refuses_another_config(tmp_path):
     cfg = config()
     go(cfg, tmp_path / "r")
     with pytest.raises(io.RunDirectoryError,
-                       match=r"different configuration: capsule\.Ca \(0\.1 in the directory, 0\.2 given\)"):
+                       match=r"different configuration: capsule\.Ca \(0\.15 in the directory, 0\.2 given\)"):
         run(config("capsule.Ca=0.2"), tmp_path / "r", resume=True, progress=False)
     with pytest.raises(io.RunDirectoryError, match="has no config.toml"):
         run(None, tmp_path / "nothing", resume=True, progress=False)
