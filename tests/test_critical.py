@@ -173,3 +173,81 @@ def test_find_critical_end_point_and_failure_reports(tmp_path, client):
         sweep.find_critical(base={}, preset=None, low=-0.1, high=0.15, out_dir=tmp_path / "c",
                             client=client, runner=fake_run, progress=False)
     assert not (tmp_path / "c").exists()
+
+
+# ---------------------------------------------------------------------------
+# end to end: ``capswim critical`` on a cheap case, checked by a scan
+# ---------------------------------------------------------------------------
+# The capsule alone in shear of tests/test_sweep.py (42 nodes, 50 steps):
+# with rupture at d = 0.06 by t = 0.5, Ca_0 lies between 0.1 and 0.2.
+
+CHEAP_CASE = """\
+[capsule]
+mesh_level = 1
+damage_threshold = 0.0
+damage_hardening = 1.0
+rupture_damage = 0.06
+[squirmer]
+enabled = false
+[flow]
+kind = "shear"
+shear_rate = 1.0
+[run]
+dt = 0.01
+t_end = 0.5
+output_interval = 0.05
+snapshot_interval = 0.25
+checkpoint_interval = 0.25
+"""
+
+
+def test_critical_command_brackets_what_a_scan_confirms(tmp_path, capsys):
+    from capswim.cli import main
+
+    (tmp_path / "cheap.toml").write_text(CHEAP_CASE)
+    out = tmp_path / "crit"
+    args = ["critical", str(tmp_path / "cheap.toml"), "--low", "0.05", "--high", "0.3",
+            "--tol", "0.05", "--workers", "2", "--out", str(out), "--quiet"]
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    doc = json.loads((out / "critical.json").read_text())
+    lo, hi = doc["bracket"]
+    assert doc["status"] == "completed" and hi - lo <= 0.05
+    assert f"{lo!r} < Ca_0 <= {hi!r}" in printed
+    # 2 ends + 2 rounds of 2 candidates: width 0.25 -> 0.083 -> 0.028
+    assert doc["rounds"] == 2 and len(doc["runs"]) == 6
+    for r in doc["runs"]:
+        assert (r["state"] == "ruptured") == (r["capsule.Ca"] >= hi), r
+        assert (out / "runs" / r["name"] / "summary.json").exists()
+
+    # an independent scan on another grid
+    (tmp_path / "scan.toml").write_text('base = "cheap.toml"\n[vary]\n'
+                                        '"capsule.Ca" = {start = 0.1, stop = 0.2, step = 0.02}\n')
+    assert main(["sweep", str(tmp_path / "scan.toml"), "--out", str(tmp_path / "scan"),
+                 "--workers", "2", "--quiet"]) == 0
+    scan = sweep.read_results(tmp_path / "scan")
+    assert len(scan) == 6
+    for r in scan:
+        ca, ruptured = r["capsule.Ca"], r["state"] == "ruptured"
+        if ca <= lo:
+            assert not ruptured, r
+        if ca >= hi:
+            assert ruptured, r
+    scan_lo = max(r["capsule.Ca"] for r in scan if r["state"] != "ruptured")
+    scan_hi = min(r["capsule.Ca"] for r in scan if r["state"] == "ruptured")
+    assert scan_lo < scan_hi and max(lo, scan_lo) < min(hi, scan_hi)
+
+    # re-running reuses every run (nothing recomputed)
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/summary.json")}
+    assert main(args) == 0
+    assert {p: p.stat().st_mtime_ns for p in out.glob("runs/*/summary.json")} == stamps
+    assert json.loads((out / "critical.json").read_text())["bracket"] == [lo, hi]
+
+    # ends that do not bracket: exit 2 with the reason (runs reused again)
+    capsys.readouterr()
+    upper = max(r["capsule.Ca"] for r in doc["runs"] if r["capsule.Ca"] < 0.3)
+    bad = ["critical", str(tmp_path / "cheap.toml"), "--low", repr(upper), "--high", "0.3",
+           "--workers", "2", "--out", str(out), "--quiet"]
+    assert main(bad) == 2
+    assert f"capswim: error: low end {upper!r} already ruptures" in capsys.readouterr().err
+    assert {p: p.stat().st_mtime_ns for p in out.glob("runs/*/summary.json")} == stamps

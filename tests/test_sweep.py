@@ -7,6 +7,7 @@ the bottom run the real ``capswim sweep`` command on tiny meshes.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -253,3 +254,266 @@ def test_results_csv_is_rewritten_as_cases_finish(tmp_path, client):
     assert seen[0] == ["pending"] * 3
     assert [s.count("completed") for s in seen] == [0, 1, 2, 3]
     assert not list(tmp_path.glob(".results.csv*"))
+
+
+# ---------------------------------------------------------------------------
+# end to end: the real ``capswim sweep`` on a cheap case
+# ---------------------------------------------------------------------------
+# A capsule alone in shear on a 42-node mesh, 0.5 time units (50 steps of
+# 0.01): about a second a run. Damage starts at once (damage_threshold = 0)
+# and a low rupture level makes the state depend on Ca: at t = 0.5, d_max is
+# about 0.03, 0.05, 0.07, 0.08 for Ca = 0.05, 0.1, 0.2, 0.3.
+
+CHEAP_CASE = """\
+[capsule]
+mesh_level = 1
+damage_threshold = 0.0
+damage_hardening = 1.0
+rupture_damage = 0.06
+[squirmer]
+enabled = false
+[flow]
+kind = "shear"
+shear_rate = 1.0
+[run]
+dt = 0.01
+t_end = 0.5
+output_interval = 0.05
+snapshot_interval = 0.25
+checkpoint_interval = 0.1
+"""
+
+CHEAP_SWEEP = """\
+base = "cheap.toml"
+[vary]
+"capsule.Ca" = [0.05, 0.1, 0.2, 0.3]
+"""
+
+FIELDS = ("state", "d_max", "t_rupture", "t_end", "steps", "status")
+
+
+def write_cheap(folder: Path) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "cheap.toml").write_text(CHEAP_CASE)
+    (folder / "sweep.toml").write_text(CHEAP_SWEEP)
+    return folder / "sweep.toml"
+
+
+def capswim(*args, cwd=None, **kw):
+    import subprocess
+
+    return subprocess.run([sys.executable, "-m", "capswim.cli", *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True, timeout=300, **kw)
+
+
+def results(folder: Path) -> dict[str, dict]:
+    return {r["name"]: r for r in sweep.read_results(folder)}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The cheap sweep, uninterrupted, through the command line (2 workers)."""
+    folder = tmp_path_factory.mktemp("reference")
+    sweep_file = write_cheap(folder)
+    proc = capswim("sweep", sweep_file, "--out", folder / "out", "--workers", 2, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert "4 cases, 4 completed, 0 failed, 0 reused" in proc.stdout
+    return folder / "out"
+
+
+def test_real_sweep_runs_every_case_once(reference):
+    rows = results(reference)
+    assert list(rows) == ["Ca=0.05", "Ca=0.1", "Ca=0.2", "Ca=0.3"]
+    states = [rows[n]["state"] for n in rows]
+    assert states == ["damaged", "damaged", "ruptured", "ruptured"]
+    d = [rows[n]["d_max"] for n in rows]
+    assert 0.01 < d[0] < d[1] < 0.06 <= min(d[2:]) < 0.07, d     # more Ca, more damage
+    assert rows["Ca=0.3"]["t_rupture"] < rows["Ca=0.2"]["t_rupture"] < 0.5   # and sooner
+    for name, row in rows.items():
+        s = sweep.read_summary(reference / "cases" / name)
+        assert s["sessions"] == 1 and s["status"] == "completed"   # computed once
+        assert row["steps"] == s["steps"] and row["d_max"] == s["d_max"]
+        assert row["wall_seconds"] == s["wall_seconds"]
+    # not ruptured: ran to t_end; ruptured: stopped at the rupture, before t_end
+    assert rows["Ca=0.05"]["steps"] == 50 and rows["Ca=0.05"]["t_rupture"] is None
+    assert rows["Ca=0.3"]["t_rupture"] == pytest.approx(rows["Ca=0.3"]["t_end"])
+    assert rows["Ca=0.3"]["steps"] < rows["Ca=0.2"]["steps"] < 50
+    # a phase diagram of the one swept parameter
+    from capswim import study_plots
+
+    paths = study_plots.plot_directory(reference, out_dir=reference / "figs")
+    # no squirmer in this case: no trajectory figure
+    assert sorted(p.name for p in paths) == ["damage_histories.pdf", "damage_histories.png",
+                                             "phase_Ca.pdf", "phase_Ca.png"]
+
+
+def _group_alive(pgid: int) -> list[int]:
+    alive = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            alive.append(int(stat.parent.name))
+    return alive
+
+
+def test_killed_sweep_resumes_without_recomputing(tmp_path, reference):
+    import signal
+    import subprocess
+
+    sweep_file = write_cheap(tmp_path)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "capswim.cli", "sweep", str(sweep_file),
+                             "--out", str(out), "--workers", "2", "--quiet"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline:
+            summaries = [sweep.read_summary(d) for d in (out / "cases").glob("*")]
+            status = [s["status"] for s in summaries if s]
+            partial = [s for s in summaries if s and s["status"] == "running" and s["steps"] > 0]
+            if "completed" in status and partial:
+                break
+            assert proc.poll() is None, "the sweep ended before it could be killed part-way"
+            time.sleep(0.05)
+        else:
+            pytest.fail("no case finished within the deadline")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    for _ in range(100):
+        if not _group_alive(proc.pid):
+            break
+        time.sleep(0.1)
+    assert not _group_alive(proc.pid), "worker processes outlived the killed sweep"
+
+    done = {d.name: (d / "summary.json").stat().st_mtime_ns for d in (out / "cases").glob("*")
+            if (sweep.read_summary(d) or {}).get("status") == "completed"}
+    walls = {n: sweep.read_summary(out / "cases" / n)["wall_seconds"] for n in done}
+    unfinished = [d.name for d in (out / "cases").glob("*") if d.name not in done]
+    assert done and unfinished
+
+    again = capswim("sweep", sweep_file, "--out", out, "--workers", 2, "--quiet")
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert f"{len(done)} reused" in again.stdout
+    for name, mtime in done.items():   # finished cases were not touched
+        assert (out / "cases" / name / "summary.json").stat().st_mtime_ns == mtime
+        assert sweep.read_summary(out / "cases" / name)["wall_seconds"] == walls[name]
+    sessions = {n: sweep.read_summary(out / "cases" / n)["sessions"] for n in unfinished}
+    assert max(sessions.values()) == 2, sessions      # at least one resumed from its checkpoint
+    ref, got = results(reference), results(out)
+    assert list(got) == list(ref)
+    for name in ref:
+        for key in FIELDS:
+            assert got[name][key] == ref[name][key], (name, key, got[name], ref[name])
+
+
+@pytest.fixture
+def dask_cluster():
+    """A scheduler and two single-threaded workers as separate processes on 127.0.0.1."""
+    import signal
+    import socket
+    import subprocess
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    procs = [subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                               "--no-dashboard"], env=env, start_new_session=True,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    procs.append(subprocess.Popen(["dask", "worker", address, "--nworkers", "2", "--nthreads", "1",
+                                   "--no-dashboard", "--host", "127.0.0.1"], env=env,
+                                  start_new_session=True, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL))
+    try:
+        from distributed import Client
+
+        with Client(address, timeout="60s") as c:
+            c.wait_for_workers(2, timeout=60)
+        yield address
+    finally:
+        for p in reversed(procs):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=10)
+
+
+def test_sweep_on_an_external_scheduler(tmp_path, reference, dask_cluster):
+    sweep_file = write_cheap(tmp_path)
+    proc = capswim("sweep", sweep_file, "--out", tmp_path / "out", "--scheduler", dask_cluster,
+                   "--quiet")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "4 cases, 4 completed, 0 failed, 0 reused" in proc.stdout, proc.stdout + proc.stderr
+    ref, got = results(reference), results(tmp_path / "out")
+    for name in ref:
+        for key in FIELDS:
+            assert got[name][key] == ref[name][key], (name, key, got[name], ref[name])
+
+
+@pytest.mark.parametrize("sweep_text, message", [
+    ('base = "cheap.toml"\n[vary]\n"capsule.Cb" = [0.1]\n', "unknown key capsule.Cb"),
+    ('base = "cheap.toml"\n[vary]\n"capsule.Ca" = []\n', "vary.capsule.Ca: empty list"),
+    ('base = "cheap.toml"\n[vary]\n"capsule.Ca" = [0.1, 0.0]\n',
+     "case Ca=0: capsule.Ca = 0.0 is not allowed: expected > 0"),
+    ('base = "cheap.toml"\n[zip]\n"capsule.Ca" = [0.1, 0.2]\n"flow.shear_rate" = [1.0]\n',
+     "unequal length"),
+    ('base = "missing.toml"\n[vary]\n"capsule.Ca" = [0.1]\n', "base: cannot read"),
+    ('[vary\n', "not valid TOML"),
+])
+def test_bad_sweep_file_exit_2_before_any_run(tmp_path, capsys, sweep_text, message):
+    from capswim.cli import main
+
+    write_cheap(tmp_path)
+    (tmp_path / "bad.toml").write_text(sweep_text)
+    code = main(["sweep", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.startswith("capswim: error: ") and message in err, err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+# ---------------------------------------------------------------------------
+# the examples of MODEL.md section 9
+# ---------------------------------------------------------------------------
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_every_example_is_valid_at_both_resolutions_and_documented():
+    import re
+
+    from capswim.config import load_config
+
+    readme = (EXAMPLES / "README.md").read_text()
+    files = sorted(EXAMPLES.glob("*.toml"))
+    assert len(files) == 8
+    for path in files:
+        assert f"examples/{path.name}" in readme, path.name
+        data = path.read_text()
+        if "[vary]" in data or "[zip]" in data:
+            quick = sweep.load_sweep(path)
+            paper = sweep.load_sweep(path, preset="paper")
+            assert [c.name for c in quick.cases] == [c.name for c in paper.cases]
+            assert {c.config.capsule.mesh_level for c in quick.cases} == {3}
+            assert {c.config.capsule.mesh_level for c in paper.cases} == {5}
+            assert {c.config.run.dt for c in paper.cases} == {5e-4}
+        else:
+            assert load_config(path).capsule.mesh_level == 3
+            assert load_config(path, preset="paper").capsule.mesh_level == 5
+    for name in re.findall(r"examples/([\w.]+\.toml)", readme):
+        assert (EXAMPLES / name).exists(), name
+    # the case names that the comments tell to plot exist
+    names = {c.name for c in sweep.load_sweep(EXAMPLES / "07_rotating_field.toml").cases}
+    assert {"amplitude=40_omega=0.2", "amplitude=40_omega=2", "amplitude=40_omega=20"} <= names
+    assert len(names) == 32

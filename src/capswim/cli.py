@@ -172,8 +172,17 @@ def _add_critical_parser(subparsers) -> argparse.ArgumentParser:
     return add_critical_parser(subparsers)
 
 
+def _add_study_plot_parser(subparsers) -> argparse.ArgumentParser:
+    """``capswim plot DIR`` for run, sweep and critical-search directories
+    (:mod:`capswim.study_plots`; a run directory goes to :func:`capswim.plots.plot_run`)."""
+    from .study_plots import add_plot_parser as add_study_plot_parser
+
+    return add_study_plot_parser(subparsers)
+
+
 #: The subcommands' register functions, in the order ``--help`` lists them.
-COMMANDS: list[Register] = [add_run_parser, add_plot_parser, _add_sweep_parser, _add_critical_parser]
+COMMANDS: list[Register] = [add_run_parser, _add_study_plot_parser, _add_sweep_parser,
+                            _add_critical_parser]
 
 
 def build_parser(commands: Sequence[Register] | None = None) -> argparse.ArgumentParser:

@@ -129,6 +129,8 @@ def _timeseries(run_dir: Path) -> dict[str, np.ndarray] | None:
 
 def _kind(path: Path) -> str:
     path = Path(path)
+    if not path.is_dir():
+        raise ValueError(f"DIR: directory {str(path)!r} does not exist")
     if (path / "cases.csv").exists():
         return "sweep"
     if (path / "critical.json").exists():
@@ -614,7 +616,11 @@ def plot_sweep(sweep_dir: Path | str, *, x: str | None = None, y: str | None = N
         dirs = [sweep_dir / "cases" / r["name"] for r in chosen]
         labels = [", ".join(f"{k.rsplit('.', 1)[-1]}={r[k]}" for k in varied) for r in chosen]
         paths += damage_histories(dirs, labels=labels, out_dir=out, formats=formats)
-        paths += trajectories(dirs, labels=labels, out_dir=out, formats=formats)
+        swimming = [(d, lab) for d, lab in zip(dirs, labels)
+                    if _config_value(_run_config(d), "squirmer.enabled") is not False]
+        if swimming:
+            paths += trajectories([d for d, _ in swimming], labels=[lab for _, lab in swimming],
+                                  out_dir=out, formats=formats)
         if times:
             for d in dirs:
                 paths += damage_fields(d, times=times, out_dir=out,
@@ -675,9 +681,14 @@ def add_plot_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    """``capswim plot``: 0 when the figures were written; bad input raises ValueError."""
-    paths = plot_directory(args.dir, x=args.x, y=args.y, cases=args.cases, times=args.times,
-                           critical=args.critical, out_dir=args.out)
+    """``capswim plot``: 0 when the figures were written; bad input raises CliError."""
+    from capswim.cli import CliError
+
+    try:
+        paths = plot_directory(args.dir, x=args.x, y=args.y, cases=args.cases, times=args.times,
+                               critical=args.critical, out_dir=args.out)
+    except (ValueError, OSError) as exc:   # a directory or option that cannot be plotted
+        raise CliError(str(exc)) from exc
     for p in paths:
         print(p)
     return 0

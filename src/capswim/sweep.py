@@ -701,7 +701,7 @@ def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: s
     cases are recorded with their reason and never stop the others.
     ``runner`` replaces ``capswim.run.run`` (for tests).
     """
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
     for case in plan.cases:
         _check_reusable(case, out_dir / "cases" / case.name)
     write_plan(plan, out_dir)
@@ -774,7 +774,8 @@ def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float
     evaluate: ``evaluate(values) -> states`` runs (in parallel) one case per
     value and returns each state ("undamaged", "damaged", "ruptured"). The
     end points are checked first: ``low`` must not rupture and ``high`` must
-    (else :class:`BracketError` says which). Each round evaluates ``parallel``
+    (else :class:`BracketError` says which); bad arguments raise
+    :class:`SweepError` (a ValueError). Each round evaluates ``parallel``
     = K equally spaced interior values and keeps the sub-interval in which
     the state first changes to ruptured, so the bracket shrinks by K + 1 per
     round until ``high - low <= tol`` (absolute, in the units of the value).
@@ -784,13 +785,13 @@ def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float
     ``on_round`` is called with the bracket after every round.
     """
     if not (math.isfinite(low) and math.isfinite(high) and low < high):
-        raise ValueError(f"low, high: need finite low < high, got {low!r}, {high!r}")
+        raise SweepError(f"low, high: need finite low < high, got {low!r}, {high!r}")
     if not (tol > 0 and math.isfinite(tol)):
-        raise ValueError(f"tol: must be a positive number, got {tol!r}")
+        raise SweepError(f"tol: must be a positive number, got {tol!r}")
     if tol < 1e-9 * max(abs(low), abs(high)):
-        raise ValueError(f"tol: {tol!r} is below the resolution of the values")
+        raise SweepError(f"tol: {tol!r} is below the resolution of the values")
     if not (isinstance(parallel, int) and parallel >= 1):
-        raise ValueError(f"parallel: must be an integer >= 1, got {parallel!r}")
+        raise SweepError(f"parallel: must be an integer >= 1, got {parallel!r}")
     evaluations: list[tuple[float, str, int]] = []
     notes: list[str] = []
 
@@ -868,7 +869,7 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     """
     from capswim.config import config_from_dict, config_to_dict
 
-    out_dir = Path(out_dir)
+    out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
     label = param.rsplit(".", 1)[-1]
 
     def make(value):
