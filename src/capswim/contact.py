@@ -49,6 +49,7 @@ import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .kernels.cpu import dual_kernel
 from .mesh import Mesh
 
 __all__ = [
@@ -136,7 +137,7 @@ def closest_point_on_triangle(p, a, b, c):
     return bary[0] * a + bary[1] * b + bary[2] * c, bary
 
 
-@numba.njit(cache=True, fastmath=False, parallel=True)
+@dual_kernel(cache=True, fastmath=False)
 def _nearest_over_candidates(points, nodes, faces, ptr, cand, max_distance,
                              dist, face, bary, closest):
     """For each point, the closest point over its candidate faces ``cand[ptr[k]:ptr[k+1]]``.
@@ -189,9 +190,9 @@ def _run_nearest(points, mesh, ptr, cand, max_distance):
     face = np.empty(k, dtype=np.int64)
     bary = np.empty((k, 3))
     closest = np.empty((k, 3))
-    _nearest_over_candidates(points, mesh.nodes, mesh.faces, ptr.astype(np.int64),
-                             cand.astype(np.int64), float(max_distance),
-                             dist, face, bary, closest)
+    kernel = _nearest_over_candidates(8 * len(cand))
+    kernel(points, mesh.nodes, mesh.faces, ptr.astype(np.int64), cand.astype(np.int64),
+           float(max_distance), dist, face, bary, closest)
     return dist, face, bary, closest
 
 
@@ -352,7 +353,7 @@ def _positive(name, value, allow_inf=False):
     return v
 
 
-@numba.njit(cache=True, fastmath=False, parallel=True)
+@dual_kernel(cache=True, fastmath=False)
 def _min_distance_pruned(points, nodes, faces, centroids, rho, upper, out):
     """``out[k] = min(upper, distance of points[k] to the faces)``, skipping
     faces whose centroid is farther than ``out[k] + rho`` (they cannot be closer)."""
@@ -399,9 +400,9 @@ def _min_gap_surface(points, mesh, rho):
     reach = np.sqrt(((centroids - c) ** 2).sum(axis=1)) - spread
     keep = np.flatnonzero(reach <= (upper + rho) * (1.0 + 1e-12) + 1e-12)
     out = np.empty(len(points))
-    _min_distance_pruned(points, mesh.nodes, np.ascontiguousarray(mesh.faces[keep]),
-                         np.ascontiguousarray(centroids[keep]), rho * (1.0 + 1e-12) + 1e-12,
-                         upper, out)
+    kernel = _min_distance_pruned(len(points) * len(keep))
+    kernel(points, mesh.nodes, np.ascontiguousarray(mesh.faces[keep]),
+           np.ascontiguousarray(centroids[keep]), rho * (1.0 + 1e-12) + 1e-12, upper, out)
     return float(out.min())
 
 
@@ -520,7 +521,7 @@ def force_and_torque(forces, points, center):
 # winding number (penetration test)
 # ---------------------------------------------------------------------------
 
-@numba.njit(cache=True, fastmath=False, parallel=True)
+@dual_kernel(cache=True, fastmath=False)
 def _winding(points, nodes, faces, out):
     """Sum of signed solid angles / (4 pi), Van Oosterom & Strackee (1983).
 
@@ -572,7 +573,7 @@ def winding_number(points, mesh: Mesh) -> np.ndarray:
     mesh = _check_mesh("mesh", mesh)
     out = np.empty(len(points))
     if len(points):
-        _winding(points, mesh.nodes, mesh.faces, out)
+        _winding(4 * len(points) * len(mesh.faces))(points, mesh.nodes, mesh.faces, out)
     return out
 
 

@@ -40,6 +40,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .kernels import stokeslet_sum
+from .kernels.cpu import dual_kernel
 from .mesh import Mesh, scatter_corners
 
 __all__ = [
@@ -303,7 +304,7 @@ def _duffy(x, p1, p2, f0, f1, f2, area, gv, gw):
     return area * ax, area * ay, area * az
 
 
-@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
+@dual_kernel(cache=True, fastmath=_FASTMATH)
 def _self_correction_kernel(nodes, faces, f, shares, areas, ring_ptr, ring_faces, ring_corner,
                             near_ptr, near_faces, xq, fq, gv, gw, max_touch, nchunks):
     """Per node: Duffy on the one-ring, 7-point on the near faces, minus the
@@ -447,7 +448,7 @@ def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth, stack, dep
     return ax, ay, az
 
 
-@numba.njit(parallel=True, cache=True, fastmath=_FASTMATH)
+@dual_kernel(cache=True, fastmath=_FASTMATH)
 def _target_correction_kernel(targets, nodes, faces, f, fshare, ptr, near_faces,
                               bary, wts, ratio, max_depth):
     k = targets.shape[0]
@@ -484,7 +485,7 @@ def _target_correction_kernel(targets, nodes, faces, f, fshare, ptr, near_faces,
     return out
 
 
-@numba.njit(parallel=True, cache=True)
+@dual_kernel(cache=True)
 def _face_quadrature(nodes, faces, f, areas, shares, bary, wts):
     """Per face: corner point forces ``w_{t,a} f_a (M,3,3)``, 7-point positions
     ``(M,7,3)`` and weighted densities ``w_q A_t f(y_q) (M,7,3)``."""
@@ -527,10 +528,11 @@ def self_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, plan: S
     corner weights (:func:`corner_shares`).
     """
     nodes, faces = mesh.nodes, mesh.faces
-    _, xq, fq = _face_quadrature(nodes, faces, density, mesh.face_areas, shares,
-                                 GAUSS7_BARY, GAUSS7_WEIGHTS)
+    _, xq, fq = _face_quadrature(7 * mesh.n_faces)(nodes, faces, density, mesh.face_areas, shares,
+                                                  GAUSS7_BARY, GAUSS7_WEIGHTS)
     gv, gw = _gauss_legendre01(settings.singular_points)
-    return _self_correction_kernel(nodes, faces, density, shares, mesh.face_areas,
+    work = 10 * len(plan.near_faces) + len(gv) * len(plan.ring_faces)
+    return _self_correction_kernel(work)(nodes, faces, density, shares, mesh.face_areas,
                                    plan.ring_ptr, plan.ring_faces, plan.ring_corner,
                                    plan.near_ptr, plan.near_faces, xq, fq, gv, gw, plan.max_touch,
                                    8 * numba.get_num_threads())
@@ -545,7 +547,8 @@ def target_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, targe
     if len(near) == 0:
         return np.zeros((len(targets), 3))
     fshare = shares[:, :, None] * density[mesh.faces]
-    return _target_correction_kernel(targets, mesh.nodes, mesh.faces, density, fshare, ptr, near,
+    work = 40 * len(near)                    # ~ a few pieces of 7 points per pair
+    return _target_correction_kernel(work)(targets, mesh.nodes, mesh.faces, density, fshare, ptr, near,
                                      GAUSS7_BARY, GAUSS7_WEIGHTS, float(settings.subdivision_ratio),
                                      int(settings.max_subdivision))
 

@@ -19,12 +19,53 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["stokeslet_sum", "stokeslet_sum_direct"]
+__all__ = ["stokeslet_sum", "stokeslet_sum_direct", "dual_kernel", "PARALLEL_MIN_WORK"]
 
 _FASTMATH = {"reassoc", "contract", "arcp", "nsz"}
 
+#: Work (pair interactions) below which a kernel runs on one thread: waking
+#: the thread pool costs tens of microseconds on an idle machine and whole
+#: scheduler time slices on a busy one, more than a small sum itself.
+PARALLEL_MIN_WORK = 2_000_000
 
-@numba.njit(parallel=True, fastmath=_FASTMATH, cache=True, boundscheck=False)
+
+class dual_kernel:
+    """A Numba kernel compiled twice, on one thread and on all cores.
+
+    ``kernel(work)(*args)`` runs the parallel build when ``work`` (a count of
+    pair interactions) is at least :data:`PARALLEL_MIN_WORK`, else the serial
+    one; both compute the same thing (``prange`` is ``range`` in the serial
+    build). The two builds get distinct names so that Numba's on-disk cache
+    keeps them apart.
+    """
+
+    def __init__(self, fn=None, **options):
+        self.options = options
+        if fn is not None:
+            self._build(fn)
+
+    def __call__(self, fn_or_work):
+        if callable(fn_or_work) and not hasattr(self, "serial"):
+            self._build(fn_or_work)
+            return self
+        return self.parallel if fn_or_work >= PARALLEL_MIN_WORK else self.serial
+
+    def _build(self, fn):
+        import types
+
+        def clone(suffix):
+            g = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + suffix,
+                                   fn.__defaults__, fn.__closure__)
+            g.__qualname__ = fn.__qualname__ + suffix
+            g.__doc__ = fn.__doc__
+            return g
+
+        self.serial = numba.njit(parallel=False, **self.options)(clone("_serial"))
+        self.parallel = numba.njit(parallel=True, **self.options)(clone("_parallel"))
+        self.__doc__ = fn.__doc__
+
+
+@dual_kernel(fastmath=_FASTMATH, cache=True, boundscheck=False)
 def _stokeslet_soa(sx, sy, sz, fx, fy, fz, tx, ty, tz, ux, uy, uz):
     n = sx.shape[0]
     for k in numba.prange(tx.shape[0]):
@@ -94,7 +135,8 @@ def stokeslet_sum(sources, forces, targets=None, *, mu=1.0):
     f = np.ascontiguousarray(forces.T)
     t = np.ascontiguousarray(targets.T)
     u = np.empty_like(t)
-    _stokeslet_soa(s[0], s[1], s[2], f[0], f[1], f[2], t[0], t[1], t[2], u[0], u[1], u[2])
+    _stokeslet_soa(s.shape[1] * t.shape[1])(s[0], s[1], s[2], f[0], f[1], f[2],
+                                             t[0], t[1], t[2], u[0], u[1], u[2])
     return u.T / (8.0 * np.pi * mu)
 
 
