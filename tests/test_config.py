@@ -43,7 +43,7 @@ def test_defaults_are_the_reference_setting():
         1000.0, 50.0, 0.5, "surface")
     assert c.field.kind == "none" and c.flow.kind == "none" and c.run.stop_on_rupture is True
     assert c.numerics == dataclasses.replace(
-        c.numerics, backend="cpu", precision="float64", near_field_radius=3.0,
+        c.numerics, backend="cpu", precision="float64", near_field_radius=2.0,
         near_singular_radius=3.0, singular_points=8, max_subdivision=8, volume_correction=False)
     # the quick preset
     assert (c.capsule.mesh_level, c.squirmer.mesh_level) == (3, 2)

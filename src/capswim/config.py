@@ -397,7 +397,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "flow": {"kind": "none", "shear_rate": 1.0},
     "run": {"stop_on_rupture": True},
     "numerics": {
-        "backend": "cpu", "precision": "float64", "near_field_radius": 3.0,
+        "backend": "cpu", "precision": "float64", "near_field_radius": 2.0,
         "near_singular_radius": 3.0, "singular_points": 8, "max_subdivision": 8,
         "volume_correction": False,
     },

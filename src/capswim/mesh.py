@@ -31,6 +31,7 @@ __all__ = [
     "mixed_areas",
     "barycentric_areas",
     "enclosed_volume",
+    "spatial_order",
 ]
 
 
@@ -443,4 +444,32 @@ def icosphere(level: int, radius: float = 1.0, center=(0.0, 0.0, 0.0)) -> Mesh:
     nodes, faces = _icosahedron()
     for _ in range(int(level)):
         nodes, faces = _subdivide(nodes, faces)
+    nodes, faces = spatial_order(nodes, faces)
     return Mesh(nodes * float(radius) + center, faces)
+
+
+def _morton_keys(points: np.ndarray, bits: int = 10) -> np.ndarray:
+    """Z-order (Morton) keys of points ``(K, 3)``: 3 x ``bits`` interleaved bits."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    q = ((points - lo) / np.where(hi > lo, hi - lo, 1.0) * (2**bits - 1)).astype(np.int64)
+    key = np.zeros(len(points), dtype=np.int64)
+    for b in range(bits):
+        for d in range(3):
+            key |= ((q[:, d] >> b) & 1) << (3 * b + d)
+    return key
+
+
+def spatial_order(nodes: np.ndarray, faces: np.ndarray):
+    """Renumber nodes and faces along a Z-order curve (same surface, same orientation).
+
+    Neighbouring nodes and faces then sit close together in memory, so the
+    per-node loops over nearby faces (quadrature corrections, contact) hit the
+    cache instead of main memory. Returns ``(nodes, faces)``.
+    """
+    order = np.argsort(_morton_keys(nodes), kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    nodes = nodes[order]
+    faces = rank[faces]
+    faces = faces[np.argsort(_morton_keys(nodes[faces].mean(axis=1)), kind="stable")]
+    return np.ascontiguousarray(nodes), np.ascontiguousarray(faces)

@@ -89,7 +89,7 @@ class QuadratureSettings:
         A piece is a leaf once its size is below this times its distance.
     """
 
-    near_field_radius: float = 3.0
+    near_field_radius: float = 2.0
     near_singular_radius: float = 3.0
     singular_points: int = 8
     max_subdivision: int = 8
@@ -170,7 +170,7 @@ def _csr_from_lists(lists, n):
     return ptr, flat
 
 
-def self_plan(mesh: Mesh, *, near_field_radius: float = 3.0) -> SelfPlan:
+def self_plan(mesh: Mesh, *, near_field_radius: float = 2.0) -> SelfPlan:
     """Neighbour lists for on-surface evaluation at the nodes of ``mesh``.
 
     Build it once from the reference geometry of a deforming surface: the
@@ -259,7 +259,7 @@ def near_pairs(mesh: Mesh, targets: np.ndarray, radius: float):
 # Numba kernels
 # ---------------------------------------------------------------------------
 
-@numba.njit(inline="always", fastmath=_FASTMATH)
+@numba.njit(inline="always", fastmath=_FASTMATH, error_model="numpy")
 def _jf(dx, dy, dz, fx, fy, fz):
     """``J(d) f`` for one pair; ``d`` non-zero."""
     r2 = dx * dx + dy * dy + dz * dz
@@ -277,7 +277,7 @@ def _jf_safe(dx, dy, dz, fx, fy, fz):
     return _jf(dx, dy, dz, fx, fy, fz)
 
 
-@numba.njit(inline="always", fastmath=_FASTMATH)
+@numba.njit(inline="always", fastmath=_FASTMATH, error_model="numpy")
 def _duffy(x, p1, p2, f0, f1, f2, area, gv, gw):
     """Singular integral ``int_T J(x - y) f(y) dS`` with ``x`` the corner P0 of T.
 
@@ -304,7 +304,7 @@ def _duffy(x, p1, p2, f0, f1, f2, area, gv, gw):
     return area * ax, area * ay, area * az
 
 
-@dual_kernel(cache=True, fastmath=_FASTMATH)
+@dual_kernel(cache=True, fastmath=_FASTMATH, error_model="numpy")
 def _self_correction_kernel(nodes, faces, f, shares, areas, ring_ptr, ring_faces, ring_corner,
                             near_ptr, near_faces, xq, fq, gv, gw, max_touch, nchunks):
     """Per node: Duffy on the one-ring, 7-point on the near faces, minus the
@@ -318,6 +318,9 @@ def _self_correction_kernel(nodes, faces, f, shares, areas, ring_ptr, ring_faces
         coef = np.zeros(n)
         stamp = np.full(n, -1, dtype=np.int64)
         touched = np.empty(max_touch, dtype=np.int64)
+        accx = np.empty(_NQ)
+        accy = np.empty(_NQ)
+        accz = np.empty(_NQ)
         for i in range(chunk * n // nchunks, (chunk + 1) * n // nchunks):
             x = nodes[i]
             ax = 0.0
@@ -341,14 +344,27 @@ def _self_correction_kernel(nodes, faces, f, shares, areas, ring_ptr, ring_faces
                         touched[nt] = j
                         nt += 1
                     coef[j] += shares[t, a]
+            x0 = x[0]
+            x1 = x[1]
+            x2 = x[2]
+            for q in range(_NQ):
+                accx[q] = 0.0
+                accy[q] = 0.0
+                accz[q] = 0.0
             for k in range(near_ptr[i], near_ptr[i + 1]):
                 t = near_faces[k]
-                for q in range(xq.shape[1]):
-                    jx, jy, jz = _jf(x[0] - xq[t, q, 0], x[1] - xq[t, q, 1], x[2] - xq[t, q, 2],
-                                     fq[t, q, 0], fq[t, q, 1], fq[t, q, 2])
-                    ax += jx
-                    ay += jy
-                    az += jz
+                for q in range(_NQ):          # independent lanes: vectorised
+                    dx = x0 - xq[t, 0, q]
+                    dy = x1 - xq[t, 1, q]
+                    dz = x2 - xq[t, 2, q]
+                    gx = fq[t, 0, q]
+                    gy = fq[t, 1, q]
+                    gz = fq[t, 2, q]
+                    rinv = 1.0 / np.sqrt(dx * dx + dy * dy + dz * dz)
+                    fr = (dx * gx + dy * gy + dz * gz) * rinv * rinv
+                    accx[q] += (gx + fr * dx) * rinv
+                    accy[q] += (gy + fr * dy) * rinv
+                    accz[q] += (gz + fr * dz) * rinv
                 for a in range(3):
                     j = faces[t, a]
                     if stamp[j] != i:
@@ -357,6 +373,10 @@ def _self_correction_kernel(nodes, faces, f, shares, areas, ring_ptr, ring_faces
                         touched[nt] = j
                         nt += 1
                     coef[j] += shares[t, a]
+            for q in range(_NQ):
+                ax += accx[q]
+                ay += accy[q]
+                az += accz[q]
             for k in range(nt):
                 j = touched[k]
                 w = coef[j]
@@ -485,30 +505,33 @@ def _target_correction_kernel(targets, nodes, faces, f, fshare, ptr, near_faces,
     return out
 
 
+#: The 7-point rule padded to 8 points (the eighth at the centroid with zero
+#: weight), so that the near-field loop over a face's points runs over a
+#: contiguous block of 8 that LLVM vectorises.
+_NQ = 8
+
+
 @dual_kernel(cache=True)
-def _face_quadrature(nodes, faces, f, areas, shares, bary, wts):
-    """Per face: corner point forces ``w_{t,a} f_a (M,3,3)``, 7-point positions
-    ``(M,7,3)`` and weighted densities ``w_q A_t f(y_q) (M,7,3)``."""
+def _face_quadrature(nodes, faces, f, areas, bary, wts):
+    """Per face: 7-point positions ``xq (M, 3, 8)`` and weighted densities
+    ``fq = w_q A_t f(y_q) (M, 3, 8)``, padded with a zero-weight eighth point."""
     m = faces.shape[0]
     nq = bary.shape[0]
-    fshare = np.empty((m, 3, 3))
-    xq = np.empty((m, nq, 3))
-    fq = np.empty((m, nq, 3))
+    xq = np.empty((m, 3, _NQ))
+    fq = np.zeros((m, 3, _NQ))
     for t in numba.prange(m):
-        for a in range(3):
-            for c in range(3):
-                fshare[t, a, c] = shares[t, a] * f[faces[t, a], c]
-        for q in range(nq):
-            w = wts[q] * areas[t]
-            for c in range(3):
+        for c in range(3):
+            for q in range(nq):
                 y = 0.0
                 g = 0.0
                 for a in range(3):
                     y += bary[q, a] * nodes[faces[t, a], c]
                     g += bary[q, a] * f[faces[t, a], c]
-                xq[t, q, c] = y
-                fq[t, q, c] = w * g
-    return fshare, xq, fq
+                xq[t, c, q] = y
+                fq[t, c, q] = wts[q] * areas[t] * g
+            xq[t, c, _NQ - 1] = (nodes[faces[t, 0], c] + nodes[faces[t, 1], c]
+                                 + nodes[faces[t, 2], c]) / 3.0
+    return xq, fq
 
 
 # ---------------------------------------------------------------------------
@@ -528,8 +551,8 @@ def self_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, plan: S
     corner weights (:func:`corner_shares`).
     """
     nodes, faces = mesh.nodes, mesh.faces
-    _, xq, fq = _face_quadrature(7 * mesh.n_faces)(nodes, faces, density, mesh.face_areas, shares,
-                                                  GAUSS7_BARY, GAUSS7_WEIGHTS)
+    xq, fq = _face_quadrature(7 * mesh.n_faces)(nodes, faces, density, mesh.face_areas,
+                                               GAUSS7_BARY, GAUSS7_WEIGHTS)
     gv, gw = _gauss_legendre01(settings.singular_points)
     work = 10 * len(plan.near_faces) + len(gv) * len(plan.ring_faces)
     return _self_correction_kernel(work)(nodes, faces, density, shares, mesh.face_areas,

@@ -188,6 +188,13 @@ def assemble_system(mesh: Mesh, *, mu: float, settings: QuadratureSettings) -> n
     return a
 
 
+#: Near-field radius (mean edges) of the squirmer's matrix. It is assembled
+#: once, so it takes the accurate radius whatever the time loop uses: the free
+#: speed then converges monotonically (errors 4.6e-2, 4.8e-3, 1.4e-3 at levels
+#: 1-3, against 1.2e-2, 1.5e-3, 2.4e-3 with a radius of 2).
+SQUIRMER_NEAR_FIELD_RADIUS = 4.0
+
+
 def make_squirmer(level: int = 3, radius: float = 1.0, *, B1: float = 1.5, beta: float = 0.0,
                   mu: float = 1.0, settings: QuadratureSettings = QuadratureSettings(),
                   mesh: Mesh | None = None) -> Squirmer:
@@ -205,6 +212,8 @@ def make_squirmer(level: int = 3, radius: float = 1.0, *, B1: float = 1.5, beta:
         ``B2 / B1``.
     mu : float > 0
     settings : QuadratureSettings
+        Quadrature of the matrix; its near-field radius is raised to at least
+        :data:`SQUIRMER_NEAR_FIELD_RADIUS`.
     mesh : Mesh, optional
         A body-frame surface centred at the origin to use instead of the
         icosphere (e.g. a jittered one for tests); ``level`` is then ignored.
@@ -222,6 +231,8 @@ def make_squirmer(level: int = 3, radius: float = 1.0, *, B1: float = 1.5, beta:
     r_hat = mesh.nodes / np.linalg.norm(mesh.nodes, axis=1, keepdims=True)
     e = np.array([1.0, 0.0, 0.0])
     slip = slip_velocity(r_hat, e, B1=float(B1), B2=float(beta) * float(B1))
+    settings = dataclasses.replace(
+        settings, near_field_radius=max(settings.near_field_radius, SQUIRMER_NEAR_FIELD_RADIUS))
     a = assemble_system(mesh, mu=mu, settings=settings)
     lu = scipy.linalg.lu_factor(a, overwrite_a=True, check_finite=False)
     return Squirmer(body_mesh=mesh, radius=float(radius), B1=float(B1), beta=float(beta), mu=float(mu),
