@@ -118,3 +118,15 @@ def test_bad_mesh_arrays():
         Mesh(np.zeros((4, 3)), np.array([[0, 1, 7]]))
     with pytest.raises(ValueError, match="NaN"):
         Mesh(np.full((4, 3), np.nan), np.array([[0, 1, 2]]))
+
+
+def test_cached_geometry_kernel_equals_the_numpy_functions_on_a_distorted_mesh():
+    from capswim.mesh import face_area_vectors, mixed_area_shares
+    m = icosphere(3)
+    x = m.nodes + np.random.default_rng(3).normal(size=m.nodes.shape) * 0.4 * m.mean_edge_length
+    d = m.with_nodes(x)
+    shares = mixed_area_shares(x, m.faces)
+    # the distortion makes many faces obtuse, so both branches are compared
+    assert np.mean(np.isclose(shares.max(1), 0.5 * d.face_areas)) > 0.05
+    np.testing.assert_allclose(d.mixed_area_shares, shares, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(d.face_area_vectors, face_area_vectors(x, m.faces), rtol=1e-12, atol=1e-15)

@@ -51,6 +51,7 @@ from scipy.spatial import cKDTree
 
 from .kernels.cpu import dual_kernel
 from .mesh import Mesh
+from .quadrature import near_pairs
 
 __all__ = [
     "Repulsion",
@@ -239,10 +240,10 @@ def nearest_points_on_surface(points, mesh: Mesh, *, max_distance: float = np.in
     """Exact closest point of each point to a triangulated surface.
 
     Point-triangle closest point (Ericson 2005, section 5.1.5) over
-    candidate triangles found with a k-d tree on the face centroids: a
-    triangle within ``max_distance`` of ``x`` has its centroid within
-    ``max_distance + rho`` of ``x``, ``rho`` the largest centroid-to-corner
-    distance. With ``max_distance = inf`` the exact distance to the faces of
+    candidate triangles found by their centroids (a bounding-box filter and a
+    scan, :func:`capswim.quadrature.near_pairs`): a triangle within
+    ``max_distance`` of ``x`` has its centroid within ``max_distance + rho``
+    of ``x``, ``rho`` the largest centroid-to-corner distance. With ``max_distance = inf`` the exact distance to the faces of
     the nearest node bounds the distance from above by ``D``, and the
     candidates are the faces with a centroid within ``D + rho``.
 
@@ -278,7 +279,6 @@ def nearest_points_on_surface(points, mesh: Mesh, *, max_distance: float = np.in
     if len(points) == 0:
         return (np.empty(0), np.empty(0, dtype=np.int64), np.empty((0, 3)), np.empty((0, 3)))
     rho = _face_radius(mesh)
-    tree = cKDTree(mesh.face_centroids)
     if np.isfinite(max_distance):
         radius = max_distance + rho
     else:
@@ -290,8 +290,12 @@ def nearest_points_on_surface(points, mesh: Mesh, *, max_distance: float = np.in
         bound, *_ = _run_nearest(points, mesh, ptr, cand, np.inf)
         radius = bound + rho
     radius = radius * (1.0 + 1e-12) + 1e-12         # rounding margin
-    lists = tree.query_ball_point(points, radius, return_sorted=True)
-    ptr, cand = _csr(lists)
+    if np.isfinite(max_distance):
+        # one radius for all: a bounding-box filter and a scan beat a k-d tree
+        ptr, cand = near_pairs(mesh, points, radius)
+    else:
+        lists = cKDTree(mesh.face_centroids).query_ball_point(points, radius, return_sorted=True)
+        ptr, cand = _csr(lists)
     return _run_nearest(points, mesh, ptr, cand, max_distance)
 
 

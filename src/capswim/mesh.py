@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 from functools import cached_property
 
+import numba
 import numpy as np
 
 __all__ = [
@@ -115,6 +116,49 @@ def mixed_area_shares(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
     shares = np.where(any_obtuse[:, None],
                       np.where(obtuse, 0.5, 0.25) * area[:, None], vor)
     return shares
+
+
+@numba.njit(cache=True)
+def _face_geometry_kernel(nodes, faces):
+    """Area vectors ``(M, 3)`` and mixed Voronoi corner shares ``(M, 3)`` in one pass
+    (the fast twin of :func:`face_area_vectors` and :func:`mixed_area_shares`)."""
+    m = faces.shape[0]
+    avec = np.empty((m, 3))
+    shares = np.empty((m, 3))
+    e = np.empty((3, 3))
+    for t in range(m):
+        for k in range(3):
+            a = faces[t, (k + 1) % 3]
+            b = faces[t, (k + 2) % 3]
+            for c in range(3):
+                e[k, c] = nodes[b, c] - nodes[a, c]          # edge opposite corner k
+        # area vector (x1 - x0) x (x2 - x0) / 2 = e2 x (-e1) / 2 ... use e[2] = x1 - x0, -e[1] = x2 - x0
+        u0, u1, u2 = e[2, 0], e[2, 1], e[2, 2]
+        v0, v1, v2 = -e[1, 0], -e[1, 1], -e[1, 2]
+        avec[t, 0] = 0.5 * (u1 * v2 - u2 * v1)
+        avec[t, 1] = 0.5 * (u2 * v0 - u0 * v2)
+        avec[t, 2] = 0.5 * (u0 * v1 - u1 * v0)
+        area = np.sqrt(avec[t, 0] ** 2 + avec[t, 1] ** 2 + avec[t, 2] ** 2)
+        l2 = np.empty(3)
+        dots = np.empty(3)
+        for k in range(3):
+            l2[k] = e[k, 0] ** 2 + e[k, 1] ** 2 + e[k, 2] ** 2
+            p = (k + 1) % 3
+            q = (k + 2) % 3
+            dots[k] = -(e[p, 0] * e[q, 0] + e[p, 1] * e[q, 1] + e[p, 2] * e[q, 2])
+        obtuse = -1
+        for k in range(3):
+            if dots[k] < 0.0:
+                obtuse = k
+        if obtuse >= 0:
+            for k in range(3):
+                shares[t, k] = (0.5 if k == obtuse else 0.25) * area
+        else:
+            for k in range(3):
+                p = (k + 1) % 3
+                q = (k + 2) % 3
+                shares[t, k] = (l2[p] * dots[p] + l2[q] * dots[q]) / (2.0 * area) / 8.0
+    return avec, shares
 
 
 def mixed_areas(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -310,9 +354,13 @@ class Mesh:
 
     # geometry (cached) -----------------------------------------------------
     @cached_property
+    def _face_geometry(self):
+        return _face_geometry_kernel(self.nodes, self.faces)
+
+    @cached_property
     def face_area_vectors(self) -> np.ndarray:
         """``(M, 3)`` area-weighted outward normals."""
-        return face_area_vectors(self.nodes, self.faces)
+        return self._face_geometry[0]
 
     @cached_property
     def face_areas(self) -> np.ndarray:
@@ -338,7 +386,7 @@ class Mesh:
     @cached_property
     def mixed_area_shares(self) -> np.ndarray:
         """``(M, 3)`` mixed Voronoi shares of each face's corners."""
-        return mixed_area_shares(self.nodes, self.faces)
+        return self._face_geometry[1]
 
     @cached_property
     def mixed_areas(self) -> np.ndarray:

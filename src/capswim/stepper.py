@@ -353,11 +353,17 @@ class Simulation:
             raise NumericalError(f"non-finite squirmer position at t = {t:.6g}")
 
     def _check_inside(self, state: State, mesh: Mesh):
-        """Winding-number test of the squirmer centre and of the nodes near the membrane."""
+        """Winding-number test of the squirmer centre and of the nodes near the membrane.
+
+        Checked every step, a node that crosses the membrane is still within a
+        step's displacement of it (velocities are O(U0) = O(1)), so only the
+        nodes within ``probe = max(0.05, 20 dt)`` (at most the repulsion's
+        cut-off) need the (costly, exact) winding number.
+        """
         sq = self.squirmer
         nodes = sq.lab_nodes(state.squirmer_center, state.squirmer_rotation)
-        dist, *_ = contact.nearest_points_on_surface(nodes, mesh,
-                                                     max_distance=self.config.repulsion.cutoff)
+        probe_radius = min(self.config.repulsion.cutoff, max(0.05, 20.0 * self.dt))
+        dist, *_ = contact.nearest_points_on_surface(nodes, mesh, max_distance=probe_radius)
         probe = np.vstack([state.squirmer_center[None, :], nodes[np.isfinite(dist)]])
         if not np.all(contact.inside(probe, mesh)):
             raise NumericalError(f"the squirmer left the capsule at t = {state.t:.6g} "
