@@ -37,6 +37,7 @@ import logging
 import math
 import os
 import platform
+import sys
 import threading
 import time
 from pathlib import Path
@@ -430,8 +431,11 @@ class _Session:
     @contextlib.contextmanager
     def _progress(self):
         t_end = self.config.run.t_end
+        # on a terminal the bar redraws often; into a log file (a batch job) every 30 s
+        interactive = bool(getattr(sys.stderr, "isatty", lambda: False)())
         bar = tqdm(total=t_end, initial=min(float(self.state.t), t_end), unit="t",
                    disable=not self.show_progress, dynamic_ncols=True, leave=True,
+                   mininterval=0.5 if interactive else 30.0,
                    bar_format="{l_bar}{bar}| t={n:.3f}/{total:.3f} [{elapsed}<{remaining}{postfix}]")
         self._bar_t = float(self.state.t)
         try:
