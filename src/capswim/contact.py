@@ -216,9 +216,13 @@ def _gather_rows(ptr, data, rows):
 
 
 def _face_radius(mesh: Mesh) -> float:
-    """Largest centroid-to-corner distance of the mesh's faces."""
-    x = mesh.nodes[mesh.faces] - mesh.face_centroids[:, None, :]
-    return float(np.sqrt(np.einsum("mkd,mkd->mk", x, x).max()))
+    """An upper bound of the faces' centroid-to-corner distances: 2/3 of the longest edge.
+
+    (A centroid lies 2/3 of a median from its corner, and a median is no
+    longer than the longest edge.) Cheaper than the exact maximum and as safe
+    for a candidate search.
+    """
+    return float(2.0 / 3.0 * mesh.edge_lengths.max())
 
 
 def _check_points(name, points):

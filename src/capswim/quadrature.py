@@ -228,6 +228,46 @@ def _pairs_within(targets, cand_targets, centroids, cand_faces, radius):
     return ptr, faces
 
 
+@numba.njit(cache=True)
+def _near_bounds(points, others, radius):
+    """Indices of ``points`` within ``radius`` of the bounding box and of the
+    bounding sphere (about the mean) of ``others``."""
+    n = others.shape[0]
+    lo = np.empty(3)
+    hi = np.empty(3)
+    centre = np.zeros(3)
+    for c in range(3):
+        lo[c] = np.inf
+        hi[c] = -np.inf
+    for k in range(n):
+        for c in range(3):
+            v = others[k, c]
+            lo[c] = min(lo[c], v)
+            hi[c] = max(hi[c], v)
+            centre[c] += v / n
+    reach = 0.0
+    for k in range(n):
+        d = 0.0
+        for c in range(3):
+            d += (others[k, c] - centre[c]) ** 2
+        reach = max(reach, d)
+    reach = np.sqrt(reach) + radius
+    keep = np.empty(points.shape[0], dtype=np.int64)
+    m = 0
+    for i in range(points.shape[0]):
+        d = 0.0
+        inside = True
+        for c in range(3):
+            v = points[i, c]
+            if v < lo[c] - radius or v > hi[c] + radius:
+                inside = False
+            d += (v - centre[c]) ** 2
+        if inside and d <= reach * reach:
+            keep[m] = i
+            m += 1
+    return keep[:m]
+
+
 def near_pairs(mesh: Mesh, targets: np.ndarray, radius: float):
     """Faces of ``mesh`` whose centroid lies within ``radius`` of each target.
 
@@ -240,10 +280,9 @@ def near_pairs(mesh: Mesh, targets: np.ndarray, radius: float):
     if radius <= 0 or k == 0:
         return np.zeros(k + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
     c = mesh.face_centroids
-    lo_f, hi_f = c.min(axis=0) - radius, c.max(axis=0) + radius
-    lo_t, hi_t = targets.min(axis=0) - radius, targets.max(axis=0) + radius
-    cand_t = np.nonzero(np.all((targets >= lo_f) & (targets <= hi_f), axis=1))[0]
-    cand_f = np.nonzero(np.all((c >= lo_t) & (c <= hi_t), axis=1))[0]
+    # each side keeps what lies within the radius of the other's bounding box and sphere
+    cand_t = _near_bounds(targets, c, float(radius))
+    cand_f = _near_bounds(c, targets[cand_t], float(radius)) if len(cand_t) else cand_t
     if len(cand_t) and len(cand_f) and len(cand_t) * len(cand_f) > 4_000_000:
         # large and overlapping: a k-d tree beats the brute-force scan
         tree = cKDTree(c)
@@ -252,7 +291,7 @@ def near_pairs(mesh: Mesh, targets: np.ndarray, radius: float):
                                                           return_sorted=True)):
             lists[i] = faces
         return _csr_from_lists(lists, k)
-    return _pairs_within(targets, cand_t.astype(np.int64), c, cand_f.astype(np.int64), float(radius))
+    return _pairs_within(targets, cand_t, c, cand_f, float(radius))
 
 
 # ---------------------------------------------------------------------------
@@ -469,7 +508,7 @@ def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth, stack, dep
 
 
 @dual_kernel(cache=True, fastmath=_FASTMATH)
-def _target_correction_kernel(targets, nodes, faces, f, fshare, ptr, near_faces,
+def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
                               bary, wts, ratio, max_depth):
     k = targets.shape[0]
     out = np.zeros((k, 3))
@@ -495,7 +534,8 @@ def _target_correction_kernel(targets, nodes, faces, f, fshare, ptr, near_faces,
             for a in range(3):
                 j = faces[t, a]
                 jx, jy, jz = _jf_safe(x[0] - nodes[j, 0], x[1] - nodes[j, 1], x[2] - nodes[j, 2],
-                                      fshare[t, a, 0], fshare[t, a, 1], fshare[t, a, 2])
+                                      shares[t, a] * f[j, 0], shares[t, a] * f[j, 1],
+                                      shares[t, a] * f[j, 2])
                 ax -= jx
                 ay -= jy
                 az -= jz
@@ -569,9 +609,8 @@ def target_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, targe
     ptr, near = pairs
     if len(near) == 0:
         return np.zeros((len(targets), 3))
-    fshare = shares[:, :, None] * density[mesh.faces]
     work = 40 * len(near)                    # ~ a few pieces of 7 points per pair
-    return _target_correction_kernel(work)(targets, mesh.nodes, mesh.faces, density, fshare, ptr, near,
+    return _target_correction_kernel(work)(targets, mesh.nodes, mesh.faces, density, shares, ptr, near,
                                      GAUSS7_BARY, GAUSS7_WEIGHTS, float(settings.subdivision_ratio),
                                      int(settings.max_subdivision))
 
