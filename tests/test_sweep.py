@@ -458,6 +458,13 @@ def test_sweep_on_an_external_scheduler(tmp_path, reference, dask_cluster):
     for name in ref:
         for key in FIELDS:
             assert got[name][key] == ref[name][key], (name, key, got[name], ref[name])
+    # the four cases ran on that scheduler's workers, once each
+    from distributed import Client
+
+    with Client(dask_cluster, timeout="30s") as c:
+        counts = c.run_on_scheduler(lambda dask_scheduler: {
+            k: dict(v.state_counts) for k, v in dask_scheduler.task_prefixes.items()})
+    assert counts["capswim"]["memory"] == 4, counts
 
 
 @pytest.mark.parametrize("sweep_text, message", [

@@ -810,8 +810,12 @@ def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float
         raise BracketError(f"high end {high!r} does not rupture: raise --high")
     rnd = 0
     result = CriticalResult(low, high, tuple(evaluations), rnd)
+    # each round divides the bracket by K + 1: a guard against a search that stalls
+    max_rounds = math.ceil(math.log((high - low) / tol) / math.log(parallel + 1)) + 3
     while high - low > tol:
         rnd += 1
+        if rnd > max_rounds:
+            raise RuntimeError(f"critical search did not narrow to {tol!r} in {max_rounds} rounds")
         k = parallel
         inner = [_round(low + (high - low) * i / (k + 1)) for i in range(1, k + 1)]
         inner = [v for v in dict.fromkeys(inner) if low < v < high]
