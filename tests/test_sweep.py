@@ -16,7 +16,6 @@ import types
 from pathlib import Path
 
 import cloudpickle
-import numpy as np
 import pytest
 
 from capswim import sweep

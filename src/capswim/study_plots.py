@@ -21,7 +21,6 @@ beta = B2/B1, theta in degrees, A_m in mu a_s^2 U0, omega_m in U0/a_s.
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import math
 import sys

@@ -57,7 +57,8 @@ import os
 import re
 import sys
 import tempfile
-import time
+import uuid
+import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -576,11 +577,15 @@ def open_client(scheduler: str | None = None, *, workers: int | None = None,
     if workers is None:
         workers = max(1, (os.cpu_count() or 1) // threads)
     # One task per worker at a time (the default 1.1 lets a worker hold two),
-    # so that a worker that dies takes no other case down with it.
-    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}), \
-            LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                         dashboard_address=None, env=thread_environment(threads)) as cluster, \
-            Client(cluster) as client:
+    # so that a worker that dies takes no other case down with it. Without a
+    # dashboard the scheduler still serves /health on 8787, or on a free port
+    # with a warning when another cluster holds 8787: that warning is noise.
+    with warnings.catch_warnings(), \
+            dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+        warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, env=thread_environment(threads))
+    with cluster, Client(cluster) as client:
         yield client
 
 
@@ -605,7 +610,7 @@ def _run_futures(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, d
     for name, (config, case_dir) in jobs.items():
         fut = client.submit(run_case, config, str(case_dir), threads=threads, runner=runner,
                             retry_failed=retry_failed, pure=False,
-                            key=f"capswim-{name}-{_digest({'d': str(case_dir), 't': time.time()})}")
+                            key=("capswim", name, uuid.uuid4().hex))
         futures[fut] = name
     records: dict[str, dict] = {}
     failed = 0
@@ -935,6 +940,9 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
 # command line
 # ---------------------------------------------------------------------------
 
+_INTERRUPTED = "capswim: interrupted; run the same command again to resume"
+
+
 def _positive_int(text: str) -> int:
     try:
         n = int(text)
@@ -982,9 +990,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """``capswim sweep``: exit 0 when the sweep ran; bad input raises ValueError."""
     plan = load_sweep(args.sweep_file, preset=args.preset, sets=args.sets)
     out = Path(args.out) if args.out else Path(Path(args.sweep_file).stem)
-    result = run_sweep(plan, out, scheduler=args.scheduler, workers=args.workers,
-                       threads=args.threads, progress=not args.quiet,
-                       retry_failed=args.retry_failed)
+    try:
+        result = run_sweep(plan, out, scheduler=args.scheduler, workers=args.workers,
+                           threads=args.threads, progress=not args.quiet,
+                           retry_failed=args.retry_failed)
+    except KeyboardInterrupt:
+        print(_INTERRUPTED, file=sys.stderr)
+        return 130
     n = len(plan.cases)
     print(f"sweep: {n} cases, {result.n_completed} completed, {result.n_failed} failed, "
           f"{result.reused} reused; results in {out / 'results.csv'}")
@@ -1042,6 +1054,9 @@ def cmd_critical(args: argparse.Namespace) -> int:
     except CriticalRunFailed as exc:
         print(f"capswim: error: {exc}", file=sys.stderr)
         return 3
+    except KeyboardInterrupt:
+        print(_INTERRUPTED, file=sys.stderr)
+        return 130
     for note in res.non_monotone:
         print(f"capswim: warning: non-monotone states: {note}", file=sys.stderr)
     print(f"critical {args.param}: {res.low!r} < {args.param.rsplit('.', 1)[-1]}_0 <= "
