@@ -168,3 +168,17 @@ def test_penetration_is_a_numerical_error():
     nan = State(s.t, s.step, s.capsule_nodes * np.nan, s.w_max, s.squirmer_center, s.squirmer_rotation)
     with pytest.raises(NumericalError, match="non-finite"):
         sim._check(nan)
+
+
+def test_a_blow_up_is_a_numerical_error_not_a_result():
+    # bending E_b = 0.01 G_s a^2 on a level-3 sphere of radius 1 is far stiffer than this
+    # explicit step allows: the run must stop with a reason, not produce numbers
+    cfg = config_from_dict({
+        "capsule": {"radius": 1.0, "mesh_level": 3, "Ca": 0.02, "bending": 0.01},
+        "squirmer": {"enabled": False}, "flow": {"kind": "shear", "shear_rate": 1.0},
+        "run": {"dt": 0.01, "t_end": 5.0, "output_interval": 0.1}})
+    sim = make_simulation(cfg)
+    state = sim.initial_state()
+    with pytest.raises(NumericalError, match="instability|non-finite|degenerate"):
+        for _ in range(500):
+            state, _ = sim.step(state)

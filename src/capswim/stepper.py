@@ -43,6 +43,13 @@ __all__ = ["State", "StepInfo", "Simulation", "NumericalError", "make_simulation
 MU = 1.0
 _EIGHT_PI_MU = 8.0 * np.pi * MU
 
+#: Sanity bounds of a membrane state: beyond them the run stops with a
+#: NumericalError. A ruptured membrane stretches locally by a few times its
+#: area; a hundred times is a blow-up. The flow conserves the volume up to
+#: quadrature error (a few percent on coarse meshes).
+MAX_AREA_RATIO = 100.0
+MAX_VOLUME_CHANGE = 0.5
+
 
 class NumericalError(RuntimeError):
     """A numerical failure (NaN, a squirmer leaving the capsule, a degenerate element).
@@ -346,6 +353,13 @@ class Simulation:
             if ratio.min() < 1e-6:
                 raise NumericalError(f"degenerate membrane element (area ratio {ratio.min():.2e}) "
                                      f"at t = {t:.6g}")
+            if ratio.max() > MAX_AREA_RATIO:
+                raise NumericalError(f"membrane element stretched to {ratio.max():.3g} times its area "
+                                     f"at t = {t:.6g}: a numerical instability (reduce run.dt)")
+            change = mesh.volume / self.volume0 - 1.0
+            if abs(change) > MAX_VOLUME_CHANGE:
+                raise NumericalError(f"enclosed volume changed by {100 * change:+.0f} % at t = {t:.6g}: "
+                                     "a numerical instability (reduce run.dt)")
             if self.squirmer_enabled:
                 self._check_inside(state, mesh)
         if self.squirmer_enabled and not (np.all(np.isfinite(state.squirmer_center))
