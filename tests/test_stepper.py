@@ -182,3 +182,27 @@ def test_a_blow_up_is_a_numerical_error_not_a_result():
     with pytest.raises(NumericalError, match="instability|non-finite|degenerate"):
         for _ in range(500):
             state, _ = sim.step(state)
+
+
+def test_a_python_field_protocol_is_the_same_as_the_equivalent_preset():
+    A = 8 * np.pi
+    preset = make_simulation(squirmer_alone(field={"kind": "static", "amplitude": A,
+                                                   "direction": [0.0, 1.0, 0.0], "t_on": 0.0}))
+    custom = make_simulation(squirmer_alone(), field_protocol=lambda t: (0.0, A, 0.0))
+    a, _ = run_for(preset, 0.3)
+    b, _ = run_for(custom, 0.3)
+    np.testing.assert_array_equal(a.squirmer_rotation, b.squirmer_rotation)
+    assert a.squirmer_rotation[1, 0] > 0.2                 # it turned towards +y
+
+
+def test_a_real_run_ruptures_and_stops(tmp_path):
+    from capswim.run import run
+    cfg = coupled(squirmer={"position": [2.8, 0.0, 0.0]},
+                  capsule={"Ca": 0.4, "damage_threshold": 0.02, "damage_hardening": 0.05},
+                  run={"t_end": 2.0, "output_interval": 0.05, "snapshot_interval": 1.0,
+                       "checkpoint_interval": 1.0})
+    res = run(cfg, tmp_path / "r", progress=False)
+    s = res.summary
+    assert s["state"] == "ruptured" and s["d_max"] >= 0.9
+    assert 0.0 < s["t_rupture"] < 2.0 and s["t_end"] == pytest.approx(s["t_rupture"])
+    assert res.timeseries["d_max"][-1] >= 0.9 > res.timeseries["d_max"][-2]
