@@ -242,7 +242,8 @@ def test_critical_command_brackets_what_a_scan_confirms(tmp_path, capsys):
     assert {p: p.stat().st_mtime_ns for p in out.glob("runs/*/summary.json")} == stamps
     assert json.loads((out / "critical.json").read_text())["bracket"] == [lo, hi]
 
-    # ends that do not bracket: exit 2 with the reason (runs reused again)
+    # ends that do not bracket: exit 2 with the reason (runs reused again),
+    # and the finished search's critical.json is kept
     capsys.readouterr()
     upper = max(r["capsule.Ca"] for r in doc["runs"] if r["capsule.Ca"] < 0.3)
     bad = ["critical", str(tmp_path / "cheap.toml"), "--low", repr(upper), "--high", "0.3",
@@ -250,3 +251,5 @@ def test_critical_command_brackets_what_a_scan_confirms(tmp_path, capsys):
     assert main(bad) == 2
     assert f"capswim: error: low end {upper!r} already ruptures" in capsys.readouterr().err
     assert {p: p.stat().st_mtime_ns for p in out.glob("runs/*/summary.json")} == stamps
+    assert json.loads((out / "critical.json").read_text()) == doc
+    assert [r["round"] for r in doc["runs"]] == [0, 0, 1, 1, 2, 2]

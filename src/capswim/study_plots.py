@@ -544,7 +544,8 @@ def damage_fields(run_dir: Path | str, *, times: Sequence[float], out_dir: Path 
 
 def critical_plot(critical_dir: Path | str, *, out_dir: Path | str | None = None,
                   formats: Sequence[str] = _FORMATS) -> list[Path]:
-    """The runs of a critical search: state against the searched value, by round.
+    """The runs of a critical search: state against the searched value, by round
+    (top: the end points, then each round of K candidates).
 
     The shaded band is the final bracket, the vertical line its midpoint.
     """
@@ -561,19 +562,23 @@ def critical_plot(critical_dir: Path | str, *, out_dir: Path | str | None = None
         state = _state_of(r)
         seen.add(state)
         st = STATE_STYLE[state]
-        ax.scatter([r[param]], [k], marker=st["marker"], color=st["color"], s=60,
-                   edgecolors="black", linewidths=0.5, zorder=3)
+        ax.scatter([r[param]], [r.get("round", k)], marker=st["marker"], color=st["color"],
+                   s=60, edgecolors="black", linewidths=0.5, zorder=3)
     if doc.get("bracket"):
         lo, hi = doc["bracket"]
         ax.axvspan(lo, hi, color="grey", alpha=0.25, lw=0)
         ax.axvline(0.5 * (lo + hi), color="black", lw=1)
         ax.set_title(f"${_symbol(param)}_0$ in ({lo:.4g}, {hi:.4g}], "
                      f"estimate {0.5 * (lo + hi):.4g}", fontsize=10)
+    from matplotlib.ticker import MaxNLocator
+
     ax.set_xlabel(axis_label(param))
-    ax.set_ylabel("run, in the order of the search")
+    ax.set_ylabel("round of the search (0: end points)")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.invert_yaxis()
     ax.grid(True, alpha=0.3)
-    ax.legend(handles=_state_handles([s for s in STATE_STYLE if s in seen]), fontsize=8,
-              frameon=False, loc="best")
+    fig.legend(handles=_state_handles([s for s in STATE_STYLE if s in seen]), fontsize=8,
+               frameon=False, loc="outside right upper")
     out = Path(out_dir) if out_dir else critical_dir / "plots"
     paths = _save(fig, out, "critical", formats)
     dirs = [critical_dir / "runs" / r["name"] for r in sorted(runs, key=lambda r: r[param])]

@@ -403,12 +403,16 @@ def load_sweep(path: Path | str, *, preset: str | None = None,
 # run directories and records
 # ---------------------------------------------------------------------------
 
-def read_summary(run_dir: Path | str) -> dict | None:
-    """The ``summary.json`` of a run directory, or None when there is none (yet)."""
+def _read_json(path: Path) -> dict | None:
     try:
-        return json.loads((Path(run_dir) / "summary.json").read_text())
+        return json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError):
         return None
+
+
+def read_summary(run_dir: Path | str) -> dict | None:
+    """The ``summary.json`` of a run directory, or None when there is none (yet)."""
+    return _read_json(Path(run_dir) / "summary.json")
 
 
 def _record(summary: Mapping[str, Any] | None, *, status: str | None = None,
@@ -870,8 +874,10 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     each run sets); preset: passed to ``config_from_dict``. Runs live in
     ``out_dir/runs/<label>=<value>`` and are reused when finished, so a
     re-run resumes; ``out_dir/critical.json`` is rewritten after every round
-    (bracket, estimate = midpoint, every run used with its state, the base
-    configuration). parallel: candidates per round (default: the number of
+    (bracket, estimate = midpoint, every run used with its state and round,
+    the base configuration); a request that fails (bad end points, a failed
+    run) writes it with ``status = "failed"`` and the reason, unless it holds
+    a completed search, which is kept. parallel: candidates per round (default: the number of
     Dask workers). Raises ConfigError for a bad configuration,
     :class:`BracketError` when the ends do not bracket the threshold and
     :class:`CriticalRunFailed` when a run fails (its state is unknown).
@@ -892,12 +898,22 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     state = {"result": None}
 
     def save(status, message=None):
-        _write_atomic(out_dir / "critical.json", _critical_json(
+        path = out_dir / "critical.json"
+        if status == "failed" and (_read_json(path) or {}).get("status") == "completed":
+            return                  # a failed request never hides a finished search
+        _write_atomic(path, _critical_json(
             state["result"], param=param, low=low, high=high, tol=tol, status=status,
             base=base_dict, runs=runs, message=message))
 
+    def on_round(result):
+        state["result"] = result
+        save("running")
+
     def evaluate_on(client, k):
+        calls = itertools.count()
+
         def evaluate(values):
+            rnd = next(calls)
             jobs, names = {}, []
             for v in values:
                 name = _sanitise(f"{label}={format_value(v)}")
@@ -909,9 +925,8 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
             recs = _run_futures(client, jobs, on_done=lambda n, r: None, progress=progress,
                                 desc=f"critical {label}", threads=threads, runner=runner)
             for name, v in zip(names, values):
-                runs[name] = {"name": name, param: v, **recs[name]}
+                runs[name] = {"name": name, param: v, "round": rnd, **recs[name]}
             bad = [n for n in names if recs[n].get("status") != "completed"]
-            save("running")
             if bad:
                 reasons = "; ".join(f"{n}: {recs[n].get('reason')}" for n in bad)
                 raise CriticalRunFailed(f"run(s) failed, state unknown: {reasons}")
@@ -920,14 +935,13 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
 
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "runs").mkdir(exist_ok=True)
-    save("running")
     with contextlib.ExitStack() as stack:
         if client is None:
             client = stack.enter_context(open_client(scheduler, workers=workers, threads=threads))
         k = parallel if parallel is not None else n_workers(client)
         try:
             result = critical_search(evaluate_on(client, k), low, high, tol=tol, parallel=k,
-                                     on_round=lambda r: state.update(result=r))
+                                     on_round=on_round)
         except (BracketError, CriticalRunFailed) as exc:
             save("failed", str(exc))
             raise
