@@ -238,3 +238,14 @@ def test_bad_laplacian_values():
         cotangent_laplacian(mesh, np.zeros(5))
     with pytest.raises(ValueError, match="values"):
         cotangent_laplacian(mesh, np.full(mesh.n_nodes, np.nan))
+
+
+def test_fast_bending_kernel_equals_its_numpy_twin():
+    from capswim.bending import bending_force_density, bending_force_density_direct
+    m = icosphere(3, 2.0)
+    x = m.nodes * (1 + 0.05 * np.random.default_rng(11).normal(size=(m.n_nodes, 1)))
+    d = m.with_nodes(x)
+    a = bending_force_density(d, bending_modulus=0.3)
+    b = bending_force_density_direct(d, bending_modulus=0.3)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-11 * np.abs(b).max())
+    assert np.abs(b).max() > 1e-3                      # a real, non-zero force was compared

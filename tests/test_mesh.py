@@ -130,3 +130,10 @@ def test_cached_geometry_kernel_equals_the_numpy_functions_on_a_distorted_mesh()
     assert np.mean(np.isclose(shares.max(1), 0.5 * d.face_areas)) > 0.05
     np.testing.assert_allclose(d.mixed_area_shares, shares, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(d.face_area_vectors, face_area_vectors(x, m.faces), rtol=1e-12, atol=1e-15)
+
+
+def test_longest_edge():
+    m = icosphere(2)
+    x = m.nodes + np.random.default_rng(4).normal(size=m.nodes.shape) * 0.05
+    d = m.with_nodes(x)
+    assert d.longest_edge == pytest.approx(d.edge_lengths.max(), rel=1e-14)

@@ -21,9 +21,9 @@ Conventions:
   forces into load densities (MODEL.md section 2), so
   ``bending_forces = q_b * A_i`` and ``bending_forces / A_i = q_b``.
 
-Everything is vectorised NumPy with ``np.bincount`` scatters: about 3 ms at
-10 242 nodes once the mesh's mixed areas and vertex normals are cached (which
-the load density needs anyway), see ``benchmarks/bench_membrane.py``.
+The force is a serial Numba kernel (two passes over the faces); the
+curvatures, the energy and the force's twin are vectorised NumPy with
+``np.bincount`` scatters, see ``benchmarks/bench_membrane.py``.
 
 Accuracy (measured; icosphere, see ``tests/test_bending.py``): ``H`` and
 ``K`` of a sphere converge at second order and the energy of a sphere is
@@ -44,6 +44,7 @@ from __future__ import annotations
 
 from numbers import Real
 
+import numba
 import numpy as np
 
 from .mesh import Mesh
@@ -54,6 +55,7 @@ __all__ = [
     "gaussian_curvature",
     "helfrich_energy",
     "bending_force_density",
+    "bending_force_density_direct",
     "bending_forces",
 ]
 
@@ -191,6 +193,61 @@ def helfrich_energy(mesh: Mesh, *, bending_modulus) -> float:
     return float(0.5 * eb * np.sum(4.0 * H * H * mesh.mixed_areas))
 
 
+@numba.njit(cache=True)
+def _bending_kernel(nodes, faces, areas, normals, eb):
+    """The fast twin of :func:`bending_force_density_direct`: the same cotangent
+    formulas in two passes over the faces (Laplacian of x with the angle sums,
+    then Laplacian of H), serial scatters."""
+    n = nodes.shape[0]
+    m = faces.shape[0]
+    lx = np.zeros((n, 3))
+    angles = np.zeros(n)
+    cot = np.empty((m, 3))
+    e = np.empty((3, 3))
+    for t in range(m):
+        for k in range(3):
+            a = faces[t, (k + 1) % 3]
+            b = faces[t, (k + 2) % 3]
+            for c in range(3):
+                e[k, c] = nodes[b, c] - nodes[a, c]           # edge opposite corner k
+        cx = e[2, 1] * e[1, 2] - e[2, 2] * e[1, 1]
+        cy = e[2, 2] * e[1, 0] - e[2, 0] * e[1, 2]
+        cz = e[2, 0] * e[1, 1] - e[2, 1] * e[1, 0]
+        twice_area = np.sqrt(cx * cx + cy * cy + cz * cz)
+        for k in range(3):
+            p = (k + 1) % 3
+            q = (k + 2) % 3
+            dot = -(e[p, 0] * e[q, 0] + e[p, 1] * e[q, 1] + e[p, 2] * e[q, 2])
+            cot[t, k] = dot / twice_area
+            angles[faces[t, k]] += np.arctan2(twice_area, dot)
+        for k in range(3):
+            i = faces[t, k]
+            p = (k + 1) % 3
+            q = (k + 2) % 3
+            for c in range(3):
+                lx[i, c] += 0.5 * (cot[t, q] * e[q, c] - cot[t, p] * e[p, c])
+    H = np.empty(n)
+    for i in range(n):
+        H[i] = 0.5 * (lx[i, 0] * normals[i, 0] + lx[i, 1] * normals[i, 1]
+                      + lx[i, 2] * normals[i, 2]) / areas[i]
+    lh = np.zeros(n)
+    for t in range(m):
+        du = np.empty(3)
+        for k in range(3):
+            du[k] = H[faces[t, (k + 2) % 3]] - H[faces[t, (k + 1) % 3]]
+        for k in range(3):
+            p = (k + 1) % 3
+            q = (k + 2) % 3
+            lh[faces[t, k]] += 0.5 * (cot[t, q] * du[q] - cot[t, p] * du[p])
+    out = np.empty((n, 3))
+    for i in range(n):
+        K = (2.0 * np.pi - angles[i]) / areas[i]
+        s = -2.0 * eb * (lh[i] / areas[i] + 2.0 * H[i] * (H[i] * H[i] - K))
+        for c in range(3):
+            out[i, c] = s * normals[i, c]
+    return out
+
+
 def bending_force_density(mesh: Mesh, *, bending_modulus) -> np.ndarray:
     """Bending load on the fluid per area, ``(N, 3)`` (units ``E_b`` / length^3).
 
@@ -199,7 +256,15 @@ def bending_force_density(mesh: Mesh, *, bending_modulus) -> np.ndarray:
     :func:`gaussian_curvature`, ``n`` the outward vertex normal (MODEL.md
     section 2). Restoring: it points as minus the gradient of
     :func:`helfrich_energy`. Vanishes on a sphere (to discretisation error).
+    A Numba kernel; :func:`bending_force_density_direct` is its NumPy twin.
     """
+    mesh = _check_mesh(mesh)
+    eb = _check_modulus(bending_modulus)
+    return _bending_kernel(mesh.nodes, mesh.faces, mesh.mixed_areas, mesh.vertex_normals, eb)
+
+
+def bending_force_density_direct(mesh: Mesh, *, bending_modulus) -> np.ndarray:
+    """NumPy twin of :func:`bending_force_density` (same formula, vectorised)."""
     mesh = _check_mesh(mesh)
     eb = _check_modulus(bending_modulus)
     edges, cot, angle = _corner_geometry(mesh)

@@ -222,7 +222,7 @@ def _face_radius(mesh: Mesh) -> float:
     longer than the longest edge.) Cheaper than the exact maximum and as safe
     for a candidate search.
     """
-    return float(2.0 / 3.0 * mesh.edge_lengths.max())
+    return 2.0 / 3.0 * mesh.longest_edge
 
 
 def _check_points(name, points):

@@ -120,11 +120,13 @@ def mixed_area_shares(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _face_geometry_kernel(nodes, faces):
-    """Area vectors ``(M, 3)`` and mixed Voronoi corner shares ``(M, 3)`` in one pass
-    (the fast twin of :func:`face_area_vectors` and :func:`mixed_area_shares`)."""
+    """Area vectors ``(M, 3)``, mixed Voronoi corner shares ``(M, 3)`` and longest
+    edges ``(M,)`` in one pass (the fast twin of :func:`face_area_vectors` and
+    :func:`mixed_area_shares`)."""
     m = faces.shape[0]
     avec = np.empty((m, 3))
     shares = np.empty((m, 3))
+    longest = np.empty(m)
     e = np.empty((3, 3))
     for t in range(m):
         for k in range(3):
@@ -146,6 +148,7 @@ def _face_geometry_kernel(nodes, faces):
             p = (k + 1) % 3
             q = (k + 2) % 3
             dots[k] = -(e[p, 0] * e[q, 0] + e[p, 1] * e[q, 1] + e[p, 2] * e[q, 2])
+        longest[t] = np.sqrt(max(l2[0], max(l2[1], l2[2])))
         obtuse = -1
         for k in range(3):
             if dots[k] < 0.0:
@@ -158,7 +161,7 @@ def _face_geometry_kernel(nodes, faces):
                 p = (k + 1) % 3
                 q = (k + 2) % 3
                 shares[t, k] = (l2[p] * dots[p] + l2[q] * dots[q]) / (2.0 * area) / 8.0
-    return avec, shares
+    return avec, shares, longest
 
 
 def mixed_areas(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -382,6 +385,11 @@ class Mesh:
         """``(N,)`` nodal areas by barycentric thirds."""
         return scatter_corners(self.faces, np.repeat(self.face_areas[:, None] / 3.0, 3, axis=1),
                                self.n_nodes)
+
+    @property
+    def longest_edge(self) -> float:
+        """Length of the longest edge."""
+        return float(self._face_geometry[2].max())
 
     @cached_property
     def mixed_area_shares(self) -> np.ndarray:

@@ -591,7 +591,7 @@ def self_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, plan: S
     corner weights (:func:`corner_shares`).
     """
     nodes, faces = mesh.nodes, mesh.faces
-    xq, fq = _face_quadrature(7 * mesh.n_faces)(nodes, faces, density, mesh.face_areas,
+    xq, fq = _face_quadrature(100 * mesh.n_faces)(nodes, faces, density, mesh.face_areas,
                                                GAUSS7_BARY, GAUSS7_WEIGHTS)
     gv, gw = _gauss_legendre01(settings.singular_points)
     work = 10 * len(plan.near_faces) + len(gv) * len(plan.ring_faces)

@@ -183,6 +183,7 @@ class Simulation:
         self.flow = _background_flow(config)
         self.timing: dict[str, float] = {}
         self._cache = None
+        self._mesh_cache = None
         cap, sq = config.capsule, config.squirmer
         self.capsule_enabled = bool(cap.enabled)
         self.squirmer_enabled = bool(sq.enabled)
@@ -213,7 +214,13 @@ class Simulation:
         return State(0.0, 0, nodes, w_max, centre, rot)
 
     def capsule_mesh(self, state: State) -> Mesh:
-        return self.reference.with_nodes(state.capsule_nodes)
+        """The capsule surface at ``state`` (one Mesh per state, so its cached
+        geometry serves the checks, the outputs and the next velocity evaluation)."""
+        if self._mesh_cache is not None and self._mesh_cache[0] is state:
+            return self._mesh_cache[1]
+        mesh = self.reference.with_nodes(state.capsule_nodes)
+        self._mesh_cache = (state, mesh)
+        return mesh
 
     def damage_of(self, state: State) -> np.ndarray:
         """Element damage ``d_e (M,)`` from the state's history (MODEL.md section 2)."""
