@@ -29,7 +29,7 @@ import numba
 
 from capswim.config import config_from_dict
 from capswim.run import run
-from capswim.stepper import State, make_simulation
+from capswim.stepper import make_simulation
 
 PARTS = ["far_field", "corrections", "membrane", "squirmer_solve", "repulsion", "checks"]
 PAPER = {"dt": 5e-4, "output_interval": 0.1, "snapshot_interval": 5.0, "checkpoint_interval": 5.0}

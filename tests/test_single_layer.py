@@ -10,9 +10,7 @@ import pytest
 
 from capswim import icosphere
 from capswim.kernels import stokeslet_sum
-from capswim.mesh import Mesh
-from capswim.quadrature import (QuadratureSettings, corner_shares, self_plan, single_layer,
-                                single_layer_matrix)
+from capswim.quadrature import QuadratureSettings, corner_shares, single_layer, single_layer_matrix
 
 MU = 1.3
 

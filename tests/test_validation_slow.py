@@ -8,7 +8,6 @@
   5e-4, so not a time-step instability; MODEL.md section 7).
 """
 
-import numpy as np
 import pytest
 
 from capswim.config import config_from_dict

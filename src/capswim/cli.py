@@ -4,7 +4,9 @@ Commands::
 
     capswim run [CONFIG] [--preset quick|paper] [--set section.key=value ...]
                 [--out DIR] [--resume DIR] [--quiet]
-    capswim plot RUN_DIR
+    capswim plot DIR            (run, sweep or critical-search directory)
+    capswim sweep SWEEP.toml    (see capswim.sweep)
+    capswim critical ...        (see capswim.sweep)
     capswim --version
 
 Exit status: 0 on success (whatever the membrane state), 2 on bad input
@@ -29,8 +31,7 @@ import sys
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-__all__ = ["main", "build_parser", "COMMANDS", "CliError", "add_run_parser", "add_plot_parser",
-           "cmd_run", "cmd_plot",
+__all__ = ["main", "build_parser", "COMMANDS", "CliError", "add_run_parser", "cmd_run",
            "EXIT_OK", "EXIT_BAD_INPUT", "EXIT_NUMERICAL", "EXIT_INTERRUPTED"]
 
 EXIT_OK = 0
@@ -135,30 +136,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------
-# capswim plot
+# the other commands live with their modules
 # ---------------------------------------------------------------------------
-
-def add_plot_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``capswim plot``."""
-    p = subparsers.add_parser(
-        "plot", help="make the figures of a run directory",
-        description="Make the figures of a run directory under RUN_DIR/plots "
-                    "(trajectory, damage, capsule; PNG and PDF) from its files.")
-    p.add_argument("run_dir", metavar="RUN_DIR", help="a run directory written by 'capswim run'")
-    p.set_defaults(func=cmd_plot)
-    return p
-
-
-def cmd_plot(args: argparse.Namespace) -> int:
-    from .plots import plot_run
-
-    run_dir = Path(args.run_dir)
-    if not run_dir.is_dir():
-        raise CliError(f"run directory {args.run_dir!r} does not exist")
-    for path in plot_run(run_dir):
-        print(path)
-    return EXIT_OK
-
 
 def _add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     from .sweep import add_sweep_parser
