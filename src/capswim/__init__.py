@@ -8,7 +8,8 @@ The public API, re-exported explicitly (see the modules for the details):
 - flow: :func:`single_layer` (the single-layer Stokes operator), :func:`stokeslet_sum`;
 - squirmer: :func:`make_squirmer`;
 - contact and fields: :func:`repulsion`, the magnetic protocols, :class:`ShearFlow`;
-- runs: :func:`load_config`, :func:`run`, :func:`make_simulation`, :func:`plot_run`.
+- runs: :func:`load_config`, :func:`run`, :func:`make_simulation`, :func:`plot_run`;
+- studies: :func:`load_sweep`, :func:`run_sweep`, :func:`find_critical` (on Dask).
 """
 
 from importlib.metadata import PackageNotFoundError, version as _version
@@ -32,6 +33,8 @@ from .quadrature import QuadratureSettings, single_layer
 from .run import RunFailed, RunResult, run
 from .squirmer import Squirmer, make_squirmer
 from .stepper import NumericalError, Simulation, State, make_simulation
+from .sweep import (BracketError, SweepError, critical_search, find_critical, load_sweep,
+                    run_sweep)
 
 __all__ = [
     "__version__",
@@ -46,6 +49,7 @@ __all__ = [
     "taylor_deformation", "max_damage",
     "Config", "ConfigError", "load_config", "config_from_dict", "config_to_toml",
     "run", "RunResult", "RunFailed", "make_simulation", "Simulation", "State", "NumericalError",
+    "load_sweep", "run_sweep", "find_critical", "critical_search", "SweepError", "BracketError",
 ]
 
 
