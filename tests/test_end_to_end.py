@@ -102,3 +102,30 @@ def test_readme_quick_command_in_a_fresh_virtual_environment(tmp_path):
     rows = (out / "timeseries.csv").read_text().splitlines()
     assert len(rows) == 1 + 201
     assert re.search(r"state: (damaged|ruptured)", result.stdout)
+
+
+def test_a_real_blow_up_exits_3_with_a_one_line_reason_and_keeps_the_files(tmp_path):
+    out = tmp_path / "r"
+    res = subprocess.run(capswim(
+        "run", "--out", str(out), "--quiet", "--set", "squirmer.enabled=false",
+        "--set", "flow.kind=shear", "--set", "capsule.radius=1", "--set", "capsule.Ca=0.02",
+        "--set", "capsule.bending=0.01", "--set", "run.dt=0.01", "--set", "run.t_end=5"),
+        capture_output=True, text=True, timeout=600)
+    assert res.returncode == 3, res.stderr
+    lines = [ln for ln in res.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and "instability" in lines[0] and "Traceback" not in res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and "instability" in summary["failure_reason"]
+    assert (out / "timeseries.csv").read_text().count("\n") > 2      # what was written is kept
+
+
+def test_the_paper_preset_runs(tmp_path):
+    # two steps at the reference resolution: capsule 10 242 nodes, squirmer 642
+    out = tmp_path / "paper"
+    res = subprocess.run(capswim("run", "--preset", "paper", "--out", str(out), "--quiet",
+                                 "--set", "run.t_end=0.001", "--set", "run.output_interval=0.0005"),
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["steps"] == 2 and summary["state"] == "undamaged"
+    assert "mesh_level = 5" in (out / "config.toml").read_text()

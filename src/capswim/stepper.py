@@ -196,6 +196,7 @@ class Simulation:
             self.bending_modulus = cap.bending_modulus
             self.volume0 = self.reference.volume
             self.area0_faces = self.reference.face_areas
+            self.reference_edge = self.reference.mean_edge_length
         if self.squirmer_enabled:
             self.squirmer = make_squirmer(sq.mesh_level, sq.radius, B1=sq.B1, beta=sq.beta, mu=MU,
                                           settings=self.settings)
@@ -337,8 +338,10 @@ class Simulation:
         """
         dt = self.dt
         u1, U1, O1, info = self.rates(state)
+        self._check_step_size(state, u1)
         half = self._advance(state, 0.5 * dt, u1, U1, O1, state.t + 0.5 * dt, state.step)
         u2, U2, O2, _ = self._evaluate(half)
+        self._check_step_size(state, u2)
         new = self._advance(state, dt, u2, U2, O2, (state.step + 1) * dt, state.step + 1)
         if self.capsule_enabled:
             with _timed(self.timing, "membrane"):
@@ -348,6 +351,24 @@ class Simulation:
         with _timed(self.timing, "checks"):
             self._check(new)
         return new, info
+
+    def _check_step_size(self, state: State, u_c):
+        """Stop a step in which membrane nodes would move a mesh length relative to the capsule.
+
+        Within the explicit stability limit (MODEL.md section 7) a node moves
+        a small fraction of an element per step; an unstable step shows as
+        velocities growing by a large factor each step, long before the
+        membrane's damage or the element areas say anything is wrong (a
+        blow-up would otherwise reach ``d = 1`` and pass for a rupture).
+        """
+        if u_c is None:
+            return
+        rel = np.sqrt(((u_c - u_c.mean(axis=0)) ** 2).sum(axis=1)).max() * self.dt
+        h = self.reference_edge
+        if rel > h:
+            raise NumericalError(
+                f"unstable step at t = {state.t:.6g}: membrane nodes would move {rel / h:.3g} mesh "
+                "lengths in one step, a numerical instability (reduce run.dt)")
 
     def _check(self, state: State):
         t = state.t
