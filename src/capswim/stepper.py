@@ -200,6 +200,7 @@ class Simulation:
         if self.squirmer_enabled:
             self.squirmer = make_squirmer(sq.mesh_level, sq.radius, B1=sq.B1, beta=sq.beta, mu=MU,
                                           settings=self.settings)
+            self.squirmer_edge = self.squirmer.body_mesh.mean_edge_length
 
     # ------------------------------------------------------------------ state
     def initial_state(self) -> State:
@@ -274,7 +275,8 @@ class Simulation:
                     force_ext = rep.on_squirmer.sum(axis=0)
                     torque_ext = torque_ext + np.cross(s_nodes - centre, rep.on_squirmer).sum(axis=0)
                 f_c = forces / mesh.mixed_areas[:, None]
-                u_ext = u_ext + self._layer(mesh, f_c, "mixed", targets=s_nodes)
+                u_ext = u_ext + self._layer(mesh, f_c, "mixed", targets=s_nodes,
+                                            edge=self.reference_edge)
             with _timed(timing, "squirmer_solve"):
                 sol = sq.solve(rot, u_external=u_ext, force=force_ext, torque=torque_ext)
             U, Omega = sol.U, sol.Omega
@@ -287,7 +289,8 @@ class Simulation:
             x = state.capsule_nodes
             u_c = self.flow(x) + self._layer(mesh, f_c, "mixed")
             if self.squirmer_enabled:
-                u_c = u_c + self._layer(sq.lab_mesh(centre, rot), sol.density, "barycentric", targets=x)
+                u_c = u_c + self._layer(sq.lab_mesh(centre, rot), sol.density, "barycentric",
+                                        targets=x, edge=self.squirmer_edge)
             if cfg.numerics.volume_correction:
                 u_c = _remove_volume_change(mesh, u_c)
             if not np.all(np.isfinite(u_c)):
@@ -307,8 +310,13 @@ class Simulation:
             multiplier=sol.multiplier if sol is not None else 0.0)
         return u_c, U, Omega, info
 
-    def _layer(self, mesh: Mesh, density: np.ndarray, weights: str, targets=None) -> np.ndarray:
-        """Single layer of ``density`` on ``mesh``, at its nodes or at ``targets``, timed by part."""
+    def _layer(self, mesh: Mesh, density: np.ndarray, weights: str, targets=None,
+               edge: float | None = None) -> np.ndarray:
+        """Single layer of ``density`` on ``mesh``, at its nodes or at ``targets``, timed by part.
+
+        ``edge`` is the mesh size that scales the near-singular radius: the
+        reference mean edge of each body (Lagrangian, like the on-surface lists).
+        """
         shares = quadrature.corner_shares(mesh, weights)
         w = quadrature.nodal_weights(mesh, weights)
         with _timed(self.timing, "far_field"):
@@ -317,7 +325,9 @@ class Simulation:
             if targets is None:
                 corr = quadrature.self_correction(mesh, density, shares, self.plan, self.settings)
             else:
-                corr = quadrature.target_correction(mesh, density, shares, targets, self.settings)
+                pairs = quadrature.near_pairs(mesh, targets, self.settings.near_singular_radius * edge)
+                corr = quadrature.target_correction(mesh, density, shares, targets, self.settings,
+                                                    pairs)
         return u + corr / _EIGHT_PI_MU
 
     # -------------------------------------------------------------------- step
