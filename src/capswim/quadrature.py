@@ -34,6 +34,8 @@ return velocities *without* the background flow.
 from __future__ import annotations
 
 import dataclasses
+import functools
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -41,7 +43,7 @@ from scipy.spatial import cKDTree
 
 from .kernels import stokeslet_sum
 from .kernels.cpu import dual_kernel
-from .mesh import Mesh, scatter_corners
+from .mesh import Mesh
 
 __all__ = [
     "QuadratureSettings",
@@ -155,7 +157,7 @@ class SelfPlan:
     near_faces: np.ndarray
     radius: float
 
-    @property
+    @cached_property
     def max_touch(self) -> int:
         """Upper bound of the distinct corner nodes of one node's listed faces."""
         per = 3 * (np.diff(self.ring_ptr) + np.diff(self.near_ptr))
@@ -578,9 +580,14 @@ def _face_quadrature(nodes, faces, f, areas, bary, wts):
 # corrections (velocities times 8 pi mu)
 # ---------------------------------------------------------------------------
 
+@functools.lru_cache(maxsize=None)
 def _gauss_legendre01(n):
+    """Gauss-Legendre points and weights on [0, 1] (cached: read-only arrays)."""
     x, w = np.polynomial.legendre.leggauss(int(n))
-    return 0.5 * (x + 1.0), 0.5 * w
+    x, w = 0.5 * (x + 1.0), 0.5 * w
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
 
 
 def self_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, plan: SelfPlan,
@@ -696,7 +703,7 @@ def single_layer_matrix(mesh: Mesh, *, mu: float = 1.0, weights: str = "barycent
     if plan is None:
         plan = self_plan(mesh, near_field_radius=settings.near_field_radius)
     shares = corner_shares(mesh, weights)
-    w = scatter_corners(mesh.faces, shares, mesh.n_nodes)
+    w = nodal_weights(mesh, weights)
     gv, gw = _gauss_legendre01(settings.singular_points)
     mat = _self_matrix_kernel(mesh.nodes, mesh.faces, w, shares, mesh.face_areas,
                               plan.ring_ptr, plan.ring_faces, plan.ring_corner,
