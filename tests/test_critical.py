@@ -18,7 +18,7 @@ from pathlib import Path
 import cloudpickle
 import pytest
 
-from capswim import sweep
+from capswim import studies
 from capswim.config import config_to_toml
 
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -38,7 +38,7 @@ def threshold_states(threshold, log=None):
 @pytest.mark.parametrize("threshold", [0.0513, 0.0937, 0.1, 0.1499])
 def test_bracket_contains_the_threshold_in_the_fewest_rounds(k, threshold):
     log = []
-    res = sweep.critical_search(threshold_states(threshold, log), 0.05, 0.15, tol=0.01, parallel=k)
+    res = studies.critical_search(threshold_states(threshold, log), 0.05, 0.15, tol=0.01, parallel=k)
     assert res.low < threshold <= res.high
     assert 0 < res.width <= 0.01
     # every round divides the bracket by k + 1: ceil(log(10) / log(k + 1)) rounds
@@ -53,16 +53,16 @@ def test_bracket_contains_the_threshold_in_the_fewest_rounds(k, threshold):
 
 def test_candidates_are_equally_spaced_interior_points():
     log = []
-    sweep.critical_search(threshold_states(0.0937, log), 0.05, 0.15, tol=0.02, parallel=3)
+    studies.critical_search(threshold_states(0.0937, log), 0.05, 0.15, tol=0.02, parallel=3)
     assert log[1] == [0.075, 0.1, 0.125]
     assert log[2] == [0.08125, 0.0875, 0.09375]
 
 
 def test_end_points_must_bracket_the_threshold():
-    with pytest.raises(sweep.BracketError, match="low end 0.05 already ruptures"):
-        sweep.critical_search(threshold_states(0.04), 0.05, 0.15)
-    with pytest.raises(sweep.BracketError, match="high end 0.15 does not rupture"):
-        sweep.critical_search(threshold_states(0.2), 0.05, 0.15)
+    with pytest.raises(studies.BracketError, match="low end 0.05 already ruptures"):
+        studies.critical_search(threshold_states(0.04), 0.05, 0.15)
+    with pytest.raises(studies.BracketError, match="high end 0.15 does not rupture"):
+        studies.critical_search(threshold_states(0.2), 0.05, 0.15)
 
 
 def test_a_non_monotone_round_is_reported_and_the_lowest_rupture_kept():
@@ -70,7 +70,7 @@ def test_a_non_monotone_round_is_reported_and_the_lowest_rupture_kept():
     def evaluate(values):
         return ["ruptured" if (0.07 <= v < 0.08 or v >= 0.12) else "damaged" for v in values]
 
-    res = sweep.critical_search(evaluate, 0.05, 0.15, tol=0.01, parallel=4)
+    res = studies.critical_search(evaluate, 0.05, 0.15, tol=0.01, parallel=4)
     # round 1: 0.07 0.09 0.11 0.13 -> R D D R; keeps [0.05, 0.07]
     assert (res.low, res.high) == (pytest.approx(0.066), pytest.approx(0.07))
     assert len(res.non_monotone) == 1
@@ -87,12 +87,12 @@ def test_a_non_monotone_round_is_reported_and_the_lowest_rupture_kept():
 def test_bad_search_arguments(kwargs, match):
     args = dict(low=0.05, high=0.15, tol=0.01, parallel=2) | kwargs
     with pytest.raises(ValueError, match=match):
-        sweep.critical_search(threshold_states(0.1), **args)
+        studies.critical_search(threshold_states(0.1), **args)
 
 
 def test_evaluate_must_answer_every_value():
     with pytest.raises(RuntimeError, match="1 states for 2 values"):
-        sweep.critical_search(lambda v: ["damaged"], 0.05, 0.15)
+        studies.critical_search(lambda v: ["damaged"], 0.05, 0.15)
 
 
 # ---------------------------------------------------------------------------
@@ -120,7 +120,7 @@ def fake_run(config, out_dir, *, resume, progress):
 
 @pytest.fixture(scope="module")
 def client():
-    with sweep.open_client(workers=2) as c:
+    with studies.open_client(workers=2) as c:
         yield c
 
 
@@ -130,7 +130,7 @@ def n_calls(out: Path) -> int:
 
 def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client):
     base = {"squirmer": {"beta": 0.0}, "run": {"t_end": 2.0}}
-    res = sweep.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
+    res = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
                               out_dir=tmp_path, client=client, runner=fake_run, progress=False)
     assert res.low < 0.1234 <= res.high and res.width <= 0.005
     doc = json.loads((tmp_path / "critical.json").read_text())
@@ -147,12 +147,12 @@ def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client):
     calls = n_calls(tmp_path)
     assert calls == len(doc["runs"])
     # re-running reuses every finished run
-    again = sweep.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
+    again = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
                                 out_dir=tmp_path, client=client, runner=fake_run, progress=False)
     assert (again.low, again.high) == (res.low, res.high)
     assert n_calls(tmp_path) == calls
     # a finer tolerance goes on from the same runs
-    finer = sweep.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.001,
+    finer = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.001,
                                 out_dir=tmp_path, client=client, runner=fake_run, progress=False)
     assert finer.low < 0.1234 <= finer.high and finer.width <= 0.001
     assert n_calls(tmp_path) == len(finer.evaluations) == calls + 2 * (finer.rounds - res.rounds)
@@ -160,16 +160,16 @@ def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client):
 
 def test_find_critical_end_point_and_failure_reports(tmp_path, client):
     base = {"squirmer": {"beta": 5.0}}        # threshold 0.1734: above --high
-    with pytest.raises(sweep.BracketError, match="high end 0.15 does not rupture"):
-        sweep.find_critical(base=base, preset=None, low=0.05, high=0.15, out_dir=tmp_path / "a",
+    with pytest.raises(studies.BracketError, match="high end 0.15 does not rupture"):
+        studies.find_critical(base=base, preset=None, low=0.05, high=0.15, out_dir=tmp_path / "a",
                             client=client, runner=fake_run, progress=False)
     doc = json.loads((tmp_path / "a" / "critical.json").read_text())
     assert doc["status"] == "failed" and "does not rupture" in doc["message"]
-    with pytest.raises(sweep.CriticalRunFailed, match="Ca=0.077: FloatingPointError: diverged"):
-        sweep.find_critical(base={}, preset=None, low=0.077, high=0.15, out_dir=tmp_path / "b",
+    with pytest.raises(studies.CriticalRunFailed, match="Ca=0.077: FloatingPointError: diverged"):
+        studies.find_critical(base={}, preset=None, low=0.077, high=0.15, out_dir=tmp_path / "b",
                             client=client, runner=fake_run, progress=False)
     with pytest.raises(ValueError, match="capsule.Ca = -0.1"):
-        sweep.find_critical(base={}, preset=None, low=-0.1, high=0.15, out_dir=tmp_path / "c",
+        studies.find_critical(base={}, preset=None, low=-0.1, high=0.15, out_dir=tmp_path / "c",
                             client=client, runner=fake_run, progress=False)
     assert not (tmp_path / "c").exists()
 
@@ -224,7 +224,7 @@ def test_critical_command_brackets_what_a_scan_confirms(tmp_path, capsys):
                                         '"capsule.Ca" = {start = 0.1, stop = 0.2, step = 0.02}\n')
     assert main(["sweep", str(tmp_path / "scan.toml"), "--out", str(tmp_path / "scan"),
                  "--workers", "2", "--quiet"]) == 0
-    scan = sweep.read_results(tmp_path / "scan")
+    scan = studies.read_results(tmp_path / "scan")
     assert len(scan) == 6
     for r in scan:
         ca, ruptured = r["capsule.Ca"], r["state"] == "ruptured"

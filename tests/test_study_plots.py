@@ -16,7 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from capswim import io, study_plots, sweep
+from capswim import io, studies
+from capswim import plots
+from capswim.plots import studies as plot_studies
 from capswim.config import config_to_toml
 from capswim.mesh import icosphere
 
@@ -65,10 +67,10 @@ def client():
 @pytest.fixture(scope="module")
 def sweep_dir(tmp_path_factory, client):
     out = tmp_path_factory.mktemp("phase")
-    plan = sweep.parse_sweep({"vary": {"squirmer.beta": [-3, 0, 3],
+    plan = studies.parse_sweep({"vary": {"squirmer.beta": [-3, 0, 3],
                                        "capsule.Ca": [0.05, 0.1, 0.15],
                                        "squirmer.theta_deg": [20, 30]}})
-    sweep.run_sweep(plan, out, client=client, runner=write_run, progress=False)
+    studies.run_sweep(plan, out, client=client, runner=write_run, progress=False)
     return out
 
 
@@ -81,9 +83,9 @@ def is_pdf(p: Path) -> bool:
 
 
 def test_phase_points_put_each_case_under_its_state(sweep_dir):
-    varied, rows = study_plots._sweep_rows(sweep_dir)
+    varied, rows = plot_studies._sweep_rows(sweep_dir)
     assert varied == ["squirmer.beta", "capsule.Ca", "squirmer.theta_deg"]
-    pts = study_plots.phase_points(rows, x="capsule.Ca", y="squirmer.beta",
+    pts = plots.phase_points(rows, x="capsule.Ca", y="squirmer.beta",
                                    facets=["squirmer.theta_deg"])
     assert sorted(pts) == [(20,), (30,)]
     for panel in pts.values():
@@ -98,13 +100,13 @@ def test_phase_points_put_each_case_under_its_state(sweep_dir):
 
 
 def test_phase_diagram_files(sweep_dir):
-    paths = study_plots.phase_diagram(sweep_dir, x="capsule.Ca", y="squirmer.beta")
+    paths = plots.phase_diagram(sweep_dir, x="capsule.Ca", y="squirmer.beta")
     assert [p.name for p in paths] == ["phase_Ca_beta.png", "phase_Ca_beta.pdf"]
     assert is_png(paths[0]) and is_pdf(paths[1])
     with pytest.raises(ValueError, match="--y field.omega: not a swept parameter"):
-        study_plots.phase_diagram(sweep_dir, x="capsule.Ca", y="field.omega")
+        plots.phase_diagram(sweep_dir, x="capsule.Ca", y="field.omega")
     with pytest.raises(ValueError, match="the same parameter"):
-        study_plots.phase_diagram(sweep_dir, x="capsule.Ca", y="capsule.Ca")
+        plots.phase_diagram(sweep_dir, x="capsule.Ca", y="capsule.Ca")
 
 
 def test_critical_brackets_go_in_their_panel_at_their_coordinate():
@@ -114,16 +116,16 @@ def test_critical_brackets_go_in_their_panel_at_their_coordinate():
 
     docs = [doc(-3.0, 30.0, 0.08, 0.09), doc(3.0, 30.0, 0.12, 0.13), doc(0.0, 20.0, 0.1, 0.11),
             {"parameter": "capsule.Ca", "bracket": None, "config": {}}]
-    marks = study_plots.critical_marks(docs, x="capsule.Ca", y="squirmer.beta",
+    marks = plots.critical_marks(docs, x="capsule.Ca", y="squirmer.beta",
                                        facets={"squirmer.theta_deg": 30.0})
     assert marks == [("x", -3.0, 0.08, pytest.approx(0.085), 0.09),
                      ("x", 3.0, 0.12, pytest.approx(0.125), 0.13)]
     # transposed axes: the bracket runs along y
-    marks = study_plots.critical_marks(docs, x="squirmer.beta", y="capsule.Ca",
+    marks = plots.critical_marks(docs, x="squirmer.beta", y="capsule.Ca",
                                        facets={"squirmer.theta_deg": 20.0})
     assert marks == [("y", 0.0, 0.1, pytest.approx(0.105), 0.11)]
     # a bracket of a parameter on neither axis is not drawn
-    assert study_plots.critical_marks([doc(0.0, 20.0, 1.0, 2.0, param="field.amplitude")],
+    assert plots.critical_marks([doc(0.0, 20.0, 1.0, 2.0, param="field.amplitude")],
                                       x="capsule.Ca", y="squirmer.beta", facets={}) == []
 
 
@@ -133,9 +135,9 @@ def test_phase_diagram_draws_a_critical_json_of_the_sweep_folder(sweep_dir, tmp_
     (crit / "critical.json").write_text(json.dumps({
         "parameter": "capsule.Ca", "bracket": [0.0875, 0.0917],
         "config": {"squirmer": {"beta": -3.0, "theta_deg": 30.0}}}))
-    docs = study_plots._critical_docs(sweep_dir, ())
+    docs = plot_studies._critical_docs(sweep_dir, ())
     assert len(docs) == 1 and docs[0]["bracket"] == [0.0875, 0.0917]
-    paths = study_plots.phase_diagram(sweep_dir, out_dir=tmp_path)
+    paths = plots.phase_diagram(sweep_dir, out_dir=tmp_path)
     assert paths[0].name == "phase_beta_Ca.png" and is_png(paths[0])
 
 
@@ -144,41 +146,41 @@ def test_view_looks_at_the_most_damaged_element():
     for target, (elev, azim) in [((0, 1, 0), (0, 90)), ((-1, 0, 0), (0, 180)), ((0, 0, 1), (90, None))]:
         d = np.zeros(mesh.n_faces)
         d[np.argmax(mesh.face_centroids @ np.array(target, float))] = 0.5
-        e, a = study_plots.view_towards_damage(mesh.nodes, mesh.faces, d)
+        e, a = plots.view_towards_damage(mesh.nodes, mesh.faces, d)
         assert abs(e - elev) < 12, (target, e)
         if azim is not None:
             assert abs((a - azim + 180) % 360 - 180) < 12, (target, a)
-    assert study_plots.view_towards_damage(mesh.nodes, mesh.faces, np.zeros(mesh.n_faces)) == (20, -60)
+    assert plots.view_towards_damage(mesh.nodes, mesh.faces, np.zeros(mesh.n_faces)) == (20, -60)
 
 
 def test_damage_fields_histories_and_trajectories(sweep_dir, tmp_path):
     run = sweep_dir / "cases" / "beta=-3_Ca=0.15_theta_deg=30"
-    paths = study_plots.damage_fields(run, times=[0, 2.2, 9], out_dir=tmp_path)
+    paths = plots.damage_fields(run, times=[0, 2.2, 9], out_dir=tmp_path)
     assert is_png(paths[0]) and is_pdf(paths[1])
     with pytest.raises(ValueError, match="at least one time"):
-        study_plots.damage_fields(run, times=[], out_dir=tmp_path)
+        plots.damage_fields(run, times=[], out_dir=tmp_path)
     with pytest.raises(ValueError, match="no snapshots"):
-        study_plots.damage_fields(tmp_path, times=[1.0])
+        plots.damage_fields(tmp_path, times=[1.0])
     runs = sorted((sweep_dir / "cases").iterdir())[:4]
-    assert all(is_png(p) for p in study_plots.damage_histories(runs, out_dir=tmp_path)[:1])
-    assert all(is_png(p) for p in study_plots.trajectories(runs, out_dir=tmp_path)[:1])
+    assert all(is_png(p) for p in plots.damage_histories(runs, out_dir=tmp_path)[:1])
+    assert all(is_png(p) for p in plots.trajectories(runs, out_dir=tmp_path)[:1])
     with pytest.raises(ValueError, match="one per run"):
-        study_plots.trajectories(runs, labels=["a"], out_dir=tmp_path)
+        plots.trajectories(runs, labels=["a"], out_dir=tmp_path)
 
 
 def test_field_direction_of_a_rotating_field_follows_the_config():
     cfg = {"field": {"kind": "rotating", "omega": 0.5, "t_on": 0.0, "amplitude": 40.0}}
     t = np.array([0.0, 1.0, math.pi])
-    b = study_plots._field_directions(cfg, t)
+    b = plot_studies._field_directions(cfg, t)
     np.testing.assert_allclose(b, np.c_[np.cos(0.5 * t), -np.sin(0.5 * t), 0 * t], atol=1e-15)
     static = {"field": {"kind": "static", "direction": [math.sqrt(3), 1, 0], "t_on": 15.0}}
-    b = study_plots._field_directions(static, np.array([14.0, 15.0]))
+    b = plot_studies._field_directions(static, np.array([14.0, 15.0]))
     np.testing.assert_allclose(b, [[0, 0, 0], [math.sqrt(3) / 2, 0.5, 0]], atol=1e-15)
-    assert study_plots._field_directions({"field": {"kind": "none"}}, t) is None
+    assert plot_studies._field_directions({"field": {"kind": "none"}}, t) is None
 
 
 def test_plot_directory_dispatches_on_the_kind_of_directory(sweep_dir, tmp_path):
-    paths = study_plots.plot_directory(sweep_dir, x="squirmer.beta", y="capsule.Ca",
+    paths = plots.plot_directory(sweep_dir, x="squirmer.beta", y="capsule.Ca",
                                        cases=["beta=0_Ca=0.1_theta_deg=20"], times=[4.0],
                                        out_dir=tmp_path / "s")
     names = sorted(p.name for p in paths)
@@ -186,18 +188,18 @@ def test_plot_directory_dispatches_on_the_kind_of_directory(sweep_dir, tmp_path)
                                                  "damage_field_beta=0_Ca=0.1_theta_deg=20")
                            for e in ("png", "pdf"))
     with pytest.raises(ValueError, match="--cases: no case nope"):
-        study_plots.plot_directory(sweep_dir, cases=["nope"], out_dir=tmp_path / "s")
+        plots.plot_directory(sweep_dir, cases=["nope"], out_dir=tmp_path / "s")
     with pytest.raises(ValueError, match="not a run, sweep or critical-search directory"):
-        study_plots.plot_directory(tmp_path / "s")
+        plots.plot_directory(tmp_path / "s")
     crit = tmp_path / "crit"
     (crit / "runs").mkdir(parents=True)
-    write_run(sweep.parse_sweep({"vary": {"capsule.Ca": [0.15]}}).cases[0].config,
+    write_run(studies.parse_sweep({"vary": {"capsule.Ca": [0.15]}}).cases[0].config,
               crit / "runs" / "Ca=0.15")
     (crit / "critical.json").write_text(json.dumps({
         "parameter": "capsule.Ca", "bracket": [0.1, 0.15], "status": "completed",
         "runs": [{"name": "Ca=0.05", "capsule.Ca": 0.05, "state": "undamaged", "status": "completed"},
                  {"name": "Ca=0.15", "capsule.Ca": 0.15, "state": "ruptured", "status": "completed"}]}))
-    paths = study_plots.plot_directory(crit)
+    paths = plots.plot_directory(crit)
     assert sorted(p.name for p in paths) == ["critical.pdf", "critical.png",
                                              "damage_histories.pdf", "damage_histories.png"]
     assert all(p.parent == crit / "plots" for p in paths)

@@ -18,7 +18,7 @@ from pathlib import Path
 import cloudpickle
 import pytest
 
-from capswim import sweep
+from capswim import io, studies
 from capswim.config import ConfigError, config_to_toml
 
 # The stand-in runner below must reach spawned worker processes, which cannot
@@ -31,16 +31,16 @@ cloudpickle.register_pickle_by_value(sys.modules[__name__])
 # ---------------------------------------------------------------------------
 
 def test_range_tables_include_stop_and_round():
-    assert sweep.expand_values("k", {"start": 0.05, "stop": 0.15, "num": 5}) == \
+    assert studies.expand_values("k", {"start": 0.05, "stop": 0.15, "num": 5}) == \
         [0.05, 0.075, 0.1, 0.125, 0.15]
     # 0.1 + 2*0.1 is 0.30000000000000004 in floats: rounded to 12 digits
-    assert sweep.expand_values("k", {"start": 0.1, "stop": 0.3, "step": 0.1}) == [0.1, 0.2, 0.3]
-    assert sweep.expand_values("k", {"start": 0, "stop": 60, "step": 15}) == [0, 15, 30, 45, 60]
-    assert sweep.expand_values("k", {"start": 3, "stop": -3, "step": -3}) == [3, 0, -3]
-    assert sweep.expand_values("k", {"start": 0.2, "stop": 0.2, "num": 1}) == [0.2]
+    assert studies.expand_values("k", {"start": 0.1, "stop": 0.3, "step": 0.1}) == [0.1, 0.2, 0.3]
+    assert studies.expand_values("k", {"start": 0, "stop": 60, "step": 15}) == [0, 15, 30, 45, 60]
+    assert studies.expand_values("k", {"start": 3, "stop": -3, "step": -3}) == [3, 0, -3]
+    assert studies.expand_values("k", {"start": 0.2, "stop": 0.2, "num": 1}) == [0.2]
     # a stop that the step does not reach is not passed
-    assert sweep.expand_values("k", {"start": 0.0, "stop": 1.0, "step": 0.3}) == [0.0, 0.3, 0.6, 0.9]
-    assert sweep.expand_values("k", [1, "a"]) == [1, "a"]
+    assert studies.expand_values("k", {"start": 0.0, "stop": 1.0, "step": 0.3}) == [0.0, 0.3, 0.6, 0.9]
+    assert studies.expand_values("k", [1, "a"]) == [1, "a"]
 
 
 @pytest.mark.parametrize("spec, match", [
@@ -54,27 +54,27 @@ def test_range_tables_include_stop_and_round():
     (0.1, "expected a list of values or a range table"),
 ])
 def test_bad_value_specs_name_the_key(spec, match):
-    with pytest.raises(sweep.SweepError, match=match) as info:
-        sweep.expand_values("vary.capsule.Ca", spec)
+    with pytest.raises(studies.SweepError, match=match) as info:
+        studies.expand_values("vary.capsule.Ca", spec)
     assert "vary.capsule.Ca" in str(info.value)
 
 
 def test_case_names_are_short_stable_and_unique():
     cases = [{"capsule.Ca": 0.1, "squirmer.beta": -3.0}, {"capsule.Ca": 0.05, "squirmer.beta": 3}]
-    assert sweep.case_names(cases) == ["Ca=0.1_beta=-3", "Ca=0.05_beta=3"]
-    assert sweep.case_names(cases) == sweep.case_names([dict(c) for c in cases])
+    assert studies.case_names(cases) == ["Ca=0.1_beta=-3", "Ca=0.05_beta=3"]
+    assert studies.case_names(cases) == studies.case_names([dict(c) for c in cases])
     # two keys with the same last part: whole keys
-    assert sweep.case_names([{"capsule.radius": 4.0, "squirmer.radius": 1.0}]) == \
+    assert studies.case_names([{"capsule.radius": 4.0, "squirmer.radius": 1.0}]) == \
         ["capsule.radius=4_squirmer.radius=1"]
     # values that sanitise to the same text get a hash each
-    names = sweep.case_names([{"field.kind": "a b"}, {"field.kind": "a/b"}])
+    names = studies.case_names([{"field.kind": "a b"}, {"field.kind": "a/b"}])
     assert names[0].startswith("kind=a-b_") and names[1].startswith("kind=a-b_")
     assert names[0] != names[1] and all(len(n) == len("kind=a-b_") + 8 for n in names)
     # too long: cut and hashed, still unique
     long = [{"squirmer.position": [float(i), 1.2345678901234, 2.3456789012345]} for i in range(3)]
-    names = sweep.case_names([dict(c, **{"run.t_end": 1.23456789012}) for c in long])
+    names = studies.case_names([dict(c, **{"run.t_end": 1.23456789012}) for c in long])
     assert all(len(n) <= 80 for n in names) and len(set(names)) == 3
-    assert sweep.format_value([0, 2.0, 0]) == "0,2,0" and sweep.format_value(True) == "true"
+    assert studies.format_value([0, 2.0, 0]) == "0,2,0" and studies.format_value(True) == "true"
 
 
 # ---------------------------------------------------------------------------
@@ -90,7 +90,7 @@ def test_plan_is_the_product_of_vary_times_zip(tmp_path):
         "vary": {"capsule.Ca": [0.05, 0.1], "squirmer.beta": {"start": -3, "stop": 3, "num": 3}},
         "zip": {"field.amplitude": [10, 20], "field.t_on": [1, 2]},
     }
-    plan = sweep.parse_sweep(data, base_dir=tmp_path, sets=["run.dt=0.004"])
+    plan = studies.parse_sweep(data, base_dir=tmp_path, sets=["run.dt=0.004"])
     assert plan.varied == ("capsule.Ca", "squirmer.beta", "field.amplitude", "field.t_on")
     assert len(plan.cases) == 2 * 3 * 2
     seen = {(c.params["capsule.Ca"], c.params["squirmer.beta"], c.params["field.amplitude"])
@@ -109,26 +109,26 @@ def test_plan_is_the_product_of_vary_times_zip(tmp_path):
 
 def test_preset_of_the_command_line_wins(tmp_path):
     data = {"preset": "quick", "vary": {"capsule.Ca": [0.1]}}
-    assert sweep.parse_sweep(data).cases[0].config.capsule.mesh_level == 3
-    assert sweep.parse_sweep(data, preset="paper").cases[0].config.capsule.mesh_level == 5
+    assert studies.parse_sweep(data).cases[0].config.capsule.mesh_level == 3
+    assert studies.parse_sweep(data, preset="paper").cases[0].config.capsule.mesh_level == 5
 
 
 @pytest.mark.parametrize("data, error, match", [
     ({"vary": {"capsule.Cx": [0.1]}}, ConfigError, r"capsule\.Cx"),
-    ({"vary": {"capsule.Ca": []}}, sweep.SweepError, "empty list"),
+    ({"vary": {"capsule.Ca": []}}, studies.SweepError, "empty list"),
     ({"vary": {"capsule.Ca": [0.1, -0.1]}}, ConfigError, r"case Ca=-0\.1: capsule\.Ca = -0\.1"),
     ({"vary": {"squirmer.theta_deg": [10, 80]}}, ConfigError, "theta_deg = 80"),
-    ({"zip": {"capsule.Ca": [0.1, 0.2], "squirmer.beta": [1]}}, sweep.SweepError, "unequal length"),
-    ({"vary": {"capsule.Ca": [0.1]}, "fixed": {"capsule.Ca": 0.2}}, sweep.SweepError, "both fixed and varied"),
-    ({"vary": {"capsule.Ca": [0.1]}, "zip": {"capsule.Ca": [0.2]}}, sweep.SweepError, "varied twice"),
-    ({"fixed": {"capsule.Ca": 0.2}}, sweep.SweepError, "nothing to vary"),
-    ({"vary": {"capsule.Ca": [0.1]}, "bogus": 1}, sweep.SweepError, "unknown sweep key"),
-    ({"vary": {"Ca": [0.1]}}, sweep.SweepError, "'section.key'"),
+    ({"zip": {"capsule.Ca": [0.1, 0.2], "squirmer.beta": [1]}}, studies.SweepError, "unequal length"),
+    ({"vary": {"capsule.Ca": [0.1]}, "fixed": {"capsule.Ca": 0.2}}, studies.SweepError, "both fixed and varied"),
+    ({"vary": {"capsule.Ca": [0.1]}, "zip": {"capsule.Ca": [0.2]}}, studies.SweepError, "varied twice"),
+    ({"fixed": {"capsule.Ca": 0.2}}, studies.SweepError, "nothing to vary"),
+    ({"vary": {"capsule.Ca": [0.1]}, "bogus": 1}, studies.SweepError, "unknown sweep key"),
+    ({"vary": {"Ca": [0.1]}}, studies.SweepError, "'section.key'"),
     ({"vary": {"capsule.Ca": [0.1]}, "preset": "fast"}, ConfigError, "preset"),
 ])
 def test_bad_sweeps_are_rejected_with_the_reason(data, error, match):
     with pytest.raises(error, match=match):
-        sweep.parse_sweep(data)
+        studies.parse_sweep(data)
 
 
 # ---------------------------------------------------------------------------
@@ -170,7 +170,7 @@ def client():
     import distributed  # noqa: F401 - loads its config: dask.config.set must not create it
 
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
-            sweep.open_client(workers=2) as c:
+            studies.open_client(workers=2) as c:
         yield c
 
 
@@ -180,13 +180,13 @@ def calls(case_dir: Path) -> int:
 
 
 def _plan(values):
-    return sweep.parse_sweep({"fixed": {"run.t_end": 2.0}, "vary": {"capsule.Ca": values}})
+    return studies.parse_sweep({"fixed": {"run.t_end": 2.0}, "vary": {"capsule.Ca": values}})
 
 
 def test_every_case_runs_once_and_results_are_recorded(tmp_path, client):
     plan = _plan([0.05, 0.1, 0.13, 0.15])
-    res = sweep.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
-    rows = {r["name"]: r for r in sweep.read_results(tmp_path)}
+    res = studies.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
+    rows = {r["name"]: r for r in studies.read_results(tmp_path)}
     assert list(rows) == ["Ca=0.05", "Ca=0.1", "Ca=0.13", "Ca=0.15"]
     for name, row in rows.items():
         assert calls(tmp_path / "cases" / name) == 1, name
@@ -198,7 +198,7 @@ def test_every_case_runs_once_and_results_are_recorded(tmp_path, client):
     assert rows["Ca=0.05"]["capsule.Ca"] == 0.05 and rows["Ca=0.15"]["t_end"] == 2.0
     assert (res.n_completed, res.n_failed, res.reused) == (3, 1, 0)
     # one thread per case in the workers
-    summary = sweep.read_summary(tmp_path / "cases" / "Ca=0.1")
+    summary = studies.read_summary(tmp_path / "cases" / "Ca=0.1")
     assert summary["numba_threads"] == "1"
     # the plan and the sweep file are written beside the cases
     cases = (tmp_path / "cases.csv").read_text().splitlines()
@@ -206,19 +206,19 @@ def test_every_case_runs_once_and_results_are_recorded(tmp_path, client):
     assert "capsule.Ca" in (tmp_path / "sweep.toml").read_text()
 
     # re-running: finished cases are read (the failed one too), nothing recomputed
-    res2 = sweep.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
+    res2 = studies.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
     assert res2.reused == 3
     assert all(calls(tmp_path / "cases" / n) == 1 for n in rows if n != "Ca=0.13")
     # the failure was an exception of the runner (no summary): run again, resumed
     assert calls(tmp_path / "cases" / "Ca=0.13") == 2
     assert "resume=True" in (tmp_path / "cases" / "Ca=0.13" / "calls.log").read_text()
-    assert sweep.read_results(tmp_path) == list(rows.values())
+    assert studies.read_results(tmp_path) == list(rows.values())
 
 
 def test_a_dying_worker_is_a_failed_case_not_a_failed_sweep(tmp_path, client):
     plan = _plan([0.05, 0.17, 0.15])
-    res = sweep.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
-    rows = {r["name"]: r for r in sweep.read_results(tmp_path)}
+    res = studies.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
+    rows = {r["name"]: r for r in studies.read_results(tmp_path)}
     assert rows["Ca=0.17"]["status"] == "failed" and "KilledWorker" in rows["Ca=0.17"]["reason"]
     assert rows["Ca=0.05"]["status"] == rows["Ca=0.15"]["status"] == "completed"
     assert res.n_failed == 1
@@ -227,29 +227,27 @@ def test_a_dying_worker_is_a_failed_case_not_a_failed_sweep(tmp_path, client):
 
 
 def test_a_case_directory_of_another_configuration_is_refused(tmp_path, client):
-    sweep.run_sweep(_plan([0.05]), tmp_path, client=client, runner=fake_run, progress=False)
-    other = sweep.parse_sweep({"fixed": {"run.t_end": 3.0}, "vary": {"capsule.Ca": [0.05]}})
-    with pytest.raises(sweep.SweepError, match="another configuration"):
-        sweep.run_sweep(other, tmp_path, client=client, runner=fake_run, progress=False)
+    studies.run_sweep(_plan([0.05]), tmp_path, client=client, runner=fake_run, progress=False)
+    other = studies.parse_sweep({"fixed": {"run.t_end": 3.0}, "vary": {"capsule.Ca": [0.05]}})
+    with pytest.raises(studies.SweepError, match="another configuration"):
+        studies.run_sweep(other, tmp_path, client=client, runner=fake_run, progress=False)
     assert calls(tmp_path / "cases" / "Ca=0.05") == 1
 
 
-def test_results_csv_is_rewritten_as_cases_finish(tmp_path, client):
+def test_results_csv_is_rewritten_as_cases_finish(tmp_path, client, monkeypatch):
     """Rows of unfinished cases say pending; the file is never half-written."""
     plan = _plan([0.05, 0.1, 0.15])
     seen = []
-    original = sweep._write_atomic
+    original = io.atomic_write_text
 
     def spy(path, text):
         original(path, text)
         if path.name == "results.csv":
-            seen.append([r["status"] for r in sweep.read_results(tmp_path)])
+            seen.append([r["status"] for r in studies.read_results(tmp_path)])
 
-    sweep._write_atomic = spy
-    try:
-        sweep.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
-    finally:
-        sweep._write_atomic = original
+    monkeypatch.setattr(io, "atomic_write_text", spy)
+    studies.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
+    monkeypatch.undo()
     assert seen[0] == ["pending"] * 3
     assert [s.count("completed") for s in seen] == [0, 1, 2, 3]
     assert not list(tmp_path.glob(".results.csv*"))
@@ -306,7 +304,7 @@ def capswim(*args, cwd=None, **kw):
 
 
 def results(folder: Path) -> dict[str, dict]:
-    return {r["name"]: r for r in sweep.read_results(folder)}
+    return {r["name"]: r for r in studies.read_results(folder)}
 
 
 @pytest.fixture(scope="module")
@@ -329,7 +327,7 @@ def test_real_sweep_runs_every_case_once(reference):
     assert 0.01 < d[0] < d[1] < 0.06 <= min(d[2:]) < 0.07, d     # more Ca, more damage
     assert rows["Ca=0.3"]["t_rupture"] < rows["Ca=0.2"]["t_rupture"] < 0.5   # and sooner
     for name, row in rows.items():
-        s = sweep.read_summary(reference / "cases" / name)
+        s = studies.read_summary(reference / "cases" / name)
         assert s["sessions"] == 1 and s["status"] == "completed"   # computed once
         assert row["steps"] == s["steps"] and row["d_max"] == s["d_max"]
         assert row["wall_seconds"] == s["wall_seconds"]
@@ -338,9 +336,9 @@ def test_real_sweep_runs_every_case_once(reference):
     assert rows["Ca=0.3"]["t_rupture"] == pytest.approx(rows["Ca=0.3"]["t_end"])
     assert rows["Ca=0.3"]["steps"] < rows["Ca=0.2"]["steps"] < 50
     # a phase diagram of the one swept parameter
-    from capswim import study_plots
+    from capswim.plots import plot_directory
 
-    paths = study_plots.plot_directory(reference, out_dir=reference / "figs")
+    paths = plot_directory(reference, out_dir=reference / "figs")
     # no squirmer in this case: no trajectory figure
     assert sorted(p.name for p in paths) == ["damage_histories.pdf", "damage_histories.png",
                                              "phase_Ca.pdf", "phase_Ca.png"]
@@ -371,7 +369,7 @@ def test_killed_sweep_resumes_without_recomputing(tmp_path, reference):
     try:
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:
-            summaries = [sweep.read_summary(d) for d in (out / "cases").glob("*")]
+            summaries = [studies.read_summary(d) for d in (out / "cases").glob("*")]
             status = [s["status"] for s in summaries if s]
             partial = [s for s in summaries if s and s["status"] == "running" and s["steps"] > 0]
             if "completed" in status and partial:
@@ -390,8 +388,8 @@ def test_killed_sweep_resumes_without_recomputing(tmp_path, reference):
     assert not _group_alive(proc.pid), "worker processes outlived the killed sweep"
 
     done = {d.name: (d / "summary.json").stat().st_mtime_ns for d in (out / "cases").glob("*")
-            if (sweep.read_summary(d) or {}).get("status") == "completed"}
-    walls = {n: sweep.read_summary(out / "cases" / n)["wall_seconds"] for n in done}
+            if (studies.read_summary(d) or {}).get("status") == "completed"}
+    walls = {n: studies.read_summary(out / "cases" / n)["wall_seconds"] for n in done}
     unfinished = [d.name for d in (out / "cases").glob("*") if d.name not in done]
     assert done and unfinished
 
@@ -400,8 +398,8 @@ def test_killed_sweep_resumes_without_recomputing(tmp_path, reference):
     assert f"{len(done)} reused" in again.stdout
     for name, mtime in done.items():   # finished cases were not touched
         assert (out / "cases" / name / "summary.json").stat().st_mtime_ns == mtime
-        assert sweep.read_summary(out / "cases" / name)["wall_seconds"] == walls[name]
-    sessions = {n: sweep.read_summary(out / "cases" / n)["sessions"] for n in unfinished}
+        assert studies.read_summary(out / "cases" / name)["wall_seconds"] == walls[name]
+    sessions = {n: studies.read_summary(out / "cases" / n)["sessions"] for n in unfinished}
     assert max(sessions.values()) == 2, sessions      # at least one resumed from its checkpoint
     ref, got = results(reference), results(out)
     assert list(got) == list(ref)
@@ -508,8 +506,8 @@ def test_every_example_is_valid_at_both_resolutions_and_documented():
         assert f"examples/{path.name}" in readme, path.name
         data = path.read_text()
         if "[vary]" in data or "[zip]" in data:
-            quick = sweep.load_sweep(path)
-            paper = sweep.load_sweep(path, preset="paper")
+            quick = studies.load_sweep(path)
+            paper = studies.load_sweep(path, preset="paper")
             assert [c.name for c in quick.cases] == [c.name for c in paper.cases]
             assert {c.config.capsule.mesh_level for c in quick.cases} == {3}
             assert {c.config.capsule.mesh_level for c in paper.cases} == {5}
@@ -520,6 +518,6 @@ def test_every_example_is_valid_at_both_resolutions_and_documented():
     for name in re.findall(r"examples/([\w.]+\.toml)", readme):
         assert (EXAMPLES / name).exists(), name
     # the case names that the comments tell to plot exist
-    names = {c.name for c in sweep.load_sweep(EXAMPLES / "07_rotating_field.toml").cases}
+    names = {c.name for c in studies.load_sweep(EXAMPLES / "07_rotating_field.toml").cases}
     assert {"amplitude=40_omega=0.2", "amplitude=40_omega=2", "amplitude=40_omega=20"} <= names
     assert len(names) == 32

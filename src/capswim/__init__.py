@@ -33,8 +33,8 @@ from .quadrature import QuadratureSettings, single_layer
 from .run import RunFailed, RunResult, run
 from .squirmer import Squirmer, make_squirmer
 from .stepper import NumericalError, Simulation, State, make_simulation
-from .sweep import (BracketError, SweepError, critical_search, find_critical, load_sweep,
-                    run_sweep)
+from .studies import (BracketError, SweepError, critical_search, find_critical, load_sweep,
+                      run_sweep)
 
 __all__ = [
     "__version__",

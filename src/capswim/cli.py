@@ -1,12 +1,12 @@
-"""The ``capswim`` command line: a thin layer over :func:`capswim.run.run` and friends.
+"""The ``capswim`` command line: every parser and handler, a thin layer over the API.
 
 Commands::
 
     capswim run [CONFIG] [--preset quick|paper] [--set section.key=value ...]
-                [--out DIR] [--resume DIR] [--quiet]
-    capswim plot DIR            (run, sweep or critical-search directory)
-    capswim sweep SWEEP.toml    (see capswim.sweep)
-    capswim critical ...        (see capswim.sweep)
+                [--out DIR] [--resume DIR] [--quiet]      (capswim.run.run)
+    capswim plot DIR            (run, sweep or critical-search directory; capswim.plots)
+    capswim sweep SWEEP.toml    (capswim.studies.run_sweep)
+    capswim critical ...        (capswim.studies.find_critical)
     capswim --version
 
 Exit status: 0 on success (whatever the membrane state), 2 on bad input
@@ -18,9 +18,11 @@ written), 130 when interrupted (resume with ``--resume``).
 Adding a command: write a register function ``add_<name>_parser(subparsers)
 -> ArgumentParser`` that adds the subparser, its arguments and
 ``set_defaults(func=<handler>)``, with a handler ``cmd_<name>(args) -> int``,
-and append the register function to :data:`COMMANDS` (``capswim sweep`` and
-``capswim critical`` come from :mod:`capswim.sweep` this way). A handler
-signals bad input by raising one of the errors in :func:`_bad_input_errors`.
+and append the register function to :data:`COMMANDS`. A handler signals bad
+input by raising one of the errors in :func:`_bad_input_errors` (the error
+classes live in :mod:`capswim.errors`, below the modules that raise them).
+The library is imported inside the handlers, so ``--help`` and
+``--version`` stay fast.
 """
 
 from __future__ import annotations
@@ -31,17 +33,22 @@ import sys
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from .errors import BracketError, CliError, CriticalRunFailed, SweepError
+
 __all__ = ["main", "build_parser", "COMMANDS", "CliError", "add_run_parser", "cmd_run",
+           "add_plot_parser", "cmd_plot", "add_sweep_parser", "cmd_sweep",
+           "add_critical_parser", "cmd_critical",
            "EXIT_OK", "EXIT_BAD_INPUT", "EXIT_NUMERICAL", "EXIT_INTERRUPTED"]
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_NUMERICAL = 3
 EXIT_INTERRUPTED = 130
-
-
-class CliError(ValueError):
-    """Bad command-line input found by a handler (exit status 2)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -136,32 +143,193 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------
-# the other commands live with their modules
+# capswim plot
 # ---------------------------------------------------------------------------
 
-def _add_sweep_parser(subparsers) -> argparse.ArgumentParser:
-    from .sweep import add_sweep_parser
-
-    return add_sweep_parser(subparsers)
-
-
-def _add_critical_parser(subparsers) -> argparse.ArgumentParser:
-    from .sweep import add_critical_parser
-
-    return add_critical_parser(subparsers)
+def _times(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers such as 5,10,20, got {text!r}") from None
+    if not values:
+        raise argparse.ArgumentTypeError("expected at least one time")
+    return values
 
 
-def _add_study_plot_parser(subparsers) -> argparse.ArgumentParser:
-    """``capswim plot DIR`` for run, sweep and critical-search directories
-    (:mod:`capswim.study_plots`; a run directory goes to :func:`capswim.plots.plot_run`)."""
-    from .study_plots import add_plot_parser as add_study_plot_parser
+def add_plot_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``capswim plot DIR`` on an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "plot", help="figures of a run, sweep or critical-search directory",
+        description="Make the figures of a run directory (capswim.plots), of a sweep "
+                    "directory (phase diagram, d_max(t), trajectories, damage fields) or "
+                    "of a critical-search directory, as PNG and PDF under DIR/plots.")
+    p.add_argument("dir", metavar="DIR", help="a run, sweep or critical-search directory")
+    p.add_argument("--x", help="phase diagram abscissa, a swept section.key (default: the first)")
+    p.add_argument("--y", help="phase diagram ordinate (default: the second swept parameter)")
+    p.add_argument("--cases", nargs="+", metavar="NAME",
+                   help="cases of a sweep for d_max(t), trajectories and damage fields "
+                        "(default: up to 12 finished cases)")
+    p.add_argument("--times", type=_times, metavar="T1,T2,...",
+                   help="draw the damage field on the membrane at these times (a_s/U0)")
+    p.add_argument("--critical", nargs="+", default=[], metavar="PATH",
+                   help="critical.json files (or their folders) to draw on the phase diagram")
+    p.add_argument("--out", metavar="FOLDER", help="where the figures go (default DIR/plots)")
+    p.set_defaults(func=cmd_plot)
+    return p
 
-    return add_study_plot_parser(subparsers)
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    """``capswim plot``: 0 when the figures were written; bad input raises CliError."""
+    from .plots import plot_directory
+
+    try:
+        paths = plot_directory(args.dir, x=args.x, y=args.y, cases=args.cases, times=args.times,
+                               critical=args.critical, out_dir=args.out)
+    except (ValueError, OSError) as exc:   # a directory or option that cannot be plotted
+        raise CliError(str(exc)) from exc
+    for p in paths:
+        print(p)
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------
+# capswim sweep, capswim critical
+# ---------------------------------------------------------------------------
+
+_INTERRUPTED = "capswim: interrupted; run the same command again to resume"
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return n
+
+
+def _add_cluster_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("Dask cluster")
+    g.add_argument("--scheduler", metavar="ADDRESS",
+                   help="address of a running Dask scheduler (tcp://host:8786) or its "
+                        "scheduler JSON file; default: a local cluster")
+    g.add_argument("--workers", type=_positive_int, metavar="N",
+                   help="worker processes of the local cluster (default: cores // threads)")
+    g.add_argument("--threads", type=_positive_int, default=1, metavar="T",
+                   help="compute threads per run (default 1: one run per core)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``capswim sweep SWEEP.toml`` on an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "sweep", help="run a parameter sweep on Dask",
+        description="Run one simulation per case of a sweep file on a Dask cluster; "
+                    "re-running the same command skips finished cases and resumes "
+                    "unfinished ones. Exit 0 when the sweep ran (failed cases are "
+                    "recorded in results.csv), 2 on bad input.")
+    p.add_argument("sweep_file", metavar="SWEEP.toml", help="the sweep file")
+    p.add_argument("--out", metavar="DIR",
+                   help="sweep directory (default: the sweep file's name without .toml)")
+    p.add_argument("--preset", help="replace the sweep file's preset (quick, paper)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="add a fixed override, section.key=TOML value (repeatable)")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="re-run cases whose run failed numerically")
+    _add_cluster_options(p)
+    p.set_defaults(func=cmd_sweep)
+    return p
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``capswim sweep``: exit 0 when the sweep ran; bad input raises ValueError."""
+    from .studies import load_sweep, run_sweep
+
+    plan = load_sweep(args.sweep_file, preset=args.preset, sets=args.sets)
+    out = Path(args.out) if args.out else Path(Path(args.sweep_file).stem)
+    try:
+        result = run_sweep(plan, out, scheduler=args.scheduler, workers=args.workers,
+                           threads=args.threads, progress=not args.quiet,
+                           retry_failed=args.retry_failed)
+    except KeyboardInterrupt:
+        print(_INTERRUPTED, file=sys.stderr)
+        return EXIT_INTERRUPTED
+    n = len(plan.cases)
+    print(f"sweep: {n} cases, {result.n_completed} completed, {result.n_failed} failed, "
+          f"{result.reused} reused; results in {out / 'results.csv'}")
+    return EXIT_OK
+
+
+def add_critical_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``capswim critical`` on an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "critical", help="bracket the critical capillary number Ca_0",
+        description="Bracket the critical capillary number Ca_0 (not ruptured below, "
+                    "ruptured above) by k-section on a Dask cluster. Rupture is assumed "
+                    "monotone in Ca. Writes DIR/critical.json and DIR/runs/Ca=<value>; "
+                    "re-running reuses finished runs. Exit 2 when --low ruptures or "
+                    "--high does not, 3 when a run fails.")
+    p.add_argument("config", nargs="?", metavar="CONFIG", help="configuration file (TOML)")
+    p.add_argument("--preset", help="preset (quick, paper)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="override, section.key=TOML value (repeatable)")
+    p.add_argument("--low", type=float, required=True, metavar="CA_LO",
+                   help="a value that does not rupture")
+    p.add_argument("--high", type=float, required=True, metavar="CA_HI",
+                   help="a value that ruptures")
+    p.add_argument("--tol", type=float, default=0.01, help="bracket width to reach (0.01)")
+    p.add_argument("--parallel", type=_positive_int, metavar="K",
+                   help="candidates per round (default: the number of workers)")
+    p.add_argument("--param", default="capsule.Ca",
+                   help="the parameter searched (default capsule.Ca)")
+    p.add_argument("--out", metavar="DIR", default="critical",
+                   help="output directory (default ./critical)")
+    _add_cluster_options(p)
+    p.set_defaults(func=cmd_critical)
+    return p
+
+
+def cmd_critical(args: argparse.Namespace) -> int:
+    """``capswim critical``: 0 when bracketed, 2 on bad input/bracket, 3 on a failed run."""
+    from .studies import find_critical, parse_set
+    from .studies.plan import set_dotted
+
+    base: dict = {}
+    if args.config:
+        path = Path(args.config)
+        try:
+            base = tomllib.loads(path.read_text())
+        except OSError as exc:
+            raise SweepError(f"cannot read config {path}: {exc.strerror}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise SweepError(f"config {path} is not valid TOML: {exc}") from None
+    for item in args.sets:
+        key, value = parse_set(item)
+        set_dotted(base, key, value)
+    try:
+        res = find_critical(base=base, preset=args.preset, low=args.low, high=args.high,
+                            out_dir=args.out, tol=args.tol, parallel=args.parallel,
+                            param=args.param, scheduler=args.scheduler, workers=args.workers,
+                            threads=args.threads, progress=not args.quiet)
+    except CriticalRunFailed as exc:
+        print(f"capswim: error: {exc}", file=sys.stderr)
+        return EXIT_NUMERICAL
+    except KeyboardInterrupt:
+        print(_INTERRUPTED, file=sys.stderr)
+        return EXIT_INTERRUPTED
+    for note in res.non_monotone:
+        print(f"capswim: warning: non-monotone states: {note}", file=sys.stderr)
+    print(f"critical {args.param}: {res.low!r} < {args.param.rsplit('.', 1)[-1]}_0 <= "
+          f"{res.high!r}, estimate {res.estimate:.6g} (width {res.width:.3g}, "
+          f"{len(res.evaluations)} runs, {res.rounds} rounds); "
+          f"{Path(args.out) / 'critical.json'}")
+    return EXIT_OK
 
 
 #: The subcommands' register functions, in the order ``--help`` lists them.
-COMMANDS: list[Register] = [add_run_parser, _add_study_plot_parser, _add_sweep_parser,
-                            _add_critical_parser]
+COMMANDS: list[Register] = [add_run_parser, add_plot_parser, add_sweep_parser,
+                            add_critical_parser]
 
 
 def build_parser(commands: Sequence[Register] | None = None) -> argparse.ArgumentParser:
@@ -181,14 +349,7 @@ def _bad_input_errors() -> tuple[type[BaseException], ...]:
     from .config import ConfigError
     from .io import RunDirectoryError
 
-    errors: list[type[BaseException]] = [ConfigError, RunDirectoryError, CliError]
-    try:
-        from .sweep import BracketError, SweepError
-    except ImportError:  # pragma: no cover - sweep is part of the package
-        pass
-    else:
-        errors += [SweepError, BracketError]
-    return tuple(errors)
+    return (ConfigError, RunDirectoryError, CliError, SweepError, BracketError)
 
 
 def _log_to_stderr() -> logging.Handler:

@@ -44,7 +44,8 @@ __all__ = [
     "RunDirectoryError",
     "CONFIG_FILE", "SUMMARY_FILE", "TIMESERIES_FILE", "CHECKPOINT_FILE",
     "SNAPSHOT_DIR", "PLOTS_DIR", "LOG_FILE", "BODIES",
-    "atomic_write_text", "write_json", "read_json", "json_safe",
+    "SWEEP_FILE", "CASES_FILE", "RESULTS_FILE", "CRITICAL_FILE", "CASES_DIR", "RUNS_DIR",
+    "atomic_write_text", "write_json", "read_json", "read_json_if_present", "json_safe",
     "create_run_directory",
     "TimeseriesWriter", "read_timeseries", "truncate_timeseries",
     "SnapshotRecord", "snapshot_path", "write_snapshot", "read_snapshot", "list_snapshots",
@@ -65,6 +66,14 @@ SNAPSHOT_DIR = "snapshots"
 PLOTS_DIR = "plots"
 LOG_FILE = "run.log"
 BODIES = ("capsule", "squirmer")
+
+# the files of the studies' directories (capswim.studies), around run directories
+SWEEP_FILE = "sweep.toml"          # the effective sweep
+CASES_FILE = "cases.csv"           # the plan: name and varied parameters of every case
+RESULTS_FILE = "results.csv"       # one row per case (capswim.studies.RESULT_COLUMNS)
+CRITICAL_FILE = "critical.json"    # a critical search: bracket, estimate, runs
+CASES_DIR = "cases"                # a sweep's run directories, one per case
+RUNS_DIR = "runs"                  # a critical search's run directories
 
 _SNAPSHOT_NAME = re.compile(r"^snap_(\d{6})\.h5$")
 _CHECKPOINT_FORMAT = 1
@@ -130,8 +139,18 @@ def write_json(path: str | Path, obj: Mapping[str, Any]) -> Path:
 
 
 def read_json(path: str | Path) -> dict[str, Any]:
+    """A JSON file's content; OSError and ``json.JSONDecodeError`` propagate."""
     with open(path, encoding="utf-8") as fh:
         return json.load(fh)
+
+
+def read_json_if_present(path: str | Path) -> Any:
+    """A JSON file's content, or None when it is missing or unreadable (not written yet,
+    or torn): for files that a study reads to decide what is left to do."""
+    try:
+        return read_json(path)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
 
 
 def create_run_directory(out_dir: str | Path) -> Path:

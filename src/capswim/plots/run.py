@@ -1,39 +1,27 @@
-"""Figures of a run, made from its run directory only (never from live state).
+"""Figures of one run, made from its run directory only (never from live state).
 
 Each ``*_figure(run_dir)`` returns a :class:`matplotlib.figure.Figure`
 built from ``config.toml``, ``summary.json``, ``timeseries.csv`` and the
 snapshots; :func:`plot_run` saves them all under ``plots/`` as PNG and PDF.
-Figures are made with the object-oriented API (no pyplot, no global state),
-so plotting works headless and from worker threads.
+:func:`damage_fields` draws the damage on the membrane at chosen times.
 
-Lengths in squirmer radii a_s, time in a_s / U0 (MODEL.md section 1).
+Lengths in squirmer radii a_s, time in a_s / U0 (docs/model.md section 1).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import io
-from .config import load_config
+from .. import io
+from ..config import load_config
+from .drawing import (FORMATS, damage_colorbar, damage_of, draw_damage, new_figure, save_figure,
+                      view_towards_damage)
 
-__all__ = ["plot_run", "trajectory_figure", "damage_figure", "capsule_figure", "save_figure"]
-
-_FORMATS = ("png", "pdf")
-
-
-def save_figure(fig: Figure, base: str | Path) -> list[Path]:
-    """Save ``fig`` as ``<base>.png`` (150 dpi) and ``<base>.pdf``; return the paths."""
-    base = Path(base)
-    base.parent.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for fmt in _FORMATS:
-        path = base.with_suffix(f".{fmt}")
-        fig.savefig(path, dpi=150, bbox_inches="tight")
-        paths.append(path)
-    return paths
+__all__ = ["plot_run", "trajectory_figure", "damage_figure", "capsule_figure", "damage_fields"]
 
 
 def _has_column(ts: dict, *names: str) -> bool:
@@ -106,9 +94,6 @@ def damage_figure(run_dir: str | Path) -> Figure:
 
 def capsule_figure(run_dir: str | Path, *, snapshot: int = -1) -> Figure:
     """The capsule at a snapshot (default the last) coloured by element damage, with the squirmer."""
-    from matplotlib import colormaps
-    from matplotlib.cm import ScalarMappable
-    from matplotlib.colors import Normalize
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     run_dir = Path(run_dir)
@@ -120,12 +105,11 @@ def capsule_figure(run_dir: str | Path, *, snapshot: int = -1) -> Figure:
         raise ValueError(f"run_dir: {str(run_dir)!r} has no capsule in its snapshots")
     cap = snap["capsule"]
     damage = cap["cell_data"].get("damage", np.zeros(len(cap["cells"])))
-    norm, cmap = Normalize(0.0, 1.0), colormaps["inferno_r"]
     fig = Figure(figsize=(6.4, 5.6), layout="constrained")
     ax = fig.add_subplot(projection="3d")
     tris = cap["points"][cap["cells"]]
-    ax.add_collection3d(Poly3DCollection(tris, facecolors=cmap(norm(damage)), edgecolors="0.3",
-                                         linewidths=0.1, alpha=0.55))
+    draw_damage(ax, cap["points"], cap["cells"], damage, edgecolors="0.3", linewidths=0.1,
+                alpha=0.55)
     if "squirmer" in snap:
         sq = snap["squirmer"]
         ax.add_collection3d(Poly3DCollection(sq["points"][sq["cells"]], facecolors="tab:blue",
@@ -135,7 +119,7 @@ def capsule_figure(run_dir: str | Path, *, snapshot: int = -1) -> Figure:
     ax.set(xlim=(mid[0] - half, mid[0] + half), ylim=(mid[1] - half, mid[1] + half),
            zlim=(mid[2] - half, mid[2] + half), xlabel="x / a_s", ylabel="y / a_s", zlabel="z / a_s")
     ax.set_box_aspect((1.0, 1.0, 1.0))
-    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.7, label="damage d")
+    damage_colorbar(fig, ax, label="damage d")
     ax.set_title(f"Capsule at t = {snap['time']:.4g} (max d = {float(np.max(damage, initial=0.0)):.3g})")
     return fig
 
@@ -160,3 +144,44 @@ def plot_run(run_dir: str | Path) -> list[Path]:
     for name, make in makers:
         paths += save_figure(make(run_dir), run_dir / io.PLOTS_DIR / name)
     return paths
+
+
+def damage_fields(run_dir: Path | str, *, times: Sequence[float], out_dir: Path | str | None = None,
+                  stem: str = "damage_field", formats: Sequence[str] = FORMATS) -> list[Path]:
+    """The damage ``d_e`` on the membrane at chosen times, one panel per time.
+
+    Each panel shows the snapshot nearest the requested time (its time in
+    the title), coloured by element damage from 0 to 1; every panel is seen
+    from the side of the most damaged element of the most damaged snapshot
+    (where rupture starts).
+    """
+    run_dir = Path(run_dir)
+    records = io.list_snapshots(run_dir)
+    if not records:
+        raise ValueError(f"{run_dir}: no snapshots to draw the damage field from")
+    times = list(times)
+    if not times:
+        raise ValueError("times: give at least one time")
+    chosen = [min(records, key=lambda r: abs(r.time - t)) for t in times]
+    fig, axes = new_figure(len(chosen), 1, size=(3.8, 3.8), subplot_kw={"projection": "3d"})
+    bodies = []
+    for rec in chosen:
+        body = io.read_snapshot(rec.path).get("capsule")
+        if body is None:
+            raise ValueError(f"{rec.path}: no capsule in this snapshot")
+        bodies.append((body["points"], body["cells"], damage_of(body)))
+    # one view for every panel: towards the most damaged element of the most damaged one
+    worst = max(bodies, key=lambda b: b[2].max())
+    elev, azim = view_towards_damage(*worst)
+    for ax, rec, (pts, cells, d) in zip(axes.flat, chosen, bodies):
+        centroid = pts.mean(axis=0)
+        draw_damage(ax, pts, cells, d, edgecolors=(0, 0, 0, 0.15), linewidths=0.2)
+        r = float(np.abs(pts - centroid).max())
+        for setlim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centroid):
+            setlim(c - r, c + r)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev=elev, azim=azim)
+        ax.set_title(f"t = {rec.time:.3g}, $d_{{max}}$ = {d.max():.2f}", fontsize=10)
+        ax.set_axis_off()
+    damage_colorbar(fig, list(axes.flat))
+    return save_figure(fig, Path(Path(out_dir) if out_dir else run_dir / "plots") / stem, formats)

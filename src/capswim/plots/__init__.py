@@ -1,0 +1,22 @@
+"""Figures from run, sweep and critical-search directories (never from live state).
+
+- :mod:`~capswim.plots.run`: the figures of one run (trajectory, ``d_max(t)``,
+  the damaged capsule; :func:`plot_run`) and its damage fields at chosen times;
+- :mod:`~capswim.plots.studies`: phase diagrams, damage histories and
+  trajectories of several runs, critical searches; :func:`plot_directory`
+  (``capswim plot DIR``) for any directory;
+- :mod:`~capswim.plots.drawing`: what they share (state styles, axis labels
+  with units, figures and saving, the damage colours and view).
+"""
+
+from .drawing import STATE_STYLE, axis_label, save_figure, view_towards_damage
+from .run import capsule_figure, damage_fields, damage_figure, plot_run, trajectory_figure
+from .studies import (critical_marks, critical_plot, damage_histories, phase_diagram, phase_points,
+                      plot_directory, plot_sweep, trajectories)
+
+__all__ = [
+    "plot_run", "trajectory_figure", "damage_figure", "capsule_figure", "save_figure",
+    "STATE_STYLE", "axis_label", "view_towards_damage", "damage_fields",
+    "phase_points", "phase_diagram", "critical_marks", "damage_histories", "trajectories",
+    "critical_plot", "plot_sweep", "plot_directory",
+]

@@ -1,0 +1,213 @@
+"""What every figure shares: styles, axis labels with units, figures, saving, the damage colours.
+
+Also the tolerant readers of run directories that figures of many runs use
+(a run not started yet has no time series: it is left out, not an error).
+
+Units (docs/model.md section 1): lengths in a_s, time in a_s/U0,
+Ca = mu U0/G_s, beta = B2/B1, theta in degrees, A_m in mu a_s^2 U0, omega_m
+in U0/a_s. Figures are made with the object-oriented API (no pyplot, no
+global state), so plotting works headless and from worker threads.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from .. import io
+
+__all__ = [
+    "STATE_STYLE", "FORMATS", "MAX_LINES", "axis_label", "symbol", "state_of",
+    "new_figure", "save_figure", "colors", "state_handles",
+    "DAMAGE_CMAP", "draw_damage", "damage_colorbar", "damage_of", "view_towards_damage",
+    "run_config", "config_value", "timeseries",
+]
+
+#: Marker, colour and legend text of each final state (and of runs without one).
+STATE_STYLE: dict[str, dict[str, Any]] = {
+    "undamaged": dict(marker="o", color="#1f77b4", label="undamaged"),
+    "damaged": dict(marker="s", color="#ff7f0e", label="damaged"),
+    "ruptured": dict(marker="X", color="#d62728", label="ruptured"),
+    "failed": dict(marker="x", color="#555555", label="run failed"),
+    "pending": dict(marker=".", color="#bbbbbb", label="not run yet"),
+}
+
+_LABELS = {
+    "capsule.Ca": r"$Ca = \mu U_0 / G_s$",
+    "squirmer.beta": r"$\beta = B_2 / B_1$",
+    "squirmer.theta_deg": r"incidence angle $\theta$ (deg)",
+    "field.amplitude": r"$A_m$ ($\mu a_s^2 U_0$)",
+    "field.omega": r"$\omega_m$ ($U_0 / a_s$)",
+    "field.t_on": r"$t_{on}$ ($a_s / U_0$)",
+    "flow.shear_rate": r"$\dot\gamma$ ($U_0 / a_s$)",
+    "capsule.radius": r"$a_c$ ($a_s$)",
+    "capsule.bending": r"$E_b$ ($\mu U_0 a_s^2$)",
+    "capsule.mesh_level": "capsule mesh level",
+    "squirmer.B1": r"$B_1$ ($U_0$)",
+    "repulsion.alpha1": r"$\alpha_1$",
+    "repulsion.alpha2": r"$\alpha_2$ ($1/a_s$)",
+}
+_SYMBOLS = {"capsule.Ca": "Ca", "squirmer.beta": r"\beta", "squirmer.theta_deg": r"\theta",
+            "field.amplitude": "A_m", "field.omega": r"\omega_m"}
+#: The file formats every figure is saved in.
+FORMATS = ("png", "pdf")
+#: At most this many runs get a line (and a legend entry) in a figure of several runs.
+MAX_LINES = 12
+#: Colour map of the element damage d_e, drawn from 0 to 1.
+DAMAGE_CMAP = "inferno_r"
+
+
+def axis_label(key: str) -> str:
+    """Axis label with units for a ``section.key`` parameter."""
+    return _LABELS.get(key, key)
+
+
+def symbol(key: str) -> str:
+    """TeX symbol of a ``section.key`` parameter (its last part when it has none)."""
+    return _SYMBOLS.get(key, key.rsplit(".", 1)[-1].replace("_", r"\_"))
+
+
+def state_of(row: Mapping) -> str:
+    """The style key of a results row: its final state when it completed, else "failed" or "pending"."""
+    if row.get("status") == "completed" and row.get("state") in STATE_STYLE:
+        return row["state"]
+    if row.get("status") in ("failed",):
+        return "failed"
+    return "pending"
+
+
+# ---------------------------------------------------------------------------
+# figures and files
+# ---------------------------------------------------------------------------
+
+def new_figure(ncols=1, nrows=1, *, size=(4.8, 3.8), **kw):
+    """A constrained-layout Figure of ``nrows x ncols`` panels, each ``size`` inches;
+    returns ``(fig, axes)`` with ``axes`` always 2-d."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(size[0] * ncols, size[1] * nrows), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
+    return fig, axes
+
+
+def save_figure(fig, base: str | Path, formats: Sequence[str] = FORMATS) -> list[Path]:
+    """Save ``fig`` as ``<base>.png`` (150 dpi), ``<base>.pdf``, ...; return the paths.
+
+    ``base`` is a path without extension (a dot in its name is kept); its
+    folder is created.
+    """
+    base = Path(base)
+    base.parent.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for ext in formats:
+        path = base.with_name(f"{base.name}.{ext}")
+        fig.savefig(path, dpi=150, bbox_inches="tight")
+        paths.append(path)
+    return paths
+
+
+def colors(n: int):
+    """``n`` colours along viridis, one per run."""
+    from matplotlib import colormaps
+
+    cmap = colormaps["viridis"]
+    return [cmap(0.9 * i / max(1, n - 1)) for i in range(n)]
+
+
+def state_handles(states: Iterable[str]):
+    """Legend handles, one per state, in the styles of :data:`STATE_STYLE`."""
+    from matplotlib.lines import Line2D
+
+    return [Line2D([], [], ls="", marker=STATE_STYLE[s]["marker"], color=STATE_STYLE[s]["color"],
+                   markeredgecolor="black", markeredgewidth=0.5, markersize=9,
+                   label=STATE_STYLE[s]["label"]) for s in states]
+
+
+# ---------------------------------------------------------------------------
+# the damage on the membrane
+# ---------------------------------------------------------------------------
+
+def draw_damage(ax, points: np.ndarray, cells: np.ndarray, damage: np.ndarray, **style):
+    """Add the triangles ``points[cells]`` to a 3-d axis, coloured by element damage.
+
+    points (N, 3) in a_s, cells (M, 3), damage (M,) in [0, 1] (colour map
+    :data:`DAMAGE_CMAP`); ``style`` goes to ``Poly3DCollection`` (edge colours,
+    line widths, alpha). Returns the collection.
+    """
+    from matplotlib import colormaps
+    from matplotlib.colors import Normalize
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    facecolors = colormaps[DAMAGE_CMAP](Normalize(0.0, 1.0)(damage))
+    coll = Poly3DCollection(points[cells], facecolors=facecolors, **style)
+    ax.add_collection3d(coll)
+    return coll
+
+
+def damage_colorbar(fig, ax, *, label: str = "element damage $d_e$"):
+    """The colour bar of :func:`draw_damage` (0 to 1) beside ``ax`` (an axis or a list)."""
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+
+    mappable = ScalarMappable(norm=Normalize(0.0, 1.0), cmap=colormaps[DAMAGE_CMAP])
+    return fig.colorbar(mappable, ax=ax, shrink=0.7, label=label)
+
+
+def damage_of(body: Mapping[str, Any]) -> np.ndarray:
+    """The element damage ``(M,)`` of a snapshot body (``cell_data/damage``)."""
+    cell = body.get("cell_data", {})
+    for name in ("damage", "d"):
+        if name in cell:
+            return np.asarray(cell[name], dtype=float).reshape(-1)
+    raise ValueError("snapshot: the capsule has no cell_data/damage")
+
+
+def view_towards_damage(points: np.ndarray, cells: np.ndarray, d: np.ndarray) -> tuple[float, float]:
+    """Matplotlib ``(elev, azim)`` in degrees that look at the most damaged element
+    from outside (the default view (20, -60) when nothing is damaged)."""
+    if not np.any(d > 0):
+        return 20.0, -60.0
+    hot = points[cells[int(np.argmax(d))]].mean(axis=0) - points.mean(axis=0)
+    return (math.degrees(math.atan2(hot[2], math.hypot(hot[0], hot[1]))),
+            math.degrees(math.atan2(hot[1], hot[0])))
+
+
+# ---------------------------------------------------------------------------
+# tolerant readers of run directories
+# ---------------------------------------------------------------------------
+
+def run_config(run_dir: Path) -> dict:
+    """A run's ``config.toml`` as a nested dict; ``{}`` when it has none (yet)."""
+    try:
+        return tomllib.loads((Path(run_dir) / io.CONFIG_FILE).read_text())
+    except (OSError, tomllib.TOMLDecodeError):
+        return {}
+
+
+def config_value(cfg: Mapping, key: str) -> Any:
+    """``cfg[section][key]`` for ``key = "section.key"``; None when absent."""
+    for part in key.split("."):
+        if not isinstance(cfg, Mapping) or part not in cfg:
+            return None
+        cfg = cfg[part]
+    return cfg
+
+
+def timeseries(run_dir: Path) -> dict[str, np.ndarray] | None:
+    """A run's time series (:func:`capswim.io.read_timeseries`); None when it has no rows yet."""
+    path = Path(run_dir) / io.TIMESERIES_FILE
+    if not path.exists():
+        return None
+    data = io.read_timeseries(path)
+    return data if len(data.get("t", ())) else None

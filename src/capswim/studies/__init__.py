@@ -1,0 +1,29 @@
+"""Parameter studies at scale: sweeps and the critical capillary number, on Dask.
+
+- :mod:`~capswim.studies.plan`: the sweep file and its plan (values, case
+  names, every case's configuration built before any run);
+- :mod:`~capswim.studies.execution`: one run per case on Dask, each in its own
+  run directory, resumable (:func:`run_sweep`, :func:`open_client`);
+- :mod:`~capswim.studies.critical`: the k-section search for the critical
+  value (:func:`critical_search`, :func:`find_critical`);
+- :mod:`~capswim.studies.results`: the sweep directory's tables
+  (``cases.csv``, ``results.csv``, :data:`RESULT_COLUMNS`).
+
+The command line (``capswim sweep``, ``capswim critical``) is in :mod:`capswim.cli`.
+"""
+
+from ..errors import BracketError, CriticalRunFailed, SweepError
+from .critical import CriticalResult, critical_search, find_critical
+from .execution import SweepResult, n_workers, open_client, run_case, run_sweep, thread_environment
+from .plan import (Case, SweepPlan, case_names, expand_values, format_value, load_sweep,
+                   parse_set, parse_sweep)
+from .results import RESULT_COLUMNS, read_results, read_summary, write_plan
+
+__all__ = [
+    "SweepError", "BracketError", "CriticalRunFailed",
+    "Case", "SweepPlan", "SweepResult", "CriticalResult", "RESULT_COLUMNS",
+    "expand_values", "format_value", "case_names", "parse_set", "parse_sweep", "load_sweep",
+    "read_summary", "read_results", "write_plan",
+    "run_case", "open_client", "n_workers", "thread_environment", "run_sweep",
+    "critical_search", "find_critical",
+]

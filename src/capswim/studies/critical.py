@@ -1,0 +1,228 @@
+"""The critical capillary number: the k-section search and its runs on Dask.
+
+The *critical search* brackets the capillary number ``Ca_0`` that separates
+membranes that do not rupture from membranes that do (docs/model.md sections
+7 and 9). :func:`critical_search` is the search alone (any ``evaluate``);
+:func:`find_critical` runs it on Dask, one run directory per value under
+``DIR/runs/``, and keeps ``DIR/critical.json`` up to date.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import dataclasses
+import itertools
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from .. import io
+from ..errors import BracketError, CriticalRunFailed, SweepError
+from .execution import check_reusable, run_cases, n_workers, open_client
+from .plan import Case, round_value, sanitise_name, set_dotted, format_value
+
+__all__ = ["CriticalResult", "critical_search", "find_critical"]
+
+
+@dataclasses.dataclass(frozen=True)
+class CriticalResult:
+    """A bracket ``low < Ca_0 <= high`` of the rupture threshold.
+
+    low: largest value seen not to rupture below the lowest rupture; high:
+    lowest value seen to rupture; estimate: the midpoint; evaluations:
+    ``(value, state, round)`` of every run used (round 0: the end points);
+    non_monotone: human-readable notes of states that contradict a monotone
+    threshold (a value above the lowest rupture that did not rupture).
+    """
+
+    low: float
+    high: float
+    evaluations: tuple[tuple[float, str, int], ...]
+    rounds: int
+    non_monotone: tuple[str, ...] = ()
+
+    @property
+    def estimate(self) -> float:
+        return 0.5 * (self.low + self.high)
+
+    @property
+    def width(self) -> float:
+        return self.high - self.low
+
+
+def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float, high: float,
+                    *, tol: float = 0.01, parallel: int = 2,
+                    on_round: Callable[[CriticalResult], None] | None = None) -> CriticalResult:
+    """Bracket the threshold between "not ruptured" and "ruptured" by k-section.
+
+    evaluate: ``evaluate(values) -> states`` runs (in parallel) one case per
+    value and returns each state ("undamaged", "damaged", "ruptured"). The
+    end points are checked first: ``low`` must not rupture and ``high`` must
+    (else :class:`BracketError` says which); bad arguments raise
+    :class:`SweepError` (a ValueError). Each round evaluates ``parallel``
+    = K equally spaced interior values and keeps the sub-interval in which
+    the state first changes to ruptured, so the bracket shrinks by K + 1 per
+    round until ``high - low <= tol`` (absolute, in the units of the value).
+    Rupture is assumed monotone (more Ca, softer membrane, more damage); a
+    round that contradicts it is noted in ``non_monotone`` and the lowest
+    rupture is kept. Values are rounded to 12 significant digits.
+    ``on_round`` is called with the bracket after every round.
+    """
+    if not (math.isfinite(low) and math.isfinite(high) and low < high):
+        raise SweepError(f"low, high: need finite low < high, got {low!r}, {high!r}")
+    if not (tol > 0 and math.isfinite(tol)):
+        raise SweepError(f"tol: must be a positive number, got {tol!r}")
+    if tol < 1e-9 * max(abs(low), abs(high)):
+        raise SweepError(f"tol: {tol!r} is below the resolution of the values")
+    if not (isinstance(parallel, int) and parallel >= 1):
+        raise SweepError(f"parallel: must be an integer >= 1, got {parallel!r}")
+    evaluations: list[tuple[float, str, int]] = []
+    notes: list[str] = []
+
+    def ask(values, rnd):
+        states = list(evaluate(values))
+        if len(states) != len(values):
+            raise RuntimeError(f"evaluate returned {len(states)} states for {len(values)} values")
+        evaluations.extend((v, s, rnd) for v, s in zip(values, states))
+        return [s == "ruptured" for s in states]
+
+    low, high = round_value(low), round_value(high)
+    lo_rup, hi_rup = ask([low, high], 0)
+    if lo_rup:
+        raise BracketError(f"low end {low!r} already ruptures: lower --low")
+    if not hi_rup:
+        raise BracketError(f"high end {high!r} does not rupture: raise --high")
+    rnd = 0
+    result = CriticalResult(low, high, tuple(evaluations), rnd)
+    # each round divides the bracket by K + 1: a guard against a search that stalls
+    max_rounds = math.ceil(math.log((high - low) / tol) / math.log(parallel + 1)) + 3
+    while high - low > tol:
+        rnd += 1
+        if rnd > max_rounds:
+            raise RuntimeError(f"critical search did not narrow to {tol!r} in {max_rounds} rounds")
+        k = parallel
+        inner = [round_value(low + (high - low) * i / (k + 1)) for i in range(1, k + 1)]
+        inner = [v for v in dict.fromkeys(inner) if low < v < high]
+        if not inner:
+            break
+        rup = ask(inner, rnd)
+        points, flags = [low] + inner + [high], [False] + rup + [True]
+        j = flags.index(True)
+        above = [f"{v!r}" for v, r in zip(points[j:], flags[j:]) if not r]
+        if above:
+            notes.append(f"round {rnd}: {', '.join(above)} did not rupture above the "
+                         f"rupture at {points[j]!r}; kept the lowest rupture")
+        low, high = points[j - 1], points[j]
+        result = CriticalResult(low, high, tuple(evaluations), rnd, tuple(notes))
+        if on_round is not None:
+            on_round(result)
+    return result
+
+
+def _critical_json(result: CriticalResult | None, *, param: str, low: float, high: float,
+                   tol: float, status: str, base: Mapping, runs: Mapping[str, Mapping],
+                   message: str | None = None) -> str:
+    doc = {
+        "parameter": param,
+        "status": status,
+        "requested": {"low": low, "high": high, "tol": tol},
+        "message": message,
+        "bracket": [result.low, result.high] if result else None,
+        "estimate": result.estimate if result else None,
+        "width": result.width if result else None,
+        "rounds": result.rounds if result else 0,
+        "non_monotone": list(result.non_monotone) if result else [],
+        "runs": [dict(r) for r in runs.values()],
+        "config": base,
+    }
+    return json.dumps(doc, indent=2, default=str) + "\n"
+
+
+def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, high: float,
+                  out_dir: Path | str, tol: float = 0.01, parallel: int | None = None,
+                  param: str = "capsule.Ca", client=None, scheduler: str | None = None,
+                  workers: int | None = None, threads: int = 1, progress: bool = True,
+                  runner: Callable | None = None) -> CriticalResult:
+    """The critical value of ``param`` (Ca_0 by default) for a configuration.
+
+    base: the configuration as a nested dict (without ``param``'s value, which
+    each run sets); preset: passed to ``config_from_dict``. Runs live in
+    ``out_dir/runs/<label>=<value>`` and are reused when finished, so a
+    re-run resumes; ``out_dir/critical.json`` is rewritten after every round
+    (bracket, estimate = midpoint, every run used with its state and round,
+    the base configuration); a request that fails (bad end points, a failed
+    run) writes it with ``status = "failed"`` and the reason, unless it holds
+    a completed search, which is kept. parallel: candidates per round (default: the number of
+    Dask workers). Raises ConfigError for a bad configuration,
+    :class:`BracketError` when the ends do not bracket the threshold and
+    :class:`CriticalRunFailed` when a run fails (its state is unknown).
+    """
+    from capswim.config import config_from_dict, config_to_dict
+
+    out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
+    label = param.rsplit(".", 1)[-1]
+
+    def make(value):
+        d = copy.deepcopy(dict(base))
+        set_dotted(d, param, value)
+        return config_from_dict(d, preset=preset)
+
+    base_dict = config_to_dict(make(low))
+    make(high)                                    # validate both ends before running
+    runs: dict[str, dict] = {}
+    state = {"result": None}
+
+    def save(status, message=None):
+        path = out_dir / io.CRITICAL_FILE
+        if status == "failed" and (io.read_json_if_present(path) or {}).get("status") == "completed":
+            return                  # a failed request never hides a finished search
+        io.atomic_write_text(path, _critical_json(
+            state["result"], param=param, low=low, high=high, tol=tol, status=status,
+            base=base_dict, runs=runs, message=message))
+
+    def on_round(result):
+        state["result"] = result
+        save("running")
+
+    def evaluate_on(client, k):
+        calls = itertools.count()
+
+        def evaluate(values):
+            rnd = next(calls)
+            jobs, names = {}, []
+            for v in values:
+                name = sanitise_name(f"{label}={format_value(v)}")
+                cfg = make(v)
+                case_dir = out_dir / io.RUNS_DIR / name
+                check_reusable(Case(name, {param: v}, cfg), case_dir)
+                jobs[name] = (cfg, case_dir)
+                names.append(name)
+            recs = run_cases(client, jobs, on_done=lambda n, r: None, progress=progress,
+                             desc=f"critical {label}", threads=threads, runner=runner)
+            for name, v in zip(names, values):
+                runs[name] = {"name": name, param: v, "round": rnd, **recs[name]}
+            bad = [n for n in names if recs[n].get("status") != "completed"]
+            if bad:
+                reasons = "; ".join(f"{n}: {recs[n].get('reason')}" for n in bad)
+                raise CriticalRunFailed(f"run(s) failed, state unknown: {reasons}")
+            return [recs[n]["state"] for n in names]
+        return evaluate
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / io.RUNS_DIR).mkdir(exist_ok=True)
+    with contextlib.ExitStack() as stack:
+        if client is None:
+            client = stack.enter_context(open_client(scheduler, workers=workers, threads=threads))
+        k = parallel if parallel is not None else n_workers(client)
+        try:
+            result = critical_search(evaluate_on(client, k), low, high, tol=tol, parallel=k,
+                                     on_round=on_round)
+        except (BracketError, CriticalRunFailed) as exc:
+            save("failed", str(exc))
+            raise
+    state["result"] = result
+    save("completed")
+    return result

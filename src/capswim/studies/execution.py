@@ -1,0 +1,286 @@
+"""Execution of studies on Dask: one run per case, in its own run directory.
+
+Every case is handed to ``capswim.run.run`` inside a Dask worker process
+(:func:`run_case`, the task) and keeps its run directory, so an interrupted
+study resumes where it stopped. A case is *finished* when its
+``summary.json`` says ``status = "completed"`` (or ``"failed"``: a numerical
+failure is a result, re-run with ``retry_failed``); anything else is resumed
+from its checkpoint.
+
+Threads: each case runs with ``threads`` threads (1 by default), set through
+``NUMBA_NUM_THREADS``/``OMP_NUM_THREADS``/... in the local workers'
+environment and through ``numba.set_num_threads`` inside every task (which
+also bounds the threads on an external Dask cluster).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import sys
+import uuid
+import warnings
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+from .. import io
+from ..errors import SweepError
+from .plan import Case, SweepPlan
+from .results import read_summary, record, write_plan, write_results
+
+__all__ = ["SweepResult", "thread_environment", "run_case", "open_client", "n_workers",
+           "run_cases", "check_reusable", "run_sweep"]
+
+_THREAD_VARIABLES = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                     "MKL_NUM_THREADS")
+
+
+def thread_environment(threads: int) -> dict[str, str]:
+    """Environment that limits a worker process to ``threads`` threads."""
+    return {v: str(threads) for v in _THREAD_VARIABLES}
+
+
+def _limit_threads(threads: int) -> None:
+    for v in _THREAD_VARIABLES[1:]:
+        os.environ.setdefault(v, str(threads))
+    import numba
+
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+
+
+def _default_runner(config, out_dir, *, resume, progress):
+    from capswim.run import run
+
+    return run(config, out_dir, resume=resume, progress=progress)
+
+
+def run_case(config: Any, case_dir: str, *, threads: int = 1,
+             runner: Callable | None = None, retry_failed: bool = False) -> dict:
+    """Run one case in its directory (the Dask task); never raises.
+
+    Returns the case's record (RESULT_COLUMNS). A finished directory
+    (summary status "completed", or "failed" unless ``retry_failed``) is
+    read, not recomputed; an existing unfinished one is resumed
+    (``resume=True``). Any exception is caught and recorded as
+    ``status = "failed"`` with its reason, so one case never stops the others.
+    ``runner(config, out_dir, *, resume, progress)`` defaults to
+    ``capswim.run.run``.
+    """
+    _limit_threads(threads)
+    case_dir = Path(case_dir)
+    done = _finished(read_summary(case_dir), retry_failed)
+    if done is not None:
+        return record(done)
+    runner = runner or _default_runner
+    try:
+        result = runner(config, case_dir, resume=_resumable(case_dir), progress=False)
+    except Exception as exc:  # noqa: BLE001 - every failure is a result here
+        return record(read_summary(case_dir), status="failed",
+                       reason=f"{type(exc).__name__}: {exc}")
+    summary = getattr(result, "summary", None) or read_summary(case_dir)
+    return record(summary)
+
+
+def _resumable(case_dir: Path) -> bool:
+    """Whether ``case_dir`` holds a run to resume (it has its ``config.toml``).
+
+    A directory killed before its configuration was written holds nothing
+    but empty folders: those are removed so that the run starts afresh.
+    """
+    if (case_dir / io.CONFIG_FILE).exists():
+        return True
+    if case_dir.is_dir():
+        for sub in sorted(case_dir.rglob("*"), reverse=True):
+            if sub.is_dir() and not any(sub.iterdir()):
+                sub.rmdir()
+        if not any(case_dir.iterdir()):
+            case_dir.rmdir()
+    return False
+
+
+def _finished(summary: Mapping | None, retry_failed: bool) -> Mapping | None:
+    if summary is None:
+        return None
+    status = summary.get("status")
+    if status == "completed" or (status == "failed" and not retry_failed):
+        return summary
+    return None
+
+
+@contextlib.contextmanager
+def open_client(scheduler: str | None = None, *, workers: int | None = None,
+                threads: int = 1):
+    """A ``dask.distributed.Client``: on ``scheduler`` (an address such as
+    ``tcp://host:8786``, or a scheduler JSON file) if given, else on a
+    ``LocalCluster`` of ``workers`` processes (default cpu_count // threads)
+    with one Dask thread each and ``threads`` compute threads per process.
+    Closed (and the local cluster shut down) on exit.
+    """
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        if scheduler.endswith(".json") and Path(scheduler).exists():
+            client = Client(scheduler_file=scheduler)
+        else:
+            client = Client(scheduler, timeout="30s")
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    if workers is None:
+        workers = max(1, (os.cpu_count() or 1) // threads)
+    # One task per worker at a time (the default 1.1 lets a worker hold two),
+    # so that a worker that dies takes no other case down with it. Without a
+    # dashboard the scheduler still serves /health on 8787, or on a free port
+    # with a warning when another cluster holds 8787: that warning is noise.
+    with warnings.catch_warnings(), \
+            dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
+        warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, env=thread_environment(threads))
+    with cluster, Client(cluster) as client:
+        yield client
+
+
+def n_workers(client) -> int:
+    """Number of workers (each one runs one case at a time) the client sees."""
+    return max(1, len(client.scheduler_info().get("workers", {})))
+
+
+def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict], None],
+              progress: bool, desc: str, initial: int = 0, total: int | None = None,
+              threads: int = 1, runner=None, retry_failed: bool = False) -> dict[str, dict]:
+    """Submit ``jobs`` (name -> (config, case_dir)) and collect their records.
+
+    A task whose worker died (``KilledWorker`` after the scheduler's retries)
+    or that fails to deserialise becomes a failed record; ``on_done`` is
+    called on the client as each job finishes.
+    """
+    from distributed import TimeoutError as DaskTimeoutError, wait
+    from tqdm.auto import tqdm
+
+    futures = {}
+    for name, (config, case_dir) in jobs.items():
+        fut = client.submit(run_case, config, str(case_dir), threads=threads, runner=runner,
+                            retry_failed=retry_failed, pure=False,
+                            key=("capswim", name, uuid.uuid4().hex))
+        futures[fut] = name
+    records: dict[str, dict] = {}
+    failed = 0
+    total = total if total is not None else len(jobs)
+    with tqdm(total=total, initial=initial, desc=desc, unit="run", disable=not progress,
+              dynamic_ncols=True, file=sys.stderr) as bar:
+        pending = set(futures)
+        while pending:
+            try:
+                done, pending = wait(pending, timeout=2.0, return_when="FIRST_COMPLETED")
+            except DaskTimeoutError:
+                done = set()
+            for fut in done:
+                name = futures[fut]
+                try:
+                    rec = fut.result()
+                except Exception as exc:  # noqa: BLE001 - a dead worker is a result
+                    rec = record(read_summary(jobs[name][1]), status="failed",
+                                  reason=f"{type(exc).__name__}: {exc}")
+                records[name] = rec
+                failed += rec.get("status") != "completed"
+                on_done(name, rec)
+                bar.update(1)
+            running = _count_running(client, {f.key for f in pending})
+            bar.set_postfix(running=running, failed=failed, refresh=True)
+    return records
+
+
+def _count_running(client, keys: set) -> int:
+    try:
+        processing = client.processing()
+    except Exception:  # noqa: BLE001 - only a progress figure
+        return 0
+    return sum(1 for ks in processing.values() for k in ks if k in keys)
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepResult:
+    """What a sweep left: its directory, and one record per case (by name)."""
+
+    out_dir: Path
+    records: Mapping[str, Mapping[str, Any]]
+    reused: int
+
+    @property
+    def n_completed(self) -> int:
+        return sum(r.get("status") == "completed" for r in self.records.values())
+
+    @property
+    def n_failed(self) -> int:
+        return sum(r.get("status") == "failed" for r in self.records.values())
+
+
+def check_reusable(case: Case, case_dir: Path) -> None:
+    """Refuse a case directory that holds a run of another configuration."""
+    path = case_dir / io.CONFIG_FILE
+    if not path.exists():
+        return
+    from capswim.config import config_to_dict, load_config
+
+    try:
+        old = config_to_dict(load_config(path))
+    except ValueError as exc:
+        raise SweepError(f"{case_dir}: unreadable config.toml ({exc}); "
+                         "use another output directory") from None
+    new = config_to_dict(case.config)
+    old.pop("preset", None), new.pop("preset", None)   # the values decide, not the preset's name
+    if old != new:
+        raise SweepError(f"{case_dir} holds a run of another configuration than case "
+                         f"{case.name}; use another output directory or remove it")
+
+
+def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: str | None = None,
+              workers: int | None = None, threads: int = 1, progress: bool = True,
+              retry_failed: bool = False, runner: Callable | None = None) -> SweepResult:
+    """Run every case of ``plan`` under ``out_dir/cases/<name>`` on Dask.
+
+    client: an existing ``distributed.Client``; else one is opened with
+    :func:`open_client` (``scheduler``, ``workers``, ``threads``). Finished
+    cases are read, not recomputed; the others run (or resume) in parallel.
+    ``results.csv`` is rewritten atomically as each case finishes. Failed
+    cases are recorded with their reason and never stop the others.
+    ``runner`` replaces ``capswim.run.run`` (for tests).
+    """
+    out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
+    for case in plan.cases:
+        check_reusable(case, out_dir / io.CASES_DIR / case.name)
+    write_plan(plan, out_dir)
+    records: dict[str, dict] = {}
+    jobs = {}
+    for case in plan.cases:
+        case_dir = out_dir / io.CASES_DIR / case.name
+        done = _finished(read_summary(case_dir), retry_failed)
+        if done is not None:
+            records[case.name] = record(done)
+        else:
+            jobs[case.name] = (case.config, case_dir)
+    reused = len(records)
+
+    def case_done(name, rec):
+        records[name] = rec
+        write_results(plan, out_dir, records)
+
+    write_results(plan, out_dir, records)
+    if jobs:
+        with contextlib.ExitStack() as stack:
+            if client is None:
+                client = stack.enter_context(open_client(scheduler, workers=workers,
+                                                         threads=threads))
+            run_cases(client, jobs, on_done=case_done, progress=progress, desc="sweep",
+                      initial=reused, total=len(plan.cases), threads=threads,
+                      runner=runner, retry_failed=retry_failed)
+    return SweepResult(out_dir=out_dir, records=dict(records), reused=reused)
+
+
+# ---------------------------------------------------------------------------

@@ -1,0 +1,108 @@
+"""The sweep directory's tables: the plan (``cases.csv``) and the results (``results.csv``).
+
+A sweep directory::
+
+    DIR/sweep.toml     the effective sweep (the file, with --preset/--set applied)
+    DIR/cases.csv      the plan: name and varied parameters of every case
+    DIR/results.csv    one row per case (RESULT_COLUMNS), rewritten atomically
+                       each time a case finishes; cases not run yet are "pending"
+    DIR/cases/<name>/  the run directory of each case (see capswim.run)
+
+A case's *record* is the row of ``results.csv`` after its name and varied
+parameters, read from the case's ``summary.json``. Every file is written
+through :func:`capswim.io.atomic_write_text`, so a reader never sees half a
+table. The file names are :mod:`capswim.io`'s.
+"""
+
+from __future__ import annotations
+
+import csv
+import io as _text_io
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from .. import io
+from .plan import SweepPlan, format_value
+
+__all__ = ["RESULT_COLUMNS", "read_summary", "read_results", "write_plan", "write_results"]
+
+#: Columns of results.csv after the name and the varied parameters.
+RESULT_COLUMNS = ("state", "d_max", "t_rupture", "t_end", "steps", "min_gap",
+                  "wall_seconds", "status", "reason")
+
+
+def read_summary(run_dir: Path | str) -> dict | None:
+    """The ``summary.json`` of a run directory, or None when there is none (yet)."""
+    return io.read_json_if_present(Path(run_dir) / io.SUMMARY_FILE)
+
+
+def record(summary: Mapping[str, Any] | None, *, status: str | None = None,
+           reason: str | None = None) -> dict:
+    """A case's row (RESULT_COLUMNS) from its summary; ``status``/``reason`` override it."""
+    s = dict(summary or {})
+    rec = {k: s.get(k) for k in RESULT_COLUMNS}
+    rec["reason"] = reason if reason is not None else s.get("failure_reason")
+    if status is not None:
+        rec["status"] = status
+    return rec
+
+
+def _csv_text(columns: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> str:
+    buf = _text_io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for row in rows:
+        w.writerow(["" if row.get(c) is None else _csv_cell(row.get(c)) for c in columns])
+    return buf.getvalue()
+
+
+def _csv_cell(value: Any) -> str:
+    if isinstance(value, (list, tuple, bool)):
+        return format_value(value)
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def write_plan(plan: SweepPlan, out_dir: Path) -> None:
+    """Write ``sweep.toml`` and ``cases.csv`` of a sweep directory."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / io.CASES_DIR).mkdir(exist_ok=True)
+    head = f"# effective sweep{f' from {plan.source}' if plan.source else ''}; " \
+           "re-run with: capswim sweep <this file> --out <this folder>\n"
+    io.atomic_write_text(out_dir / io.SWEEP_FILE, head + tomli_w.dumps(dict(plan.effective)))
+    rows = [{"name": c.name, **c.params} for c in plan.cases]
+    io.atomic_write_text(out_dir / io.CASES_FILE, _csv_text(("name",) + plan.varied, rows))
+
+
+def write_results(plan: SweepPlan, out_dir: Path, records: Mapping[str, Mapping]) -> None:
+    """Rewrite ``results.csv``: one row per case of ``plan``, "pending" where no record is."""
+    rows = [{"name": c.name, **c.params, **records.get(c.name, {"status": "pending"})}
+            for c in plan.cases]
+    io.atomic_write_text(out_dir / io.RESULTS_FILE,
+                         _csv_text(("name",) + plan.varied + RESULT_COLUMNS, rows))
+
+
+def read_results(sweep_dir: Path | str) -> list[dict]:
+    """Rows of ``results.csv`` (or of ``cases.csv`` when no case has finished),
+    numbers parsed back to int/float, empty cells to None."""
+    sweep_dir = Path(sweep_dir)
+    path = sweep_dir / io.RESULTS_FILE
+    if not path.exists():
+        path = sweep_dir / io.CASES_FILE
+    with open(path, newline="") as fh:
+        return [{k: _parse_cell(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def _parse_cell(text: str) -> Any:
+    if text == "":
+        return None
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text

@@ -1,0 +1,109 @@
+"""The package's layout: no import cycle, a short top floor, old import paths kept.
+
+Imports inside functions count too (a lazy import hides a cycle, it does not
+remove it); the package's ``__init__`` (the public facade, which imports
+everything) is left out of the graph.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+from pathlib import Path
+
+import pytest
+
+import capswim
+
+SRC = Path(capswim.__file__).parent
+TOP_FLOOR = ["cli.py", "errors.py", "io.py", "run.py", "sweep.py", "study_plots.py",
+             "studies/*.py", "plots/*.py"]
+
+
+def _module_name(path: Path) -> str:
+    parts = ["capswim", *path.relative_to(SRC).with_suffix("").parts]
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imports(path: Path, modules: set[str]) -> set[str]:
+    """The capswim modules that ``path`` imports (anywhere in the file)."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(anchor + ([base] if base else []))
+            found.add(base)
+            found.update(f"{base}.{a.name}" for a in node.names)   # from pkg import module
+    return {m for m in found if m in modules and m != "capswim"}
+
+
+def import_graph() -> dict[str, set[str]]:
+    files = sorted(SRC.rglob("*.py"))
+    modules = {_module_name(p) for p in files}
+    return {_module_name(p): _imports(p, modules) for p in files if _module_name(p) != "capswim"}
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of ``graph`` as a list of modules, or None."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(m):
+        state[m] = 1
+        stack.append(m)
+        for n in sorted(graph.get(m, ())):
+            if state.get(n) == 1:
+                return stack[stack.index(n):] + [n]
+            if n not in state and (cycle := visit(n)):
+                return cycle
+        stack.pop()
+        state[m] = 2
+        return None
+
+    for m in sorted(graph):
+        if m not in state and (cycle := visit(m)):
+            return cycle
+    return None
+
+
+def test_cycle_finder_finds_a_planted_cycle():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_no_import_cycle_among_the_modules():
+    graph = import_graph()
+    assert "capswim.studies.critical" in graph and graph["capswim.cli"] >= {"capswim.errors"}
+    assert find_cycle(graph) is None, " -> ".join(find_cycle(graph))
+
+
+def test_top_floor_modules_are_short():
+    sizes = {str(p.relative_to(SRC)): len(p.read_text().splitlines())
+             for pattern in TOP_FLOOR for p in SRC.glob(pattern)}
+    assert len(sizes) >= 14
+    assert max(sizes.values()) <= 600, sizes
+
+
+@pytest.mark.parametrize("module", ["capswim.sweep", "capswim.study_plots", "capswim.plots",
+                                    "capswim.studies", "capswim"])
+def test_public_names_importable_where_users_import_them(module):
+    mod = importlib.import_module(module)
+    missing = [n for n in mod.__all__ if not hasattr(mod, n)]
+    assert not missing
+
+
+def test_old_paths_name_the_same_objects():
+    from capswim import plots, studies, study_plots, sweep
+
+    assert sweep.run_sweep is studies.run_sweep is capswim.run_sweep
+    assert sweep.SweepError is capswim.SweepError
+    assert study_plots.plot_directory is plots.plot_directory
+    assert {"load_sweep", "run_sweep", "find_critical", "critical_search", "read_results",
+            "add_sweep_parser", "add_critical_parser", "RESULT_COLUMNS"} <= set(sweep.__all__)
+    assert {"plot_run", "save_figure", "trajectory_figure"} <= set(plots.__all__)
