@@ -215,6 +215,9 @@ def test_real_run_end_to_end(tmp_path, stepper):
     assert s["status"] == "completed" and s["steps"] == 6
     ts = io.read_timeseries(out)
     np.testing.assert_allclose(ts["t"], 0.01 * np.arange(7), atol=1e-12)
+    # the stepper's columns are the ones io declares, in its order, each with its unit
+    assert list(ts) == list(io.TIMESERIES_COLUMNS)
+    assert io.read_timeseries_columns(out) == dict(io.TIMESERIES_COLUMNS)
     # the squirmer swims along +x at about U0 = 1 (slowed by the capsule)
     assert 0.3 < ts["Ux"][0] < 1.1 and abs(ts["Uy"][0]) < 0.1
     assert 0.5 * 0.06 < ts["x"][-1] - ts["x"][0] < 1.1 * 0.06

@@ -77,6 +77,33 @@ def test_timeseries_round_trips_bit_for_bit(tmp_path):
     assert got[25, 0] == 1.0 and np.isnan(got[25, 1:]).all()
 
 
+def test_timeseries_columns_file_gives_each_column_its_unit(tmp_path):
+    """timeseries_columns.csv: one row per column of the header, in its order, with the unit."""
+    path = tmp_path / io.TIMESERIES_FILE
+    with io.TimeseriesWriter(path, columns=["t", "d_max", "Ux", "min_gap", "new_thing"]) as w:
+        w.write_row({"t": 0.0})
+    cols = io.read_timeseries_columns(tmp_path)
+    assert list(cols) == ["t", "d_max", "Ux", "min_gap", "new_thing"]
+    assert [u for u, _ in cols.values()] == ["a_s/U0", "1", "U0", "a_s", ""]
+    assert cols["t"][1] == "simulated time"
+    # a plain CSV with a header (pandas.read_csv(..., index_col="column") reads it)
+    lines = (tmp_path / io.TIMESERIES_COLUMNS_FILE).read_text().splitlines()
+    assert lines[0] == "column,unit,meaning" and lines[1] == "t,a_s/U0,simulated time"
+    # the time series itself is unchanged: the header and one row
+    assert path.read_text().splitlines() == ["t,d_max,Ux,min_gap,new_thing",
+                                             "0.0,nan,nan,nan,nan"]
+    # an older run directory without the file gets it when its time series is reopened
+    (tmp_path / io.TIMESERIES_COLUMNS_FILE).unlink()
+    io.TimeseriesWriter(path).close()
+    assert list(io.read_timeseries_columns(tmp_path)) == list(cols)
+
+
+def test_every_declared_column_has_a_unit_and_a_meaning():
+    assert len(io.TIMESERIES_COLUMNS) >= 27 and list(io.TIMESERIES_COLUMNS)[0] == "t"
+    for name, (unit, meaning) in io.TIMESERIES_COLUMNS.items():
+        assert unit and meaning, name
+
+
 def test_timeseries_truncation_and_torn_lines(tmp_path):
     path = tmp_path / io.TIMESERIES_FILE
     with io.TimeseriesWriter(path, columns=["t", "x"]) as w:

@@ -5,6 +5,7 @@ Layout of a run directory (everything opens without capswim)::
     config.toml       the fully resolved configuration (capswim.config)
     summary.json      outcome and provenance; rewritten at every checkpoint
     timeseries.csv    one row per output interval, appended and flushed
+    timeseries_columns.csv   unit and meaning of each column of timeseries.csv
     snapshots/snap_NNNNNN.h5   one HDF5 file per snapshot: /capsule, /squirmer
     capsule.xdmf      Xdmf 3 temporal collections over the snapshots
     squirmer.xdmf     (ParaView opens each as a time series)
@@ -42,12 +43,13 @@ import numpy as np
 
 __all__ = [
     "RunDirectoryError",
-    "CONFIG_FILE", "SUMMARY_FILE", "TIMESERIES_FILE", "CHECKPOINT_FILE",
+    "CONFIG_FILE", "SUMMARY_FILE", "TIMESERIES_FILE", "TIMESERIES_COLUMNS_FILE", "CHECKPOINT_FILE",
     "SNAPSHOT_DIR", "PLOTS_DIR", "LOG_FILE", "BODIES",
     "SWEEP_FILE", "CASES_FILE", "RESULTS_FILE", "CRITICAL_FILE", "CASES_DIR", "RUNS_DIR",
     "atomic_write_text", "write_json", "read_json", "read_json_if_present", "json_safe",
     "create_run_directory",
-    "TimeseriesWriter", "read_timeseries", "truncate_timeseries",
+    "TIMESERIES_COLUMNS", "TimeseriesWriter", "read_timeseries", "read_timeseries_columns",
+    "truncate_timeseries",
     "SnapshotRecord", "snapshot_path", "write_snapshot", "read_snapshot", "list_snapshots",
     "remove_snapshots", "write_xdmf",
     "save_checkpoint", "load_checkpoint", "remove_outputs",
@@ -61,6 +63,7 @@ class RunDirectoryError(ValueError):
 CONFIG_FILE = "config.toml"
 SUMMARY_FILE = "summary.json"
 TIMESERIES_FILE = "timeseries.csv"
+TIMESERIES_COLUMNS_FILE = "timeseries_columns.csv"
 CHECKPOINT_FILE = "checkpoint.npz"
 SNAPSHOT_DIR = "snapshots"
 PLOTS_DIR = "plots"
@@ -174,6 +177,60 @@ def create_run_directory(out_dir: str | Path) -> Path:
 # time series (CSV, appended)
 # ---------------------------------------------------------------------------
 
+_SQUIRMER = "NaN without a squirmer"
+_CAPSULE = "NaN without a capsule"
+
+#: The columns of ``timeseries.csv``, in their order: ``name -> (unit, meaning)``.
+#: Units are those of docs/model.md section 1 (lengths in a_s, times in a_s/U0,
+#: velocities in U0, forces in mu U0 a_s); "1" for a pure number.
+TIMESERIES_COLUMNS: Mapping[str, tuple[str, str]] = {
+    "t": ("a_s/U0", "simulated time"),
+    "x": ("a_s", f"squirmer centre, x ({_SQUIRMER})"),
+    "y": ("a_s", "squirmer centre, y"),
+    "z": ("a_s", "squirmer centre, z"),
+    "ex": ("1", "squirmer orientation e (unit vector), x"),
+    "ey": ("1", "squirmer orientation e, y"),
+    "ez": ("1", "squirmer orientation e, z"),
+    "Ux": ("U0", "squirmer translational velocity U, x"),
+    "Uy": ("U0", "squirmer translational velocity U, y"),
+    "Uz": ("U0", "squirmer translational velocity U, z"),
+    "Ox": ("U0/a_s", "squirmer angular velocity Omega, x"),
+    "Oy": ("U0/a_s", "squirmer angular velocity Omega, y"),
+    "Oz": ("U0/a_s", "squirmer angular velocity Omega, z"),
+    "d_max": ("1", "largest element damage d_e (0 without a capsule)"),
+    "w_max": ("mu U0", f"largest damage history w_max_e, energy per reference area ({_CAPSULE})"),
+    "min_gap": ("a_s", "smallest distance between the squirmer and the membrane"),
+    "volume": ("a_s^3", f"volume enclosed by the capsule ({_CAPSULE})"),
+    "area": ("a_s^2", "membrane area"),
+    "D12": ("1", "Taylor deformation (L - B) / (L + B) in the x-y plane"),
+    "cx": ("a_s", "capsule centroid, x"),
+    "cy": ("a_s", "capsule centroid, y"),
+    "cz": ("a_s", "capsule centroid, z"),
+    "inclination_deg": ("deg", "inclination of the long axis in the x-y plane, from x"),
+    "volume_change": ("1", "volume / initial volume - 1"),
+    "damaged_fraction": ("1", "fraction of the elements with d_e > 0"),
+    "repulsion_force": ("mu U0 a_s", "magnitude of the net repulsion on the squirmer"),
+    "multiplier": ("U0", "Lagrange multiplier of the squirmer solve's null space (small)"),
+}
+
+
+def _write_timeseries_columns(path: Path, columns: Iterable[str]) -> Path:
+    """Write ``timeseries_columns.csv`` (``column,unit,meaning``) beside ``path``."""
+    import io as _text_io
+
+    buf = _text_io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["column", "unit", "meaning"])
+    for c in columns:
+        w.writerow([c, *TIMESERIES_COLUMNS.get(c, ("", ""))])
+    return atomic_write_text(path.with_name(TIMESERIES_COLUMNS_FILE), buf.getvalue())
+
+
+def read_timeseries_columns(run_dir: str | Path) -> dict[str, tuple[str, str]]:
+    """``timeseries_columns.csv`` of a run directory: ``{column: (unit, meaning)}``, in file order."""
+    with open(Path(run_dir) / TIMESERIES_COLUMNS_FILE, newline="", encoding="utf-8") as fh:
+        return {r["column"]: (r["unit"], r["meaning"]) for r in csv.DictReader(fh)}
+
 def _format_value(v: Any) -> str:
     """A float written so that it reads back to the same bits (``repr``)."""
     return repr(float(v))
@@ -184,7 +241,10 @@ class TimeseriesWriter:
 
     ``columns`` fixes the header of a new file; an existing file keeps its
     own header (a resumed run) and rows are written in its column order, a
-    missing value as ``nan``. Use as a context manager.
+    missing value as ``nan``. The units of the columns
+    (:data:`TIMESERIES_COLUMNS`) go to ``timeseries_columns.csv`` beside it
+    (written with a new file, and for an older run directory that has none).
+    Use as a context manager.
     """
 
     def __init__(self, path: str | Path, columns: Iterable[str] | None = None):
@@ -200,6 +260,8 @@ class TimeseriesWriter:
             self._fh = open(self.path, "w", newline="", encoding="utf-8")
             self._fh.write(",".join(self.columns) + "\n")
             self._fh.flush()
+        if not self.path.with_name(TIMESERIES_COLUMNS_FILE).exists():
+            _write_timeseries_columns(self.path, self.columns)
 
     def write_row(self, row: Mapping[str, Any]) -> None:
         """Append one row (``{column: value}``) and flush it to the OS."""
@@ -480,7 +542,8 @@ def load_checkpoint(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
 def remove_outputs(run_dir: str | Path) -> None:
     """Delete everything a run wrote except ``config.toml`` (restart of a run killed before its first checkpoint)."""
     run_dir = Path(run_dir)
-    for name in (SUMMARY_FILE, TIMESERIES_FILE, CHECKPOINT_FILE, "capsule.xdmf", "squirmer.xdmf"):
+    for name in (SUMMARY_FILE, TIMESERIES_FILE, TIMESERIES_COLUMNS_FILE, CHECKPOINT_FILE,
+                 "capsule.xdmf", "squirmer.xdmf"):
         (run_dir / name).unlink(missing_ok=True)
     for folder in (SNAPSHOT_DIR, PLOTS_DIR):
         shutil.rmtree(run_dir / folder, ignore_errors=True)
