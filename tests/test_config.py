@@ -228,8 +228,15 @@ def test_bad_input_is_named(override, message):
     "numerics.max_subdivision=12", "run.output_interval=5e-3", "flow.shear_rate=0",
     "squirmer.position=[0, 0, 2.9]", "capsule.enabled=false",
 ])
-def test_limits_that_are_allowed(override):
-    load_config(overrides=[override])
+def test_limits_that_are_allowed_are_kept_and_round_trip(override, tmp_path):
+    """A value at the edge of its range is accepted, stored as given, and survives the TOML."""
+    key, _, text = override.partition("=")
+    section, name = key.split(".")
+    expected = tomllib.loads(f"v = {text}")["v"]
+    c = load_config(overrides=[override])
+    assert config_to_dict(c)[section][name] == expected
+    again = load_config(write(tmp_path, config_to_toml(c)))
+    assert again == c and config_to_dict(again)[section][name] == expected
 
 
 def test_start_limit_follows_the_gap():
