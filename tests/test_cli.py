@@ -28,13 +28,8 @@ SETS = ["--set", "capsule.mesh_level=1", "--set", "squirmer.mesh_level=0", "--se
 
 
 @pytest.fixture
-def fake(monkeypatch):
-    for var in ("FAKESIM_RATE", "FAKESIM_FAIL_AT_STEP", "FAKESIM_KILL_AT_STEP", "FAKESIM_SLEEP"):
-        monkeypatch.delenv(var, raising=False)
+def fake(monkeypatch, fake_knobs, no_plots):                   # plots are tested elsewhere
     monkeypatch.setenv(SIMULATION_FACTORY_ENV, "fakesim:make_fake_simulation")
-    import capswim.plots
-
-    monkeypatch.setattr(capswim.plots, "plot_run", lambda run_dir: [])    # plots are tested elsewhere
 
 
 def cli(capsys, *argv):
@@ -226,13 +221,10 @@ def test_real_run_end_to_end(tmp_path, stepper):
     assert len(list((out / "plots").glob("*.png"))) == 3
 
 
-def test_real_run_resumes_bit_for_bit(tmp_path, stepper, monkeypatch):
+def test_real_run_resumes_bit_for_bit(tmp_path, stepper, monkeypatch, no_plots):
     from fakesim import assert_same_run
 
     monkeypatch.delenv(SIMULATION_FACTORY_ENV, raising=False)
-    import capswim.plots
-
-    monkeypatch.setattr(capswim.plots, "plot_run", lambda run_dir: [])
     from capswim.config import load_config
     from capswim.run import run
 

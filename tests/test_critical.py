@@ -118,10 +118,9 @@ def fake_run(config, out_dir, *, resume, progress):
     return types.SimpleNamespace(summary=summary)
 
 
-@pytest.fixture(scope="module")
-def client():
-    with studies.open_client(workers=2) as c:
-        yield c
+@pytest.fixture
+def client(dask_client):
+    return dask_client
 
 
 def n_calls(out: Path) -> int:
@@ -177,33 +176,13 @@ def test_find_critical_end_point_and_failure_reports(tmp_path, client):
 # ---------------------------------------------------------------------------
 # end to end: ``capswim critical`` on a cheap case, checked by a scan
 # ---------------------------------------------------------------------------
-# The capsule alone in shear of tests/test_sweep.py (42 nodes, 50 steps):
-# with rupture at d = 0.06 by t = 0.5, Ca_0 lies between 0.1 and 0.2.
+# The cheap case of conftest.py: a capsule alone in shear, Ca_0 between 0.1 and 0.2.
 
-CHEAP_CASE = """\
-[capsule]
-mesh_level = 1
-damage_threshold = 0.0
-damage_hardening = 1.0
-rupture_damage = 0.06
-[squirmer]
-enabled = false
-[flow]
-kind = "shear"
-shear_rate = 1.0
-[run]
-dt = 0.01
-t_end = 0.5
-output_interval = 0.05
-snapshot_interval = 0.25
-checkpoint_interval = 0.25
-"""
-
-
-def test_critical_command_brackets_what_a_scan_confirms(tmp_path, capsys):
+@pytest.mark.e2e
+def test_critical_command_brackets_what_a_scan_confirms(tmp_path, capsys, cheap_shear_case):
     from capswim.cli import main
 
-    (tmp_path / "cheap.toml").write_text(CHEAP_CASE)
+    (tmp_path / "cheap.toml").write_text(cheap_shear_case)
     out = tmp_path / "crit"
     args = ["critical", str(tmp_path / "cheap.toml"), "--low", "0.05", "--high", "0.3",
             "--tol", "0.05", "--workers", "2", "--out", str(out), "--quiet"]

@@ -1,6 +1,8 @@
 """End to end with the real physics: SIGKILL and resume, and the README's quick command.
 
-These start ``capswim`` in subprocesses exactly as a user does.
+These start ``capswim`` in subprocesses exactly as a user does. They are the
+slow end-to-end tests (marker ``e2e``): selected by default and by CI, left
+out of a quick local run with ``python -m pytest -m "not slow and not e2e"``.
 """
 
 import json
@@ -16,6 +18,8 @@ from pathlib import Path
 import pytest
 
 from fakesim import assert_same_run
+
+pytestmark = pytest.mark.e2e
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--set", "capsule.mesh_level=2", "--set", "squirmer.mesh_level=1",

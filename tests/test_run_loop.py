@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 import fakesim
+from conftest import TINY_RUN
 from fakesim import assert_same_run
 from capswim import io
 from capswim.config import config_to_toml, load_config
@@ -29,14 +30,11 @@ from capswim.run import SIMULATION_FACTORY_ENV, RunFailed, membrane_state, run
 TESTS = Path(__file__).resolve().parent
 REQUIRED_COLUMNS = ("t x y z ex ey ez Ux Uy Uz Ox Oy Oz d_max w_max min_gap volume area D12 "
                     "cx cy cz").split()
-BASE = ["capsule.mesh_level=1", "squirmer.mesh_level=0", "run.dt=0.01", "run.t_end=1.0",
-        "run.output_interval=0.05", "run.snapshot_interval=0.25", "run.checkpoint_interval=0.5"]
+BASE = list(TINY_RUN)
 
 
 @pytest.fixture(autouse=True)
-def fake(monkeypatch):
-    for var in ("FAKESIM_RATE", "FAKESIM_FAIL_AT_STEP", "FAKESIM_KILL_AT_STEP", "FAKESIM_SLEEP"):
-        monkeypatch.delenv(var, raising=False)
+def fake(monkeypatch, fake_knobs):
     monkeypatch.setenv(SIMULATION_FACTORY_ENV, "fakesim:make_fake_simulation")
 
 
@@ -46,11 +44,9 @@ def with_plots():
 
 
 @pytest.fixture(autouse=True)
-def skip_plots(request, monkeypatch):
+def skip_plots(request):
     if "with_plots" not in request.fixturenames:
-        import capswim.plots
-
-        monkeypatch.setattr(capswim.plots, "plot_run", lambda run_dir: [])
+        request.getfixturevalue("no_plots")
 
 
 def config(*extra):
@@ -305,6 +301,7 @@ def test_resume_refuses_another_config(tmp_path):
     run(same, tmp_path / "r", resume=True, progress=False)
 
 
+@pytest.mark.e2e
 @pytest.mark.timeout(120)
 def test_sigkill_after_a_checkpoint_then_resume(tmp_path):
     """A real ``kill -9`` of ``python -m capswim.cli run`` after its first checkpoint, then --resume."""

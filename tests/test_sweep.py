@@ -20,6 +20,7 @@ import pytest
 
 from capswim import io, studies
 from capswim.config import ConfigError, config_to_toml
+from conftest import CHEAP_SHEAR_CASE
 
 # The stand-in runner below must reach spawned worker processes, which cannot
 # import this test module: pickle its functions by value.
@@ -162,16 +163,9 @@ def fake_run(config, out_dir, *, resume, progress):
     return types.SimpleNamespace(summary=summary, timeseries={})
 
 
-@pytest.fixture(scope="module")
-def client():
-    """Two local worker processes, as ``capswim sweep --workers 2`` opens them;
-    a task whose worker died once is failed (the default is 3 retries)."""
-    import dask
-    import distributed  # noqa: F401 - loads its config: dask.config.set must not create it
-
-    with dask.config.set({"distributed.scheduler.allowed-failures": 1}), \
-            studies.open_client(workers=2) as c:
-        yield c
+@pytest.fixture
+def client(dask_client):
+    return dask_client
 
 
 def calls(case_dir: Path) -> int:
@@ -256,29 +250,7 @@ def test_results_csv_is_rewritten_as_cases_finish(tmp_path, client, monkeypatch)
 # ---------------------------------------------------------------------------
 # end to end: the real ``capswim sweep`` on a cheap case
 # ---------------------------------------------------------------------------
-# A capsule alone in shear on a 42-node mesh, 0.5 time units (50 steps of
-# 0.01): about a second a run. Damage starts at once (damage_threshold = 0)
-# and a low rupture level makes the state depend on Ca: at t = 0.5, d_max is
-# about 0.03, 0.05, 0.07, 0.08 for Ca = 0.05, 0.1, 0.2, 0.3.
-
-CHEAP_CASE = """\
-[capsule]
-mesh_level = 1
-damage_threshold = 0.0
-damage_hardening = 1.0
-rupture_damage = 0.06
-[squirmer]
-enabled = false
-[flow]
-kind = "shear"
-shear_rate = 1.0
-[run]
-dt = 0.01
-t_end = 0.5
-output_interval = 0.05
-snapshot_interval = 0.25
-checkpoint_interval = 0.1
-"""
+# The cheap case of conftest.py (a capsule alone in shear, about a second a run).
 
 CHEAP_SWEEP = """\
 base = "cheap.toml"
@@ -291,7 +263,7 @@ FIELDS = ("state", "d_max", "t_rupture", "t_end", "steps", "status")
 
 def write_cheap(folder: Path) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "cheap.toml").write_text(CHEAP_CASE)
+    (folder / "cheap.toml").write_text(CHEAP_SHEAR_CASE)
     (folder / "sweep.toml").write_text(CHEAP_SWEEP)
     return folder / "sweep.toml"
 
@@ -318,6 +290,7 @@ def reference(tmp_path_factory):
     return folder / "out"
 
 
+@pytest.mark.e2e
 def test_real_sweep_runs_every_case_once(reference):
     rows = results(reference)
     assert list(rows) == ["Ca=0.05", "Ca=0.1", "Ca=0.2", "Ca=0.3"]
@@ -356,6 +329,7 @@ def _group_alive(pgid: int) -> list[int]:
     return alive
 
 
+@pytest.mark.e2e
 def test_killed_sweep_resumes_without_recomputing(tmp_path, reference):
     import signal
     import subprocess
@@ -445,6 +419,7 @@ def dask_cluster():
                 p.wait(timeout=10)
 
 
+@pytest.mark.e2e
 def test_sweep_on_an_external_scheduler(tmp_path, reference, dask_cluster):
     sweep_file = write_cheap(tmp_path)
     proc = capswim("sweep", sweep_file, "--out", tmp_path / "out", "--scheduler", dask_cluster,
