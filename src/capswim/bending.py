@@ -48,8 +48,11 @@ import numba
 import numpy as np
 
 from .mesh import Mesh
+from .subdivision import LoopStencil, loop_stencil
 
 __all__ = [
+    "SCHEMES",
+    "DEFAULT_SCHEME",
     "cotangent_laplacian",
     "mean_curvature",
     "gaussian_curvature",
@@ -58,6 +61,15 @@ __all__ = [
     "bending_force_density_direct",
     "bending_forces",
 ]
+
+#: Bending discretisations: "cotangent" (the discrete-differential-geometry
+#: formula, the default) and "subdivision" (Loop thin-shell, minus the exact
+#: gradient of a convergent energy). Neither force is pointwise convergent on
+#: the projected icosphere (module docstring), so the default stays.
+SCHEMES = ("subdivision", "cotangent")
+DEFAULT_SCHEME = "cotangent"
+#: Points of the triangle rule of the subdivision energy (1, 3 or 6).
+QUADRATURE_ORDER = 3
 
 
 # ---------------------------------------------------------------------------
@@ -181,14 +193,21 @@ def gaussian_curvature(mesh: Mesh) -> np.ndarray:
     return _gaussian_curvature(mesh, angle)
 
 
-def helfrich_energy(mesh: Mesh, *, bending_modulus) -> float:
-    """Discrete Helfrich energy ``(E_b/2) sum_i (2 H_i)^2 A_i`` (units of ``E_b``).
+def helfrich_energy(mesh: Mesh, *, bending_modulus, scheme: str = DEFAULT_SCHEME) -> float:
+    """Discrete Helfrich energy ``(E_b/2) integral (2H)^2 dA`` (units of ``E_b``).
 
-    ``8 pi E_b`` on a sphere of any radius, to a discretisation error that
-    falls with refinement. ``bending_modulus`` ``E_b >= 0``.
+    ``scheme="subdivision"``: the integral over the Loop limit surface of the
+    mesh (control net), by the triangle rule of :data:`QUADRATURE_ORDER`
+    points on every patch; its exact gradient is the subdivision force.
+    ``scheme="cotangent"``: ``(E_b/2) sum_i (2 H_i)^2 A_i`` with the nodal
+    :func:`mean_curvature` and mixed areas. Either is ``8 pi E_b`` on a
+    sphere of any radius, to a discretisation error that falls with
+    refinement. ``bending_modulus`` ``E_b >= 0`` (docs/model.md section 2).
     """
     mesh = _check_mesh(mesh)
     eb = _check_modulus(bending_modulus)
+    if _check_scheme(scheme) == "subdivision":
+        return _subdivision_energy(mesh, eb)
     H = mean_curvature(mesh)
     return float(0.5 * eb * np.sum(4.0 * H * H * mesh.mixed_areas))
 
@@ -248,25 +267,170 @@ def _bending_kernel(nodes, faces, areas, normals, eb):
     return out
 
 
-def bending_force_density(mesh: Mesh, *, bending_modulus) -> np.ndarray:
+# ---------------------------------------------------------------------------
+# Loop-subdivision thin-shell scheme: the exact gradient of a convergent energy
+# ---------------------------------------------------------------------------
+
+def _check_scheme(scheme) -> str:
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {', '.join(SCHEMES)}, got {scheme!r}")
+    return scheme
+
+
+def _surface_derivatives(stencil: LoopStencil, nodes: np.ndarray) -> np.ndarray:
+    """``x_v, x_w, x_vv, x_vw, x_ww`` of the limit surface at every quadrature point, ``(M, Q, 5, 3)``."""
+    W = stencil.weights[stencil.table]                       # (M, Q, 12, 5)
+    return np.einsum("mqkr,mkd->mqrd", W, nodes[stencil.nodes])
+
+
+def _energy_terms(D: np.ndarray):
+    """Energy density ``h^2 J`` and its gradient w.r.t. ``D = (a1, a2, a11, a12, a22)``.
+
+    ``D (..., 5, 3)``; ``m = a1 x a2``, ``J = |m|``, ``g_ab = a_a . a_b``,
+    ``p = g22 a11 - 2 g12 a12 + g11 a22`` and ``Q = m . p``, so that
+    ``2H = g^{ab} b_ab = Q / J^3`` and ``(2H)^2 J = Q^2 / J^5``.
+    Returns ``(Q^2 / J^5 (...,), d/dD (..., 5, 3))``.
+    """
+    a1, a2, a11, a12, a22 = (D[..., r, :] for r in range(5))
+    dot = lambda x, y: np.einsum("...d,...d->...", x, y)
+    m = np.cross(a1, a2)
+    J = np.sqrt(dot(m, m))
+    n = m / J[..., None]
+    g11, g12, g22 = dot(a1, a1), dot(a1, a2), dot(a2, a2)
+    p = g22[..., None] * a11 - 2 * g12[..., None] * a12 + g11[..., None] * a22
+    Q = dot(m, p)
+    m11, m12, m22 = dot(m, a11), dot(m, a12), dot(m, a22)
+    dq1 = 2 * m22[..., None] * a1 - 2 * m12[..., None] * a2 + np.cross(a2, p)
+    dq2 = 2 * m11[..., None] * a2 - 2 * m12[..., None] * a1 + np.cross(p, a1)
+    dj1, dj2 = np.cross(a2, n), np.cross(n, a1)
+    e_q = (2 * Q / J**5)[..., None]                          # d(Q^2/J^5)/dQ
+    e_j = (-5 * Q * Q / J**6)[..., None]                     # d(Q^2/J^5)/dJ
+    grad = np.stack([e_q * dq1 + e_j * dj1, e_q * dq2 + e_j * dj2,
+                     e_q * g22[..., None] * m, e_q * (-2 * g12[..., None]) * m,
+                     e_q * g11[..., None] * m], axis=-2)
+    return Q * Q / J**5, grad
+
+
+def _subdivision_energy(mesh: Mesh, eb: float) -> float:
+    stencil = loop_stencil(mesh.topology, order=QUADRATURE_ORDER)
+    density, _ = _energy_terms(_surface_derivatives(stencil, mesh.nodes))
+    return float(0.5 * eb * np.sum(density * stencil.quad_weights))
+
+
+def _subdivision_forces_direct(mesh: Mesh, eb: float) -> np.ndarray:
+    """NumPy twin: ``F_k = -(E_b/2) sum_q w_q sum_r W_qkr d(h^2 J)/dD_r``, scattered."""
+    stencil = loop_stencil(mesh.topology, order=QUADRATURE_ORDER)
+    _, grad = _energy_terms(_surface_derivatives(stencil, mesh.nodes))   # (M, Q, 5, 3)
+    W = stencil.weights[stencil.table]
+    corner = -0.5 * eb * np.einsum("q,mqkr,mqrd->mkd", stencil.quad_weights, W, grad)
+    forces = np.zeros((mesh.n_nodes, 3))
+    np.add.at(forces, stencil.nodes.ravel(), corner.reshape(-1, 3))
+    return forces
+
+
+@numba.njit(cache=True)
+def _subdivision_kernel(nodes, stencil_nodes, table, weights, quad_weights, eb):
+    """Fast twin of :func:`_subdivision_forces_direct`: one pass over the faces, serial scatter."""
+    out = np.zeros(nodes.shape)
+    m_faces, n_sten = stencil_nodes.shape
+    n_q = quad_weights.shape[0]
+    D = np.empty((5, 3))
+    G = np.empty((5, 3))
+    for f in range(m_faces):
+        t = table[f]
+        for q in range(n_q):
+            for r in range(5):
+                for c in range(3):
+                    D[r, c] = 0.0
+            for k in range(n_sten):
+                i = stencil_nodes[f, k]
+                x0, x1, x2 = nodes[i, 0], nodes[i, 1], nodes[i, 2]
+                for r in range(5):
+                    wk = weights[t, q, k, r]
+                    D[r, 0] += wk * x0
+                    D[r, 1] += wk * x1
+                    D[r, 2] += wk * x2
+            a1x, a1y, a1z = D[0, 0], D[0, 1], D[0, 2]
+            a2x, a2y, a2z = D[1, 0], D[1, 1], D[1, 2]
+            mx = a1y * a2z - a1z * a2y
+            my = a1z * a2x - a1x * a2z
+            mz = a1x * a2y - a1y * a2x
+            J = np.sqrt(mx * mx + my * my + mz * mz)
+            nx, ny, nz = mx / J, my / J, mz / J
+            g11 = a1x * a1x + a1y * a1y + a1z * a1z
+            g12 = a1x * a2x + a1y * a2y + a1z * a2z
+            g22 = a2x * a2x + a2y * a2y + a2z * a2z
+            px = g22 * D[2, 0] - 2.0 * g12 * D[3, 0] + g11 * D[4, 0]
+            py = g22 * D[2, 1] - 2.0 * g12 * D[3, 1] + g11 * D[4, 1]
+            pz = g22 * D[2, 2] - 2.0 * g12 * D[3, 2] + g11 * D[4, 2]
+            Q = mx * px + my * py + mz * pz
+            m11 = mx * D[2, 0] + my * D[2, 1] + mz * D[2, 2]
+            m12 = mx * D[3, 0] + my * D[3, 1] + mz * D[3, 2]
+            m22 = mx * D[4, 0] + my * D[4, 1] + mz * D[4, 2]
+            J2 = J * J
+            e_q = 2.0 * Q / (J2 * J2 * J)
+            e_j = -5.0 * Q * Q / (J2 * J2 * J2)
+            s = -0.5 * eb * quad_weights[q]
+            e_q *= s
+            e_j *= s
+            # d/da1 and d/da2 (see _energy_terms), then d/da11, d/da12, d/da22
+            G[0, 0] = e_q * (2 * m22 * a1x - 2 * m12 * a2x + a2y * pz - a2z * py) + e_j * (a2y * nz - a2z * ny)
+            G[0, 1] = e_q * (2 * m22 * a1y - 2 * m12 * a2y + a2z * px - a2x * pz) + e_j * (a2z * nx - a2x * nz)
+            G[0, 2] = e_q * (2 * m22 * a1z - 2 * m12 * a2z + a2x * py - a2y * px) + e_j * (a2x * ny - a2y * nx)
+            G[1, 0] = e_q * (2 * m11 * a2x - 2 * m12 * a1x + py * a1z - pz * a1y) + e_j * (ny * a1z - nz * a1y)
+            G[1, 1] = e_q * (2 * m11 * a2y - 2 * m12 * a1y + pz * a1x - px * a1z) + e_j * (nz * a1x - nx * a1z)
+            G[1, 2] = e_q * (2 * m11 * a2z - 2 * m12 * a1z + px * a1y - py * a1x) + e_j * (nx * a1y - ny * a1x)
+            G[2, 0], G[2, 1], G[2, 2] = e_q * g22 * mx, e_q * g22 * my, e_q * g22 * mz
+            G[3, 0], G[3, 1], G[3, 2] = -2 * e_q * g12 * mx, -2 * e_q * g12 * my, -2 * e_q * g12 * mz
+            G[4, 0], G[4, 1], G[4, 2] = e_q * g11 * mx, e_q * g11 * my, e_q * g11 * mz
+            for k in range(n_sten):
+                i = stencil_nodes[f, k]
+                f0 = 0.0
+                f1 = 0.0
+                f2 = 0.0
+                for r in range(5):
+                    wk = weights[t, q, k, r]
+                    f0 += wk * G[r, 0]
+                    f1 += wk * G[r, 1]
+                    f2 += wk * G[r, 2]
+                out[i, 0] += f0
+                out[i, 1] += f1
+                out[i, 2] += f2
+    return out
+
+
+def _subdivision_forces(mesh: Mesh, eb: float) -> np.ndarray:
+    stencil = loop_stencil(mesh.topology, order=QUADRATURE_ORDER)
+    return _subdivision_kernel(mesh.nodes, stencil.nodes, stencil.table, stencil.weights,
+                               stencil.quad_weights, eb)
+
+
+# ---------------------------------------------------------------------------
+# public forces
+# ---------------------------------------------------------------------------
+
+def bending_force_density(mesh: Mesh, *, bending_modulus, scheme: str = DEFAULT_SCHEME) -> np.ndarray:
     """Bending load on the fluid per area, ``(N, 3)`` (units ``E_b`` / length^3).
 
-    ``q_b = -2 E_b [L H + 2 H (H^2 - K)] n`` with ``L`` the cotangent
-    Laplace-Beltrami, ``H`` and ``K`` from :func:`mean_curvature` and
-    :func:`gaussian_curvature`, ``n`` the outward vertex normal (MODEL.md
-    section 2). Restoring: it points as minus the gradient of
-    :func:`helfrich_energy`. Vanishes on a sphere (to discretisation error).
-    A Numba kernel; :func:`bending_force_density_direct` is its NumPy twin.
+    :func:`bending_forces` divided by the mixed Voronoi areas of the mesh,
+    the nodal areas of every membrane load (docs/model.md section 2).
+    ``scheme="cotangent"`` evaluates ``q_b = -2 E_b [L H + 2 H (H^2 - K)] n``
+    directly, ``L`` the cotangent Laplace-Beltrami, ``H`` and ``K`` from
+    :func:`mean_curvature` and :func:`gaussian_curvature`, ``n`` the outward
+    vertex normal. Numba kernels; :func:`bending_force_density_direct` is
+    their NumPy twin.
     """
-    mesh = _check_mesh(mesh)
-    eb = _check_modulus(bending_modulus)
-    return _bending_kernel(mesh.nodes, mesh.faces, mesh.mixed_areas, mesh.vertex_normals, eb)
+    return bending_forces(mesh, bending_modulus=bending_modulus,
+                          scheme=scheme) / mesh.mixed_areas[:, None]
 
 
-def bending_force_density_direct(mesh: Mesh, *, bending_modulus) -> np.ndarray:
-    """NumPy twin of :func:`bending_force_density` (same formula, vectorised)."""
+def bending_force_density_direct(mesh: Mesh, *, bending_modulus,
+                                 scheme: str = DEFAULT_SCHEME) -> np.ndarray:
+    """NumPy twin of :func:`bending_force_density` (same formulas, vectorised)."""
     mesh = _check_mesh(mesh)
     eb = _check_modulus(bending_modulus)
+    if _check_scheme(scheme) == "subdivision":
+        return _subdivision_forces_direct(mesh, eb) / mesh.mixed_areas[:, None]
     edges, cot, angle = _corner_geometry(mesh)
     H = _mean_curvature(mesh, edges, cot)
     K = _gaussian_curvature(mesh, angle)
@@ -274,11 +438,22 @@ def bending_force_density_direct(mesh: Mesh, *, bending_modulus) -> np.ndarray:
     return (-2.0 * eb * (lh + 2.0 * H * (H * H - K)))[:, None] * mesh.vertex_normals
 
 
-def bending_forces(mesh: Mesh, *, bending_modulus) -> np.ndarray:
-    """Nodal bending forces on the fluid, ``q_b * A_i``, ``(N, 3)`` (units ``E_b`` / length).
+def bending_forces(mesh: Mesh, *, bending_modulus, scheme: str = DEFAULT_SCHEME) -> np.ndarray:
+    """Nodal bending forces on the fluid, ``(N, 3)`` (units ``E_b`` / length).
 
+    ``scheme="subdivision"`` (default): ``-dE/dx_i`` of the subdivision
+    :func:`helfrich_energy`, exactly; the mesh nodes are the control net of
+    the Loop limit surface (:mod:`capswim.subdivision`), so the forces act on
+    the P1 nodes. Net force and torque vanish to rounding; restoring.
+    ``scheme="cotangent"``: ``q_b * A_i`` with the cotangent ``q_b`` of
+    :func:`bending_force_density` and mixed Voronoi areas ``A_i`` (not a
+    gradient; not pointwise convergent, kept for comparison).
     What the time loop adds to the elastic nodal forces of
-    :func:`capswim.membrane.membrane_forces`; ``A_i`` mixed Voronoi areas.
+    :func:`capswim.membrane.membrane_forces` (docs/model.md section 2).
     """
     mesh = _check_mesh(mesh)
-    return bending_force_density(mesh, bending_modulus=bending_modulus) * mesh.mixed_areas[:, None]
+    eb = _check_modulus(bending_modulus)
+    if _check_scheme(scheme) == "subdivision":
+        return _subdivision_forces(mesh, eb)
+    q = _bending_kernel(mesh.nodes, mesh.faces, mesh.mixed_areas, mesh.vertex_normals, eb)
+    return q * mesh.mixed_areas[:, None]
