@@ -335,3 +335,123 @@ def test_reference_is_frozen_and_read_only(ref3):
         ref3.area0 = None
     with pytest.raises(ValueError):
         ref3.area0[0] = 1.0
+
+
+# ---------------------------------------------------------------------------
+# the Skalak law (docs/model.md section 2)
+# ---------------------------------------------------------------------------
+
+def skalak_tension(lam, C):
+    """Isotropic Cauchy tension of the Skalak law, ``T = w'(lam) / (2 lam)``.
+
+    ``w = (G/4)(I1^2 + 2 I1 - 2 I2 + C I2^2)``, ``I1 = 2 lam^2 - 2``,
+    ``I2 = lam^4 - 1`` give ``T = G [lam^2 - 1 + C lam^2 (lam^4 - 1)]``.
+    """
+    return G_S * (lam**2 - 1 + C * lam**2 * (lam**4 - 1))
+
+
+@pytest.mark.parametrize("C", [0.25, 1.0, 10.0])
+@pytest.mark.parametrize("lam", [0.9, 1.05, 1.3])
+def test_skalak_inflation_energy_and_load_are_analytic(lam, C):
+    a = 4.0
+    mesh = icosphere(3, radius=a)
+    ref = membrane_reference(mesh)
+    current = mesh.with_nodes(lam * mesh.nodes)
+    law = dict(law="skalak", skalak_C=C)
+    forces, w = membrane_forces(ref, current.nodes, shear_modulus=G_S, **law)
+    i1, i2 = 2 * lam**2 - 2, lam**4 - 1
+    w_exact = 0.25 * G_S * (i1**2 + 2 * i1 - 2 * i2 + C * i2**2)
+    np.testing.assert_allclose(w, w_exact, rtol=1e-12)
+    np.testing.assert_allclose(membrane_energy(ref, current.nodes, shear_modulus=G_S, **law),
+                               w_exact * mesh.area, rtol=1e-12)
+    exact = 2 * skalak_tension(lam, C) / (lam * a)
+    r_hat = current.nodes / np.linalg.norm(current.nodes, axis=1, keepdims=True)
+    radial = np.einsum("nd,nd->n", forces / current.mixed_areas[:, None], r_hat)
+    np.testing.assert_allclose(radial, -exact, rtol=1e-12,
+                               err_msg="radial mixed-area load of an inflated Skalak sphere")
+
+
+def test_skalak_small_strain_moduli():
+    """Small isotropic stretch: tension ~ K_s (J - 1) with K_s = G (1 + 2C); C = 1 is neo-Hookean's 3G."""
+    for C in (0.25, 1.0, 10.0):
+        eps = 1e-6
+        area_strain = (1 + eps) ** 2 - 1
+        np.testing.assert_allclose(skalak_tension(1 + eps, C) / area_strain,
+                                   G_S * (1 + 2 * C), rtol=1e-5)
+    np.testing.assert_allclose(G_S * (1 - (1 + eps) ** -6) / area_strain, 3 * G_S, rtol=1e-5)
+
+
+@pytest.mark.parametrize("damaged", [False, True])
+def test_skalak_forces_are_minus_the_energy_gradient(damaged):
+    mesh = icosphere(2, radius=4.0)
+    ref = membrane_reference(mesh)
+    x = random_deformation(mesh, seed=21)
+    d = np.random.default_rng(22).uniform(0.0, 0.95, mesh.n_faces) if damaged else None
+    law = dict(law="skalak", skalak_C=3.0)
+    forces, _ = membrane_forces(ref, x, shear_modulus=G_S, damage=d, **law)
+    step = 1e-6 * mesh.mean_edge_length
+    grad = np.zeros_like(x)
+    for i in range(len(x)):
+        for c in range(3):
+            xp, xm = x.copy(), x.copy()
+            xp[i, c] += step
+            xm[i, c] -= step
+            grad[i, c] = (membrane_energy(ref, xp, shear_modulus=G_S, damage=d, **law)
+                          - membrane_energy(ref, xm, shear_modulus=G_S, damage=d, **law)) / (2 * step)
+    err = np.abs(forces + grad).max() / np.abs(forces).max()
+    assert err < 1e-7, err
+    assert np.abs(forces).max() > 0.1 * G_S * mesh.mean_edge_length
+
+
+def test_skalak_rigid_motions_and_invariants(sphere3, ref3):
+    law = dict(law="skalak", skalak_C=2.0)
+    rot = Rotation.random(random_state=23).as_matrix()
+    x = sphere3.nodes @ rot.T + np.array([1.0, -2.0, 0.5])
+    forces, w = membrane_forces(ref3, x, shear_modulus=G_S, **law)
+    assert np.abs(w).max() < 1e-12 * G_S
+    assert np.abs(forces).max() < 1e-12 * G_S * sphere3.mean_edge_length
+    # a deformed state: rotation covariance, zero net force and torque
+    y = random_deformation(sphere3, seed=24, noise=0.1)
+    f, w = membrane_forces(ref3, y, shear_modulus=G_S, **law)
+    f_rot, w_rot = membrane_forces(ref3, y @ rot.T + 2.0, shear_modulus=G_S, **law)
+    np.testing.assert_allclose(w_rot, w, rtol=1e-11)
+    np.testing.assert_allclose(f_rot, f @ rot.T, rtol=0, atol=1e-11 * np.abs(f).max())
+    scale_f = np.abs(f).sum()
+    assert np.abs(f.sum(axis=0)).max() < 1e-13 * scale_f
+    assert np.abs(np.cross(y, f).sum(axis=0)).max() < 1e-13 * (
+        np.linalg.norm(y, axis=1) * np.linalg.norm(f, axis=1)).sum()
+
+
+def test_skalak_fast_kernel_equals_direct_twin_and_damage_acts_the_same(sphere3, ref3):
+    law = dict(law="skalak", skalak_C=5.0)
+    x = random_deformation(sphere3, seed=25, noise=0.1)
+    d = np.random.default_rng(26).uniform(0.0, 1.0, sphere3.n_faces)
+    f_fast, w_fast = membrane_forces(ref3, x, shear_modulus=G_S, damage=d, **law)
+    f_dir, w_dir = membrane_forces_direct(ref3, x, shear_modulus=G_S, damage=d, **law)
+    np.testing.assert_allclose(w_fast, w_dir, rtol=1e-13)
+    np.testing.assert_allclose(f_fast, f_dir, rtol=0, atol=1e-13 * np.abs(f_dir).max())
+    # w is the undamaged Skalak energy, different from the neo-Hookean one
+    f0, w0 = membrane_forces(ref3, x, shear_modulus=G_S, **law)
+    np.testing.assert_array_equal(w_fast, w0)
+    _, w_nh = membrane_forces(ref3, x, shear_modulus=G_S)
+    assert np.abs(w0 - w_nh).max() > 0.1 * np.abs(w_nh).max()
+    # uniform damage scales the forces by (1 - d)
+    f_half, _ = membrane_forces(ref3, x, shear_modulus=G_S, damage=np.full(sphere3.n_faces, 0.3),
+                                **law)
+    np.testing.assert_allclose(f_half, 0.7 * f0, rtol=0, atol=1e-12 * np.abs(f0).max())
+
+
+@pytest.mark.parametrize("func", [membrane_forces, membrane_forces_direct, membrane_energy])
+@pytest.mark.parametrize("kwargs, name", [
+    (dict(law="mooney"), "law"),
+    (dict(law=None), "law"),
+    (dict(law="skalak"), "skalak_C"),
+    (dict(law="skalak", skalak_C=0.0), "skalak_C"),
+    (dict(law="skalak", skalak_C=-1.0), "skalak_C"),
+    (dict(law="skalak", skalak_C=np.inf), "skalak_C"),
+    (dict(law="skalak", skalak_C=True), "skalak_C"),
+])
+def test_bad_law_names_the_argument(func, kwargs, name):
+    mesh = icosphere(1)
+    with pytest.raises(ValueError, match=name):
+        func(mesh, mesh.nodes, shear_modulus=1.0, **kwargs)

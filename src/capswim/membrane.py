@@ -16,7 +16,16 @@ orthonormal tangent basis of the reference triangle. From it
     w_NH = (G_s / 2) (I1 - 1 + 1 / (I2 + 1))            (energy per reference area)
     S  = 2 dw_NH/dC = G_s (Id - C^{-1} / det C)         (second Piola-Kirchhoff)
 
-The total (damaged) energy is ``E = sum_e A0_e (1 - d_e) w_NH_e`` and the
+or, with ``law="skalak"`` and area-dilatation parameter ``C``,
+
+    w_Sk = (G_s / 4) (I1^2 + 2 I1 - 2 I2 + C I2^2)
+    S    = G_s [(I1 + 1) Id + (C I2 - 1) adj C]         (adj C = det C C^{-1})
+
+(small-deformation shear modulus ``G_s``, area-dilatation modulus
+``G_s (1 + 2C)``, surface Poisson ratio ``C / (1 + C)``; the neo-Hookean
+law's are ``3 G_s`` and 1/2). ``w`` below is the chosen law's energy.
+
+The total (damaged) energy is ``E = sum_e A0_e (1 - d_e) w_e`` and the
 nodal force of corner ``a`` of element ``e`` is
 
     F_a = - dE/dx_a = - A0_e (1 - d_e) F S grad N_a,    grad N_a in the reference basis,
@@ -27,7 +36,7 @@ held fixed in the derivative.
 
 Damage law (Grandmaison, Brancherie & Salsac 2021; MODEL.md section 2):
 
-    w_max_e(t) = max over tau <= t of w_NH_e(tau)       (never decreases)
+    w_max_e(t) = max over tau <= t of w_e(tau)          (never decreases; undamaged w)
     d_e        = clip((w_max_e - Y_D) / Y_C, 0, 1)
 
 so the Cauchy tension of a damaged element is ``(1 - d_e)`` times the
@@ -57,6 +66,7 @@ import numpy as np
 from .mesh import Mesh
 
 __all__ = [
+    "LAWS",
     "MembraneReference",
     "membrane_reference",
     "membrane_forces",
@@ -68,6 +78,10 @@ __all__ = [
     "membrane_state",
     "PARALLEL_MIN_FACES",
 ]
+
+
+#: Constitutive laws of the membrane (docs/model.md section 2).
+LAWS = ("neo-hookean", "skalak")
 
 
 # ---------------------------------------------------------------------------
@@ -186,6 +200,18 @@ def _check_modulus(shear_modulus) -> float:
     return g
 
 
+def _check_law(law, skalak_C):
+    """``(law code, C)``: 0 neo-Hookean, 1 Skalak; ``skalak_C`` finite and > 0 (Skalak only)."""
+    if law not in LAWS:
+        raise ValueError(f"law must be one of {', '.join(LAWS)}, got {law!r}")
+    if law == "neo-hookean":
+        return 0, 0.0
+    if isinstance(skalak_C, bool) or not isinstance(skalak_C, Real) or not (
+            np.isfinite(skalak_C) and skalak_C > 0):
+        raise ValueError(f"skalak_C must be a finite number > 0, got {skalak_C!r}")
+    return 1, float(skalak_C)
+
+
 def _check_damage(damage, n_faces: int) -> np.ndarray:
     if damage is None:
         return np.zeros(n_faces)
@@ -225,7 +251,27 @@ def _neo_hookean(C: np.ndarray, g: float):
     return w, S
 
 
-def membrane_forces_direct(reference, nodes, *, shear_modulus, damage=None):
+def _skalak(C: np.ndarray, g: float, c_sk: float):
+    """``w_Sk (M,)`` and ``S = 2 dw/dC (M, 2, 2)``: ``G [(I1 + 1) Id + (C I2 - 1) adj C]``."""
+    tr = C[:, 0, 0] + C[:, 1, 1]
+    det = C[:, 0, 0] * C[:, 1, 1] - C[:, 0, 1] * C[:, 1, 0]
+    i1, i2 = tr - 2.0, det - 1.0
+    w = 0.25 * g * (i1 * i1 + 2.0 * i1 - 2.0 * i2 + c_sk * i2 * i2)
+    adj = np.empty_like(C)
+    adj[:, 0, 0] = C[:, 1, 1]
+    adj[:, 1, 1] = C[:, 0, 0]
+    adj[:, 0, 1] = -C[:, 0, 1]
+    adj[:, 1, 0] = -C[:, 1, 0]
+    S = g * ((i1 + 1.0)[:, None, None] * np.eye(2) + (c_sk * i2 - 1.0)[:, None, None] * adj)
+    return w, S
+
+
+def _strain_energy(C: np.ndarray, g: float, law: int, c_sk: float):
+    return _skalak(C, g, c_sk) if law == 1 else _neo_hookean(C, g)
+
+
+def membrane_forces_direct(reference, nodes, *, shear_modulus, damage=None,
+                           law="neo-hookean", skalak_C=None):
     """Vectorised NumPy twin of :func:`membrane_forces` (same signature and results).
 
     Scatters with ``np.add.at``; meant for tests and as the readable statement
@@ -235,8 +281,9 @@ def membrane_forces_direct(reference, nodes, *, shear_modulus, damage=None):
     nodes = _check_nodes(nodes, ref.n_nodes)
     g = _check_modulus(shear_modulus)
     d = _check_damage(damage, ref.n_faces)
+    code, c_sk = _check_law(law, skalak_C)
     F, C = _right_cauchy_green(ref, nodes)
-    w, S = _neo_hookean(C, g)
+    w, S = _strain_energy(C, g, code, c_sk)
     B = ref.inv_edge_matrix                                  # rows: grad N_1, grad N_2
     grad_n = np.concatenate([-B.sum(axis=1, keepdims=True), B], axis=1)   # (M, 3, 2)
     P = F @ S                                                # (M, 3, 2) first Piola-Kirchhoff
@@ -258,7 +305,7 @@ PARALLEL_MIN_FACES = 65_536
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
-def _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, corner, w, m):
+def _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, law, c_sk, corner, w, m):
     """Corner forces ``corner[m] (3, 3)`` and energy ``w[m]`` of element ``m`` (in place)."""
     # all reads first, then all writes: lets LLVM keep everything in registers
     i0, i1, i2 = faces[m, 0], faces[m, 1], faces[m, 2]
@@ -279,11 +326,21 @@ def _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, corner, w, 
     c11 = fxb * fxb + fyb * fyb + fzb * fzb
     c01 = fxa * fxb + fya * fyb + fza * fzb
     det = c00 * c11 - c01 * c01
-    # S = G (Id - C^{-1} / det C), C^{-1} / det C = adj(C) / det^2
-    inv_det2 = 1.0 / (det * det)
-    s00 = g * (1.0 - c11 * inv_det2)
-    s11 = g * (1.0 - c00 * inv_det2)
-    s01 = g * (c01 * inv_det2)
+    # S = G (alpha Id + beta adj C): neo-Hookean alpha = 1, beta = -1 / det^2
+    # (C^{-1} / det C = adj(C) / det^2); Skalak alpha = I1 + 1, beta = C I2 - 1
+    if law == 1:
+        i1 = c00 + c11 - 2.0
+        i2 = det - 1.0
+        alpha = i1 + 1.0
+        beta = c_sk * i2 - 1.0
+        energy = 0.25 * g * (i1 * i1 + 2.0 * i1 - 2.0 * i2 + c_sk * i2 * i2)
+    else:
+        alpha = 1.0
+        beta = -1.0 / (det * det)
+        energy = 0.5 * g * (c00 + c11 - 3.0 + 1.0 / det)
+    s00 = g * (alpha + beta * c11)
+    s11 = g * (alpha + beta * c00)
+    s01 = -g * beta * c01
     # P = F S; corner force -A0 (1 - d) P grad N_a with grad N_1, grad N_2 the
     # rows of D^{-1} and grad N_0 minus their sum
     pxa, pxb = fxa * s00 + fxb * s01, fxa * s01 + fxb * s11
@@ -292,7 +349,7 @@ def _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, corner, w, 
     f1x, f2x = scale * (pxa * b00 + pxb * b01), scale * (pxa * b10 + pxb * b11)
     f1y, f2y = scale * (pya * b00 + pyb * b01), scale * (pya * b10 + pyb * b11)
     f1z, f2z = scale * (pza * b00 + pzb * b01), scale * (pza * b10 + pzb * b11)
-    w[m] = 0.5 * g * (c00 + c11 - 3.0 + 1.0 / det)
+    w[m] = energy
     corner[m, 1, 0] = f1x
     corner[m, 1, 1] = f1y
     corner[m, 1, 2] = f1z
@@ -322,37 +379,38 @@ def _node_gather(corner, node_ptr, node_face, node_corner, out, n):
 
 
 @numba.njit(cache=True, fastmath=False, parallel=True)
-def _forces_parallel(nodes, faces, inv_edge, area0, damage, g,
+def _forces_parallel(nodes, faces, inv_edge, area0, damage, g, law, c_sk,
                      node_ptr, node_face, node_corner, corner, w, out):
     """Elements in parallel, then nodes in parallel (race-free CSR gather)."""
     for m in numba.prange(faces.shape[0]):
-        _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, corner, w, m)
+        _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, law, c_sk, corner, w, m)
     for n in numba.prange(out.shape[0]):
         _node_gather(corner, node_ptr, node_face, node_corner, out, n)
 
 
 @numba.njit(cache=True, fastmath=False)
-def _forces_serial(nodes, faces, inv_edge, area0, damage, g,
+def _forces_serial(nodes, faces, inv_edge, area0, damage, g, law, c_sk,
                    node_ptr, node_face, node_corner, corner, w, out):
     """Same as :func:`_forces_parallel`, one thread (bit-identical results)."""
     for m in range(faces.shape[0]):
-        _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, corner, w, m)
+        _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, law, c_sk, corner, w, m)
     for n in range(out.shape[0]):
         _node_gather(corner, node_ptr, node_face, node_corner, out, n)
 
 
-def _forces_fast(ref: MembraneReference, nodes, g, d, *, parallel: bool):
+def _forces_fast(ref: MembraneReference, nodes, g, d, *, parallel: bool, law=0, c_sk=0.0):
     corner = np.empty((ref.n_faces, 3, 3))
     w = np.empty(ref.n_faces)
     forces = np.empty((ref.n_nodes, 3))
     kernel = _forces_parallel if parallel else _forces_serial
-    kernel(nodes, ref.faces, ref.inv_edge_matrix, ref.area0, d, g,
+    kernel(nodes, ref.faces, ref.inv_edge_matrix, ref.area0, d, g, int(law), float(c_sk),
            ref.node_ptr, ref.node_face, ref.node_corner, corner, w, forces)
     return forces, w
 
 
-def membrane_forces(reference, nodes, *, shear_modulus, damage=None):
-    """Neo-Hookean nodal forces on the fluid and undamaged energies (MODEL.md section 2).
+def membrane_forces(reference, nodes, *, shear_modulus, damage=None, law="neo-hookean",
+                    skalak_C=None):
+    """Elastic nodal forces on the fluid and undamaged energies (MODEL.md section 2).
 
     Parameters
     ----------
@@ -366,27 +424,35 @@ def membrane_forces(reference, nodes, *, shear_modulus, damage=None):
         ``G_s`` (units ``mu U0``; ``G_s = 1/Ca``).
     damage : (M,) float64 in [0, 1], optional
         Per-element damage ``d_e``; None means undamaged.
+    law : {"neo-hookean", "skalak"}
+        Strain energy ``w_NH`` or ``w_Sk`` (module docstring).
+    skalak_C : float > 0
+        Area-dilatation parameter ``C`` of the Skalak law (required by it,
+        ignored by the neo-Hookean law).
 
     Returns
     -------
     forces : (N, 3) float64
         Force each node exerts ON THE FLUID, ``-dE/dx_i`` with
-        ``E = sum_e A0_e (1 - d_e) w_NH_e`` (``d`` held fixed). They sum to
+        ``E = sum_e A0_e (1 - d_e) w_e`` (``d`` held fixed). They sum to
         zero and have zero net torque. Divide by the current mixed Voronoi
         areas for the load density (MODEL.md section 2).
-    w_nh : (M,) float64
-        UNDAMAGED neo-Hookean energy per reference area of each element,
-        ``(G_s/2)(I1 - 1 + 1/(I2 + 1))``: what the damage history tracks.
+    w : (M,) float64
+        UNDAMAGED energy per reference area of each element (neo-Hookean:
+        ``(G_s/2)(I1 - 1 + 1/(I2 + 1))``): what the damage history tracks.
     """
     ref = _as_reference(reference)
     nodes = _check_nodes(nodes, ref.n_nodes)
     g = _check_modulus(shear_modulus)
     d = _check_damage(damage, ref.n_faces)
-    return _forces_fast(ref, nodes, g, d, parallel=ref.n_faces >= PARALLEL_MIN_FACES)
+    code, c_sk = _check_law(law, skalak_C)
+    return _forces_fast(ref, nodes, g, d, parallel=ref.n_faces >= PARALLEL_MIN_FACES,
+                        law=code, c_sk=c_sk)
 
 
-def membrane_energy(reference, nodes, *, shear_modulus, damage=None) -> float:
-    """Total damaged elastic energy ``E = sum_e A0_e (1 - d_e) w_NH_e`` (units ``mu U0 a_s^2``).
+def membrane_energy(reference, nodes, *, shear_modulus, damage=None, law="neo-hookean",
+                    skalak_C=None) -> float:
+    """Total damaged elastic energy ``E = sum_e A0_e (1 - d_e) w_e`` (units ``mu U0 a_s^2``).
 
     Same arguments as :func:`membrane_forces`; the forces are ``-dE/dx``.
     """
@@ -394,8 +460,9 @@ def membrane_energy(reference, nodes, *, shear_modulus, damage=None) -> float:
     nodes = _check_nodes(nodes, ref.n_nodes)
     g = _check_modulus(shear_modulus)
     d = _check_damage(damage, ref.n_faces)
+    code, c_sk = _check_law(law, skalak_C)
     _, C = _right_cauchy_green(ref, nodes)
-    w, _ = _neo_hookean(C, g)
+    w, _ = _strain_energy(C, g, code, c_sk)
     return float(np.sum(ref.area0 * (1.0 - d) * w))
 
 
