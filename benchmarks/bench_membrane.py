@@ -4,9 +4,12 @@ Times, in the same run and on the same deformed state:
 
 - ``membrane_forces`` (Numba, parallel) against its NumPy twin
   ``membrane_forces_direct`` (the reference);
-- ``bending_forces`` on a fresh mesh (what a time step pays: the mesh's
-  mixed areas and vertex normals included) and with that geometry cached,
-  against the cost of the mesh geometry alone (the reference).
+- ``bending_forces`` of each scheme (``subdivision``, ``cotangent``) on a
+  fresh mesh (what a time step pays: the mesh's mixed areas and vertex
+  normals included) and with that geometry cached, against the cost of the
+  mesh geometry alone and, as a ratio, against ``membrane_forces`` (the
+  target of docs/model.md section 2: at most 2 at level 5);
+- ``membrane_forces`` with the Skalak law against the neo-Hookean one.
 
 Numba compile time is kept out (one warm-up call first). Usage::
 
@@ -22,7 +25,7 @@ import time
 import numpy as np
 
 from capswim import icosphere
-from capswim.bending import bending_forces
+from capswim.bending import SCHEMES, bending_forces
 from capswim.membrane import membrane_forces, membrane_forces_direct, membrane_reference
 
 
@@ -61,16 +64,24 @@ def main(argv=None) -> None:
         m = mesh.with_nodes(x)
         return m.mixed_areas, m.vertex_normals
 
+    t_skalak = best_time(lambda: membrane_forces(ref, x, shear_modulus=g_s, damage=d,
+                                                 law="skalak", skalak_C=1.0), args.repeat)
+    rows += [("membrane_forces, Skalak law", t_skalak)]
+
     cached = mesh.with_nodes(x)
     geometry_only()
-    bending_forces(cached, bending_modulus=e_b)
     t_geom = best_time(geometry_only, args.repeat)
-    t_bend_fresh = best_time(lambda: bending_forces(mesh.with_nodes(x), bending_modulus=e_b),
+    rows += [("mesh geometry (mixed areas + normals)", t_geom)]
+    ratios = []
+    for scheme in SCHEMES:
+        bending_forces(cached, bending_modulus=e_b, scheme=scheme)    # stencil, compile
+        t_fresh = best_time(lambda: bending_forces(mesh.with_nodes(x), bending_modulus=e_b,
+                                                   scheme=scheme), args.repeat)
+        t_cached = best_time(lambda: bending_forces(cached, bending_modulus=e_b, scheme=scheme),
                              args.repeat)
-    t_bend_cached = best_time(lambda: bending_forces(cached, bending_modulus=e_b), args.repeat)
-    rows += [("mesh geometry (mixed areas + normals)", t_geom),
-             ("bending_forces, fresh mesh", t_bend_fresh),
-             ("bending_forces, geometry cached", t_bend_cached)]
+        rows += [(f"bending_forces {scheme}, fresh mesh", t_fresh),
+                 (f"bending_forces {scheme}, geometry cached", t_cached)]
+        ratios.append((scheme, t_fresh / t_fast, t_cached / t_fast))
 
     threads = os.environ.get("NUMBA_NUM_THREADS", "default")
     print(f"level {args.level}: {mesh.n_nodes} nodes, {mesh.n_faces} faces, "
@@ -78,6 +89,10 @@ def main(argv=None) -> None:
     for name, t in rows:
         print(f"  {name:<40s} {1e3 * t:9.3f} ms")
     print(f"  speed-up of the Numba membrane kernel over its twin: {t_direct / t_fast:.1f}x")
+    print(f"  Skalak / neo-Hookean membrane_forces: {t_skalak / t_fast:.2f}")
+    for scheme, fresh, cached_ratio in ratios:
+        print(f"  bending {scheme} / membrane_forces: {fresh:.2f} fresh mesh, "
+              f"{cached_ratio:.2f} geometry cached")
 
 
 if __name__ == "__main__":

@@ -37,6 +37,8 @@ def test_defaults_are_the_reference_setting():
     assert c.preset == "quick"
     assert (c.capsule.radius, c.capsule.Ca, c.capsule.bending) == (4.0, 0.15, 0.01)
     assert (c.capsule.damage_threshold, c.capsule.damage_hardening, c.capsule.rupture_damage) == (0.2, 2.0, 0.9)
+    assert (c.capsule.bending_scheme, c.capsule.law, c.capsule.skalak_C) == (
+        "cotangent", "neo-hookean", 1.0)
     assert (c.squirmer.radius, c.squirmer.B1, c.squirmer.beta, c.squirmer.theta_deg) == (1.0, 1.5, -3.0, 30.0)
     assert c.squirmer.position is None and c.squirmer.orientation == (1.0, 0.0, 0.0)
     assert (c.repulsion.alpha1, c.repulsion.alpha2, c.repulsion.cutoff, c.repulsion.distance) == (
@@ -148,7 +150,7 @@ def test_toml_is_fully_resolved():
     assert d["preset"] == "quick"
     assert set(d) == {"preset", "capsule", "squirmer", "repulsion", "field", "flow", "run", "numerics"}
     assert d["run"]["dt"] == 5e-3 and d["capsule"]["mesh_level"] == 3
-    assert "position" not in d["squirmer"] and len(d["capsule"]) == 8 and len(d["numerics"]) == 7
+    assert "position" not in d["squirmer"] and len(d["capsule"]) == 11 and len(d["numerics"]) == 7
 
 
 # ---------------------------------------------------------------------------
@@ -167,6 +169,10 @@ def test_toml_is_fully_resolved():
     ("squirmer.orientation=1", r"squirmer\.orientation = 1 is not allowed"),
     ("field.kind=magnetic", r"field\.kind = 'magnetic' is not allowed: expected one of 'none', 'static', 'rotating'"),
     ("repulsion.distance=3", r"repulsion\.distance = 3 is not allowed: expected one of 'surface', 'nodes'"),
+    ("capsule.bending_scheme=loop", r"capsule\.bending_scheme = 'loop' is not allowed: expected one of 'cotangent', 'subdivision'"),
+    ("capsule.law=mooney-rivlin", r"capsule\.law = 'mooney-rivlin' is not allowed: expected one of 'neo-hookean', 'skalak'"),
+    ("capsule.skalak_C=0", r"capsule\.skalak_C = 0 is not allowed: expected > 0"),
+    ("capsule.skalak_C=nan", r"capsule\.skalak_C = nan is not allowed"),
     # out of range, at and beyond the limits
     ("capsule.Ca=0", r"capsule\.Ca = 0 is not allowed: expected > 0"),
     ("capsule.radius=-4", r"capsule\.radius = -4 is not allowed: expected > 0"),
@@ -227,6 +233,7 @@ def test_bad_input_is_named(override, message):
     "numerics.singular_points=2", "numerics.singular_points=32", "numerics.max_subdivision=0",
     "numerics.max_subdivision=12", "run.output_interval=5e-3", "flow.shear_rate=0",
     "squirmer.position=[0, 0, 2.9]", "capsule.enabled=false",
+    "capsule.bending_scheme=subdivision", "capsule.law=skalak", "capsule.skalak_C=1e-3",
 ])
 def test_limits_that_are_allowed_are_kept_and_round_trip(override, tmp_path):
     """A value at the edge of its range is accepted, stored as given, and survives the TOML."""
@@ -247,6 +254,14 @@ def test_start_limit_follows_the_gap():
         load_config(overrides=[f"squirmer.theta_deg={theta_max + 1e-6}"])
     # a free squirmer (no capsule) may start anywhere
     load_config(overrides=["capsule.enabled=false", "squirmer.theta_deg=90"])
+
+
+def test_subdivision_bending_needs_a_refined_mesh():
+    with pytest.raises(ConfigError, match=r"capsule\.mesh_level = 0 is not allowed with "
+                                          r"capsule\.bending_scheme = 'subdivision': expected >= 1"):
+        load_config(overrides=["capsule.bending_scheme=subdivision", "capsule.mesh_level=0"])
+    c = load_config(overrides=["capsule.bending_scheme=subdivision", "capsule.mesh_level=1"])
+    assert c.capsule.bending_scheme == "subdivision"
 
 
 def test_both_bodies_disabled():

@@ -23,9 +23,9 @@ def squirmer_alone(level=2, **sections):
     return config_from_dict(d)
 
 
-def capsule_in_shear(level, Ca, dt, **numerics):
+def capsule_in_shear(level, Ca, dt, capsule=None, **numerics):
     return config_from_dict({
-        "capsule": {"radius": 1.0, "mesh_level": level, "Ca": Ca, "bending": 0.0},
+        "capsule": {"radius": 1.0, "mesh_level": level, "Ca": Ca, "bending": 0.0, **(capsule or {})},
         "squirmer": {"enabled": False}, "flow": {"kind": "shear", "shear_rate": 1.0},
         "run": {"dt": dt, "t_end": 10.0, "output_interval": 0.1}, "numerics": numerics})
 
@@ -113,6 +113,26 @@ def test_capsule_in_shear_deformation_is_linear_in_ca_and_converges():
         d12[level] = rows[-1]["D12"] / (25 / 12 * 0.02)
     # the coarse mesh is below theory; refinement moves towards it
     assert 0.95 < d12[2] < d12[3] < 1.02, d12
+
+
+@pytest.mark.parametrize("C, dt", [(0.25, 0.003), (4.0, 0.0015)])
+def test_skalak_capsule_in_shear_follows_its_poisson_ratio(C, dt):
+    """Small-deformation theory (docs/model.md section 2): ``D = (5/8) Ca (3 + G_s/K_s)``.
+
+    ``K_s = G_s (1 + 2C)``, i.e. ``D = (5/4) Ca (2 + nu_s)/(1 + nu_s)`` with
+    ``nu_s = C/(1 + C)``: 2.29 Ca at C = 0.25, 1.94 Ca at C = 4 (neo-Hookean
+    and C = 1: 25/12 Ca). Level 3, t = 1: measured 0.987 and 0.993 of theory.
+    The stiffer area modulus needs the smaller step (dt ~ 1/K_s).
+    """
+    Ca = 0.02
+    sim = make_simulation(capsule_in_shear(3, Ca, dt, capsule={"law": "skalak", "skalak_C": C}))
+    _, rows = run_for(sim, 1.0)
+    theory = 5 / 8 * (3 + 1 / (1 + 2 * C)) * Ca
+    ratio = rows[-1]["D12"] / theory
+    assert 0.975 < ratio < 1.01, ratio
+    # the law matters: the neo-Hookean value is 10 % (C = 0.25) or 7 % (C = 4) away
+    assert abs(rows[-1]["D12"] / (25 / 12 * Ca) - 1) > 0.05
+    assert 40.0 < rows[-1]["inclination_deg"] < 46.0
 
 
 def test_volume_correction_removes_the_drift():

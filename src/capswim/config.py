@@ -91,6 +91,9 @@ class CapsuleParams:
 
     ``radius`` a_c of the stress-free sphere (a_s); ``mesh_level`` L of the
     icosphere; ``Ca = mu U0 / G_s``; ``bending = E_b / (G_s a_s^2)``;
+    ``bending_scheme``: "cotangent" or "subdivision" (docs/model.md section 2);
+    ``law``: "neo-hookean" or "skalak", with the Skalak area-dilatation
+    parameter ``skalak_C``;
     ``damage_threshold = Y_D / G_s``; ``damage_hardening = Y_C / G_s``;
     ``rupture_damage``: the state is "ruptured" once ``d_max`` reaches it.
     """
@@ -100,6 +103,9 @@ class CapsuleParams:
     mesh_level: int
     Ca: float
     bending: float
+    bending_scheme: str
+    law: str
+    skalak_C: float
     damage_threshold: float
     damage_hardening: float
     rupture_damage: float
@@ -329,6 +335,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "mesh_level": _MESH_LEVEL,
         "Ca": _POSITIVE,
         "bending": _NONNEGATIVE,
+        "bending_scheme": _choice("cotangent", "subdivision"),
+        "law": _choice("neo-hookean", "skalak"),
+        "skalak_C": _POSITIVE,
         "damage_threshold": _NONNEGATIVE,
         "damage_hardening": _POSITIVE,
         "rupture_damage": _float("in (0, 1]", lambda v: 0 < v <= 1),
@@ -383,6 +392,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
 DEFAULTS: dict[str, dict[str, Any]] = {
     "capsule": {
         "enabled": True, "radius": 4.0, "Ca": 0.15, "bending": 0.01,
+        "bending_scheme": "cotangent", "law": "neo-hookean", "skalak_C": 1.0,
         "damage_threshold": 0.2, "damage_hardening": 2.0, "rupture_damage": 0.9,
     },
     "squirmer": {
@@ -546,6 +556,10 @@ def _check_consistency(config: Config) -> None:
     if r.output_interval < r.dt:
         raise ConfigError(f"run.output_interval = {r.output_interval!r} is not allowed: "
                           f"expected >= run.dt = {r.dt!r}")
+    if c.enabled and c.bending_scheme == "subdivision" and c.mesh_level < 1:
+        raise ConfigError(f"capsule.mesh_level = {c.mesh_level!r} is not allowed with "
+                          f"capsule.bending_scheme = 'subdivision': expected >= 1 (the Loop "
+                          f"patches need at most one five-valent corner per triangle)")
     if not (c.enabled or s.enabled):
         raise ConfigError("capsule.enabled = false and squirmer.enabled = false: "
                           "at least one of the capsule and the squirmer must be enabled")

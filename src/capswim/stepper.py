@@ -194,6 +194,8 @@ class Simulation:
                                              near_field_radius=self.settings.near_field_radius)
             self.shear_modulus = cap.shear_modulus
             self.bending_modulus = cap.bending_modulus
+            self.bending_scheme = cap.bending_scheme
+            self.law = {"law": cap.law, "skalak_C": cap.skalak_C}
             self.volume0 = self.reference.volume
             self.area0_faces = self.reference.face_areas
             self.reference_edge = self.reference.mean_edge_length
@@ -256,9 +258,11 @@ class Simulation:
             d = self.damage_of(state)
             with _timed(timing, "membrane"):
                 forces, w_nh = membrane.membrane_forces(self.membrane_ref, state.capsule_nodes,
-                                                        shear_modulus=self.shear_modulus, damage=d)
+                                                        shear_modulus=self.shear_modulus, damage=d,
+                                                        **self.law)
                 if self.bending_modulus > 0:
-                    forces = forces + bending.bending_forces(mesh, bending_modulus=self.bending_modulus)
+                    forces = forces + bending.bending_forces(mesh, bending_modulus=self.bending_modulus,
+                                                             scheme=self.bending_scheme)
         if self.squirmer_enabled:
             sq = self.squirmer
             rot, centre = state.squirmer_rotation, state.squirmer_center
@@ -356,7 +360,7 @@ class Simulation:
         if self.capsule_enabled:
             with _timed(self.timing, "membrane"):
                 _, w_nh = membrane.membrane_forces(self.membrane_ref, new.capsule_nodes,
-                                                   shear_modulus=self.shear_modulus)
+                                                   shear_modulus=self.shear_modulus, **self.law)
             new = dataclasses.replace(new, w_max=membrane.update_history(state.w_max, w_nh))
         with _timed(self.timing, "checks"):
             self._check(new)
