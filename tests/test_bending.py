@@ -249,3 +249,175 @@ def test_fast_bending_kernel_equals_its_numpy_twin():
     b = bending_force_density_direct(d, bending_modulus=0.3)
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-11 * np.abs(b).max())
     assert np.abs(b).max() > 1e-3                      # a real, non-zero force was compared
+
+
+# ---------------------------------------------------------------------------
+# the Loop-subdivision scheme: exact gradient of a convergent energy
+# ---------------------------------------------------------------------------
+
+SUB = dict(scheme="subdivision")
+
+
+def y_l0(u, l):
+    """Orthonormal zonal harmonic ``Y_l0`` at unit vectors ``u (N, 3)``."""
+    from scipy.special import eval_legendre
+    return np.sqrt((2 * l + 1) / (4 * np.pi)) * eval_legendre(l, u[:, 2])
+
+
+def normal_response(level, radius, l, scheme):
+    """``d(F_k . n_k)/d eps`` at ``eps = 0`` for nodes at ``r = R (1 + eps Y_l0)``, and ``Y_l0``."""
+    mesh = icosphere(level, radius=radius)
+    u = mesh.nodes / radius
+    y = y_l0(u, l)
+    eps = 1e-4
+
+    def fn(e):
+        f = bending_forces(mesh.with_nodes(mesh.nodes * (1 + e * y)[:, None]),
+                           bending_modulus=1.0, scheme=scheme)
+        return np.einsum("nd,nd->n", f, u)
+
+    return (fn(eps) - fn(-eps)) / (2 * eps), y, mesh
+
+
+@pytest.mark.parametrize("radius", [1.0, 4.0])
+def test_subdivision_energy_of_a_sphere_is_8_pi_e_b(radius):
+    """Measured ``|E / 8 pi E_b - 1|`` = 1.7e-3, 8.3e-4, 4.1e-4 (L = 2..4): first order,
+    the limit surface of the projected icosphere is not a sphere (see below)."""
+    h, err = [], []
+    for level in LEVELS:
+        mesh = icosphere(level, radius=radius)
+        h.append(mesh.mean_edge_length)
+        err.append(abs(helfrich_energy(mesh, bending_modulus=E_B, **SUB) / (8 * np.pi * E_B) - 1))
+    assert err[-1] < 0.01, err                               # the issue's target: 1 % at level 4
+    assert 3e-4 < err[-1] < 5e-4, err
+    assert 0.9 < slope(h, err) < 1.2, slope(h, err)
+
+
+def test_subdivision_forces_are_minus_the_exact_energy_gradient():
+    mesh = bumped_sphere(2, eps=0.1, shape="bump")
+    x = mesh.nodes + 0.02 * mesh.mean_edge_length * np.random.default_rng(5).standard_normal(
+        mesh.nodes.shape)
+    mesh = mesh.with_nodes(x)
+    forces = bending_forces(mesh, bending_modulus=E_B, **SUB)
+    step = 1e-6 * mesh.mean_edge_length
+    grad = np.zeros_like(x)
+    for i in range(len(x)):
+        for c in range(3):
+            xp, xm = x.copy(), x.copy()
+            xp[i, c] += step
+            xm[i, c] -= step
+            grad[i, c] = (helfrich_energy(mesh.with_nodes(xp), bending_modulus=E_B, **SUB)
+                          - helfrich_energy(mesh.with_nodes(xm), bending_modulus=E_B, **SUB)
+                          ) / (2 * step)
+    err = np.abs(forces + grad).max() / np.abs(forces).max()
+    assert err < 1e-7, err
+    # the energy decreases along the forces at the rate -|F|^2
+    tau = 1e-4 * mesh.mean_edge_length / np.abs(forces).max()
+    e0, e_plus, e_minus = (helfrich_energy(mesh.with_nodes(x + s * tau * forces),
+                                           bending_modulus=E_B, **SUB) for s in (0, 1, -1))
+    assert e_plus < e0 < e_minus
+    np.testing.assert_allclose((e_plus - e_minus) / (-2 * tau * np.sum(forces**2)), 1.0,
+                               rtol=1e-6)
+
+
+def test_subdivision_net_force_and_torque_vanish_and_forces_rotate():
+    from scipy.spatial.transform import Rotation
+    mesh = icosphere(3, radius=4.0)
+    rng = np.random.default_rng(12)
+    x = mesh.nodes * [1.2, 0.9, 1.05] + 0.1 * mesh.mean_edge_length * rng.standard_normal(
+        mesh.nodes.shape)
+    f = bending_forces(mesh.with_nodes(x), bending_modulus=E_B, **SUB)
+    scale_f = np.abs(f).sum()
+    scale_t = (np.linalg.norm(x, axis=1) * np.linalg.norm(f, axis=1)).sum()
+    assert np.abs(f.sum(axis=0)).max() < 1e-13 * scale_f
+    assert np.abs(np.cross(x, f).sum(axis=0)).max() < 1e-13 * scale_t
+    rot = Rotation.random(random_state=13).as_matrix()
+    moved = mesh.with_nodes(x @ rot.T + [1.0, 2.0, -3.0])
+    np.testing.assert_allclose(bending_forces(moved, bending_modulus=E_B, **SUB), f @ rot.T,
+                               rtol=0, atol=1e-11 * np.abs(f).max())
+    np.testing.assert_allclose(helfrich_energy(moved, bending_modulus=E_B, **SUB),
+                               helfrich_energy(mesh.with_nodes(x), bending_modulus=E_B, **SUB),
+                               rtol=1e-12)
+
+
+def test_subdivision_kernel_equals_its_numpy_twin():
+    from capswim.bending import bending_force_density_direct
+    m = icosphere(3, 2.0)
+    x = m.nodes * (1 + 0.05 * np.random.default_rng(14).normal(size=(m.n_nodes, 1)))
+    d = m.with_nodes(x)
+    a = bending_force_density(d, bending_modulus=0.3, **SUB)
+    b = bending_force_density_direct(d, bending_modulus=0.3, **SUB)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * np.abs(b).max())
+    assert np.abs(b).max() > 1e-2
+    np.testing.assert_allclose(bending_forces(d, bending_modulus=0.3, **SUB),
+                               a * d.mixed_areas[:, None], rtol=1e-14)
+
+
+@pytest.mark.parametrize("l, errors", [(2, (0.120, 0.0312, 0.0074)), (4, (0.356, 0.106, 0.0271))])
+def test_subdivision_linear_response_converges_in_the_weak_sense(l, errors):
+    """``sum_k (F_k . n_k) Y(x_k)`` against ``integral q_b . n Y dA = -E_b l(l+1)(l(l+1)-2) eps / R``.
+
+    Measured relative errors (negative: the limit surface is smoother than the
+    net) at L = 2, 3, 4 are in ``errors``, the same at R = 1 and R = 4:
+    second order.
+    """
+    lam = l * (l + 1) * (l * (l + 1) - 2)
+    h, err = [], []
+    for level in LEVELS:
+        for radius in (1.0, 4.0):
+            resp, y, mesh = normal_response(level, radius, l, "subdivision")
+            rel = (resp @ y) / (-lam / radius) - 1
+            assert rel < 0
+            if radius == 1.0:
+                h.append(mesh.mean_edge_length)
+                err.append(-rel)
+            else:
+                np.testing.assert_allclose(-rel, err[-1], rtol=1e-6)   # scale invariance
+    np.testing.assert_allclose(err, errors, rtol=0.02)
+    assert 1.7 < slope(h, err) < 2.1, slope(h, err)
+
+
+def test_neither_scheme_is_pointwise_convergent_on_the_projected_icosphere():
+    """The known limitation (docs/model.md section 2): nodal errors of the linear
+    response grow from level 3 to level 4 for both schemes (measured largest
+    error / largest exact value for l = 2: subdivision 1.00 -> 4.4, cotangent
+    1.3 -> 5.2). The cause is the mesh: the Loop limit surface of the
+    icosphere's nodes has curvature errors of ~6 % that do not fall with
+    refinement, because the projected midpoint subdivision places the nodes
+    with a spacing that kinks across the edges of every coarser level."""
+    lam = 24
+    for scheme, bounds3, bounds4 in (("subdivision", (0.8, 1.2), (3.5, 5.5)),
+                                     ("cotangent", (1.0, 1.6), (4.0, 6.5))):
+        worst = []
+        for level in (3, 4):
+            resp, y, mesh = normal_response(level, 1.0, 2, scheme)
+            err = resp / mesh.mixed_areas + lam * y
+            worst.append(np.abs(err).max() / (lam * np.abs(y).max()))
+        assert bounds3[0] < worst[0] < bounds3[1], (scheme, worst)
+        assert bounds4[0] < worst[1] < bounds4[1], (scheme, worst)
+
+
+def test_loop_limit_surface_of_the_icosphere_has_non_vanishing_curvature_errors():
+    from capswim.bending import _surface_derivatives
+    from capswim.subdivision import loop_stencil
+    worst = []
+    for level in (3, 4):
+        mesh = icosphere(level)
+        st = loop_stencil(mesh.topology, order=3)
+        a1, a2, a11, a12, a22 = np.moveaxis(_surface_derivatives(st, mesh.nodes), -2, 0)
+        m = np.cross(a1, a2)
+        J = np.linalg.norm(m, axis=-1)
+        g11, g12, g22 = (np.einsum("...d,...d->...", p, q) for p, q in
+                         ((a1, a1), (a1, a2), (a2, a2)))
+        p = g22[..., None] * a11 - 2 * g12[..., None] * a12 + g11[..., None] * a22
+        two_h = np.einsum("...d,...d->...", m, p) / J**3
+        regular = st.table == 0
+        worst.append(np.abs(two_h[regular] / 2 + 1).max())
+    # measured 0.058 and 0.057: H = -1/R is not approached
+    assert 0.05 < worst[0] < 0.065 and 0.05 < worst[1] < 0.065, worst
+
+
+@pytest.mark.parametrize("func", [helfrich_energy, bending_force_density, bending_forces])
+def test_bad_scheme(func):
+    with pytest.raises(ValueError, match="scheme"):
+        func(icosphere(1), bending_modulus=1.0, scheme="loop")

@@ -328,30 +328,41 @@ def _subdivision_forces_direct(mesh: Mesh, eb: float) -> np.ndarray:
     return forces
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, fastmath=False)
 def _subdivision_kernel(nodes, stencil_nodes, table, weights, quad_weights, eb):
-    """Fast twin of :func:`_subdivision_forces_direct`: one pass over the faces, serial scatter."""
+    """Fast twin of :func:`_subdivision_forces_direct`: one pass over the faces, serial scatter.
+
+    The same formulas as :func:`_energy_terms`, written out in scalars.
+    """
     out = np.zeros(nodes.shape)
     m_faces, n_sten = stencil_nodes.shape
     n_q = quad_weights.shape[0]
-    D = np.empty((5, 3))
-    G = np.empty((5, 3))
     for f in range(m_faces):
         t = table[f]
         for q in range(n_q):
-            for r in range(5):
-                for c in range(3):
-                    D[r, c] = 0.0
+            a1x = a1y = a1z = a2x = a2y = a2z = 0.0
+            bx = by = bz = cx = cy = cz = dx = dy = dz = 0.0       # a11, a12, a22
             for k in range(n_sten):
                 i = stencil_nodes[f, k]
                 x0, x1, x2 = nodes[i, 0], nodes[i, 1], nodes[i, 2]
-                for r in range(5):
-                    wk = weights[t, q, k, r]
-                    D[r, 0] += wk * x0
-                    D[r, 1] += wk * x1
-                    D[r, 2] += wk * x2
-            a1x, a1y, a1z = D[0, 0], D[0, 1], D[0, 2]
-            a2x, a2y, a2z = D[1, 0], D[1, 1], D[1, 2]
+                w0, w1, w2, w3, w4 = (weights[t, q, k, 0], weights[t, q, k, 1],
+                                      weights[t, q, k, 2], weights[t, q, k, 3],
+                                      weights[t, q, k, 4])
+                a1x += w0 * x0
+                a1y += w0 * x1
+                a1z += w0 * x2
+                a2x += w1 * x0
+                a2y += w1 * x1
+                a2z += w1 * x2
+                bx += w2 * x0
+                by += w2 * x1
+                bz += w2 * x2
+                cx += w3 * x0
+                cy += w3 * x1
+                cz += w3 * x2
+                dx += w4 * x0
+                dy += w4 * x1
+                dz += w4 * x2
             mx = a1y * a2z - a1z * a2y
             my = a1z * a2x - a1x * a2z
             mz = a1x * a2y - a1y * a2x
@@ -360,42 +371,34 @@ def _subdivision_kernel(nodes, stencil_nodes, table, weights, quad_weights, eb):
             g11 = a1x * a1x + a1y * a1y + a1z * a1z
             g12 = a1x * a2x + a1y * a2y + a1z * a2z
             g22 = a2x * a2x + a2y * a2y + a2z * a2z
-            px = g22 * D[2, 0] - 2.0 * g12 * D[3, 0] + g11 * D[4, 0]
-            py = g22 * D[2, 1] - 2.0 * g12 * D[3, 1] + g11 * D[4, 1]
-            pz = g22 * D[2, 2] - 2.0 * g12 * D[3, 2] + g11 * D[4, 2]
+            px = g22 * bx - 2.0 * g12 * cx + g11 * dx
+            py = g22 * by - 2.0 * g12 * cy + g11 * dy
+            pz = g22 * bz - 2.0 * g12 * cz + g11 * dz
             Q = mx * px + my * py + mz * pz
-            m11 = mx * D[2, 0] + my * D[2, 1] + mz * D[2, 2]
-            m12 = mx * D[3, 0] + my * D[3, 1] + mz * D[3, 2]
-            m22 = mx * D[4, 0] + my * D[4, 1] + mz * D[4, 2]
+            m11 = mx * bx + my * by + mz * bz
+            m12 = mx * cx + my * cy + mz * cz
+            m22 = mx * dx + my * dy + mz * dz
             J2 = J * J
-            e_q = 2.0 * Q / (J2 * J2 * J)
-            e_j = -5.0 * Q * Q / (J2 * J2 * J2)
             s = -0.5 * eb * quad_weights[q]
-            e_q *= s
-            e_j *= s
-            # d/da1 and d/da2 (see _energy_terms), then d/da11, d/da12, d/da22
-            G[0, 0] = e_q * (2 * m22 * a1x - 2 * m12 * a2x + a2y * pz - a2z * py) + e_j * (a2y * nz - a2z * ny)
-            G[0, 1] = e_q * (2 * m22 * a1y - 2 * m12 * a2y + a2z * px - a2x * pz) + e_j * (a2z * nx - a2x * nz)
-            G[0, 2] = e_q * (2 * m22 * a1z - 2 * m12 * a2z + a2x * py - a2y * px) + e_j * (a2x * ny - a2y * nx)
-            G[1, 0] = e_q * (2 * m11 * a2x - 2 * m12 * a1x + py * a1z - pz * a1y) + e_j * (ny * a1z - nz * a1y)
-            G[1, 1] = e_q * (2 * m11 * a2y - 2 * m12 * a1y + pz * a1x - px * a1z) + e_j * (nz * a1x - nx * a1z)
-            G[1, 2] = e_q * (2 * m11 * a2z - 2 * m12 * a1z + px * a1y - py * a1x) + e_j * (nx * a1y - ny * a1x)
-            G[2, 0], G[2, 1], G[2, 2] = e_q * g22 * mx, e_q * g22 * my, e_q * g22 * mz
-            G[3, 0], G[3, 1], G[3, 2] = -2 * e_q * g12 * mx, -2 * e_q * g12 * my, -2 * e_q * g12 * mz
-            G[4, 0], G[4, 1], G[4, 2] = e_q * g11 * mx, e_q * g11 * my, e_q * g11 * mz
+            e_q = s * 2.0 * Q / (J2 * J2 * J)
+            e_j = s * -5.0 * Q * Q / (J2 * J2 * J2)
+            # gradient w.r.t. a1, a2 (see _energy_terms), then a11, a12, a22
+            g0x = e_q * (2 * m22 * a1x - 2 * m12 * a2x + a2y * pz - a2z * py) + e_j * (a2y * nz - a2z * ny)
+            g0y = e_q * (2 * m22 * a1y - 2 * m12 * a2y + a2z * px - a2x * pz) + e_j * (a2z * nx - a2x * nz)
+            g0z = e_q * (2 * m22 * a1z - 2 * m12 * a2z + a2x * py - a2y * px) + e_j * (a2x * ny - a2y * nx)
+            g1x = e_q * (2 * m11 * a2x - 2 * m12 * a1x + py * a1z - pz * a1y) + e_j * (ny * a1z - nz * a1y)
+            g1y = e_q * (2 * m11 * a2y - 2 * m12 * a1y + pz * a1x - px * a1z) + e_j * (nz * a1x - nx * a1z)
+            g1z = e_q * (2 * m11 * a2z - 2 * m12 * a1z + px * a1y - py * a1x) + e_j * (nx * a1y - ny * a1x)
+            h2, h3, h4 = e_q * g22, -2.0 * e_q * g12, e_q * g11
             for k in range(n_sten):
                 i = stencil_nodes[f, k]
-                f0 = 0.0
-                f1 = 0.0
-                f2 = 0.0
-                for r in range(5):
-                    wk = weights[t, q, k, r]
-                    f0 += wk * G[r, 0]
-                    f1 += wk * G[r, 1]
-                    f2 += wk * G[r, 2]
-                out[i, 0] += f0
-                out[i, 1] += f1
-                out[i, 2] += f2
+                w0, w1, w2, w3, w4 = (weights[t, q, k, 0], weights[t, q, k, 1],
+                                      weights[t, q, k, 2], weights[t, q, k, 3],
+                                      weights[t, q, k, 4])
+                c = w2 * h2 + w3 * h3 + w4 * h4                    # a11, a12, a22 terms are along m
+                out[i, 0] += w0 * g0x + w1 * g1x + c * mx
+                out[i, 1] += w0 * g0y + w1 * g1y + c * my
+                out[i, 2] += w0 * g0z + w1 * g1z + c * mz
     return out
 
 
