@@ -1,43 +1,51 @@
-"""Helfrich bending of the membrane by discrete differential geometry.
+"""Helfrich bending of the membrane: two discretisations.
 
-MODEL.md section 2. Energy ``(E_b/2) integral (2H - c0)^2 dS`` with ``c0 = 0``
-and ``E_b`` the bending modulus (units ``mu U0 a_s^2``); its first variation
-gives the force density on the fluid
+docs/model.md section 2.5. Energy ``(E_b/2) integral (2H - c0)^2 dS`` with
+``c0 = 0`` and ``E_b`` the bending modulus (units ``mu U0 a_s^2``); its first
+variation gives the force density on the fluid
 
     q_b = -2 E_b [ Laplace_Beltrami(H) + 2 H (H^2 - K) ] n.
 
-Conventions:
+``scheme="cotangent"`` (the default, the reference work's choice): that
+formula by discrete differential geometry,
 
-- ``n`` is the outward vertex normal (area-weighted face normals,
-  :attr:`capswim.mesh.Mesh.vertex_normals`).
+- ``n`` the outward vertex normal (area-weighted face normals,
+  :attr:`capswim.mesh.Mesh.vertex_normals`);
 - ``H = (1/2) n . Laplace_Beltrami(x)``, so ``H = -1/R`` on a sphere of
-  radius ``R``; with it the force above is restoring (it points as minus the
-  gradient of the energy).
-- ``Laplace_Beltrami`` is the cotangent Laplacian divided by the mixed
-  Voronoi area (Meyer, Desbrun, Schroeder & Barr 2003):
-  ``(L u)_i = (1 / (2 A_i)) sum_j (cot alpha_ij + cot beta_ij)(u_j - u_i)``.
-- ``K_i = (2 pi - sum of the angles at i) / A_i`` (angle deficit).
-- ``A_i`` are the mixed Voronoi areas, the same nodal areas that turn nodal
-  forces into load densities (MODEL.md section 2), so
-  ``bending_forces = q_b * A_i`` and ``bending_forces / A_i = q_b``.
+  radius ``R``; with it the force above is restoring;
+- ``Laplace_Beltrami`` the cotangent Laplacian divided by the mixed Voronoi
+  area (Meyer, Desbrun, Schroeder & Barr 2003):
+  ``(L u)_i = (1 / (2 A_i)) sum_j (cot alpha_ij + cot beta_ij)(u_j - u_i)``;
+- ``K_i = (2 pi - sum of the angles at i) / A_i`` (angle deficit);
+- ``bending_forces = q_b * A_i`` with ``A_i`` the mixed Voronoi areas, the
+  nodal areas of every membrane load.
 
-The force is a serial Numba kernel (two passes over the faces); the
-curvatures, the energy and the force's twin are vectorised NumPy with
-``np.bincount`` scatters, see ``benchmarks/bench_membrane.py``.
+``scheme="subdivision"``: Loop-subdivision thin-shell elements (Cirak,
+Ortiz & Schroeder 2000). The mesh is the control net of a Loop limit surface
+(:mod:`capswim.subdivision`); the energy is ``(E_b/2) integral (2H)^2 dA``
+over that surface, by a 3-point rule on every patch, with
+``2H = g^{ab} b_ab`` from the surface's first and second derivatives; the
+nodal forces are its exact negative gradient with respect to the control
+nodes, i.e. the P1 nodes that the membrane and the single layer use. Net
+force and torque vanish to rounding and the energy decreases along the
+forces. ``bending_force_density`` divides by the mixed Voronoi areas.
 
-Accuracy (measured; icosphere, see ``tests/test_bending.py``): ``H`` and
-``K`` of a sphere converge at second order and the energy of a sphere is
-``8 pi E_b`` to 1.2e-3 at level 4. The force is a fourth derivative of the
-positions and the cotangent Laplacian is only first-order consistent
-pointwise on the projected icosphere (``L z = -2 z`` to O(h)), so ``q_b`` is
-not pointwise convergent: on a sphere its maximum levels off near
-``8e-3 E_b / R^3`` from level 5 (the RMS keeps falling), and for a small
-``Y_2`` or ``Y_3`` perturbation the nodal error against linear theory grows
-with refinement (median 10-13 %, maximum growing like ``h^-2``). Minus the
-exact gradient of :func:`helfrich_energy` behaves the same way. The sign and
-the size on smooth shapes are right at the resolutions tested (levels 2-3);
-where bending matters quantitatively a better-consistent discretisation
-(e.g. local surface fitting) would be needed.
+Accuracy (measured; icosphere, ``tests/test_bending.py``): the energy of a
+sphere is ``8 pi E_b`` to 1.2e-3 (cotangent, second order) and 4.1e-4
+(subdivision, first order) at level 4; the linear response to a small
+``Y_l0`` perturbation converges at second order in the weak sense (summed
+against ``Y_l0``) for both. Neither force is pointwise convergent on the
+projected icosphere: the nodal error against linear theory grows like
+``h^-2``. The cause is the mesh, not the formulas: recursive midpoint
+subdivision projected onto the sphere spaces the nodes with kinks across
+the edges of every coarser level, so any surface built from the nodes (the
+Loop limit surface has curvature errors of ~6 % that do not fall with
+refinement) carries an O(h^2) grid-scale error whose fourth derivative is
+O(h^-2). Minus the exact gradient of the cotangent ``helfrich_energy`` does
+the same (measured). docs/model.md section 11.1.
+
+Both forces are Numba kernels; ``bending_force_density_direct`` is their
+vectorised NumPy twin (``benchmarks/bench_membrane.py`` for the cost).
 """
 
 from __future__ import annotations
