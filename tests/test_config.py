@@ -233,7 +233,7 @@ def test_bad_input_is_named(override, message):
     "numerics.singular_points=2", "numerics.singular_points=32", "numerics.max_subdivision=0",
     "numerics.max_subdivision=12", "run.output_interval=5e-3", "flow.shear_rate=0",
     "squirmer.position=[0, 0, 2.9]", "capsule.enabled=false",
-    "capsule.bending_scheme=subdivision", "capsule.law=skalak", "capsule.skalak_C=1e-3",
+    'capsule.bending_scheme="subdivision"', 'capsule.law="skalak"', "capsule.skalak_C=1e-3",
 ])
 def test_limits_that_are_allowed_are_kept_and_round_trip(override, tmp_path):
     """A value at the edge of its range is accepted, stored as given, and survives the TOML."""
