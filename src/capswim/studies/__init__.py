@@ -6,6 +6,8 @@
   run directory, resumable (:func:`run_sweep`, :func:`open_client`);
 - :mod:`~capswim.studies.critical`: the k-section search for the critical
   value (:func:`critical_search`, :func:`find_critical`);
+- :mod:`~capswim.studies.gpus`: one GPU per local worker for cases on the
+  CUDA backend;
 - :mod:`~capswim.studies.results`: the sweep directory's tables
   (``cases.csv``, ``results.csv``, :data:`RESULT_COLUMNS`).
 

@@ -21,7 +21,7 @@ from typing import Any
 
 from .. import io
 from ..errors import BracketError, CriticalRunFailed, SweepError
-from .execution import check_reusable, run_cases, n_workers, open_client
+from .execution import check_reusable, cuda_gpus, run_cases, n_workers, open_client
 from .plan import Case, round_value, sanitise_name, set_dotted, format_value
 
 __all__ = ["CriticalResult", "critical_search", "find_critical"]
@@ -215,7 +215,9 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     (out_dir / io.RUNS_DIR).mkdir(exist_ok=True)
     with contextlib.ExitStack() as stack:
         if client is None:
-            client = stack.enter_context(open_client(scheduler, workers=workers, threads=threads))
+            gpus = cuda_gpus([make(low)]) if scheduler is None else None
+            client = stack.enter_context(open_client(scheduler, workers=workers, threads=threads,
+                                                     gpus=gpus))
         k = parallel if parallel is not None else n_workers(client)
         try:
             result = critical_search(evaluate_on(client, k), low, high, tol=tol, parallel=k,

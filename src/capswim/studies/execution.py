@@ -30,8 +30,8 @@ from ..errors import SweepError
 from .plan import Case, SweepPlan
 from .results import read_summary, record, write_plan, write_results
 
-__all__ = ["SweepResult", "thread_environment", "run_case", "open_client", "n_workers",
-           "run_cases", "check_reusable", "run_sweep"]
+__all__ = ["SweepResult", "thread_environment", "run_case", "open_client", "cuda_gpus",
+           "n_workers", "run_cases", "check_reusable", "run_sweep"]
 
 _THREAD_VARIABLES = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
                      "MKL_NUM_THREADS")
@@ -109,13 +109,29 @@ def _finished(summary: Mapping | None, retry_failed: bool) -> Mapping | None:
     return None
 
 
+def cuda_gpus(configs) -> list[str] | None:
+    """The GPUs to share out among local workers when any of ``configs`` uses the CUDA backend.
+
+    ``None`` when none does (or no GPU is visible): then the local cluster is
+    the CPU one (:mod:`capswim.studies.gpus`, docs/cluster.md).
+    """
+    if not any(c.numerics.backend == "cuda" for c in configs):
+        return None
+    from .gpus import visible_gpus
+
+    return visible_gpus() or None
+
+
 @contextlib.contextmanager
 def open_client(scheduler: str | None = None, *, workers: int | None = None,
-                threads: int = 1):
+                threads: int = 1, gpus=None):
     """A ``dask.distributed.Client``: on ``scheduler`` (an address such as
     ``tcp://host:8786``, or a scheduler JSON file) if given, else on a
     ``LocalCluster`` of ``workers`` processes (default cpu_count // threads)
     with one Dask thread each and ``threads`` compute threads per process.
+    ``gpus`` (``CUDA_VISIBLE_DEVICES`` entries, local clusters only): worker
+    ``i`` sees only ``gpus[i % len(gpus)]``, and ``workers`` defaults to
+    ``len(gpus)`` (:class:`capswim.studies.gpus.OneGpuPerWorker`).
     Closed (and the local cluster shut down) on exit.
     """
     import dask
@@ -132,7 +148,7 @@ def open_client(scheduler: str | None = None, *, workers: int | None = None,
             client.close()
         return
     if workers is None:
-        workers = max(1, (os.cpu_count() or 1) // threads)
+        workers = len(gpus) if gpus else max(1, (os.cpu_count() or 1) // threads)
     # One task per worker at a time (the default 1.1 lets a worker hold two),
     # so that a worker that dies takes no other case down with it. Without a
     # dashboard the scheduler still serves /health on 8787, or on a free port
@@ -143,6 +159,10 @@ def open_client(scheduler: str | None = None, *, workers: int | None = None,
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, env=thread_environment(threads))
     with cluster, Client(cluster) as client:
+        if gpus:
+            from .gpus import OneGpuPerWorker
+
+            client.register_plugin(OneGpuPerWorker(gpus))
         yield client
 
 
@@ -275,8 +295,9 @@ def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: s
     if jobs:
         with contextlib.ExitStack() as stack:
             if client is None:
+                gpus = cuda_gpus(c for c, _ in jobs.values()) if scheduler is None else None
                 client = stack.enter_context(open_client(scheduler, workers=workers,
-                                                         threads=threads))
+                                                         threads=threads, gpus=gpus))
             run_cases(client, jobs, on_done=case_done, progress=progress, desc="sweep",
                       initial=reused, total=len(plan.cases), threads=threads,
                       runner=runner, retry_failed=retry_failed)
