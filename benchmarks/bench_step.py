@@ -29,7 +29,8 @@ import numba
 
 from capswim.config import config_from_dict
 from capswim.run import run
-from capswim.stepper import make_simulation
+from capswim.stepper import make_problem, rates, step
+from capswim.timing import add_timings
 
 PARTS = ["far_field", "corrections", "membrane", "squirmer_solve", "repulsion", "checks"]
 PAPER = {"dt": 5e-4, "output_interval": 0.1, "snapshot_interval": 5.0, "checkpoint_interval": 5.0}
@@ -43,15 +44,17 @@ def config(levels, **run_over):
 
 
 def time_steps(levels, steps):
-    sim = make_simulation(config(levels))
-    state = sim.initial_state()
-    state, _ = sim.step(state)                         # warm-up (compilation, caches)
-    sim.timing.clear()
+    """Wall seconds per step and per part (the steps' ``Rates.timing``, summed)."""
+    problem = make_problem(config(levels))
+    state = problem.initial_state()
+    state, r = step(problem, state, rates(problem, state))     # warm-up (compilation, caches)
+    parts = {}
     t0 = time.perf_counter()
     for _ in range(steps):
-        state, _ = sim.step(state)
+        state, r = step(problem, state, r)
+        parts = add_timings(parts, r.timing)
     wall = (time.perf_counter() - t0) / steps
-    return wall, {k: v / steps for k, v in sim.timing.items()}
+    return wall, {k: v / steps for k, v in parts.items()}
 
 
 def io_per_step(levels, events=4):

@@ -1,6 +1,6 @@
-"""A fake simulation that follows the stepper's interface, to test the run loop.
+"""A fake problem that follows the stepper's Problem protocol, to test the run loop.
 
-A test double for ``capswim.stepper.make_simulation``: the squirmer
+A test double for ``capswim.stepper.make_problem``: the squirmer
 translates rigidly at ``U = (2 B1 / 3) e`` and turns slowly about z, the
 capsule breathes radially, and every element's strain energy grows linearly
 in time, ``w_e(t) = G_s * RATE * t * g_e`` with ``g_e`` in [0.5, 1] (1 on the
@@ -14,7 +14,9 @@ Environment knobs (read when the simulation is made):
 NumericalError at that step), ``FAKESIM_KILL_AT_STEP`` (raise
 :class:`SimulatedKill`, a BaseException the loop does not handle: the
 process "dies" there, as under SIGKILL), ``FAKESIM_SLEEP`` (seconds per step,
-for the real kill test). Used through ``CAPSWIM_SIMULATION_FACTORY=fakesim:make_fake_simulation``.
+for the real kill test). Used as ``run(..., make_problem=fakesim.make_problem)`` or
+through ``CAPSWIM_SIMULATION_FACTORY=fakesim:make_problem`` (``make_fake_simulation`` is
+an alias until nothing uses it).
 
 Also :func:`assert_same_run`, which holds two run directories to the same
 time series, final state, snapshots and summary (the resume tests).
@@ -34,20 +36,7 @@ import numpy as np
 from capswim import io
 from capswim.mesh import icosphere
 
-try:  # the real classes once the stepper exists
-    from capswim.stepper import NumericalError, State
-except ImportError:  # pragma: no cover - before the stepper landed
-    class NumericalError(RuntimeError):
-        """Stand-in for capswim.stepper.NumericalError."""
-
-    @dataclasses.dataclass(frozen=True)
-    class State:
-        t: float
-        step: int
-        capsule_nodes: np.ndarray | None
-        w_max: np.ndarray | None
-        squirmer_center: np.ndarray | None
-        squirmer_rotation: np.ndarray | None
+from capswim.stepper import NumericalError, State
 
 
 class SimulatedKill(BaseException):
@@ -65,7 +54,15 @@ def _rot_z(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-class FakeSimulation:
+@dataclasses.dataclass(frozen=True)
+class FakeRates:
+    """What the loop reads of the rates: their timing (and the time they belong to)."""
+
+    t: float
+    timing: dict
+
+
+class FakeProblem:
     def __init__(self, config, field_protocol=None):
         self.config = config
         self.dt = config.run.dt
@@ -75,7 +72,6 @@ class FakeSimulation:
         kill = os.environ.get("FAKESIM_KILL_AT_STEP")
         self.kill_at = int(kill) if kill else None
         self.sleep = float(os.environ.get("FAKESIM_SLEEP", "0"))
-        self.timing = {"step": 0.0}
         c, s = config.capsule, config.squirmer
         self.capsule = icosphere(c.mesh_level, c.radius) if c.enabled else None
         self.squirmer = icosphere(s.mesh_level, s.radius) if s.enabled else None
@@ -104,8 +100,13 @@ class FakeSimulation:
         c = self.config.capsule
         return np.clip((w_max - c.damage_threshold_energy) / c.damage_hardening_energy, 0.0, 1.0)
 
-    def step(self, state: State):
+    def rates(self, state: State) -> FakeRates:
+        return FakeRates(t=state.t, timing={"rates": 0.0})
+
+    def step(self, state: State, rates: FakeRates, *, dt=None):
         t0 = time.perf_counter()
+        assert rates.t == state.t, "rates of another state"
+        dt = self.dt if dt is None else dt
         step = state.step + 1
         if self.fail_at is not None and step >= self.fail_at:
             raise NumericalError(f"fake blow-up at step {step}: velocity not finite")
@@ -113,25 +114,25 @@ class FakeSimulation:
             raise SimulatedKill(f"killed at step {step}")
         if self.sleep:
             time.sleep(self.sleep)
-        t = state.t + self.dt
+        t = state.t + dt
         changes = {"t": t, "step": step}
         if state.squirmer_center is not None:
             e = state.squirmer_rotation[:, 0]
-            changes["squirmer_center"] = state.squirmer_center + self.dt * self.config.squirmer.swimming_speed * e
-            changes["squirmer_rotation"] = _rot_z(_SPIN * self.dt) @ state.squirmer_rotation
+            changes["squirmer_center"] = state.squirmer_center + dt * self.config.squirmer.swimming_speed * e
+            changes["squirmer_rotation"] = _rot_z(_SPIN * dt) @ state.squirmer_rotation
         if state.capsule_nodes is not None:
             x = state.capsule_nodes
-            changes["capsule_nodes"] = x + self.dt * 0.01 * math.cos(t) * x / np.linalg.norm(x, axis=1)[:, None]
+            changes["capsule_nodes"] = x + dt * 0.01 * math.cos(t) * x / np.linalg.norm(x, axis=1)[:, None]
             changes["w_max"] = np.maximum(state.w_max, self._energy(t))
-        self.timing["step"] += time.perf_counter() - t0
-        return dataclasses.replace(state, **changes), {"t": t}
+        new = dataclasses.replace(state, **changes)
+        return new, FakeRates(t=new.t, timing={"step": time.perf_counter() - t0})
 
     def d_max(self, state: State) -> float:
         if state.w_max is None:
             return math.nan
         return float(np.max(self._damage(state.w_max)))
 
-    def observe(self, state: State, info) -> dict:
+    def observe(self, state: State, rates: FakeRates) -> dict:
         nan = math.nan
         row = dict.fromkeys(COLUMNS, nan)
         row["t"] = state.t
@@ -152,7 +153,7 @@ class FakeSimulation:
                 row["min_gap"] = float(np.min(dist)) - self.config.squirmer.radius
         return row
 
-    def snapshot(self, state: State, info) -> dict:
+    def snapshot(self, state: State, rates: FakeRates) -> dict:
         out = {}
         if state.capsule_nodes is not None:
             n = len(state.capsule_nodes)
@@ -171,8 +172,11 @@ class FakeSimulation:
         return out
 
 
-def make_fake_simulation(config, field_protocol=None) -> FakeSimulation:
-    return FakeSimulation(config, field_protocol)
+def make_problem(config, *, field_protocol=None) -> FakeProblem:
+    return FakeProblem(config, field_protocol)
+
+
+make_fake_simulation = make_problem
 
 
 def assert_same_run(a: Path, b: Path):

@@ -230,17 +230,17 @@ def test_real_run_resumes_bit_for_bit(tmp_path, stepper, monkeypatch, no_plots):
 
     cfg = load_config(overrides=[s for s in REAL if s != "--set"])
     run(cfg, tmp_path / "whole", progress=False)
-    original = stepper.Simulation.step
+    original = stepper.step
 
-    def interrupted(self, state):
+    def interrupted(problem, state, rates, **kw):
         if state.step == 5:
             raise KeyboardInterrupt
-        return original(self, state)
+        return original(problem, state, rates, **kw)
 
-    monkeypatch.setattr(stepper.Simulation, "step", interrupted)
+    monkeypatch.setattr(stepper, "step", interrupted)
     with pytest.raises(KeyboardInterrupt):
         run(cfg, tmp_path / "cut", progress=False)
-    monkeypatch.setattr(stepper.Simulation, "step", original)
+    monkeypatch.setattr(stepper, "step", original)
     assert len(io.read_timeseries(tmp_path / "cut")["t"]) == 5 + 1      # rows past the checkpoint at 0.04
     run(None, tmp_path / "cut", resume=True, progress=False)
     assert_same_run(tmp_path / "whole", tmp_path / "cut")

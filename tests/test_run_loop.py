@@ -259,19 +259,19 @@ def test_interrupt_marks_the_summary_and_resume_continues(tmp_path, monkeypatch)
     cfg = config()
     go(cfg, tmp_path / "whole")
 
-    original = fakesim.FakeSimulation.step
+    original = fakesim.FakeProblem.step
 
-    def interrupted(self, state):
+    def interrupted(self, state, rates, **kw):
         if state.step == 60:
             raise KeyboardInterrupt
-        return original(self, state)
+        return original(self, state, rates, **kw)
 
-    monkeypatch.setattr(fakesim.FakeSimulation, "step", interrupted)
+    monkeypatch.setattr(fakesim.FakeProblem, "step", interrupted)
     with pytest.raises(KeyboardInterrupt):
         go(cfg, tmp_path / "cut")
     s = json.loads((tmp_path / "cut" / "summary.json").read_text())
     assert s["status"] == "interrupted" and "--resume" in s["failure_reason"]
-    monkeypatch.setattr(fakesim.FakeSimulation, "step", original)
+    monkeypatch.setattr(fakesim.FakeProblem, "step", original)
     run(cfg, tmp_path / "cut", resume=True, progress=False)
     assert_same_run(tmp_path / "whole", tmp_path / "cut")
 

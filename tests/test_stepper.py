@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from capswim.config import config_from_dict
-from capswim.stepper import (NumericalError, State, make_simulation, rotation_exponential,
-                             rotation_from_orientation)
+from capswim import stepper
+from capswim.stepper import (NumericalError, State, make_problem, make_simulation, observe, rates,
+                             rotation_exponential, rotation_from_orientation, step)
 
 
 def squirmer_alone(level=2, **sections):
@@ -30,12 +31,14 @@ def capsule_in_shear(level, Ca, dt, capsule=None, **numerics):
         "run": {"dt": dt, "t_end": 10.0, "output_interval": 0.1}, "numerics": numerics})
 
 
-def run_for(sim, t_end, state=None):
-    state = sim.initial_state() if state is None else state
-    rows = [sim.observe(state)]
+def run_for(problem, t_end, state=None, dt=None):
+    """Fixed steps to ``t_end`` through the protocol; the final state and one row per state."""
+    state = problem.initial_state() if state is None else state
+    r = rates(problem, state)
+    rows = [observe(problem, state, r)]
     while state.t < t_end - 1e-12:
-        state, _ = sim.step(state)
-        rows.append(sim.observe(state))
+        state, r = step(problem, state, r, dt=dt)
+        rows.append(observe(problem, state, r))
     return state, rows
 
 
@@ -52,10 +55,10 @@ def test_rotation_helpers():
 
 def test_free_squirmer_swims_straight_at_its_speed():
     cfg = squirmer_alone(squirmer={"orientation": [0.0, 0.6, 0.8], "beta": -3.0})
-    sim = make_simulation(cfg)
-    state, rows = run_for(sim, 1.0)
+    problem = make_problem(cfg)
+    state, rows = run_for(problem, 1.0)
     e = np.array([0.0, 0.6, 0.8])
-    speed = sim.squirmer.solve(np.eye(3)).U[0]        # the mesh's own free speed
+    speed = problem.squirmer.solve(np.eye(3)).U[0]        # the mesh's own free speed
     assert speed == pytest.approx(1.0, rel=1e-2)       # 2 B1 / 3 = 1 (level 2: 0.5 % low)
     np.testing.assert_allclose(state.squirmer_center, speed * 1.0 * e, atol=1e-9)
     np.testing.assert_allclose(state.squirmer_rotation[:, 0], e, atol=1e-12)
@@ -67,8 +70,8 @@ def test_static_field_aligns_at_the_rotational_mobility_rate():
     A = 8 * np.pi
     cfg = squirmer_alone(field={"kind": "static", "amplitude": A, "direction": [0.0, 1.0, 0.0],
                                 "t_on": 0.0}, run={"dt": 0.005})
-    sim = make_simulation(cfg)
-    state, rows = run_for(sim, 1.5)
+    problem = make_problem(cfg)
+    state, rows = run_for(problem, 1.5)
     t = np.array([r["t"] for r in rows])
     phi = np.arccos(np.clip([r["ey"] for r in rows], -1, 1))
     exact = 2 * np.arctan(np.tan(np.pi / 4) * np.exp(-1.0 * t))
@@ -82,8 +85,8 @@ def test_rotating_field_follows_below_step_out_and_slips_above(omega, rate):
     # w below it, w - sqrt(w^2 - w_c^2) above it (Adler's equation)
     cfg = squirmer_alone(field={"kind": "rotating", "amplitude": 8 * np.pi, "omega": omega,
                                 "t_on": 0.0}, run={"dt": 0.01})
-    sim = make_simulation(cfg)
-    state, rows = run_for(sim, 12.0)
+    problem = make_problem(cfg)
+    state, rows = run_for(problem, 12.0)
     ang = np.unwrap(np.arctan2([r["ey"] for r in rows], [r["ex"] for r in rows]))
     t = np.array([r["t"] for r in rows])
     # over whole periods of the slip (2 pi / sqrt(w^2 - w_c^2)) or, locked, any window
@@ -95,8 +98,8 @@ def test_rotating_field_follows_below_step_out_and_slips_above(omega, rate):
 
 
 def test_capsule_in_shear_taylor_deformation_small_ca():
-    sim = make_simulation(capsule_in_shear(2, 0.02, 0.004))
-    _, rows = run_for(sim, 3.0)
+    problem = make_problem(capsule_in_shear(2, 0.02, 0.004))
+    _, rows = run_for(problem, 3.0)
     d12 = rows[-1]["D12"]
     theory = 25 / 12 * 0.02
     assert 0.95 < d12 / theory < 1.02, d12 / theory
@@ -108,8 +111,8 @@ def test_capsule_in_shear_taylor_deformation_small_ca():
 def test_capsule_in_shear_deformation_is_linear_in_ca_and_converges():
     d12 = {}
     for level, dt in ((2, 0.004), (3, 0.003)):
-        sim = make_simulation(capsule_in_shear(level, 0.02, dt))
-        _, rows = run_for(sim, 1.5)
+        problem = make_problem(capsule_in_shear(level, 0.02, dt))
+        _, rows = run_for(problem, 1.5)
         d12[level] = rows[-1]["D12"] / (25 / 12 * 0.02)
     # the coarse mesh is below theory; refinement moves towards it
     assert 0.95 < d12[2] < d12[3] < 1.02, d12
@@ -136,8 +139,8 @@ def test_skalak_capsule_in_shear_follows_its_poisson_ratio(C, dt):
 
 
 def test_volume_correction_removes_the_drift():
-    plain = make_simulation(capsule_in_shear(2, 0.05, 0.01))
-    fixed = make_simulation(capsule_in_shear(2, 0.05, 0.01, volume_correction=True))
+    plain = make_problem(capsule_in_shear(2, 0.05, 0.01))
+    fixed = make_problem(capsule_in_shear(2, 0.05, 0.01, volume_correction=True))
     _, r1 = run_for(plain, 2.0)
     _, r2 = run_for(fixed, 2.0)
     assert abs(r1[-1]["volume_change"]) > 2e-3
@@ -155,8 +158,8 @@ def coupled(**over):
 
 
 def test_coupled_step_conserves_momentum_and_moves_the_squirmer():
-    sim = make_simulation(coupled())
-    state, rows = run_for(sim, 0.5)
+    problem = make_problem(coupled())
+    state, rows = run_for(problem, 0.5)
     r = rows[-1]
     assert 0.3 < r["x"] < 0.55 and abs(r["y"] - 2.0) < 0.05
     # the system is force-free: the capsule's centroid moves little while the
@@ -168,26 +171,28 @@ def test_coupled_step_conserves_momentum_and_moves_the_squirmer():
 
 def test_damage_history_never_decreases_and_damage_appears_at_large_ca():
     # head-on push with a low threshold Y_D/G_s = 0.02, so that 40 steps damage the membrane
-    sim = make_simulation(coupled(squirmer={"position": [2.8, 0.0, 0.0]},
+    problem = make_problem(coupled(squirmer={"position": [2.8, 0.0, 0.0]},
                                   capsule={"Ca": 0.4, "damage_threshold": 0.02}))
-    state = sim.initial_state()
+    state = problem.initial_state()
+    r = rates(problem, state)
     prev = state.w_max
     for _ in range(40):
-        state, _ = sim.step(state)
+        state, r = step(problem, state, r)
         assert np.all(state.w_max >= prev)
         prev = state.w_max
-    assert sim.d_max(state) > 0.0
+    assert problem.d_max(state) > 0.0
 
 
 def test_penetration_is_a_numerical_error():
-    sim = make_simulation(coupled())
-    s = sim.initial_state()
+    problem = make_problem(coupled())
+    s = problem.initial_state()
+    stepper._check(problem, s, problem.dt)                 # the initial state passes
     bad = State(s.t, s.step, s.capsule_nodes, s.w_max, np.array([3.9, 0.0, 0.0]), s.squirmer_rotation)
     with pytest.raises(NumericalError, match="left the capsule"):
-        sim._check(bad)
+        stepper._check(problem, bad, problem.dt)
     nan = State(s.t, s.step, s.capsule_nodes * np.nan, s.w_max, s.squirmer_center, s.squirmer_rotation)
     with pytest.raises(NumericalError, match="non-finite"):
-        sim._check(nan)
+        stepper._check(problem, nan, problem.dt)
 
 
 def test_a_blow_up_is_a_numerical_error_not_a_result():
@@ -197,18 +202,19 @@ def test_a_blow_up_is_a_numerical_error_not_a_result():
         "capsule": {"radius": 1.0, "mesh_level": 3, "Ca": 0.02, "bending": 0.01},
         "squirmer": {"enabled": False}, "flow": {"kind": "shear", "shear_rate": 1.0},
         "run": {"dt": 0.01, "t_end": 5.0, "output_interval": 0.1}})
-    sim = make_simulation(cfg)
-    state = sim.initial_state()
+    problem = make_problem(cfg)
+    state = problem.initial_state()
+    r = rates(problem, state)
     with pytest.raises(NumericalError, match="instability|non-finite|degenerate"):
         for _ in range(500):
-            state, _ = sim.step(state)
+            state, r = step(problem, state, r)
 
 
 def test_a_python_field_protocol_is_the_same_as_the_equivalent_preset():
     A = 8 * np.pi
-    preset = make_simulation(squirmer_alone(field={"kind": "static", "amplitude": A,
+    preset = make_problem(squirmer_alone(field={"kind": "static", "amplitude": A,
                                                    "direction": [0.0, 1.0, 0.0], "t_on": 0.0}))
-    custom = make_simulation(squirmer_alone(), field_protocol=lambda t: (0.0, A, 0.0))
+    custom = make_problem(squirmer_alone(), field_protocol=lambda t: (0.0, A, 0.0))
     a, _ = run_for(preset, 0.3)
     b, _ = run_for(custom, 0.3)
     np.testing.assert_array_equal(a.squirmer_rotation, b.squirmer_rotation)
@@ -226,3 +232,51 @@ def test_a_real_run_ruptures_and_stops(tmp_path):
     assert s["state"] == "ruptured" and s["d_max"] >= 0.9
     assert 0.0 < s["t_rupture"] < 2.0 and s["t_end"] == pytest.approx(s["t_rupture"])
     assert res.timeseries["d_max"][-1] >= 0.9 > res.timeseries["d_max"][-2]
+
+
+def test_a_capsule_node_inside_the_squirmer_is_a_numerical_error():
+    # the other way round from the test above: a thin spike of the membrane (one node)
+    # pushed just through a face of the squirmer, with every squirmer node still inside
+    problem = make_problem(coupled(capsule={"mesh_level": 3}))
+    s = problem.initial_state()
+    sq = problem.squirmer
+    lab = sq.lab_mesh(s.squirmer_center, s.squirmer_rotation)
+    k = int(np.argmin(np.linalg.norm(s.capsule_nodes - s.squirmer_center, axis=1)))
+    face = int(np.argmin(np.linalg.norm(lab.face_centroids - s.capsule_nodes[k], axis=1)))
+    tip = s.squirmer_center + 0.97 * (lab.face_centroids[face] - s.squirmer_center)
+    nodes = s.capsule_nodes.copy()
+    nodes[k] = tip
+    spiked = State(s.t, s.step, nodes, s.w_max, s.squirmer_center, s.squirmer_rotation)
+    from capswim.contact import inside
+    assert np.all(inside(lab.nodes, problem.capsule.reference.with_nodes(nodes)))
+    with pytest.raises(NumericalError, match="entered the squirmer"):
+        stepper._check(problem, spiked, problem.dt)
+    nodes[k] = s.squirmer_center + 1.03 * (lab.face_centroids[face] - s.squirmer_center)
+    stepper._check(problem, State(s.t, s.step, nodes, s.w_max, s.squirmer_center,
+                                  s.squirmer_rotation), problem.dt)        # just outside: fine
+
+
+def test_step_returns_the_rates_of_the_new_state_and_the_wrapper_agrees():
+    problem = make_problem(coupled(squirmer={"position": [0.0, 2.8, 0.0]}))
+    s0 = problem.initial_state()
+    r0 = rates(problem, s0)
+    s1, r1 = step(problem, s0, r0)
+    fresh = rates(problem, s1)
+    for name in ("capsule_velocity", "U", "Omega", "capsule_load", "damage", "squirmer_density"):
+        np.testing.assert_array_equal(getattr(r1, name), getattr(fresh, name), err_msg=name)
+    assert r1.min_gap == fresh.min_gap and r1.multiplier == fresh.multiplier
+    assert {"membrane", "repulsion", "far_field", "corrections", "squirmer_solve",
+            "checks"} <= set(r1.timing)
+    assert set(r0.timing) == {"membrane", "repulsion", "far_field", "corrections",
+                              "squirmer_solve"}
+    sim = make_simulation(coupled(squirmer={"position": [0.0, 2.8, 0.0]}))
+    w1, info = sim.step(sim.initial_state())
+    np.testing.assert_array_equal(w1.capsule_nodes, s1.capsule_nodes)
+    np.testing.assert_array_equal(info.capsule_velocity, r0.capsule_velocity)
+    assert sim.observe(w1) == observe(problem, s1, r1)
+    # an explicit dt equal to run.dt takes the same step (only t is summed, not multiplied)
+    s1b, _ = step(problem, s0, r0, dt=problem.dt)
+    np.testing.assert_array_equal(s1b.capsule_nodes, s1.capsule_nodes)
+    assert s1b.t == pytest.approx(s1.t, rel=1e-15) and s1b.step == 1
+    with pytest.raises(ValueError, match="dt"):
+        step(problem, s0, r0, dt=0.0)

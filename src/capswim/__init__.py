@@ -8,7 +8,8 @@ The public API, re-exported explicitly (see the modules for the details):
 - flow: :func:`single_layer` (the single-layer Stokes operator), :func:`stokeslet_sum`;
 - squirmer: :func:`make_squirmer`;
 - contact and fields: :func:`repulsion`, the magnetic protocols, :class:`ShearFlow`;
-- runs: :func:`load_config`, :func:`run`, :func:`make_simulation`, :func:`plot_run`;
+- runs: :func:`load_config`, :func:`run`, :func:`make_problem` (with
+  :func:`capswim.stepper.rates` and :func:`capswim.stepper.step`), :func:`plot_run`;
 - studies: :func:`load_sweep`, :func:`run_sweep`, :func:`find_critical` (on Dask).
 """
 
@@ -32,7 +33,7 @@ from .mesh import Mesh, Topology, icosphere
 from .quadrature import QuadratureSettings, single_layer
 from .run import RunFailed, RunResult, run
 from .squirmer import Squirmer, make_squirmer
-from .stepper import NumericalError, Simulation, State, make_simulation
+from .stepper import NumericalError, Problem, Rates, Simulation, State, make_problem, make_simulation
 from .studies import (BracketError, SweepError, critical_search, find_critical, load_sweep,
                       run_sweep)
 
@@ -48,7 +49,8 @@ __all__ = [
     "step_out_frequency", "NoFlow", "ShearFlow",
     "taylor_deformation", "max_damage",
     "Config", "ConfigError", "load_config", "config_from_dict", "config_to_toml",
-    "run", "RunResult", "RunFailed", "make_simulation", "Simulation", "State", "NumericalError",
+    "run", "RunResult", "RunFailed", "make_problem", "Problem", "Rates", "State", "NumericalError",
+    "make_simulation", "Simulation",
     "load_sweep", "run_sweep", "find_critical", "critical_search", "SweepError", "BracketError",
 ]
 

@@ -355,6 +355,13 @@ class Mesh:
     def n_faces(self) -> int:
         return len(self.faces)
 
+    @cached_property
+    def derived(self) -> dict:
+        """Store for what other modules build once from this mesh's geometry
+        (quadrature's neighbour lists), keyed by ``(what, parameters)``. The
+        mesh is frozen, so an entry stays valid as long as the mesh lives."""
+        return {}
+
     # geometry (cached) -----------------------------------------------------
     @cached_property
     def _face_geometry(self):

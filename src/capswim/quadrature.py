@@ -33,6 +33,7 @@ return velocities *without* the background flow.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 from functools import cached_property
@@ -175,10 +176,20 @@ def _csr_from_lists(lists, n):
 def self_plan(mesh: Mesh, *, near_field_radius: float = 2.0) -> SelfPlan:
     """Neighbour lists for on-surface evaluation at the nodes of ``mesh``.
 
-    Build it once from the reference geometry of a deforming surface: the
-    lists are Lagrangian (they follow the material), so a stretched region
-    keeps more, a compressed one fewer, neighbours in length units.
+    Build it from the reference geometry of a deforming surface: the lists
+    are Lagrangian (they follow the material), so a stretched region keeps
+    more, a compressed one fewer, neighbours in length units. The plan is
+    cached on the (frozen) mesh, one per radius: calling again with the same
+    mesh returns the same object without rebuilding the lists.
     """
+    key = ("self_plan", float(near_field_radius))
+    plan = mesh.derived.get(key)
+    if plan is None:
+        plan = mesh.derived[key] = _build_self_plan(mesh, float(near_field_radius))
+    return plan
+
+
+def _build_self_plan(mesh: Mesh, near_field_radius: float) -> SelfPlan:
     topo = mesh.topology
     ptr = topo.vertex_faces_ptr
     ring_faces = topo.vertex_faces
@@ -725,9 +736,26 @@ def _check_density(mesh, density):
     return density
 
 
+def _reference_of(mesh: Mesh, reference: Mesh | None) -> Mesh:
+    """The mesh whose geometry sizes the near-field lists: ``reference`` or ``mesh`` itself."""
+    if reference is None:
+        return mesh
+    if not isinstance(reference, Mesh):
+        raise ValueError(f"reference must be a capswim Mesh, got {type(reference).__name__}")
+    if reference.faces.shape != mesh.faces.shape or not (
+            reference.topology is mesh.topology or np.array_equal(reference.faces, mesh.faces)):
+        raise ValueError("reference must have the faces of mesh (the same surface undeformed)")
+    return reference
+
+
+def _part(clock, name: str):
+    return clock.part(name) if clock is not None else contextlib.nullcontext()
+
+
 def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
                  weights: str = "barycentric", plan: SelfPlan | None = None,
-                 settings: QuadratureSettings = QuadratureSettings(), pairs=None) -> np.ndarray:
+                 settings: QuadratureSettings = QuadratureSettings(), pairs=None,
+                 reference: Mesh | None = None, clock=None) -> np.ndarray:
     """Velocity induced by the single layer of a P1 density (MODEL.md section 4).
 
     ``u(x) = 1/(8 pi mu) int_S J(x - y) f(y) dS_y``.
@@ -749,11 +777,20 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
         (the membrane, whose density is nodal force over mixed area, so that
         the point forces are the nodal forces themselves).
     plan : SelfPlan, optional
-        Prebuilt on-surface neighbour lists (:func:`self_plan`); built from
-        the current geometry when omitted.
+        Prebuilt on-surface neighbour lists (:func:`self_plan`); when omitted,
+        the plan of ``reference`` (cached on that mesh, built on first use).
     settings : QuadratureSettings
     pairs : (ptr, faces), optional
         Prebuilt near-singular lists for ``targets`` (:func:`near_pairs`).
+    reference : Mesh, optional
+        The same surface (same faces) in the geometry that sizes the near
+        field: the on-surface lists are built from it and the near-singular
+        radius is ``near_singular_radius`` times its mean edge. Pass a
+        deforming body's reference mesh (the lists are then Lagrangian and
+        the radii do not follow the deformation); default ``mesh`` itself.
+    clock : capswim.timing.Clock, optional
+        Receives the wall time of the far-field sum (``"far_field"``) and of
+        the corrections with their neighbour lists (``"corrections"``).
 
     Returns
     -------
@@ -764,17 +801,26 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
     density = _check_density(mesh, density)
     if not (np.isfinite(mu) and mu > 0):
         raise ValueError(f"mu must be a positive finite number, got {mu!r}")
+    sized = _reference_of(mesh, reference)
     shares = corner_shares(mesh, weights)
     forces = density * nodal_weights(mesh, weights)[:, None]
     if targets is None:
         if plan is None:
-            plan = self_plan(mesh, near_field_radius=settings.near_field_radius)
-        u = stokeslet_sum(mesh.nodes, forces, mu=mu)
-        return u + self_correction(mesh, density, shares, plan, settings) / (8.0 * np.pi * mu)
+            plan = self_plan(sized, near_field_radius=settings.near_field_radius)
+        with _part(clock, "far_field"):
+            u = stokeslet_sum(mesh.nodes, forces, mu=mu)
+        with _part(clock, "corrections"):
+            corr = self_correction(mesh, density, shares, plan, settings)
+        return u + corr / (8.0 * np.pi * mu)
     targets = np.asarray(targets, dtype=np.float64)
     if targets.ndim != 2 or targets.shape[1] != 3:
         raise ValueError(f"targets must have shape (K, 3), got {targets.shape}")
     if not np.all(np.isfinite(targets)):
         raise ValueError("targets contain NaN or infinite values")
-    u = stokeslet_sum(mesh.nodes, forces, targets, mu=mu)
-    return u + target_correction(mesh, density, shares, targets, settings, pairs) / (8.0 * np.pi * mu)
+    with _part(clock, "far_field"):
+        u = stokeslet_sum(mesh.nodes, forces, targets, mu=mu)
+    with _part(clock, "corrections"):
+        if pairs is None:
+            pairs = near_pairs(mesh, targets, settings.near_singular_radius * sized.mean_edge_length)
+        corr = target_correction(mesh, density, shares, targets, settings, pairs)
+    return u + corr / (8.0 * np.pi * mu)

@@ -1,7 +1,7 @@
 """One simulation run: the loop around the stepper, with its observers.
 
-:func:`run` builds the simulation (``capswim.stepper.make_simulation``),
-steps it to ``run.t_end`` (or to rupture) and, as it goes, writes the run
+:func:`run` builds the problem (``capswim.stepper.make_problem``, or the
+``make_problem=`` argument), steps it to ``run.t_end`` (or to rupture) and, as it goes, writes the run
 directory described in :mod:`capswim.io`: a time-series row every
 ``run.output_interval``, a snapshot every ``run.snapshot_interval``, a
 checkpoint (and a refreshed ``summary.json``) every
@@ -22,10 +22,17 @@ the time series and drops the snapshots written after the checkpoint, then
 continues, so an interrupted and resumed run produces the same final state
 and the same time series as an uninterrupted one. Nothing random is drawn.
 
-Testing hook: if the environment variable ``CAPSWIM_SIMULATION_FACTORY`` is
-set to ``"module:function"``, that function is called instead of
-``make_simulation`` (same signature). It exists for the tests of the loop
-mechanics (a fake simulation in a subprocess); do not use it otherwise.
+The loop drives only the Problem protocol: ``problem.initial_state()``,
+``problem.rates(state)``, ``problem.step(state, rates) -> (state, rates)``
+(the rates of the new state), ``problem.observe(state, rates)``,
+``problem.snapshot(state, rates)``, ``problem.d_max(state)`` and
+``rates.timing`` (wall seconds per part, summed into ``summary.json``).
+
+Testing hook (to be removed): if the environment variable
+``CAPSWIM_SIMULATION_FACTORY`` is set to ``"module:function"`` and no
+``make_problem`` is given, that function is called instead of
+``make_problem`` (same signature). It exists for the tests of the loop
+mechanics (a fake problem in a subprocess); do not use it otherwise.
 """
 
 from __future__ import annotations
@@ -48,6 +55,7 @@ from tqdm.auto import tqdm
 
 from . import io
 from .config import Config, ConfigError, config_from_dict, config_to_dict, config_to_toml, load_config
+from .timing import add_timings
 
 __all__ = ["run", "RunResult", "RunFailed", "membrane_state", "SIMULATION_FACTORY_ENV"]
 
@@ -193,13 +201,15 @@ def _resume_config(config: Any, out: Path) -> Config:
     return stored
 
 
-def _make_simulation(config: Config, field_protocol: Callable | None):
+def _make_problem(config: Config, field_protocol: Callable | None,
+                  make_problem: Callable | None):
+    factory = make_problem
     hook = os.environ.get(SIMULATION_FACTORY_ENV)
-    if hook:
+    if factory is None and hook:
         module, _, name = hook.partition(":")
         factory = getattr(importlib.import_module(module), name)
-    else:
-        from .stepper import make_simulation as factory
+    if factory is None:
+        from .stepper import make_problem as factory
     return factory(config, field_protocol=field_protocol)
 
 
@@ -261,13 +271,15 @@ def _run_log(out: Path) -> Iterator[None]:
 class _Session:
     """Drives one start or resume of a run: steps, outputs, checkpoints, summary.
 
-    Holds the latest ``state``, ``info`` and bookkeeping so that a failure at
-    any point can still write an honest summary.
+    Holds the latest ``state``, its ``rates`` and the bookkeeping so that a
+    failure at any point can still write an honest summary; ``timing`` sums
+    the rates' timings of this session.
     """
 
-    def __init__(self, out: Path, config: Config, sim: Any, progress: bool, wall_start: float):
-        self.out, self.config, self.sim = out, config, sim
-        self.dt = float(getattr(sim, "dt", config.run.dt))
+    def __init__(self, out: Path, config: Config, problem: Any, progress: bool,
+                 wall_start: float):
+        self.out, self.config, self.problem = out, config, problem
+        self.dt = float(getattr(problem, "dt", config.run.dt))
         self.tol = 1e-6 * self.dt
         self.wall_start = wall_start      # perf_counter() when this session began (set-up included)
         self.io_seconds = 0.0
@@ -275,15 +287,21 @@ class _Session:
         self.show_progress = progress
         self.writer: io.TimeseriesWriter | None = None
         self.state: Any = None
-        self.info: Any = None
+        self.rates: Any = None
+        self.timing: dict[str, float] = {}
         self.book = _Bookkeeping()
         self.wall_before = 0.0          # wall time of the earlier sessions (resume)
 
     # -- start -------------------------------------------------------------
+    def _set(self, state: Any, rates: Any) -> None:
+        self.state, self.rates = state, rates
+        self.timing = add_timings(self.timing, getattr(rates, "timing", None) or {})
+
     def start_fresh(self) -> None:
-        self.state = self.sim.initial_state()
+        self.state = self.problem.initial_state()
+        self._set(self.state, self.problem.rates(self.state))
         self.book = _Bookkeeping()
-        row = dict(self.sim.observe(self.state, None))
+        row = dict(self.problem.observe(self.state, self.rates))
         self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE, columns=list(row))
         self._write_row(row)
         self._snapshot()
@@ -291,10 +309,11 @@ class _Session:
         _log.info("started at t = 0 in %s", self.out)
 
     def start_resumed(self) -> None:
-        initial = self.sim.initial_state()
+        initial = self.problem.initial_state()
         fields, book = io.load_checkpoint(self.out / io.CHECKPOINT_FILE)
         self._check_state_fields(initial, fields)
         self.state = dataclasses.replace(initial, **fields)
+        self._set(self.state, self.problem.rates(self.state))
         self.book = dataclasses.replace(_Bookkeeping(**book), sessions=book["sessions"] + 1)
         self.wall_before = self.book.wall_seconds
         io.truncate_timeseries(self.out / io.TIMESERIES_FILE, self.book.n_rows)
@@ -326,9 +345,9 @@ class _Session:
         self.loop_start = time.perf_counter()
         with self._progress() as bar:
             while not self._done():
-                self.state, self.info = self.sim.step(self.state)
+                self._set(*self.problem.step(self.state, self.rates))
                 self.steps_here += 1
-                d_max = float(self.sim.d_max(self.state))
+                d_max = float(self.problem.d_max(self.state))
                 if self.book.t_rupture is None and d_max >= rupture:
                     self.book = dataclasses.replace(self.book, t_rupture=float(self.state.t))
                     _log.info("rupture: d_max = %.4g >= %g at t = %r", d_max, rupture, self.state.t)
@@ -342,7 +361,7 @@ class _Session:
     def _outputs_due(self) -> None:
         r = self.config.run
         if self._due(self.book.next_output, r.output_interval):
-            self._write_row(dict(self.sim.observe(self.state, self.info)))
+            self._write_row(dict(self.problem.observe(self.state, self.rates)))
         if self._due(self.book.next_snapshot, r.snapshot_interval):
             self._snapshot()
         if self._due(self.book.next_checkpoint, r.checkpoint_interval):
@@ -351,7 +370,7 @@ class _Session:
     def final_outputs(self) -> None:
         """A row and a snapshot of the last state (unless already written), and a checkpoint."""
         if self.book.last_row_t != self.state.t:
-            self._write_row(dict(self.sim.observe(self.state, self.info)))
+            self._write_row(dict(self.problem.observe(self.state, self.rates)))
         if self.book.last_snapshot_t != self.state.t:
             self._snapshot()
         self._checkpoint()
@@ -374,7 +393,7 @@ class _Session:
     def _snapshot(self) -> None:
         t0 = time.perf_counter()
         b, t = self.book, float(self.state.t)
-        snap = self.sim.snapshot(self.state, self.info)
+        snap = self.problem.snapshot(self.state, self.rates)
         io.write_snapshot(self.out, b.n_snapshots, time=t, step=int(self.state.step), snapshot=snap)
         io.write_xdmf(self.out)
         self.book = dataclasses.replace(
@@ -403,11 +422,11 @@ class _Session:
     def summary(self, status: str, reason: str | None = None) -> dict[str, Any]:
         """``summary.json``'s content for the current state (MODEL.md section 7 states)."""
         b, c = self.book, self.config
-        d_max = _finite_or_none(self.sim.d_max(self.state)) if self.state is not None else None
+        d_max = _finite_or_none(self.problem.d_max(self.state)) if self.state is not None else None
         drift = None
         if b.volume_first and b.volume_last is not None:
             drift = (b.volume_last - b.volume_first) / b.volume_first
-        timing = dict(getattr(self.sim, "timing", {}) or {})
+        timing = dict(self.timing)
         timing["output_io"] = self.io_seconds
         return {
             "status": status, "failure_reason": reason,
@@ -481,7 +500,8 @@ def _plots(out: Path) -> None:
 
 def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.PathLike | None = None,
         *, resume: bool = False, progress: bool = True,
-        field_protocol: Callable[[float], np.ndarray] | None = None) -> RunResult:
+        field_protocol: Callable[[float], np.ndarray] | None = None,
+        make_problem: Callable[..., Any] | None = None) -> RunResult:
     """Run one simulation and write its run directory.
 
     Parameters
@@ -498,6 +518,9 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
     field_protocol : callable ``t -> (3,)`` magnetic field direction,
         passed to the stepper instead of the config's (not stored: give the
         same one on resume).
+    make_problem : callable ``(config, *, field_protocol) -> Problem``, the
+        factory of the problem the loop drives (the Problem protocol, module
+        docstring); default :func:`capswim.stepper.make_problem`.
 
     Returns a :class:`RunResult`. Raises :class:`RunFailed` on a numerical
     failure (``summary.json`` then has ``status = "failed"`` and the
@@ -518,13 +541,14 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
     with _run_log(out):
         return _execute(cfg, out, resume=resume, progress=progress, field_protocol=field_protocol,
-                        wall_start=wall_start)
+                        make_problem=make_problem, wall_start=wall_start)
 
 
 def _execute(cfg: Config, out: Path, *, resume: bool, progress: bool,
-             field_protocol: Callable | None, wall_start: float) -> RunResult:
-    sim = _make_simulation(cfg, field_protocol)
-    session = _Session(out, cfg, sim, progress, wall_start)
+             field_protocol: Callable | None, make_problem: Callable | None,
+             wall_start: float) -> RunResult:
+    problem = _make_problem(cfg, field_protocol, make_problem)
+    session = _Session(out, cfg, problem, progress, wall_start)
     numerical = _numerical_errors()
     try:
         if resume and (out / io.CHECKPOINT_FILE).is_file():

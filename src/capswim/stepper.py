@@ -1,5 +1,12 @@
 """The coupled capsule-squirmer problem: state, velocities, and one time step.
 
+A pure stepper: :func:`make_problem` builds a frozen :class:`Problem` once
+(reference meshes, near-field plans, the factorised squirmer, field, flow,
+numerical settings; the capsule and the squirmer are optional components),
+:func:`rates` evaluates the velocities at a :class:`State` into a frozen
+:class:`Rates`, and :func:`step` returns the new state with its own rates,
+which serve its output row and the next step (no cache anywhere).
+
 MODEL.md sections 3-7 and DESIGN.md "Data flow". One evaluation of the
 velocities at a state (a Runge-Kutta stage):
 
@@ -27,21 +34,21 @@ Units: lengths ``a_s``, velocities ``U0``, ``mu = 1``; ``G_s = 1/Ca``.
 from __future__ import annotations
 
 import dataclasses
-import time
-from contextlib import contextmanager
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from . import bending, contact, diagnostics, fields, membrane, quadrature
-from .kernels import stokeslet_sum
 from .mesh import Mesh, icosphere
-from .squirmer import make_squirmer
+from .squirmer import Squirmer, make_squirmer
+from .timing import Clock, add_timings
 
-__all__ = ["State", "StepInfo", "Simulation", "NumericalError", "make_simulation",
+__all__ = ["State", "Rates", "Problem", "Capsule", "NumericalError", "make_problem", "rates",
+           "step", "initial_state", "observe", "snapshot", "d_max",
+           "StepInfo", "Simulation", "make_simulation",
            "rotation_from_orientation", "rotation_exponential"]
 
 MU = 1.0
-_EIGHT_PI_MU = 8.0 * np.pi * MU
 
 #: Sanity bounds of a membrane state: beyond them the run stops with a
 #: NumericalError. A ruptured membrane stretches locally by a few times its
@@ -78,35 +85,6 @@ class State:
     squirmer_rotation: np.ndarray | None
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class StepInfo:
-    """What one velocity evaluation at a state found (for outputs).
-
-    U, Omega : (3,) | None          squirmer velocities
-    capsule_velocity : (N, 3) | None
-    capsule_load : (N, 3) | None     f_c, force per area on the fluid
-    squirmer_velocity : (K, 3) | None  surface velocity U + Omega x r + u_s
-    squirmer_density : (K, 3) | None   f_s
-    w_nh : (M,) | None               undamaged energy per reference area
-    damage : (M,) | None             d_e used in the evaluation
-    min_gap : float                  smallest squirmer-node-to-membrane distance
-    repulsion_force : float          magnitude of the net repulsion on the squirmer
-    multiplier : float               null-space multiplier of the squirmer solve
-    """
-
-    U: np.ndarray | None = None
-    Omega: np.ndarray | None = None
-    capsule_velocity: np.ndarray | None = None
-    capsule_load: np.ndarray | None = None
-    squirmer_velocity: np.ndarray | None = None
-    squirmer_density: np.ndarray | None = None
-    w_nh: np.ndarray | None = None
-    damage: np.ndarray | None = None
-    min_gap: float = float("nan")
-    repulsion_force: float = 0.0
-    multiplier: float = 0.0
-
-
 def rotation_from_orientation(e) -> np.ndarray:
     """A body -> lab rotation ``(3, 3)`` whose first column is the unit vector ``e``.
 
@@ -135,15 +113,6 @@ def rotation_exponential(omega_dt) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * (kx @ kx)
 
 
-@contextmanager
-def _timed(timing: dict, key: str):
-    t0 = time.perf_counter()
-    try:
-        yield
-    finally:
-        timing[key] = timing.get(key, 0.0) + time.perf_counter() - t0
-
-
 def _field_protocol(config, field_protocol):
     if field_protocol is not None:
         return field_protocol if isinstance(field_protocol, fields.CustomField) \
@@ -162,323 +131,260 @@ def _background_flow(config):
     return fields.NoFlow()
 
 
-class Simulation:
-    """The coupled problem built once from a config (meshes, references, factorised squirmer).
+# ---------------------------------------------------------------------------
+# the problem, built once
+# ---------------------------------------------------------------------------
 
-    Use :func:`make_simulation`. ``step(state) -> (state, info)`` is the only
-    thing the time loop needs; ``observe`` and ``snapshot`` turn a state into
-    outputs. ``timing`` accumulates wall seconds per part of the step.
+@dataclasses.dataclass(frozen=True, eq=False)
+class Capsule:
+    """The capsule component of a :class:`Problem` (built once from ``[capsule]``).
+
+    reference : Mesh                  stress-free sphere, radius ``a_c``
+    membrane : MembraneReference      reference edge matrices and areas of the elements
+    plan : SelfPlan                   on-surface neighbour lists (Lagrangian, from ``reference``)
+    shear_modulus, bending_modulus    ``G_s = 1/Ca`` and ``E_b`` (MODEL.md section 2)
+    law, skalak_C                     the membrane law and the Skalak area parameter
+    bending_scheme                    the discretisation of the bending force
+    damage_threshold, damage_hardening  ``Y_D``, ``Y_C`` (energies per area)
     """
 
-    def __init__(self, config, *, field_protocol=None):
-        self.config = config
-        num = config.numerics
-        self.settings = quadrature.QuadratureSettings(
-            near_field_radius=num.near_field_radius,
-            near_singular_radius=num.near_singular_radius,
-            singular_points=num.singular_points,
-            max_subdivision=num.max_subdivision)
-        self.dt = float(config.run.dt)
-        self.field = _field_protocol(config, field_protocol)
-        self.flow = _background_flow(config)
-        self.timing: dict[str, float] = {}
-        self._cache = None
-        self._mesh_cache = None
-        cap, sq = config.capsule, config.squirmer
-        self.capsule_enabled = bool(cap.enabled)
-        self.squirmer_enabled = bool(sq.enabled)
-        if self.capsule_enabled:
-            self.reference = icosphere(cap.mesh_level, cap.radius)
-            self.membrane_ref = membrane.membrane_reference(self.reference)
-            self.plan = quadrature.self_plan(self.reference,
-                                             near_field_radius=self.settings.near_field_radius)
-            self.shear_modulus = cap.shear_modulus
-            self.bending_modulus = cap.bending_modulus
-            self.bending_scheme = cap.bending_scheme
-            self.law = {"law": cap.law, "skalak_C": cap.skalak_C}
-            self.volume0 = self.reference.volume
-            self.area0_faces = self.reference.face_areas
-            self.reference_edge = self.reference.mean_edge_length
-        if self.squirmer_enabled:
-            self.squirmer = make_squirmer(sq.mesh_level, sq.radius, B1=sq.B1, beta=sq.beta, mu=MU,
-                                          settings=self.settings)
-            self.squirmer_edge = self.squirmer.body_mesh.mean_edge_length
+    reference: Mesh
+    membrane: membrane.MembraneReference
+    plan: quadrature.SelfPlan
+    shear_modulus: float
+    bending_modulus: float
+    law: str
+    skalak_C: float
+    bending_scheme: str
+    damage_threshold: float
+    damage_hardening: float
 
-    # ------------------------------------------------------------------ state
+    @property
+    def volume0(self) -> float:
+        """Enclosed volume of the reference mesh."""
+        return self.reference.volume
+
+    @property
+    def edge(self) -> float:
+        """Reference mean edge: the mesh size of the checks and the near-singular radius."""
+        return self.reference.mean_edge_length
+
+    def damage(self, w_max: np.ndarray) -> np.ndarray:
+        """Element damage ``d_e (M,)`` from the history ``w_max`` (MODEL.md section 2)."""
+        return membrane.damage(w_max, threshold=self.damage_threshold,
+                               hardening=self.damage_hardening)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Problem:
+    """The coupled problem built once from a config; the time loop's only handle.
+
+    Components are present or ``None``: ``capsule`` (:class:`Capsule`),
+    ``squirmer`` (:class:`capswim.squirmer.Squirmer`, the factorised
+    body-frame system). ``field`` is ``t -> B (3,)``, ``flow`` is
+    ``x (K, 3) -> u (K, 3)``; ``settings`` the quadrature, ``dt`` the default
+    step (``run.dt``). The methods delegate to the module's pure functions.
+    """
+
+    config: Any
+    capsule: Capsule | None
+    squirmer: Squirmer | None
+    field: Callable
+    flow: Callable
+    settings: quadrature.QuadratureSettings
+    dt: float
+    volume_correction: bool
+
     def initial_state(self) -> State:
-        """The state at t = 0: undeformed capsule, squirmer at its start pose."""
-        cfg = self.config
-        nodes = self.reference.nodes.copy() if self.capsule_enabled else None
-        w_max = np.zeros(self.reference.n_faces) if self.capsule_enabled else None
-        if self.squirmer_enabled:
-            centre = np.asarray(cfg.initial_position(), dtype=float)
-            rot = rotation_from_orientation(cfg.initial_orientation())
-        else:
-            centre = rot = None
-        return State(0.0, 0, nodes, w_max, centre, rot)
+        return initial_state(self)
 
-    def capsule_mesh(self, state: State) -> Mesh:
-        """The capsule surface at ``state`` (one Mesh per state, so its cached
-        geometry serves the checks, the outputs and the next velocity evaluation)."""
-        if self._mesh_cache is not None and self._mesh_cache[0] is state:
-            return self._mesh_cache[1]
-        mesh = self.reference.with_nodes(state.capsule_nodes)
-        self._mesh_cache = (state, mesh)
-        return mesh
+    def rates(self, state: State) -> "Rates":
+        return rates(self, state)
 
-    def damage_of(self, state: State) -> np.ndarray:
-        """Element damage ``d_e (M,)`` from the state's history (MODEL.md section 2)."""
-        cap = self.config.capsule
-        return membrane.damage(state.w_max, threshold=cap.damage_threshold_energy,
-                               hardening=cap.damage_hardening_energy)
+    def step(self, state: State, rates: "Rates", *, dt: float | None = None):
+        return step(self, state, rates, dt=dt)
+
+    def observe(self, state: State, rates: "Rates") -> dict[str, float]:
+        return observe(self, state, rates)
+
+    def snapshot(self, state: State, rates: "Rates") -> dict:
+        return snapshot(self, state, rates)
 
     def d_max(self, state: State) -> float:
-        """Largest element damage of the state (0 without a capsule)."""
-        if not self.capsule_enabled:
-            return 0.0
-        return float(self.damage_of(state).max())
+        return d_max(self, state)
 
-    # -------------------------------------------------------------- velocities
-    def rates(self, state: State):
-        """Velocities at a state: ``(capsule_velocity, U, Omega, info)``."""
-        if self._cache is not None and self._cache[0] is state:
-            return self._cache[1]
-        out = self._evaluate(state)
-        self._cache = (state, out)
-        return out
 
-    def _evaluate(self, state: State):
-        timing = self.timing
-        cfg = self.config
-        t = state.t
-        mesh = f_c = d = w_nh = None
-        rep = None
-        if self.capsule_enabled:
-            mesh = self.capsule_mesh(state)
-            d = self.damage_of(state)
-            with _timed(timing, "membrane"):
-                forces, w_nh = membrane.membrane_forces(self.membrane_ref, state.capsule_nodes,
-                                                        shear_modulus=self.shear_modulus, damage=d,
-                                                        **self.law)
-                if self.bending_modulus > 0:
-                    forces = forces + bending.bending_forces(mesh, bending_modulus=self.bending_modulus,
-                                                             scheme=self.bending_scheme)
-        if self.squirmer_enabled:
-            sq = self.squirmer
-            rot, centre = state.squirmer_rotation, state.squirmer_center
-            s_nodes = sq.lab_nodes(centre, rot)
-            force_ext = np.zeros(3)
-            torque_ext = fields.magnetic_torque(rot[:, 0], self.field(t))
-            u_ext = self.flow(s_nodes)
-            if self.capsule_enabled:
-                rp = cfg.repulsion
-                with _timed(timing, "repulsion"):
-                    rep = contact.repulsion(s_nodes, mesh, alpha1=rp.alpha1, alpha2=rp.alpha2,
-                                            cutoff=rp.cutoff, distance=rp.distance)
-                    forces = forces + rep.on_capsule
-                    force_ext = rep.on_squirmer.sum(axis=0)
-                    torque_ext = torque_ext + np.cross(s_nodes - centre, rep.on_squirmer).sum(axis=0)
-                f_c = forces / mesh.mixed_areas[:, None]
-                u_ext = u_ext + self._layer(mesh, f_c, "mixed", targets=s_nodes,
-                                            edge=self.reference_edge)
-            with _timed(timing, "squirmer_solve"):
-                sol = sq.solve(rot, u_external=u_ext, force=force_ext, torque=torque_ext)
-            U, Omega = sol.U, sol.Omega
-        else:
-            U = Omega = sol = None
-            if self.capsule_enabled:
-                f_c = forces / mesh.mixed_areas[:, None]
-        u_c = None
-        if self.capsule_enabled:
-            x = state.capsule_nodes
-            u_c = self.flow(x) + self._layer(mesh, f_c, "mixed")
-            if self.squirmer_enabled:
-                u_c = u_c + self._layer(sq.lab_mesh(centre, rot), sol.density, "barycentric",
-                                        targets=x, edge=self.squirmer_edge)
-            if cfg.numerics.volume_correction:
-                u_c = _remove_volume_change(mesh, u_c)
-            if not np.all(np.isfinite(u_c)):
-                raise NumericalError(f"non-finite membrane velocity at t = {t:.6g}")
-        if self.squirmer_enabled:
-            if not (np.all(np.isfinite(U)) and np.all(np.isfinite(Omega))):
-                raise NumericalError(f"non-finite squirmer velocity at t = {t:.6g}")
-            r_body = sq.body_mesh.nodes @ rot.T
-            s_vel = U + np.cross(Omega, r_body) + sq.slip @ rot.T
-        info = StepInfo(
-            U=U, Omega=Omega, capsule_velocity=u_c, capsule_load=f_c,
-            squirmer_velocity=s_vel if self.squirmer_enabled else None,
-            squirmer_density=sol.density if sol is not None else None,
-            w_nh=w_nh, damage=d,
-            min_gap=float(rep.min_gap) if rep is not None else float("nan"),
-            repulsion_force=float(np.linalg.norm(rep.on_squirmer.sum(axis=0))) if rep is not None else 0.0,
-            multiplier=sol.multiplier if sol is not None else 0.0)
-        return u_c, U, Omega, info
+def make_problem(config, *, field_protocol=None) -> Problem:
+    """Build the coupled problem for a :class:`capswim.config.Config`.
 
-    def _layer(self, mesh: Mesh, density: np.ndarray, weights: str, targets=None,
-               edge: float | None = None) -> np.ndarray:
-        """Single layer of ``density`` on ``mesh``, at its nodes or at ``targets``, timed by part.
+    ``field_protocol`` (optional) is a Python function ``t -> B (3,)``, the
+    field vector in torque units (``T_m = e x B``), replacing ``[field]``.
+    """
+    num = config.numerics
+    settings = quadrature.QuadratureSettings(
+        near_field_radius=num.near_field_radius, near_singular_radius=num.near_singular_radius,
+        singular_points=num.singular_points, max_subdivision=num.max_subdivision)
+    cap, sq = config.capsule, config.squirmer
+    capsule = squirmer = None
+    if cap.enabled:
+        reference = icosphere(cap.mesh_level, cap.radius)
+        capsule = Capsule(
+            reference=reference, membrane=membrane.membrane_reference(reference),
+            plan=quadrature.self_plan(reference, near_field_radius=settings.near_field_radius),
+            shear_modulus=cap.shear_modulus, bending_modulus=cap.bending_modulus,
+            law=cap.law, skalak_C=cap.skalak_C, bending_scheme=cap.bending_scheme,
+            damage_threshold=cap.damage_threshold_energy,
+            damage_hardening=cap.damage_hardening_energy)
+    if sq.enabled:
+        squirmer = make_squirmer(sq.mesh_level, sq.radius, B1=sq.B1, beta=sq.beta, mu=MU,
+                                 settings=settings)
+    return Problem(config=config, capsule=capsule, squirmer=squirmer,
+                   field=_field_protocol(config, field_protocol), flow=_background_flow(config),
+                   settings=settings, dt=float(config.run.dt),
+                   volume_correction=bool(num.volume_correction))
 
-        ``edge`` is the mesh size that scales the near-singular radius: the
-        reference mean edge of each body (Lagrangian, like the on-surface lists).
-        """
-        shares = quadrature.corner_shares(mesh, weights)
-        w = quadrature.nodal_weights(mesh, weights)
-        with _timed(self.timing, "far_field"):
-            u = stokeslet_sum(mesh.nodes, density * w[:, None], targets, mu=MU)
-        with _timed(self.timing, "corrections"):
-            if targets is None:
-                corr = quadrature.self_correction(mesh, density, shares, self.plan, self.settings)
-            else:
-                pairs = quadrature.near_pairs(mesh, targets, self.settings.near_singular_radius * edge)
-                corr = quadrature.target_correction(mesh, density, shares, targets, self.settings,
-                                                    pairs)
-        return u + corr / _EIGHT_PI_MU
 
-    # -------------------------------------------------------------------- step
-    def _advance(self, state: State, h: float, u_c, U, Omega, t_new: float, step_new: int) -> State:
-        nodes = state.capsule_nodes + h * u_c if self.capsule_enabled else None
-        if self.squirmer_enabled:
-            centre = state.squirmer_center + h * U
-            rot = rotation_exponential(h * Omega) @ state.squirmer_rotation
-        else:
-            centre = rot = None
-        return State(t_new, step_new, nodes, state.w_max, centre, rot)
+def initial_state(problem: Problem) -> State:
+    """The state at t = 0: undeformed capsule, squirmer at its start pose."""
+    cfg, cap = problem.config, problem.capsule
+    nodes = cap.reference.nodes.copy() if cap is not None else None
+    w_max = np.zeros(cap.reference.n_faces) if cap is not None else None
+    if problem.squirmer is not None:
+        centre = np.asarray(cfg.initial_position(), dtype=float)
+        rot = rotation_from_orientation(cfg.initial_orientation())
+    else:
+        centre = rot = None
+    return State(0.0, 0, nodes, w_max, centre, rot)
 
-    def step(self, state: State):
-        """One accepted explicit-midpoint step of ``dt``: ``(new_state, info_at_the_old_state)``.
 
-        Raises NumericalError on non-finite values, a squirmer node outside
-        the capsule (winding-number test) or an inverted/degenerate element.
-        """
-        dt = self.dt
-        u1, U1, O1, info = self.rates(state)
-        self._check_step_size(state, u1)
-        half = self._advance(state, 0.5 * dt, u1, U1, O1, state.t + 0.5 * dt, state.step)
-        u2, U2, O2, _ = self._evaluate(half)
-        self._check_step_size(state, u2)
-        new = self._advance(state, dt, u2, U2, O2, (state.step + 1) * dt, state.step + 1)
-        if self.capsule_enabled:
-            with _timed(self.timing, "membrane"):
-                _, w_nh = membrane.membrane_forces(self.membrane_ref, new.capsule_nodes,
-                                                   shear_modulus=self.shear_modulus, **self.law)
-            new = dataclasses.replace(new, w_max=membrane.update_history(state.w_max, w_nh))
-        with _timed(self.timing, "checks"):
-            self._check(new)
-        return new, info
+def d_max(problem: Problem, state: State) -> float:
+    """Largest element damage of the state (0 without a capsule)."""
+    if problem.capsule is None:
+        return 0.0
+    return diagnostics.max_damage(problem.capsule.damage(state.w_max))
 
-    def _check_step_size(self, state: State, u_c):
-        """Stop a step in which membrane nodes would move a mesh length relative to the capsule.
 
-        Within the explicit stability limit (MODEL.md section 7) a node moves
-        a small fraction of an element per step; an unstable step shows as
-        velocities growing by a large factor each step, long before the
-        membrane's damage or the element areas say anything is wrong (a
-        blow-up would otherwise reach ``d = 1`` and pass for a rupture).
-        """
-        if u_c is None:
-            return
-        rel = np.sqrt(((u_c - u_c.mean(axis=0)) ** 2).sum(axis=1)).max() * self.dt
-        h = self.reference_edge
-        if rel > h:
-            raise NumericalError(
-                f"unstable step at t = {state.t:.6g}: membrane nodes would move {rel / h:.3g} mesh "
-                "lengths in one step, a numerical instability (reduce run.dt)")
+# ---------------------------------------------------------------------------
+# velocities at a state
+# ---------------------------------------------------------------------------
 
-    def _check(self, state: State):
-        t = state.t
-        if self.capsule_enabled:
-            x = state.capsule_nodes
-            if not np.all(np.isfinite(x)):
-                raise NumericalError(f"non-finite membrane position at t = {t:.6g}")
-            mesh = self.capsule_mesh(state)
-            ratio = mesh.face_areas / self.area0_faces
-            if ratio.min() < 1e-6:
-                raise NumericalError(f"degenerate membrane element (area ratio {ratio.min():.2e}) "
-                                     f"at t = {t:.6g}")
-            if ratio.max() > MAX_AREA_RATIO:
-                raise NumericalError(f"membrane element stretched to {ratio.max():.3g} times its area "
-                                     f"at t = {t:.6g}: a numerical instability (reduce run.dt)")
-            change = mesh.volume / self.volume0 - 1.0
-            if abs(change) > MAX_VOLUME_CHANGE:
-                raise NumericalError(f"enclosed volume changed by {100 * change:+.0f} % at t = {t:.6g}: "
-                                     "a numerical instability (reduce run.dt)")
-            if self.squirmer_enabled:
-                self._check_inside(state, mesh)
-        if self.squirmer_enabled and not (np.all(np.isfinite(state.squirmer_center))
-                                          and np.all(np.isfinite(state.squirmer_rotation))):
-            raise NumericalError(f"non-finite squirmer position at t = {t:.6g}")
+@dataclasses.dataclass(frozen=True, eq=False)
+class Rates:
+    """The velocities at one state and what their evaluation found.
 
-    def _check_inside(self, state: State, mesh: Mesh):
-        """Winding-number test of the squirmer centre and of the nodes near the membrane.
+    capsule_velocity : (N, 3) | None   dx/dt of the membrane nodes
+    U, Omega : (3,) | None             squirmer translational and angular velocity
+    capsule_load : (N, 3) | None       f_c, force per area on the fluid
+    w_nh : (M,) | None                 undamaged energy per reference area
+    damage : (M,) | None               d_e used in the evaluation
+    min_gap : float                    smallest squirmer-node-to-membrane distance
+    repulsion_force : float            magnitude of the net repulsion on the squirmer
+    multiplier : float                 null-space multiplier of the squirmer solve
+    squirmer_velocity : (K, 3) | None  surface velocity U + Omega x r + u_s
+    squirmer_density : (K, 3) | None   f_s
+    capsule_mesh : Mesh | None         the state's capsule surface (its cached
+                                       geometry serves the checks and the outputs)
+    timing : Mapping[str, float]       wall seconds per part of the work that
+                                       produced these rates (for :func:`step`,
+                                       the whole step)
+    """
 
-        Checked every step, a node that crosses the membrane is still within a
-        step's displacement of it (velocities are O(U0) = O(1)), so only the
-        nodes within ``probe = max(0.05, 20 dt)`` (at most the repulsion's
-        cut-off) need the (costly, exact) winding number.
-        """
-        sq = self.squirmer
-        nodes = sq.lab_nodes(state.squirmer_center, state.squirmer_rotation)
-        probe_radius = min(self.config.repulsion.cutoff, max(0.05, 20.0 * self.dt))
-        dist, *_ = contact.nearest_points_on_surface(nodes, mesh, max_distance=probe_radius)
-        probe = np.vstack([state.squirmer_center[None, :], nodes[np.isfinite(dist)]])
-        if not np.all(contact.inside(probe, mesh)):
-            raise NumericalError(f"the squirmer left the capsule at t = {state.t:.6g} "
-                                 "(a squirmer node crossed the membrane)")
+    capsule_velocity: np.ndarray | None = None
+    U: np.ndarray | None = None
+    Omega: np.ndarray | None = None
+    capsule_load: np.ndarray | None = None
+    w_nh: np.ndarray | None = None
+    damage: np.ndarray | None = None
+    min_gap: float = float("nan")
+    repulsion_force: float = 0.0
+    multiplier: float = 0.0
+    squirmer_velocity: np.ndarray | None = None
+    squirmer_density: np.ndarray | None = None
+    capsule_mesh: Mesh | None = None
+    timing: Mapping[str, float] = dataclasses.field(default_factory=dict)
 
-    # ----------------------------------------------------------------- outputs
-    def observe(self, state: State, info: StepInfo | None = None) -> dict:
-        """One time-series row at ``state`` (MODEL.md sections 7, 10); NaN for a disabled body.
 
-        Velocities are those at ``state`` itself (evaluated once and reused by
-        the next step).
-        """
-        _, U, Omega, info = self.rates(state)
-        nan3 = [float("nan")] * 3
-        row = {"t": state.t}
-        if self.squirmer_enabled:
-            x, e = state.squirmer_center, state.squirmer_rotation[:, 0]
-            row.update(x=x[0], y=x[1], z=x[2], ex=e[0], ey=e[1], ez=e[2],
-                       Ux=U[0], Uy=U[1], Uz=U[2], Ox=Omega[0], Oy=Omega[1], Oz=Omega[2])
-        else:
-            row.update(dict(zip(["x", "y", "z", "ex", "ey", "ez", "Ux", "Uy", "Uz", "Ox", "Oy", "Oz"],
-                                nan3 * 4)))
-        if self.capsule_enabled:
-            mesh = self.capsule_mesh(state)
-            d12, incl = diagnostics.taylor_deformation(mesh)
-            c = mesh.centroid
-            vol = mesh.volume
-            row.update(d_max=float(info.damage.max()), w_max=float(state.w_max.max()),
-                       min_gap=info.min_gap, volume=vol, area=mesh.area, D12=d12,
-                       cx=c[0], cy=c[1], cz=c[2], inclination_deg=incl,
-                       volume_change=vol / self.volume0 - 1.0,
-                       damaged_fraction=float(np.mean(info.damage > 0)))
-        else:
-            row.update(d_max=0.0, w_max=float("nan"), min_gap=float("nan"), volume=float("nan"),
-                       area=float("nan"), D12=float("nan"), cx=float("nan"), cy=float("nan"),
-                       cz=float("nan"), inclination_deg=float("nan"), volume_change=float("nan"),
-                       damaged_fraction=float("nan"))
-        row.update(repulsion_force=info.repulsion_force, multiplier=info.multiplier)
-        return {k: float(v) for k, v in row.items()}
+#: The former name of :class:`Rates` (kept: a public name).
+StepInfo = Rates
 
-    def snapshot(self, state: State, info: StepInfo | None = None) -> dict:
-        """Surface fields at ``state`` for ParaView (see the run directory docs)."""
-        _, _, _, info = self.rates(state)
-        snap = {}
-        if self.capsule_enabled:
-            snap["capsule"] = {
-                "points": state.capsule_nodes.copy(), "cells": self.reference.faces,
-                "cell_data": {"damage": info.damage, "strain_energy": info.w_nh,
-                              "w_max": state.w_max},
-                "point_data": {"velocity": info.capsule_velocity, "load": info.capsule_load},
-            }
-        if self.squirmer_enabled:
-            sq = self.squirmer
-            snap["squirmer"] = {
-                "points": sq.lab_nodes(state.squirmer_center, state.squirmer_rotation),
-                "cells": sq.body_mesh.faces,
-                "point_data": {"velocity": info.squirmer_velocity, "traction": info.squirmer_density},
-            }
-        return snap
+
+def rates(problem: Problem, state: State) -> Rates:
+    """Velocities at ``state`` (one Runge-Kutta stage, module docstring), timed by part."""
+    return _evaluate(problem, state, Clock())
+
+
+def _evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = None) -> Rates:
+    cap, sq = problem.capsule, problem.squirmer
+    t = state.t
+    f_c = d = w_nh = rep = sol = None
+    if cap is not None:
+        mesh = cap.reference.with_nodes(state.capsule_nodes) if mesh is None else mesh
+        d = cap.damage(state.w_max)
+        with clock.part("membrane"):
+            forces, w_nh = membrane.membrane_forces(cap.membrane, state.capsule_nodes,
+                                                    shear_modulus=cap.shear_modulus, damage=d,
+                                                    law=cap.law, skalak_C=cap.skalak_C)
+            if cap.bending_modulus > 0:
+                forces = forces + bending.bending_forces(mesh, bending_modulus=cap.bending_modulus,
+                                                         scheme=cap.bending_scheme)
+    if sq is not None:
+        rot, centre = state.squirmer_rotation, state.squirmer_center
+        s_nodes = sq.lab_nodes(centre, rot)
+        force_ext = np.zeros(3)
+        torque_ext = fields.magnetic_torque(rot[:, 0], problem.field(t))
+        u_ext = problem.flow(s_nodes)
+        if cap is not None:
+            rp = problem.config.repulsion
+            with clock.part("repulsion"):
+                rep = contact.repulsion(s_nodes, mesh, alpha1=rp.alpha1, alpha2=rp.alpha2,
+                                        cutoff=rp.cutoff, distance=rp.distance)
+                forces = forces + rep.on_capsule
+                force_ext = rep.on_squirmer.sum(axis=0)
+                torque_ext = torque_ext + np.cross(s_nodes - centre, rep.on_squirmer).sum(axis=0)
+            f_c = _load_density(forces, mesh, t)
+            u_ext = u_ext + quadrature.single_layer(
+                mesh, f_c, s_nodes, mu=MU, weights="mixed", settings=problem.settings,
+                reference=cap.reference, clock=clock)
+        with clock.part("squirmer_solve"):
+            sol = sq.solve(rot, u_external=u_ext, force=force_ext, torque=torque_ext)
+    elif cap is not None:
+        f_c = _load_density(forces, mesh, t)
+    u_c = None
+    if cap is not None:
+        x = state.capsule_nodes
+        u_c = problem.flow(x) + quadrature.single_layer(
+            mesh, f_c, mu=MU, weights="mixed", plan=cap.plan, settings=problem.settings,
+            reference=cap.reference, clock=clock)
+        if sq is not None:
+            u_c = u_c + quadrature.single_layer(
+                sq.lab_mesh(centre, rot), sol.density, x, mu=MU, weights="barycentric",
+                settings=problem.settings, reference=sq.body_mesh, clock=clock)
+        if problem.volume_correction:
+            u_c = _remove_volume_change(mesh, u_c)
+        if not np.all(np.isfinite(u_c)):
+            raise NumericalError(f"non-finite membrane velocity at t = {t:.6g}")
+    s_vel = None
+    if sq is not None:
+        if not (np.all(np.isfinite(sol.U)) and np.all(np.isfinite(sol.Omega))):
+            raise NumericalError(f"non-finite squirmer velocity at t = {t:.6g}")
+        r_body = sq.body_mesh.nodes @ rot.T
+        s_vel = sol.U + np.cross(sol.Omega, r_body) + sq.slip @ rot.T
+    return Rates(
+        capsule_velocity=u_c, U=sol.U if sol is not None else None,
+        Omega=sol.Omega if sol is not None else None, capsule_load=f_c, w_nh=w_nh, damage=d,
+        min_gap=float(rep.min_gap) if rep is not None else float("nan"),
+        repulsion_force=float(np.linalg.norm(rep.on_squirmer.sum(axis=0))) if rep is not None else 0.0,
+        multiplier=sol.multiplier if sol is not None else 0.0,
+        squirmer_velocity=s_vel, squirmer_density=sol.density if sol is not None else None,
+        capsule_mesh=mesh, timing=clock.totals())
+
+
+def _load_density(forces: np.ndarray, mesh: Mesh, t: float) -> np.ndarray:
+    """``f_c = F_i / A_i`` with the mixed Voronoi areas (MODEL.md section 2)."""
+    f_c = forces / mesh.mixed_areas[:, None]
+    if not np.all(np.isfinite(f_c)):
+        raise NumericalError(f"non-finite membrane load at t = {t:.6g} (a degenerate element)")
+    return f_c
 
 
 def _remove_volume_change(mesh: Mesh, u: np.ndarray) -> np.ndarray:
@@ -492,10 +398,247 @@ def _remove_volume_change(mesh: Mesh, u: np.ndarray) -> np.ndarray:
     return u - (rate / a.sum()) * n
 
 
-def make_simulation(config, *, field_protocol=None) -> Simulation:
-    """Build the coupled problem for a :class:`capswim.config.Config`.
+# ---------------------------------------------------------------------------
+# the step
+# ---------------------------------------------------------------------------
 
-    ``field_protocol`` (optional) is a Python function ``t -> B (3,)``, the
-    field vector in torque units (``T_m = e x B``), replacing ``[field]``.
+def _advance(state: State, h: float, r: Rates, t_new: float, step_new: int) -> State:
+    nodes = state.capsule_nodes + h * r.capsule_velocity if state.capsule_nodes is not None else None
+    if state.squirmer_center is not None:
+        centre = state.squirmer_center + h * r.U
+        rot = rotation_exponential(h * r.Omega) @ state.squirmer_rotation
+    else:
+        centre = rot = None
+    return State(t_new, step_new, nodes, state.w_max, centre, rot)
+
+
+def step(problem: Problem, state: State, rates: Rates, *, dt: float | None = None):
+    """One explicit-midpoint step: ``(new_state, rates_at_new_state)``.
+
+    ``rates`` are those at ``state`` (from :func:`rates` or the previous
+    step); ``dt`` defaults to ``run.dt`` (then ``t = step * dt`` exactly,
+    else ``t + dt``). The damage is held fixed during the step and the
+    history updated from the energies at the new state, whose rates (with
+    that damage) are returned, timed for the whole step (MODEL.md section 7).
+
+    Raises NumericalError on non-finite values, an unstable step, a
+    squirmer node outside the capsule or a capsule node inside the squirmer
+    (winding numbers), or an inverted/degenerate element.
     """
+    h = problem.dt if dt is None else float(dt)
+    if not (np.isfinite(h) and h > 0):
+        raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
+    clock = Clock()
+    _check_step_size(problem, state, rates.capsule_velocity, h)
+    half = _advance(state, 0.5 * h, rates, state.t + 0.5 * h, state.step)
+    mid = _evaluate(problem, half, clock)
+    _check_step_size(problem, state, mid.capsule_velocity, h)
+    t_new = (state.step + 1) * problem.dt if dt is None else state.t + h
+    new = _advance(state, h, mid, t_new, state.step + 1)
+    mesh = None
+    cap = problem.capsule
+    if cap is not None:
+        with clock.part("membrane"):
+            _, w_nh = membrane.membrane_forces(cap.membrane, new.capsule_nodes,
+                                               shear_modulus=cap.shear_modulus,
+                                               law=cap.law, skalak_C=cap.skalak_C)
+        new = dataclasses.replace(new, w_max=membrane.update_history(state.w_max, w_nh))
+    with clock.part("checks"):
+        mesh = _check(problem, new, h)
+    return new, _evaluate(problem, new, clock, mesh)
+
+
+def _check_step_size(problem: Problem, state: State, u_c, dt: float) -> None:
+    """Stop a step in which membrane nodes would move a mesh length relative to the capsule.
+
+    Within the explicit stability limit (MODEL.md section 7) a node moves
+    a small fraction of an element per step; an unstable step shows as
+    velocities growing by a large factor each step, long before the
+    membrane's damage or the element areas say anything is wrong (a
+    blow-up would otherwise reach ``d = 1`` and pass for a rupture).
+    """
+    if u_c is None:
+        return
+    rel = np.sqrt(((u_c - u_c.mean(axis=0)) ** 2).sum(axis=1)).max() * dt
+    h = problem.capsule.edge
+    if rel > h:
+        raise NumericalError(
+            f"unstable step at t = {state.t:.6g}: membrane nodes would move {rel / h:.3g} mesh "
+            "lengths in one step, a numerical instability (reduce run.dt)")
+
+
+def _check(problem: Problem, state: State, dt: float) -> Mesh | None:
+    """Sanity of a new state; returns its capsule mesh (None without a capsule)."""
+    t = state.t
+    cap, sq = problem.capsule, problem.squirmer
+    if sq is not None and not (np.all(np.isfinite(state.squirmer_center))
+                               and np.all(np.isfinite(state.squirmer_rotation))):
+        raise NumericalError(f"non-finite squirmer position at t = {t:.6g}")
+    if cap is None:
+        return None
+    if not np.all(np.isfinite(state.capsule_nodes)):
+        raise NumericalError(f"non-finite membrane position at t = {t:.6g}")
+    mesh = cap.reference.with_nodes(state.capsule_nodes)
+    ratio = mesh.face_areas / cap.reference.face_areas
+    if ratio.min() < 1e-6:
+        raise NumericalError(f"degenerate membrane element (area ratio {ratio.min():.2e}) "
+                             f"at t = {t:.6g}")
+    if ratio.max() > MAX_AREA_RATIO:
+        raise NumericalError(f"membrane element stretched to {ratio.max():.3g} times its area "
+                             f"at t = {t:.6g}: a numerical instability (reduce run.dt)")
+    change = diagnostics.volume_drift(mesh, cap.volume0)
+    if abs(change) > MAX_VOLUME_CHANGE:
+        raise NumericalError(f"enclosed volume changed by {100 * change:+.0f} % at t = {t:.6g}: "
+                             "a numerical instability (reduce run.dt)")
+    if sq is not None:
+        _check_apart(problem, state, mesh, dt)
+    return mesh
+
+
+def _check_apart(problem: Problem, state: State, mesh: Mesh, dt: float) -> None:
+    """The squirmer inside the capsule and the membrane outside the squirmer (winding numbers).
+
+    Checked every step, a node that crosses a surface is still within a
+    step's displacement of it (velocities are O(U0) = O(1)), so only the
+    squirmer nodes within ``probe = max(0.05, 20 dt)`` (at most the
+    repulsion's cut-off) of the membrane, and the capsule nodes within the
+    squirmer's circumscribed sphere (its mesh is inscribed in it), need the
+    (costly, exact) winding number.
+    """
+    sq = problem.squirmer
+    centre, rot = state.squirmer_center, state.squirmer_rotation
+    nodes = sq.lab_nodes(centre, rot)
+    probe_radius = min(problem.config.repulsion.cutoff, max(0.05, 20.0 * dt))
+    dist, *_ = contact.nearest_points_on_surface(nodes, mesh, max_distance=probe_radius)
+    probe = np.vstack([centre[None, :], nodes[np.isfinite(dist)]])
+    if not np.all(contact.inside(probe, mesh)):
+        raise NumericalError(f"the squirmer left the capsule at t = {state.t:.6g} "
+                             "(a squirmer node crossed the membrane)")
+    x = state.capsule_nodes
+    reach = np.sqrt(((sq.body_mesh.nodes) ** 2).sum(axis=1)).max()
+    close = ((x - centre) ** 2).sum(axis=1) <= reach * reach
+    if np.any(close) and np.any(contact.inside(x[close], sq.lab_mesh(centre, rot))):
+        raise NumericalError(f"the membrane entered the squirmer at t = {state.t:.6g} "
+                             "(a capsule node crossed the squirmer's surface)")
+
+
+# ---------------------------------------------------------------------------
+# outputs
+# ---------------------------------------------------------------------------
+
+_SQUIRMER_COLUMNS = ("x", "y", "z", "ex", "ey", "ez", "Ux", "Uy", "Uz", "Ox", "Oy", "Oz")
+_CAPSULE_COLUMNS = ("d_max", "w_max", "min_gap", "volume", "area", "D12", "cx", "cy", "cz",
+                    "inclination_deg", "volume_change", "damaged_fraction")
+
+
+def observe(problem: Problem, state: State, rates: Rates) -> dict[str, float]:
+    """One time-series row at ``state`` from its ``rates`` (MODEL.md sections 7, 10).
+
+    NaN for the columns of an absent body (``d_max`` is 0 without a capsule).
+    """
+    row = {"t": state.t}
+    if problem.squirmer is not None:
+        x, e = state.squirmer_center, state.squirmer_rotation[:, 0]
+        U, Omega = rates.U, rates.Omega
+        row.update(x=x[0], y=x[1], z=x[2], ex=e[0], ey=e[1], ez=e[2],
+                   Ux=U[0], Uy=U[1], Uz=U[2], Ox=Omega[0], Oy=Omega[1], Oz=Omega[2])
+    else:
+        row.update(dict.fromkeys(_SQUIRMER_COLUMNS, float("nan")))
+    cap = problem.capsule
+    if cap is not None:
+        mesh = rates.capsule_mesh
+        d12, incl = diagnostics.taylor_deformation(mesh)
+        c = mesh.centroid
+        row.update(d_max=diagnostics.max_damage(rates.damage), w_max=float(state.w_max.max()),
+                   min_gap=rates.min_gap, volume=mesh.volume, area=mesh.area, D12=d12,
+                   cx=c[0], cy=c[1], cz=c[2], inclination_deg=incl,
+                   volume_change=diagnostics.volume_drift(mesh, cap.volume0),
+                   damaged_fraction=float(np.mean(rates.damage > 0)))
+    else:
+        row.update(dict.fromkeys(_CAPSULE_COLUMNS, float("nan")), d_max=0.0)
+    row.update(repulsion_force=rates.repulsion_force, multiplier=rates.multiplier)
+    return {k: float(v) for k, v in row.items()}
+
+
+def snapshot(problem: Problem, state: State, rates: Rates) -> dict:
+    """Surface fields at ``state`` for ParaView (see the run directory docs)."""
+    snap = {}
+    if problem.capsule is not None:
+        snap["capsule"] = {
+            "points": state.capsule_nodes.copy(), "cells": problem.capsule.reference.faces,
+            "cell_data": {"damage": rates.damage, "strain_energy": rates.w_nh,
+                          "w_max": state.w_max},
+            "point_data": {"velocity": rates.capsule_velocity, "load": rates.capsule_load},
+        }
+    sq = problem.squirmer
+    if sq is not None:
+        snap["squirmer"] = {
+            "points": sq.lab_nodes(state.squirmer_center, state.squirmer_rotation),
+            "cells": sq.body_mesh.faces,
+            "point_data": {"velocity": rates.squirmer_velocity, "traction": rates.squirmer_density},
+        }
+    return snap
+
+
+# ---------------------------------------------------------------------------
+# the former object interface
+# ---------------------------------------------------------------------------
+
+class Simulation:
+    """The pre-protocol interface, a thin wrapper over a :class:`Problem`.
+
+    ``step(state) -> (new_state, rates_at_state)``; ``observe(state)`` and
+    ``snapshot(state)`` evaluate the rates they need. The wrapper remembers
+    the last step's (state, rates) pair so that stepping its own output does
+    not evaluate twice; ``timing`` sums the rates' timings. New code uses
+    :func:`make_problem`, :func:`rates` and :func:`step`.
+    """
+
+    def __init__(self, config, *, field_protocol=None):
+        self.problem = make_problem(config, field_protocol=field_protocol)
+        self.config = config
+        self.dt = self.problem.dt
+        self.timing: dict[str, float] = {}
+        self._last: tuple[State, Rates] | None = None
+
+    @property
+    def squirmer(self) -> Squirmer | None:
+        return self.problem.squirmer
+
+    @property
+    def capsule(self) -> Capsule | None:
+        return self.problem.capsule
+
+    def initial_state(self) -> State:
+        return initial_state(self.problem)
+
+    def rates(self, state: State) -> Rates:
+        """The rates at ``state`` (those of the last step's new state are reused)."""
+        if self._last is not None and self._last[0] is state:
+            return self._last[1]
+        r = rates(self.problem, state)
+        self.timing = add_timings(self.timing, r.timing)
+        self._last = (state, r)
+        return r
+
+    def step(self, state: State):
+        """One step of ``run.dt``: ``(new_state, rates_at_the_old_state)``."""
+        r = self.rates(state)
+        new, r_new = step(self.problem, state, r)
+        self.timing = add_timings(self.timing, r_new.timing)
+        self._last = (new, r_new)
+        return new, r
+
+    def d_max(self, state: State) -> float:
+        return d_max(self.problem, state)
+
+    def observe(self, state: State, info: Rates | None = None) -> dict:
+        return observe(self.problem, state, self.rates(state))
+
+    def snapshot(self, state: State, info: Rates | None = None) -> dict:
+        return snapshot(self.problem, state, self.rates(state))
+
+
+def make_simulation(config, *, field_protocol=None) -> Simulation:
+    """The former factory (a :class:`Simulation` wrapping :func:`make_problem`)."""
     return Simulation(config, field_protocol=field_protocol)
