@@ -40,6 +40,7 @@ import numpy as np
 
 from . import bending, contact, diagnostics, fields, membrane, quadrature
 from .mesh import Mesh, icosphere
+from .outputs import observe, snapshot
 from .squirmer import Squirmer, make_squirmer
 from .timing import Clock, add_timings
 
@@ -520,64 +521,6 @@ def _check_apart(problem: Problem, state: State, mesh: Mesh, dt: float) -> None:
     if np.any(close) and np.any(contact.inside(x[close], sq.lab_mesh(centre, rot))):
         raise NumericalError(f"the membrane entered the squirmer at t = {state.t:.6g} "
                              "(a capsule node crossed the squirmer's surface)")
-
-
-# ---------------------------------------------------------------------------
-# outputs
-# ---------------------------------------------------------------------------
-
-_SQUIRMER_COLUMNS = ("x", "y", "z", "ex", "ey", "ez", "Ux", "Uy", "Uz", "Ox", "Oy", "Oz")
-_CAPSULE_COLUMNS = ("d_max", "w_max", "min_gap", "volume", "area", "D12", "cx", "cy", "cz",
-                    "inclination_deg", "volume_change", "damaged_fraction")
-
-
-def observe(problem: Problem, state: State, rates: Rates) -> dict[str, float]:
-    """One time-series row at ``state`` from its ``rates`` (MODEL.md sections 7, 10).
-
-    NaN for the columns of an absent body (``d_max`` is 0 without a capsule).
-    """
-    row = {"t": state.t}
-    if problem.squirmer is not None:
-        x, e = state.squirmer_center, state.squirmer_rotation[:, 0]
-        U, Omega = rates.U, rates.Omega
-        row.update(x=x[0], y=x[1], z=x[2], ex=e[0], ey=e[1], ez=e[2],
-                   Ux=U[0], Uy=U[1], Uz=U[2], Ox=Omega[0], Oy=Omega[1], Oz=Omega[2])
-    else:
-        row.update(dict.fromkeys(_SQUIRMER_COLUMNS, float("nan")))
-    cap = problem.capsule
-    if cap is not None:
-        mesh = rates.capsule_mesh
-        d12, incl = diagnostics.taylor_deformation(mesh)
-        c = mesh.centroid
-        row.update(d_max=diagnostics.max_damage(rates.damage), w_max=float(state.w_max.max()),
-                   min_gap=rates.min_gap, volume=mesh.volume, area=mesh.area, D12=d12,
-                   cx=c[0], cy=c[1], cz=c[2], inclination_deg=incl,
-                   volume_change=diagnostics.volume_drift(mesh, cap.volume0),
-                   damaged_fraction=float(np.mean(rates.damage > 0)))
-    else:
-        row.update(dict.fromkeys(_CAPSULE_COLUMNS, float("nan")), d_max=0.0)
-    row.update(repulsion_force=rates.repulsion_force, multiplier=rates.multiplier)
-    return {k: float(v) for k, v in row.items()}
-
-
-def snapshot(problem: Problem, state: State, rates: Rates) -> dict:
-    """Surface fields at ``state`` for ParaView (see the run directory docs)."""
-    snap = {}
-    if problem.capsule is not None:
-        snap["capsule"] = {
-            "points": state.capsule_nodes.copy(), "cells": problem.capsule.reference.faces,
-            "cell_data": {"damage": rates.damage, "strain_energy": rates.w_nh,
-                          "w_max": state.w_max},
-            "point_data": {"velocity": rates.capsule_velocity, "load": rates.capsule_load},
-        }
-    sq = problem.squirmer
-    if sq is not None:
-        snap["squirmer"] = {
-            "points": sq.lab_nodes(state.squirmer_center, state.squirmer_rotation),
-            "cells": sq.body_mesh.faces,
-            "point_data": {"velocity": rates.squirmer_velocity, "traction": rates.squirmer_density},
-        }
-    return snap
 
 
 # ---------------------------------------------------------------------------
