@@ -200,15 +200,17 @@ def test_fast_kernel_equals_direct_twin(sphere3, ref3):
     np.testing.assert_array_equal(f_mesh, f_fast)
 
 
-def test_parallel_and_serial_kernels_agree_bitwise(sphere3, ref3):
-    """Below PARALLEL_MIN_FACES the serial kernel runs; both give the same bits."""
-    from capswim.membrane import PARALLEL_MIN_FACES, _forces_fast
+def test_parallel_and_serial_kernels_agree_bitwise(sphere3, ref3, monkeypatch):
+    """Below PARALLEL_MIN_FACES the serial build runs; both builds give the same bits
+    (above it: tests/test_parallel_builds.py)."""
+    from capswim.membrane import PARALLEL_MIN_FACES, _forces_kernel
 
     assert sphere3.n_faces < PARALLEL_MIN_FACES <= icosphere(6).n_faces
     x = random_deformation(sphere3, seed=12, noise=0.1)
     d = np.random.default_rng(13).uniform(0.0, 1.0, sphere3.n_faces)
-    f_par, w_par = _forces_fast(ref3, x, G_S, d, parallel=True)
-    f_ser, w_ser = _forces_fast(ref3, x, G_S, d, parallel=False)
+    f_ser, w_ser = membrane_forces(ref3, x, shear_modulus=G_S, damage=d)
+    monkeypatch.setattr(_forces_kernel, "serial", _forces_kernel.parallel)
+    f_par, w_par = membrane_forces(ref3, x, shear_modulus=G_S, damage=d)
     np.testing.assert_array_equal(f_par, f_ser)
     np.testing.assert_array_equal(w_par, w_ser)
     f_dir, _ = membrane_forces_direct(ref3, x, shear_modulus=G_S, damage=d)

@@ -138,7 +138,8 @@ def closest_point_on_triangle(p, a, b, c):
     return bary[0] * a + bary[1] * b + bary[2] * c, bary
 
 
-@dual_kernel(cache=True, fastmath=False)
+@dual_kernel(work=lambda points, nodes, faces, ptr, cand, *_: 8 * cand.shape[0],
+             cache=True, fastmath=False)
 def _nearest_over_candidates(points, nodes, faces, ptr, cand, max_distance,
                              dist, face, bary, closest):
     """For each point, the closest point over its candidate faces ``cand[ptr[k]:ptr[k+1]]``.
@@ -191,8 +192,7 @@ def _run_nearest(points, mesh, ptr, cand, max_distance):
     face = np.empty(k, dtype=np.int64)
     bary = np.empty((k, 3))
     closest = np.empty((k, 3))
-    kernel = _nearest_over_candidates(8 * len(cand))
-    kernel(points, mesh.nodes, mesh.faces, ptr.astype(np.int64), cand.astype(np.int64),
+    _nearest_over_candidates(points, mesh.nodes, mesh.faces, ptr.astype(np.int64), cand.astype(np.int64),
            float(max_distance), dist, face, bary, closest)
     return dist, face, bary, closest
 
@@ -361,7 +361,8 @@ def _positive(name, value, allow_inf=False):
     return v
 
 
-@dual_kernel(cache=True, fastmath=False)
+@dual_kernel(work=lambda points, nodes, faces, *_: points.shape[0] * faces.shape[0],
+             cache=True, fastmath=False)
 def _min_distance_pruned(points, nodes, faces, centroids, rho, upper, out):
     """``out[k] = min(upper, distance of points[k] to the faces)``, skipping
     faces whose centroid is farther than ``out[k] + rho`` (they cannot be closer)."""
@@ -408,8 +409,7 @@ def _min_gap_surface(points, mesh, rho):
     reach = np.sqrt(((centroids - c) ** 2).sum(axis=1)) - spread
     keep = np.flatnonzero(reach <= (upper + rho) * (1.0 + 1e-12) + 1e-12)
     out = np.empty(len(points))
-    kernel = _min_distance_pruned(len(points) * len(keep))
-    kernel(points, mesh.nodes, np.ascontiguousarray(mesh.faces[keep]),
+    _min_distance_pruned(points, mesh.nodes, np.ascontiguousarray(mesh.faces[keep]),
            np.ascontiguousarray(centroids[keep]), rho * (1.0 + 1e-12) + 1e-12, upper, out)
     return float(out.min())
 
@@ -529,7 +529,8 @@ def force_and_torque(forces, points, center):
 # winding number (penetration test)
 # ---------------------------------------------------------------------------
 
-@dual_kernel(cache=True, fastmath=False)
+@dual_kernel(work=lambda points, nodes, faces, out: 4 * points.shape[0] * faces.shape[0],
+             cache=True, fastmath=False)
 def _winding(points, nodes, faces, out):
     """Sum of signed solid angles / (4 pi), Van Oosterom & Strackee (1983).
 
@@ -581,7 +582,7 @@ def winding_number(points, mesh: Mesh) -> np.ndarray:
     mesh = _check_mesh("mesh", mesh)
     out = np.empty(len(points))
     if len(points):
-        _winding(4 * len(points) * len(mesh.faces))(points, mesh.nodes, mesh.faces, out)
+        _winding(points, mesh.nodes, mesh.faces, out)
     return out
 
 

@@ -50,7 +50,8 @@ Units: lengths by the squirmer radius, the shear modulus ``G_s`` in
 The fast path :func:`membrane_forces` is a Numba kernel over elements
 (corner forces) and then over nodes (gather through a CSR
 node -> (face, corner) list, race-free), parallel from
-:data:`PARALLEL_MIN_FACES` elements and serial below (bit-identical);
+:data:`PARALLEL_MIN_FACES` elements and serial below (bit-identical; the
+choice is :class:`capswim.kernels.cpu.dual_kernel`'s, as for every kernel);
 :func:`membrane_forces_direct` is its vectorised NumPy twin with the same
 signature, used by the tests.
 """
@@ -63,6 +64,7 @@ from numbers import Real
 import numba
 import numpy as np
 
+from .kernels.cpu import PARALLEL_MIN_WORK, dual_kernel
 from .mesh import Mesh
 
 __all__ = [
@@ -297,11 +299,14 @@ def membrane_forces_direct(reference, nodes, *, shear_modulus, damage=None,
 # the Numba fast path
 # ---------------------------------------------------------------------------
 
-#: Elements from which the parallel kernels are used. Below it the serial
-#: ones are faster: at level 5 (20 480 faces) the serial pass takes ~0.6 ms,
-#: while waking threads costs ~0.05 ms on an idle machine and ~10 ms on a
-#: loaded one (measured: 2 shared cores, OpenMP layer).
-PARALLEL_MIN_FACES = 65_536
+#: Work of one element in pair-interaction equivalents (the dispatcher's unit).
+_WORK_PER_FACE = 32
+
+#: Elements from which the parallel build runs (derived from the dispatcher's
+#: threshold). Below it the serial one is faster: at level 5 (20 480 faces)
+#: the serial pass takes ~0.6 ms, while waking threads costs ~0.05 ms on an
+#: idle machine and ~10 ms on a loaded one (measured: 2 shared cores, OpenMP).
+PARALLEL_MIN_FACES = -(-PARALLEL_MIN_WORK // _WORK_PER_FACE)
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
@@ -378,33 +383,23 @@ def _node_gather(corner, node_ptr, node_face, node_corner, out, n):
     out[n, 2] = s2
 
 
-@numba.njit(cache=True, fastmath=False, parallel=True)
-def _forces_parallel(nodes, faces, inv_edge, area0, damage, g, law, c_sk,
-                     node_ptr, node_face, node_corner, corner, w, out):
-    """Elements in parallel, then nodes in parallel (race-free CSR gather)."""
+@dual_kernel(work=lambda nodes, faces, *_: _WORK_PER_FACE * faces.shape[0],
+             cache=True, fastmath=False)
+def _forces_kernel(nodes, faces, inv_edge, area0, damage, g, law, c_sk,
+                   node_ptr, node_face, node_corner, corner, w, out):
+    """Elements, then nodes (race-free CSR gather); serial and parallel builds are bit-identical."""
     for m in numba.prange(faces.shape[0]):
         _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, law, c_sk, corner, w, m)
     for n in numba.prange(out.shape[0]):
         _node_gather(corner, node_ptr, node_face, node_corner, out, n)
 
 
-@numba.njit(cache=True, fastmath=False)
-def _forces_serial(nodes, faces, inv_edge, area0, damage, g, law, c_sk,
-                   node_ptr, node_face, node_corner, corner, w, out):
-    """Same as :func:`_forces_parallel`, one thread (bit-identical results)."""
-    for m in range(faces.shape[0]):
-        _element_corner_forces(nodes, faces, inv_edge, area0, damage, g, law, c_sk, corner, w, m)
-    for n in range(out.shape[0]):
-        _node_gather(corner, node_ptr, node_face, node_corner, out, n)
-
-
-def _forces_fast(ref: MembraneReference, nodes, g, d, *, parallel: bool, law=0, c_sk=0.0):
+def _forces_fast(ref: MembraneReference, nodes, g, d, *, law=0, c_sk=0.0):
     corner = np.empty((ref.n_faces, 3, 3))
     w = np.empty(ref.n_faces)
     forces = np.empty((ref.n_nodes, 3))
-    kernel = _forces_parallel if parallel else _forces_serial
-    kernel(nodes, ref.faces, ref.inv_edge_matrix, ref.area0, d, g, int(law), float(c_sk),
-           ref.node_ptr, ref.node_face, ref.node_corner, corner, w, forces)
+    _forces_kernel(nodes, ref.faces, ref.inv_edge_matrix, ref.area0, d, g, int(law), float(c_sk),
+                   ref.node_ptr, ref.node_face, ref.node_corner, corner, w, forces)
     return forces, w
 
 
@@ -446,8 +441,7 @@ def membrane_forces(reference, nodes, *, shear_modulus, damage=None, law="neo-ho
     g = _check_modulus(shear_modulus)
     d = _check_damage(damage, ref.n_faces)
     code, c_sk = _check_law(law, skalak_C)
-    return _forces_fast(ref, nodes, g, d, parallel=ref.n_faces >= PARALLEL_MIN_FACES,
-                        law=code, c_sk=c_sk)
+    return _forces_fast(ref, nodes, g, d, law=code, c_sk=c_sk)
 
 
 def membrane_energy(reference, nodes, *, shear_modulus, damage=None, law="neo-hookean",

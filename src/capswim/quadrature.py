@@ -356,7 +356,13 @@ def _duffy(x, p1, p2, f0, f1, f2, area, gv, gw):
     return area * ax, area * ay, area * az
 
 
-@dual_kernel(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _self_correction_work(nodes, faces, f, shares, areas, ring_ptr, ring_faces, ring_corner,
+                          near_ptr, near_faces, xq, fq, gv, *_):
+    """~ ten pair equivalents per near face (7 points), one per Duffy point of a ring face."""
+    return 10 * near_faces.shape[0] + gv.shape[0] * ring_faces.shape[0]
+
+
+@dual_kernel(work=_self_correction_work, cache=True, fastmath=_FASTMATH, error_model="numpy")
 def _self_correction_kernel(nodes, faces, f, shares, areas, ring_ptr, ring_faces, ring_corner,
                             near_ptr, near_faces, xq, fq, gv, gw, max_touch, nchunks):
     """Per node: Duffy on the one-ring, 7-point on the near faces, minus the
@@ -520,7 +526,9 @@ def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth, stack, dep
     return ax, ay, az
 
 
-@dual_kernel(cache=True, fastmath=_FASTMATH)
+@dual_kernel(work=lambda targets, nodes, faces, f, shares, ptr, near_faces, *_:
+             40 * near_faces.shape[0],             # ~ a few pieces of 7 points per pair
+             cache=True, fastmath=_FASTMATH)
 def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
                               bary, wts, ratio, max_depth):
     k = targets.shape[0]
@@ -564,7 +572,7 @@ def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
 _NQ = 8
 
 
-@dual_kernel(cache=True)
+@dual_kernel(work=lambda nodes, faces, *_: 100 * faces.shape[0], cache=True)
 def _face_quadrature(nodes, faces, f, areas, bary, wts):
     """Per face: 7-point positions ``xq (M, 3, 8)`` and weighted densities
     ``fq = w_q A_t f(y_q) (M, 3, 8)``, padded with a zero-weight eighth point."""
@@ -609,11 +617,9 @@ def self_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, plan: S
     corner weights (:func:`corner_shares`).
     """
     nodes, faces = mesh.nodes, mesh.faces
-    xq, fq = _face_quadrature(100 * mesh.n_faces)(nodes, faces, density, mesh.face_areas,
-                                               GAUSS7_BARY, GAUSS7_WEIGHTS)
+    xq, fq = _face_quadrature(nodes, faces, density, mesh.face_areas, GAUSS7_BARY, GAUSS7_WEIGHTS)
     gv, gw = _gauss_legendre01(settings.singular_points)
-    work = 10 * len(plan.near_faces) + len(gv) * len(plan.ring_faces)
-    return _self_correction_kernel(work)(nodes, faces, density, shares, mesh.face_areas,
+    return _self_correction_kernel(nodes, faces, density, shares, mesh.face_areas,
                                    plan.ring_ptr, plan.ring_faces, plan.ring_corner,
                                    plan.near_ptr, plan.near_faces, xq, fq, gv, gw, plan.max_touch,
                                    8 * numba.get_num_threads())
@@ -627,8 +633,7 @@ def target_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, targe
     ptr, near = pairs
     if len(near) == 0:
         return np.zeros((len(targets), 3))
-    work = 40 * len(near)                    # ~ a few pieces of 7 points per pair
-    return _target_correction_kernel(work)(targets, mesh.nodes, mesh.faces, density, shares, ptr, near,
+    return _target_correction_kernel(targets, mesh.nodes, mesh.faces, density, shares, ptr, near,
                                      GAUSS7_BARY, GAUSS7_WEIGHTS, float(settings.subdivision_ratio),
                                      int(settings.max_subdivision))
 

@@ -30,25 +30,35 @@ PARALLEL_MIN_WORK = 2_000_000
 
 
 class dual_kernel:
-    """A Numba kernel compiled twice, on one thread and on all cores.
+    """A Numba kernel compiled twice, on one thread and on all cores: the one
+    serial/parallel dispatcher of every kernel that has both builds.
 
-    ``kernel(work)(*args)`` runs the parallel build when ``work`` (a count of
-    pair interactions) is at least :data:`PARALLEL_MIN_WORK`, else the serial
-    one; both compute the same thing (``prange`` is ``range`` in the serial
-    build). The two builds get distinct names so that Numba's on-disk cache
-    keeps them apart.
+    Declared as ``@dual_kernel(work=estimate, **numba_options)`` on the
+    kernel's Python source, where ``estimate(*args)`` is the work of a call
+    in pair-interaction equivalents (one Stokeslet pair, about 20 flops).
+    ``kernel(*args)`` runs the parallel build when that work is at least
+    :data:`PARALLEL_MIN_WORK`, else the serial one; both compute the same
+    thing (``prange`` is ``range`` in the serial build).
+    ``kernel.build_for(*args)`` is the build a call would run;
+    ``kernel.serial`` and ``kernel.parallel`` are the builds themselves, with
+    distinct names so that Numba's on-disk cache keeps them apart.
     """
 
-    def __init__(self, fn=None, **options):
+    def __init__(self, *, work, **options):
+        self.work = work
         self.options = options
-        if fn is not None:
-            self._build(fn)
+        self.serial = self.parallel = None
 
-    def __call__(self, fn_or_work):
-        if callable(fn_or_work) and not hasattr(self, "serial"):
-            self._build(fn_or_work)
+    def __call__(self, *args):
+        if self.serial is None:                      # decorating the kernel's source
+            (fn,) = args
+            self._build(fn)
             return self
-        return self.parallel if fn_or_work >= PARALLEL_MIN_WORK else self.serial
+        return self.build_for(*args)(*args)
+
+    def build_for(self, *args):
+        """The build that a call with ``args`` runs (by the work estimate)."""
+        return self.parallel if self.work(*args) >= PARALLEL_MIN_WORK else self.serial
 
     def _build(self, fn):
         import types
@@ -65,7 +75,8 @@ class dual_kernel:
         self.__doc__ = fn.__doc__
 
 
-@dual_kernel(fastmath=_FASTMATH, cache=True, boundscheck=False)
+@dual_kernel(work=lambda sx, sy, sz, fx, fy, fz, tx, *_: sx.shape[0] * tx.shape[0],
+             fastmath=_FASTMATH, cache=True, boundscheck=False)
 def _stokeslet_soa(sx, sy, sz, fx, fy, fz, tx, ty, tz, ux, uy, uz):
     n = sx.shape[0]
     for k in numba.prange(tx.shape[0]):
@@ -135,8 +146,7 @@ def stokeslet_sum(sources, forces, targets=None, *, mu=1.0):
     f = np.ascontiguousarray(forces.T)
     t = np.ascontiguousarray(targets.T)
     u = np.empty_like(t)
-    _stokeslet_soa(s.shape[1] * t.shape[1])(s[0], s[1], s[2], f[0], f[1], f[2],
-                                             t[0], t[1], t[2], u[0], u[1], u[2])
+    _stokeslet_soa(s[0], s[1], s[2], f[0], f[1], f[2], t[0], t[1], t[2], u[0], u[1], u[2])
     return u.T / (8.0 * np.pi * mu)
 
 
