@@ -109,13 +109,21 @@ def test_capsule_in_shear_taylor_deformation_small_ca():
 
 
 def test_capsule_in_shear_deformation_is_linear_in_ca_and_converges():
-    d12 = {}
-    for level, dt in ((2, 0.004), (3, 0.003)):
-        problem = make_problem(capsule_in_shear(level, 0.02, dt))
-        _, rows = run_for(problem, 1.5)
-        d12[level] = rows[-1]["D12"] / (25 / 12 * 0.02)
+    # small-deformation theory: D12 = 25/12 Ca; the log-log slope fitted over four Ca
+    cas = np.array([0.01, 0.02, 0.03, 0.04])
+    d12 = []
+    for ca in cas:
+        _, rows = run_for(make_problem(capsule_in_shear(2, ca, 0.004)), 1.5)
+        d12.append(rows[-1]["D12"])
+    d12 = np.array(d12)
+    slope, _ = np.polyfit(np.log(cas), np.log(d12), 1)
+    assert 0.98 < slope < 1.03, slope                       # measured 1.0075
+    ratio = d12 / (25 / 12 * cas)
+    assert np.all((0.95 < ratio) & (ratio < 1.0)), ratio     # measured 0.979 .. 0.990
     # the coarse mesh is below theory; refinement moves towards it
-    assert 0.95 < d12[2] < d12[3] < 1.02, d12
+    _, rows = run_for(make_problem(capsule_in_shear(3, 0.02, 0.003)), 1.5)
+    fine = rows[-1]["D12"] / (25 / 12 * 0.02)
+    assert ratio[1] < fine < 1.02, (ratio[1], fine)
 
 
 @pytest.mark.parametrize("C, dt", [(0.25, 0.003), (4.0, 0.0015)])
@@ -280,3 +288,42 @@ def test_step_returns_the_rates_of_the_new_state_and_the_wrapper_agrees():
     assert s1b.t == pytest.approx(s1.t, rel=1e-15) and s1b.step == 1
     with pytest.raises(ValueError, match="dt"):
         step(problem, s0, r0, dt=0.0)
+
+
+def test_the_fixed_step_integrator_is_second_order():
+    # a smooth coupled case: the squirmer at the centre, turned by a static field, far from
+    # the membrane (no repulsion, no near-singular lists, whose switching is not smooth);
+    # successive differences of the final state over dt = T/4 ... T/64
+    field = {"kind": "static", "amplitude": 8 * np.pi, "direction": [0.0, 1.0, 0.0], "t_on": 0.0}
+    problem = make_problem(coupled(squirmer={"position": [0.0, 0.0, 0.0]}, field=field,
+                                   numerics={"near_singular_radius": 2.0}))
+    T, ns = 0.4, [4, 8, 16, 32, 64]
+    finals = []
+    for n in ns:
+        state = problem.initial_state()
+        r = rates(problem, state)
+        for _ in range(n):
+            state, r = step(problem, state, r, dt=T / n)
+        finals.append(np.concatenate([state.capsule_nodes.ravel(), state.squirmer_center,
+                                      state.squirmer_rotation.ravel()]))
+    diffs = [np.abs(a - b).max() for a, b in zip(finals, finals[1:])]
+    slope, _ = np.polyfit(np.log([T / n for n in ns[:4]]), np.log(diffs), 1)
+    assert 1.8 < slope < 2.2, (slope, diffs)                 # measured 2.07
+
+
+def test_the_stepper_single_layers_are_the_public_single_layer():
+    from capswim.quadrature import single_layer
+    problem = make_problem(coupled(squirmer={"position": [0.0, 2.6, 0.0]}))
+    state = problem.initial_state()
+    r = rates(problem, state)
+    for _ in range(3):                                     # a deformed capsule
+        state, r = step(problem, state, r)
+    cap, sq = problem.capsule, problem.squirmer
+    mesh = cap.reference.with_nodes(state.capsule_nodes)
+    lab = sq.lab_mesh(state.squirmer_center, state.squirmer_rotation)
+    x = state.capsule_nodes
+    own = single_layer(mesh, r.capsule_load, weights="mixed", settings=problem.settings,
+                       reference=cap.reference)
+    other = single_layer(lab, r.squirmer_density, x, settings=problem.settings,
+                         reference=sq.body_mesh)
+    np.testing.assert_array_equal(r.capsule_velocity, own + other)
