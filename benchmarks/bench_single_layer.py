@@ -5,9 +5,10 @@ process:
 
 - the tuned Numba kernel ``stokeslet_sum`` against its direct NumPy twin
   ``stokeslet_sum_direct`` (pairs per second and the ratio);
-- the full ``single_layer`` at the nodes (far field + Duffy one-ring +
-  7-point near field) against the bare far-field sum alone (the ratio the
-  issue bounds by 1.2 at 10 242 nodes).
+- the full public ``single_layer(mesh, density)`` at the nodes, without a
+  prebuilt plan (far field + Duffy one-ring + 7-point near field; the
+  neighbour lists are cached on the mesh by the first call), against the
+  bare far-field sum alone (the ratio issue 7 bounds by 1.3 at 10 242 nodes).
 
 Timings are the best of several repeats after a warm-up (Numba compiles on
 first call; compile time is kept out). Run: ``python benchmarks/bench_single_layer.py``
@@ -24,7 +25,7 @@ import numba
 
 from capswim import icosphere
 from capswim.kernels import stokeslet_sum, stokeslet_sum_direct
-from capswim.quadrature import QuadratureSettings, self_plan, single_layer
+from capswim.quadrature import QuadratureSettings, single_layer
 
 
 def best_of(fn, repeats):
@@ -53,14 +54,13 @@ def main(argv=None):
         n = mesh.n_nodes
         density = rng.normal(size=(n, 3))
         forces = density * mesh.mixed_areas[:, None]
-        plan = self_plan(mesh, near_field_radius=settings.near_field_radius)
         t_fast = best_of(lambda: stokeslet_sum(mesh.nodes, forces), args.repeats)
         if args.quick and n > 3000:
             t_direct = np.nan
         else:
             t_direct = best_of(lambda: stokeslet_sum_direct(mesh.nodes, forces), 1 if n > 3000 else 3)
-        t_full = best_of(lambda: single_layer(mesh, density, weights="mixed", plan=plan,
-                                              settings=settings), args.repeats)
+        t_full = best_of(lambda: single_layer(mesh, density, weights="mixed", settings=settings),
+                         args.repeats)
         # interleave once more so that a load spike hits both sides alike
         t_fast = min(t_fast, best_of(lambda: stokeslet_sum(mesh.nodes, forces), args.repeats))
         pairs = n * (n - 1)

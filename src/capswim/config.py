@@ -44,6 +44,8 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 
 import tomli_w
 
+from .quadrature import MAX_SUBDIVISION_RANGE, SINGULAR_POINTS_RANGE, QuadratureSettings
+
 __all__ = [
     "ConfigError",
     "CapsuleParams",
@@ -382,8 +384,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "precision": _choice("float64"),
         "near_field_radius": _POSITIVE,
         "near_singular_radius": _POSITIVE,
-        "singular_points": _int_range(2, 32),
-        "max_subdivision": _int_range(0, 12),
+        "singular_points": _int_range(*SINGULAR_POINTS_RANGE),
+        "max_subdivision": _int_range(*MAX_SUBDIVISION_RANGE),
         "volume_correction": _BOOL,
     },
 }
@@ -407,8 +409,9 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "flow": {"kind": "none", "shear_rate": 1.0},
     "run": {"stop_on_rupture": True},
     "numerics": {
-        "backend": "cpu", "precision": "float64", "near_field_radius": 2.0,
-        "near_singular_radius": 3.0, "singular_points": 8, "max_subdivision": 8,
+        "backend": "cpu", "precision": "float64",
+        **{k: getattr(QuadratureSettings(), k) for k in (
+            "near_field_radius", "near_singular_radius", "singular_points", "max_subdivision")},
         "volume_correction": False,
     },
 }

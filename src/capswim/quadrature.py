@@ -48,6 +48,8 @@ from .mesh import Mesh
 
 __all__ = [
     "QuadratureSettings",
+    "SINGULAR_POINTS_RANGE",
+    "MAX_SUBDIVISION_RANGE",
     "SelfPlan",
     "self_plan",
     "corner_shares",
@@ -72,6 +74,13 @@ GAUSS7_BARY = np.array([
 _FASTMATH = {"reassoc", "contract", "arcp", "nsz"}
 
 GAUSS7_WEIGHTS = np.array([0.225] + [0.1323941527885062] * 3 + [0.1259391805448272] * 3)
+
+
+#: Allowed Gauss-Legendre points of the singular rule and depths of the
+#: adaptive subdivision (inclusive); the config's ``[numerics]`` keys use
+#: these ranges and :class:`QuadratureSettings`' defaults (one home).
+SINGULAR_POINTS_RANGE = (2, 32)
+MAX_SUBDIVISION_RANGE = (0, 12)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,10 +112,10 @@ class QuadratureSettings:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
-        if not (2 <= int(self.singular_points) <= 32):
-            raise ValueError(f"singular_points must be in 2..32, got {self.singular_points!r}")
-        if not (0 <= int(self.max_subdivision) <= 12):
-            raise ValueError(f"max_subdivision must be in 0..12, got {self.max_subdivision!r}")
+        for name, (lo, hi) in (("singular_points", SINGULAR_POINTS_RANGE),
+                               ("max_subdivision", MAX_SUBDIVISION_RANGE)):
+            if not (lo <= int(getattr(self, name)) <= hi):
+                raise ValueError(f"{name} must be in {lo}..{hi}, got {getattr(self, name)!r}")
         if not (np.isfinite(self.subdivision_ratio) and self.subdivision_ratio > 0):
             raise ValueError(f"subdivision_ratio must be > 0, got {self.subdivision_ratio!r}")
 
