@@ -51,6 +51,7 @@ from scipy.spatial import cKDTree
 
 from .kernels.cpu import dual_kernel
 from .mesh import Mesh
+from .validation import check_mesh, check_points, positive
 from .quadrature import near_pairs
 
 __all__ = [
@@ -225,21 +226,6 @@ def _face_radius(mesh: Mesh) -> float:
     return 2.0 / 3.0 * mesh.longest_edge
 
 
-def _check_points(name, points):
-    points = np.asarray(points, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (K, 3), got {points.shape}")
-    if not np.all(np.isfinite(points)):
-        raise ValueError(f"{name} contains NaN or infinite values")
-    return np.ascontiguousarray(points)
-
-
-def _check_mesh(name, mesh):
-    if not isinstance(mesh, Mesh):
-        raise ValueError(f"{name} must be a capswim.mesh.Mesh, got {type(mesh).__name__}")
-    return mesh
-
-
 def nearest_points_on_surface(points, mesh: Mesh, *, max_distance: float = np.inf):
     """Exact closest point of each point to a triangulated surface.
 
@@ -275,8 +261,8 @@ def nearest_points_on_surface(points, mesh: Mesh, *, max_distance: float = np.in
     closest : (K, 3) float64
         The closest points; NaN where not found.
     """
-    points = _check_points("points", points)
-    mesh = _check_mesh("mesh", mesh)
+    points = check_points("points", points)
+    mesh = check_mesh("mesh", mesh)
     max_distance = float(max_distance)
     if not (max_distance > 0.0):
         raise ValueError(f"max_distance must be > 0 (or inf), got {max_distance!r}")
@@ -348,17 +334,6 @@ def repulsion_magnitude(r, *, alpha1: float, alpha2: float):
         Strength (``mu U0``) and inverse range (``1/a_s``).
     """
     return alpha1 * alpha2 / np.expm1(alpha2 * np.asarray(r, dtype=np.float64))
-
-
-def _positive(name, value, allow_inf=False):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
-    if not (v > 0.0) or (np.isinf(v) and not allow_inf):
-        allowed = "> 0 (inf allowed)" if allow_inf else "finite and > 0"
-        raise ValueError(f"{name} must be {allowed}, got {value!r}")
-    return v
 
 
 @dual_kernel(work=lambda points, nodes, faces, *_: points.shape[0] * faces.shape[0],
@@ -451,11 +426,11 @@ def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: floa
         For bad arguments, and when a squirmer node lies exactly on the
         membrane (``r = 0``, where the force is infinite).
     """
-    x = _check_points("squirmer_nodes", squirmer_nodes)
-    mesh = _check_mesh("capsule_mesh", capsule_mesh)
-    alpha1 = _positive("alpha1", alpha1)
-    alpha2 = _positive("alpha2", alpha2)
-    cutoff = _positive("cutoff", cutoff, allow_inf=True)
+    x = check_points("squirmer_nodes", squirmer_nodes)
+    mesh = check_mesh("capsule_mesh", capsule_mesh)
+    alpha1 = positive("alpha1", alpha1)
+    alpha2 = positive("alpha2", alpha2)
+    cutoff = positive("cutoff", cutoff, allow_inf=True)
     if distance not in ("surface", "nodes"):
         raise ValueError(f"distance must be 'surface' or 'nodes', got {distance!r}")
     on_squirmer = np.zeros_like(x)
@@ -515,8 +490,8 @@ def force_and_torque(forces, points, center):
     T : (3,) float64
         ``sum_k (x_k - center) x F_k`` (enters ``T_ext``).
     """
-    forces = _check_points("forces", forces)
-    points = _check_points("points", points)
+    forces = check_points("forces", forces)
+    points = check_points("points", points)
     if forces.shape != points.shape:
         raise ValueError(f"forces {forces.shape} and points {points.shape} must have the same shape")
     center = np.asarray(center, dtype=np.float64)
@@ -578,8 +553,8 @@ def winding_number(points, mesh: Mesh) -> np.ndarray:
     -------
     (K,) float64
     """
-    points = _check_points("points", points)
-    mesh = _check_mesh("mesh", mesh)
+    points = check_points("points", points)
+    mesh = check_mesh("mesh", mesh)
     out = np.empty(len(points))
     if len(points):
         _winding(points, mesh.nodes, mesh.faces, out)

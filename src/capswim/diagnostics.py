@@ -30,6 +30,7 @@ import numpy as np
 
 from .contact import nearest_points_on_surface
 from .mesh import Mesh
+from .validation import check_mesh, positive
 
 __all__ = [
     "volume_moments",
@@ -40,12 +41,6 @@ __all__ = [
     "area_drift",
     "sphere_gap",
 ]
-
-
-def _check_mesh(mesh) -> Mesh:
-    if not isinstance(mesh, Mesh):
-        raise ValueError(f"mesh must be a capswim.mesh.Mesh, got {type(mesh).__name__}")
-    return mesh
 
 
 def volume_moments(mesh: Mesh):
@@ -67,7 +62,7 @@ def volume_moments(mesh: Mesh):
     moments : (3, 3) float64
         ``M = integral (x - c)(x - c)^T dV`` (length^5), symmetric.
     """
-    mesh = _check_mesh(mesh)
+    mesh = check_mesh("mesh", mesh)
     x = mesh.nodes[mesh.faces]                                     # (M, 3, 3)
     vt = np.einsum("md,md->m", x[:, 0], np.cross(x[:, 1], x[:, 2])) / 6.0
     volume = float(vt.sum())
@@ -144,16 +139,6 @@ def max_damage(d) -> float:
     return float(d.max())
 
 
-def _positive(name, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a positive number, got {value!r}") from None
-    if not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    return v
-
-
 def volume_drift(mesh: Mesh, v0: float) -> float:
     """Relative change of the enclosed volume, ``(V - v0) / v0`` (MODEL.md 7).
 
@@ -164,7 +149,7 @@ def volume_drift(mesh: Mesh, v0: float) -> float:
     v0 : float > 0
         Reference volume (of the initial mesh, not of the exact sphere).
     """
-    return (_check_mesh(mesh).volume - _positive("v0", v0)) / float(v0)
+    return (check_mesh("mesh", mesh).volume - positive("v0", v0)) / float(v0)
 
 
 def area_drift(mesh: Mesh, a0: float) -> float:
@@ -176,7 +161,7 @@ def area_drift(mesh: Mesh, a0: float) -> float:
     a0 : float > 0
         Reference area.
     """
-    return (_check_mesh(mesh).area - _positive("a0", a0)) / float(a0)
+    return (check_mesh("mesh", mesh).area - positive("a0", a0)) / float(a0)
 
 
 def sphere_gap(center, radius: float, mesh: Mesh) -> float:
@@ -199,6 +184,6 @@ def sphere_gap(center, radius: float, mesh: Mesh) -> float:
     center = np.asarray(center, dtype=np.float64)
     if center.shape != (3,) or not np.all(np.isfinite(center)):
         raise ValueError(f"center must be 3 finite numbers, got {center!r}")
-    radius = _positive("radius", radius)
-    dist, *_ = nearest_points_on_surface(center[None, :], _check_mesh(mesh))
+    radius = positive("radius", radius)
+    dist, *_ = nearest_points_on_surface(center[None, :], check_mesh("mesh", mesh))
     return float(dist[0]) - radius

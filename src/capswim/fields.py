@@ -30,6 +30,8 @@ from typing import Callable
 
 import numpy as np
 
+from .validation import real
+
 __all__ = [
     "NoField",
     "StaticField",
@@ -42,22 +44,8 @@ __all__ = [
 ]
 
 
-def _finite(name, value, *, nonnegative=False, positive=False):
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a real number, got {value!r}") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if positive and not v > 0.0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-    if nonnegative and v < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
-    return v
-
-
 def _time(t):
-    return _finite("t", t)
+    return real("t", t)
 
 
 # ---------------------------------------------------------------------------
@@ -99,8 +87,8 @@ class StaticField:
     t_on: float = 15.0
 
     def __post_init__(self):
-        object.__setattr__(self, "amplitude", _finite("amplitude", self.amplitude, nonnegative=True))
-        object.__setattr__(self, "t_on", _finite("t_on", self.t_on))
+        object.__setattr__(self, "amplitude", real("amplitude", self.amplitude, nonnegative=True))
+        object.__setattr__(self, "t_on", real("t_on", self.t_on))
         b = np.asarray(self.direction, dtype=np.float64)
         if b.shape != (3,) or not np.all(np.isfinite(b)):
             raise ValueError(f"direction must be 3 finite numbers, got {self.direction!r}")
@@ -140,9 +128,9 @@ class RotatingField:
     t_on: float = 0.0
 
     def __post_init__(self):
-        object.__setattr__(self, "amplitude", _finite("amplitude", self.amplitude, nonnegative=True))
-        object.__setattr__(self, "omega", _finite("omega", self.omega))
-        object.__setattr__(self, "t_on", _finite("t_on", self.t_on))
+        object.__setattr__(self, "amplitude", real("amplitude", self.amplitude, nonnegative=True))
+        object.__setattr__(self, "omega", real("omega", self.omega))
+        object.__setattr__(self, "t_on", real("t_on", self.t_on))
 
     def __call__(self, t: float) -> np.ndarray:
         """``B (3,)`` at time ``t`` (torque units)."""
@@ -225,9 +213,9 @@ def step_out_frequency(amplitude: float, radius: float = 1.0, mu: float = 1.0) -
     mu : float > 0
         Viscosity (default 1).
     """
-    amplitude = _finite("amplitude", amplitude, nonnegative=True)
-    radius = _finite("radius", radius, positive=True)
-    mu = _finite("mu", mu, positive=True)
+    amplitude = real("amplitude", amplitude, nonnegative=True)
+    radius = real("radius", radius, positive=True)
+    mu = real("mu", mu, positive=True)
     return amplitude / (8.0 * math.pi * mu * radius ** 3)
 
 
@@ -269,7 +257,7 @@ class ShearFlow:
     rate: float
 
     def __post_init__(self):
-        object.__setattr__(self, "rate", _finite("rate", self.rate))
+        object.__setattr__(self, "rate", real("rate", self.rate))
 
     def __call__(self, x) -> np.ndarray:
         """Velocities ``(K, 3)`` at points ``x (K, 3)`` (``U0``)."""

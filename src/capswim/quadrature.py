@@ -45,6 +45,7 @@ from scipy.spatial import cKDTree
 from .kernels import stokeslet_sum
 from .kernels.cpu import dual_kernel
 from .mesh import Mesh
+from .validation import check_mesh
 
 __all__ = [
     "QuadratureSettings",
@@ -754,8 +755,7 @@ def _reference_of(mesh: Mesh, reference: Mesh | None) -> Mesh:
     """The mesh whose geometry sizes the near-field lists: ``reference`` or ``mesh`` itself."""
     if reference is None:
         return mesh
-    if not isinstance(reference, Mesh):
-        raise ValueError(f"reference must be a capswim Mesh, got {type(reference).__name__}")
+    check_mesh("reference", reference)
     if reference.faces.shape != mesh.faces.shape or not (
             reference.topology is mesh.topology or np.array_equal(reference.faces, mesh.faces)):
         raise ValueError("reference must have the faces of mesh (the same surface undeformed)")
@@ -810,8 +810,7 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
     -------
     (N, 3) or (K, 3) float64 velocity.
     """
-    if not isinstance(mesh, Mesh):
-        raise ValueError(f"mesh must be a capswim Mesh, got {type(mesh).__name__}")
+    check_mesh("mesh", mesh)
     density = _check_density(mesh, density)
     if not (np.isfinite(mu) and mu > 0):
         raise ValueError(f"mu must be a positive finite number, got {mu!r}")
