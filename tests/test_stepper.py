@@ -136,8 +136,8 @@ def test_skalak_capsule_in_shear_follows_its_poisson_ratio(C, dt):
     The stiffer area modulus needs the smaller step (dt ~ 1/K_s).
     """
     Ca = 0.02
-    sim = make_simulation(capsule_in_shear(3, Ca, dt, capsule={"law": "skalak", "skalak_C": C}))
-    _, rows = run_for(sim, 1.0)
+    problem = make_problem(capsule_in_shear(3, Ca, dt, capsule={"law": "skalak", "skalak_C": C}))
+    _, rows = run_for(problem, 1.0)
     theory = 5 / 8 * (3 + 1 / (1 + 2 * C)) * Ca
     ratio = rows[-1]["D12"] / theory
     assert 0.975 < ratio < 1.01, ratio
