@@ -44,8 +44,6 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 
 import tomli_w
 
-from .quadrature import MAX_SUBDIVISION_RANGE, SINGULAR_POINTS_RANGE, QuadratureSettings
-
 __all__ = [
     "ConfigError",
     "CapsuleParams",
@@ -324,6 +322,12 @@ def _choice(*choices: str) -> _Key:
 
 
 _POSITIVE = _float("> 0", lambda v: v > 0)
+
+#: Allowed Gauss-Legendre points of the singular rule and depths of the
+#: adaptive subdivision (inclusive); capswim.quadrature.QuadratureSettings
+#: takes these ranges and the [numerics] defaults below (one home).
+SINGULAR_POINTS_RANGE = (2, 32)
+MAX_SUBDIVISION_RANGE = (0, 12)
 _NONNEGATIVE = _float(">= 0", lambda v: v >= 0)
 _FINITE = _float("any finite value")
 _BOOL = _Key("bool", "true or false")
@@ -410,8 +414,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "run": {"stop_on_rupture": True},
     "numerics": {
         "backend": "cpu", "precision": "float64",
-        **{k: getattr(QuadratureSettings(), k) for k in (
-            "near_field_radius", "near_singular_radius", "singular_points", "max_subdivision")},
+        "near_field_radius": 2.0, "near_singular_radius": 3.0, "singular_points": 8,
+        "max_subdivision": 8,
         "volume_correction": False,
     },
 }
