@@ -17,7 +17,8 @@ written), 130 when interrupted (resume with ``--resume``).
 
 Adding a command: write a register function ``add_<name>_parser(subparsers)
 -> ArgumentParser`` that adds the subparser, its arguments and
-``set_defaults(func=<handler>)``, with a handler ``cmd_<name>(args) -> int``,
+``set_defaults(func=<handler>)``, with a handler ``cmd_<name>(args, *,
+make_problem=None) -> int`` (``make_problem``: what :func:`main` was given),
 and append the register function to :data:`COMMANDS`. A handler signals bad
 input by raising one of the errors in :func:`_bad_input_errors` (the error
 classes live in :mod:`capswim.errors`, below the modules that raise them).
@@ -127,13 +128,15 @@ def _print_result(summary: dict, out_dir: Path) -> None:
           + f"   wall time = {summary.get('wall_seconds', 0.0):.1f} s")
 
 
-def cmd_run(args: argparse.Namespace) -> int:
+def cmd_run(args: argparse.Namespace, *, make_problem: Callable | None = None) -> int:
+    """``capswim run``: 0 on success, 3 on a numerical failure; bad input raises."""
     from .run import RunFailed, run
 
     config = _run_config(args)
     out = args.resume if args.resume is not None else args.out
     try:
-        result = run(config, out, resume=args.resume is not None, progress=not args.quiet)
+        result = run(config, out, resume=args.resume is not None, progress=not args.quiet,
+                     make_problem=make_problem)
     except RunFailed as exc:
         print(f"capswim: numerical failure: {exc.reason} (run directory: {exc.out_dir})",
               file=sys.stderr)
@@ -178,7 +181,7 @@ def add_plot_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def cmd_plot(args: argparse.Namespace) -> int:
+def cmd_plot(args: argparse.Namespace, *, make_problem: Callable | None = None) -> int:
     """``capswim plot``: 0 when the figures were written; bad input raises CliError."""
     from .plots import plot_directory
 
@@ -242,7 +245,7 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def cmd_sweep(args: argparse.Namespace) -> int:
+def cmd_sweep(args: argparse.Namespace, *, make_problem: Callable | None = None) -> int:
     """``capswim sweep``: exit 0 when the sweep ran; bad input raises ValueError."""
     from .studies import load_sweep, run_sweep
 
@@ -251,7 +254,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     try:
         result = run_sweep(plan, out, scheduler=args.scheduler, workers=args.workers,
                            threads=args.threads, progress=not args.quiet,
-                           retry_failed=args.retry_failed)
+                           retry_failed=args.retry_failed, make_problem=make_problem)
     except KeyboardInterrupt:
         print(_INTERRUPTED, file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -290,7 +293,7 @@ def add_critical_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def cmd_critical(args: argparse.Namespace) -> int:
+def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = None) -> int:
     """``capswim critical``: 0 when bracketed, 2 on bad input/bracket, 3 on a failed run."""
     from .studies import find_critical, parse_set
     from .studies.plan import set_dotted
@@ -311,7 +314,8 @@ def cmd_critical(args: argparse.Namespace) -> int:
         res = find_critical(base=base, preset=args.preset, low=args.low, high=args.high,
                             out_dir=args.out, tol=args.tol, parallel=args.parallel,
                             param=args.param, scheduler=args.scheduler, workers=args.workers,
-                            threads=args.threads, progress=not args.quiet)
+                            threads=args.threads, progress=not args.quiet,
+                            make_problem=make_problem)
     except CriticalRunFailed as exc:
         print(f"capswim: error: {exc}", file=sys.stderr)
         return EXIT_NUMERICAL
@@ -361,12 +365,17 @@ def _log_to_stderr() -> logging.Handler:
     return handler
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``capswim`` console script; returns the exit status."""
+def main(argv: Sequence[str] | None = None, *, make_problem: Callable | None = None) -> int:
+    """Entry point of the ``capswim`` console script; returns the exit status.
+
+    argv: the arguments (default ``sys.argv[1:]``). make_problem: the factory
+    of the problem every run drives (see :func:`capswim.run.run`; None: the
+    stepper's), handed to the command's handler.
+    """
     args = build_parser().parse_args(argv)
     handler = _log_to_stderr()
     try:
-        return args.func(args)
+        return args.func(args, make_problem=make_problem)
     except _bad_input_errors() as exc:
         print(f"capswim: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -145,7 +145,8 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
                   out_dir: Path | str, tol: float = 0.01, parallel: int | None = None,
                   param: str = "capsule.Ca", client=None, scheduler: str | None = None,
                   workers: int | None = None, threads: int = 1, progress: bool = True,
-                  runner: Callable | None = None) -> CriticalResult:
+                  runner: Callable | None = None,
+                  make_problem: Callable | None = None) -> CriticalResult:
     """The critical value of ``param`` (Ca_0 by default) for a configuration.
 
     base: the configuration as a nested dict (without ``param``'s value, which
@@ -155,12 +156,13 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     (bracket, estimate = midpoint, every run used with its state and round,
     the base configuration); a request that fails (bad end points, a failed
     run) writes it with ``status = "failed"`` and the reason, unless it holds
-    a completed search, which is kept. parallel: candidates per round (default: the number of
-    Dask workers). Raises ConfigError for a bad configuration,
+    a completed search, which is kept. parallel: candidates per round
+    (default: the number of Dask workers). runner, make_problem: as for
+    :func:`capswim.studies.run_sweep`. Raises ConfigError for a bad configuration,
     :class:`BracketError` when the ends do not bracket the threshold and
     :class:`CriticalRunFailed` when a run fails (its state is unknown).
     """
-    from capswim.config import config_from_dict, config_to_dict
+    from ..config import config_from_dict, config_to_dict
 
     out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
     label = param.rsplit(".", 1)[-1]
@@ -201,7 +203,8 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
                 jobs[name] = (cfg, case_dir)
                 names.append(name)
             recs = run_cases(client, jobs, on_done=lambda n, r: None, progress=progress,
-                             desc=f"critical {label}", threads=threads, runner=runner)
+                             desc=f"critical {label}", threads=threads, runner=runner,
+                             make_problem=make_problem)
             for name, v in zip(names, values):
                 runs[name] = {"name": name, param: v, "round": rnd, **recs[name]}
             bad = [n for n in names if recs[n].get("status") != "completed"]

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import os
 import sys
 import uuid
@@ -50,14 +51,16 @@ def _limit_threads(threads: int) -> None:
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
 
 
-def _default_runner(config, out_dir, *, resume, progress):
-    from capswim.run import run
+def _run_with(make_problem: Callable | None) -> Callable:
+    """``capswim.run.run`` with the problem factory ``make_problem`` (None: the stepper's)."""
+    from ..run import run
 
-    return run(config, out_dir, resume=resume, progress=progress)
+    return functools.partial(run, make_problem=make_problem)
 
 
 def run_case(config: Any, case_dir: str, *, threads: int = 1,
-             runner: Callable | None = None, retry_failed: bool = False) -> dict:
+             runner: Callable | None = None, retry_failed: bool = False,
+             make_problem: Callable | None = None) -> dict:
     """Run one case in its directory (the Dask task); never raises.
 
     Returns the case's record (RESULT_COLUMNS). A finished directory
@@ -66,14 +69,16 @@ def run_case(config: Any, case_dir: str, *, threads: int = 1,
     (``resume=True``). Any exception is caught and recorded as
     ``status = "failed"`` with its reason, so one case never stops the others.
     ``runner(config, out_dir, *, resume, progress)`` defaults to
-    ``capswim.run.run``.
+    ``capswim.run.run`` with ``make_problem`` (the factory of the problem
+    the run drives, see :func:`capswim.run.run`; None: the stepper's). On a
+    Dask cluster both must be picklable (module-level functions).
     """
     _limit_threads(threads)
     case_dir = Path(case_dir)
     done = _finished(read_summary(case_dir), retry_failed)
     if done is not None:
         return record(done)
-    runner = runner or _default_runner
+    runner = runner or _run_with(make_problem)
     try:
         result = runner(config, case_dir, resume=_resumable(case_dir), progress=False)
     except Exception as exc:  # noqa: BLE001 - every failure is a result here
@@ -173,7 +178,8 @@ def n_workers(client) -> int:
 
 def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict], None],
               progress: bool, desc: str, initial: int = 0, total: int | None = None,
-              threads: int = 1, runner=None, retry_failed: bool = False) -> dict[str, dict]:
+              threads: int = 1, runner=None, retry_failed: bool = False,
+              make_problem: Callable | None = None) -> dict[str, dict]:
     """Submit ``jobs`` (name -> (config, case_dir)) and collect their records.
 
     A task whose worker died (``KilledWorker`` after the scheduler's retries)
@@ -186,7 +192,7 @@ def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict
     futures = {}
     for name, (config, case_dir) in jobs.items():
         fut = client.submit(run_case, config, str(case_dir), threads=threads, runner=runner,
-                            retry_failed=retry_failed, pure=False,
+                            retry_failed=retry_failed, make_problem=make_problem, pure=False,
                             key=("capswim", name, uuid.uuid4().hex))
         futures[fut] = name
     records: dict[str, dict] = {}
@@ -246,7 +252,7 @@ def check_reusable(case: Case, case_dir: Path) -> None:
     path = case_dir / io.CONFIG_FILE
     if not path.exists():
         return
-    from capswim.config import config_to_dict, load_config
+    from ..config import config_to_dict, load_config
 
     try:
         old = config_to_dict(load_config(path))
@@ -262,7 +268,8 @@ def check_reusable(case: Case, case_dir: Path) -> None:
 
 def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: str | None = None,
               workers: int | None = None, threads: int = 1, progress: bool = True,
-              retry_failed: bool = False, runner: Callable | None = None) -> SweepResult:
+              retry_failed: bool = False, runner: Callable | None = None,
+              make_problem: Callable | None = None) -> SweepResult:
     """Run every case of ``plan`` under ``out_dir/cases/<name>`` on Dask.
 
     client: an existing ``distributed.Client``; else one is opened with
@@ -270,7 +277,9 @@ def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: s
     cases are read, not recomputed; the others run (or resume) in parallel.
     ``results.csv`` is rewritten atomically as each case finishes. Failed
     cases are recorded with their reason and never stop the others.
-    ``runner`` replaces ``capswim.run.run`` (for tests).
+    ``make_problem``: the factory of the problem each run drives (see
+    :func:`capswim.run.run`; None: the stepper's); ``runner`` replaces
+    ``capswim.run.run`` itself (see :func:`run_case`).
     """
     out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
     for case in plan.cases:
@@ -300,7 +309,7 @@ def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: s
                                                          threads=threads, gpus=gpus))
             run_cases(client, jobs, on_done=case_done, progress=progress, desc="sweep",
                       initial=reused, total=len(plan.cases), threads=threads,
-                      runner=runner, retry_failed=retry_failed)
+                      runner=runner, retry_failed=retry_failed, make_problem=make_problem)
     return SweepResult(out_dir=out_dir, records=dict(records), reused=reused)
 
 

@@ -209,7 +209,7 @@ def parse_set(item: str) -> tuple[str, Any]:
     """``"section.key=value"`` -> ``("section.key", value)``, parsed as
     ``capswim.config.parse_override`` does (a TOML value, or a bare word taken
     as a string); raises ConfigError for bad syntax or an unknown key."""
-    from capswim.config import parse_override
+    from ..config import parse_override
 
     section, key, value = parse_override(item)
     return f"{section}.{key}", value
@@ -255,7 +255,7 @@ def parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
     for a malformed sweep and ``capswim.config.ConfigError`` (prefixed by the
     case name) for a configuration that the config module rejects.
     """
-    from capswim.config import ConfigError, config_from_dict
+    from ..config import ConfigError, config_from_dict
 
     unknown = set(data) - _TOP_KEYS
     if unknown:
