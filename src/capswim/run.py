@@ -28,24 +28,22 @@ The loop drives only the Problem protocol: ``problem.initial_state()``,
 ``problem.snapshot(state, rates)``, ``problem.d_max(state)`` and
 ``rates.timing`` (wall seconds per part, summed into ``summary.json``).
 
-Testing hook (to be removed): if the environment variable
-``CAPSWIM_SIMULATION_FACTORY`` is set to ``"module:function"`` and no
-``make_problem`` is given, that function is called instead of
-``make_problem`` (same signature). It exists for the tests of the loop
-mechanics (a fake problem in a subprocess); do not use it otherwise.
+Logging: each run has its own logger (:func:`_run_logger`), which writes
+INFO and above to ``run.log`` in the run directory and passes its records on
+to the ``capswim.run`` logger's handlers (the command line shows warnings on
+stderr that way); nothing global is set or changed, so runs in several
+threads of one process keep their logs apart.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import importlib
 import logging
 import math
 import os
 import platform
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping
@@ -53,18 +51,14 @@ from typing import Any, Callable, Iterator, Mapping
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import io
+from . import io, stepper
 from .config import Config, ConfigError, config_from_dict, config_to_dict, config_to_toml, load_config
 from .timing import add_timings
 
-__all__ = ["run", "RunResult", "RunFailed", "membrane_state", "SIMULATION_FACTORY_ENV"]
+__all__ = ["run", "RunResult", "RunFailed", "membrane_state"]
 
-SIMULATION_FACTORY_ENV = "CAPSWIM_SIMULATION_FACTORY"
-
-_log = logging.getLogger("capswim.run")
-_log_lock = threading.Lock()
-_active_logs = 0                 # runs logging now (the level is INFO while any is)
-_saved_level = logging.NOTSET
+#: Name of the logger that every run's records are passed on to.
+LOGGER_NAME = "capswim.run"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -203,22 +197,8 @@ def _resume_config(config: Any, out: Path) -> Config:
 
 def _make_problem(config: Config, field_protocol: Callable | None,
                   make_problem: Callable | None):
-    factory = make_problem
-    hook = os.environ.get(SIMULATION_FACTORY_ENV)
-    if factory is None and hook:
-        module, _, name = hook.partition(":")
-        factory = getattr(importlib.import_module(module), name)
-    if factory is None:
-        from .stepper import make_problem as factory
+    factory = make_problem if make_problem is not None else stepper.make_problem
     return factory(config, field_protocol=field_protocol)
-
-
-def _numerical_errors() -> tuple[type[BaseException], ...]:
-    try:
-        from .stepper import NumericalError
-    except ImportError:  # no stepper (a test double drives the loop)
-        return ()
-    return (NumericalError,)
 
 
 def _platform() -> dict[str, Any]:
@@ -236,31 +216,22 @@ def _version() -> str:
 
 
 @contextlib.contextmanager
-def _run_log(out: Path) -> Iterator[None]:
-    """Log this run's events to ``run.log`` in the run directory.
+def _run_logger(out: Path) -> Iterator[logging.Logger]:
+    """A logger of this run alone: INFO and above to ``run.log`` in ``out``.
 
-    Only records from the calling thread reach the file, so that runs in
-    several threads of one process (Dask workers) keep their logs apart.
+    It is not registered with :mod:`logging` (no global logger is created,
+    and no level or handler of another logger changes); its records also go
+    to the handlers of the :data:`LOGGER_NAME` logger and its parents.
     """
+    log = logging.Logger(LOGGER_NAME, logging.INFO)
+    log.parent = logging.getLogger(LOGGER_NAME)
     handler = logging.FileHandler(out / io.LOG_FILE, encoding="utf-8")
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
-    thread = threading.get_ident()
-    handler.addFilter(lambda record: record.thread == thread)
-    global _active_logs, _saved_level
-    with _log_lock:
-        if _active_logs == 0:
-            _saved_level = _log.level
-            _log.setLevel(logging.INFO)
-        _active_logs += 1
-        _log.addHandler(handler)
+    log.addHandler(handler)
     try:
-        yield
+        yield log
     finally:
-        with _log_lock:
-            _log.removeHandler(handler)
-            _active_logs -= 1
-            if _active_logs == 0:
-                _log.setLevel(_saved_level)
+        log.removeHandler(handler)
         handler.close()
 
 
@@ -277,7 +248,8 @@ class _Session:
     """
 
     def __init__(self, out: Path, config: Config, problem: Any, progress: bool,
-                 wall_start: float):
+                 wall_start: float, log: logging.Logger):
+        self.log = log
         self.out, self.config, self.problem = out, config, problem
         self.dt = float(getattr(problem, "dt", config.run.dt))
         self.tol = 1e-6 * self.dt
@@ -306,7 +278,7 @@ class _Session:
         self._write_row(row)
         self._snapshot()
         self._checkpoint()
-        _log.info("started at t = 0 in %s", self.out)
+        self.log.info("started at t = 0 in %s", self.out)
 
     def start_resumed(self) -> None:
         initial = self.problem.initial_state()
@@ -320,7 +292,7 @@ class _Session:
         io.remove_snapshots(self.out, self.book.n_snapshots)
         io.write_xdmf(self.out)
         self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE)
-        _log.info("resumed at t = %r (step %d) in %s", self.state.t, self.state.step, self.out)
+        self.log.info("resumed at t = %r (step %d) in %s", self.state.t, self.state.step, self.out)
 
     def _check_state_fields(self, initial: Any, fields: Mapping[str, Any]) -> None:
         names = {f.name for f in dataclasses.fields(initial)}
@@ -350,7 +322,7 @@ class _Session:
                 d_max = float(self.problem.d_max(self.state))
                 if self.book.t_rupture is None and d_max >= rupture:
                     self.book = dataclasses.replace(self.book, t_rupture=float(self.state.t))
-                    _log.info("rupture: d_max = %.4g >= %g at t = %r", d_max, rupture, self.state.t)
+                    self.log.info("rupture: d_max = %.4g >= %g at t = %r", d_max, rupture, self.state.t)
                 self._outputs_due()
                 self._tick(bar, d_max)
         self.final_outputs()
@@ -483,15 +455,15 @@ def _one_line(exc: BaseException) -> str:
     return line or type(exc).__name__
 
 
-def _plots(out: Path) -> None:
+def _plots(out: Path, log: logging.Logger) -> None:
     """Make the run's figures; a failure is a warning in the log, never a failed run."""
     try:
         from .plots import plot_run
 
         paths = plot_run(out)
-        _log.info("plots: %s", ", ".join(p.name for p in paths))
+        log.info("plots: %s", ", ".join(p.name for p in paths))
     except Exception as exc:  # plotting must never lose a run
-        _log.warning("plotting failed (the run itself is fine): %s: %s", type(exc).__name__, exc)
+        log.warning("plotting failed (the run itself is fine): %s: %s", type(exc).__name__, exc)
 
 
 # ---------------------------------------------------------------------------
@@ -539,34 +511,33 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         cfg = _as_config(config)
         out = io.create_run_directory(out_dir if out_dir is not None else _default_out_dir())
         io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
-    with _run_log(out):
+    with _run_logger(out) as log:
         return _execute(cfg, out, resume=resume, progress=progress, field_protocol=field_protocol,
-                        make_problem=make_problem, wall_start=wall_start)
+                        make_problem=make_problem, wall_start=wall_start, log=log)
 
 
 def _execute(cfg: Config, out: Path, *, resume: bool, progress: bool,
              field_protocol: Callable | None, make_problem: Callable | None,
-             wall_start: float) -> RunResult:
+             wall_start: float, log: logging.Logger) -> RunResult:
     problem = _make_problem(cfg, field_protocol, make_problem)
-    session = _Session(out, cfg, problem, progress, wall_start)
-    numerical = _numerical_errors()
+    session = _Session(out, cfg, problem, progress, wall_start, log)
     try:
         if resume and (out / io.CHECKPOINT_FILE).is_file():
             session.start_resumed()
         else:
             if resume:
-                _log.info("no checkpoint in %s: starting again from t = 0", out)
+                log.info("no checkpoint in %s: starting again from t = 0", out)
                 io.remove_outputs(out)
             session.start_fresh()
         session.advance()
-    except numerical as exc:
+    except stepper.NumericalError as exc:
         reason = _one_line(exc)
-        _log.info("numerical failure at t = %r: %s", getattr(session.state, "t", None), reason)
+        log.info("numerical failure at t = %r: %s", getattr(session.state, "t", None), reason)
         with contextlib.suppress(Exception):
             session.final_outputs()
         summary = session.write_summary("failed", reason)
         session.close()
-        _plots(out)
+        _plots(out, log)
         raise RunFailed(reason, out, summary) from exc
     except KeyboardInterrupt:
         if session.state is not None:
@@ -583,6 +554,6 @@ def _execute(cfg: Config, out: Path, *, resume: bool, progress: bool,
         raise
     summary = session.write_summary("completed")
     session.close()
-    _log.info("completed at t = %r: %s, d_max = %s", session.state.t, summary["state"], summary["d_max"])
-    _plots(out)
+    log.info("completed at t = %r: %s, d_max = %s", session.state.t, summary["state"], summary["d_max"])
+    _plots(out, log)
     return RunResult(out_dir=out, summary=summary, timeseries=io.read_timeseries(out / io.TIMESERIES_FILE))
