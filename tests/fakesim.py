@@ -14,9 +14,11 @@ Environment knobs (read when the simulation is made):
 NumericalError at that step), ``FAKESIM_KILL_AT_STEP`` (raise
 :class:`SimulatedKill`, a BaseException the loop does not handle: the
 process "dies" there, as under SIGKILL), ``FAKESIM_SLEEP`` (seconds per step,
-for the real kill test). Used as ``run(..., make_problem=fakesim.make_problem)`` or
-through ``CAPSWIM_SIMULATION_FACTORY=fakesim:make_problem`` (``make_fake_simulation`` is
-an alias until nothing uses it).
+for the real kill test). Used as ``run(..., make_problem=fakesim.make_problem)``,
+``capswim.cli.main(argv, make_problem=fakesim.make_problem)``, in a sweep's
+Dask workers (``run_sweep(..., make_problem=fakesim.make_problem)``: a
+module-level function, pickled by reference), and as ``python -m fakesim
+run ...`` (the command line on the fake problem, for a subprocess).
 
 Also :func:`assert_same_run`, which holds two run directories to the same
 time series, final state, snapshots and summary (the resume tests).
@@ -176,8 +178,6 @@ def make_problem(config, *, field_protocol=None) -> FakeProblem:
     return FakeProblem(config, field_protocol)
 
 
-make_fake_simulation = make_problem
-
 
 def assert_same_run(a: Path, b: Path):
     """Same time series text, same final state bit for bit, same snapshots and indexes."""
@@ -204,3 +204,11 @@ def assert_same_run(a: Path, b: Path):
     sa, sb = json.loads((a / "summary.json").read_text()), json.loads((b / "summary.json").read_text())
     for key in ("status", "state", "d_max", "t_rupture", "t_end", "steps", "min_gap", "volume_drift", "rows"):
         assert sa[key] == sb[key], key
+
+
+if __name__ == "__main__":     # ``python -m fakesim run ...``: the command line on the fake problem
+    import sys
+
+    from capswim.cli import main
+
+    sys.exit(main(sys.argv[1:], make_problem=make_problem))

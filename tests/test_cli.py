@@ -1,8 +1,8 @@
 """The command line: exit statuses 0/2/3, messages without tracebacks, --resume rules, plot.
 
-The loop runs on the fake simulation of tests/fakesim.py (testing hook
-``CAPSWIM_SIMULATION_FACTORY``), except the end-to-end tests at the bottom,
-which run the real stepper on the coarsest meshes.
+The loop runs on the fake problem of tests/fakesim.py (``main(argv,
+make_problem=fakesim.make_problem)``), except the end-to-end tests at the
+bottom, which run the real stepper on the coarsest meshes.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ import pytest
 import capswim
 from capswim import io
 from capswim.cli import COMMANDS, EXIT_BAD_INPUT, EXIT_NUMERICAL, EXIT_OK, build_parser, main
-from capswim.run import SIMULATION_FACTORY_ENV
 
 TESTS = Path(__file__).resolve().parent
 SETS = ["--set", "capsule.mesh_level=1", "--set", "squirmer.mesh_level=0", "--set", "run.dt=0.01",
@@ -28,14 +27,16 @@ SETS = ["--set", "capsule.mesh_level=1", "--set", "squirmer.mesh_level=0", "--se
 
 
 @pytest.fixture
-def fake(monkeypatch, fake_knobs, no_plots):                   # plots are tested elsewhere
-    monkeypatch.setenv(SIMULATION_FACTORY_ENV, "fakesim:make_fake_simulation")
+def fake(fake_knobs, no_plots):                                # plots are tested elsewhere
+    """The fake problem's knobs cleared and no figures (``cli`` always runs the fake problem)."""
 
 
 def cli(capsys, *argv):
-    """Run ``capswim *argv`` in-process: (status, stdout, stderr)."""
+    """Run ``capswim *argv`` in-process on the fake problem: (status, stdout, stderr)."""
+    import fakesim
+
     try:
-        status = main(list(argv))
+        status = main(list(argv), make_problem=fakesim.make_problem)
     except SystemExit as exc:                      # argparse: --help, --version, usage errors
         status = exc.code
     out, err = capsys.readouterr()
@@ -201,7 +202,7 @@ def stepper():
 
 def test_real_run_end_to_end(tmp_path, stepper):
     out = tmp_path / "real"
-    env = {k: v for k, v in os.environ.items() if k != SIMULATION_FACTORY_ENV}
+    env = dict(os.environ)
     done = subprocess.run([sys.executable, "-m", "capswim.cli", "run", *REAL, "--out", str(out), "--quiet"],
                           capture_output=True, text=True, timeout=300, env=env)
     assert done.returncode == 0, done.stderr
@@ -224,7 +225,6 @@ def test_real_run_end_to_end(tmp_path, stepper):
 def test_real_run_resumes_bit_for_bit(tmp_path, stepper, monkeypatch, no_plots):
     from fakesim import assert_same_run
 
-    monkeypatch.delenv(SIMULATION_FACTORY_ENV, raising=False)
     from capswim.config import load_config
     from capswim.run import run
 

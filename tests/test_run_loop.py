@@ -1,8 +1,9 @@
 """The run loop: files and their contents, intervals, rupture, failure, resume (also after SIGKILL).
 
-The loop's mechanics are tested with a fake simulation (tests/fakesim.py)
-that follows the stepper's interface, injected through the documented
-testing hook ``CAPSWIM_SIMULATION_FACTORY``.
+The loop's mechanics are tested with a fake problem (tests/fakesim.py) that
+follows the stepper's Problem protocol, given to ``capswim.run.run`` as its
+``make_problem`` argument (:func:`run` below), and in a subprocess through
+``python -m fakesim`` (the command line on the fake problem).
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ from conftest import TINY_RUN
 from fakesim import assert_same_run
 from capswim import io
 from capswim.config import config_to_toml, load_config
-from capswim.run import SIMULATION_FACTORY_ENV, RunFailed, membrane_state, run
+from capswim.run import RunFailed, membrane_state
+from capswim.run import run as real_run
 
 TESTS = Path(__file__).resolve().parent
 REQUIRED_COLUMNS = ("t x y z ex ey ez Ux Uy Uz Ox Oy Oz d_max w_max min_gap volume area D12 "
@@ -34,8 +36,8 @@ BASE = list(TINY_RUN)
 
 
 @pytest.fixture(autouse=True)
-def fake(monkeypatch, fake_knobs):
-    monkeypatch.setenv(SIMULATION_FACTORY_ENV, "fakesim:make_fake_simulation")
+def fake(fake_knobs):
+    """Every test of this module runs the fake problem with its knobs cleared."""
 
 
 @pytest.fixture
@@ -47,6 +49,11 @@ def with_plots():
 def skip_plots(request):
     if "with_plots" not in request.fixturenames:
         request.getfixturevalue("no_plots")
+
+
+def run(*args, **kw):
+    """``capswim.run.run`` on the fake problem."""
+    return real_run(*args, make_problem=fakesim.make_problem, **kw)
 
 
 def config(*extra):
@@ -304,15 +311,16 @@ def test_resume_refuses_another_config(tmp_path):
 @pytest.mark.e2e
 @pytest.mark.timeout(120)
 def test_sigkill_after_a_checkpoint_then_resume(tmp_path):
-    """A real ``kill -9`` of ``python -m capswim.cli run`` after its first checkpoint, then --resume."""
+    """A real ``kill -9`` of ``capswim run`` (on the fake problem: ``python -m fakesim run``)
+    after its first checkpoint, then --resume."""
     cfg = config("run.t_end=2.0")
     path = tmp_path / "c.toml"
     path.write_text(config_to_toml(cfg))
-    env = {**os.environ, SIMULATION_FACTORY_ENV: "fakesim:make_fake_simulation",
+    env = {**os.environ,
            "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]),
            "FAKESIM_SLEEP": "0.02"}
     cut = tmp_path / "cut"
-    proc = subprocess.Popen([sys.executable, "-m", "capswim.cli", "run", str(path), "--out", str(cut),
+    proc = subprocess.Popen([sys.executable, "-m", "fakesim", "run", str(path), "--out", str(cut),
                              "--quiet"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 90
@@ -334,7 +342,7 @@ def test_sigkill_after_a_checkpoint_then_resume(tmp_path):
     assert proc.returncode == -signal.SIGKILL
     assert json.loads((cut / "summary.json").read_text())["status"] == "running"
     env.pop("FAKESIM_SLEEP")
-    done = subprocess.run([sys.executable, "-m", "capswim.cli", "run", "--resume", str(cut), "--quiet"],
+    done = subprocess.run([sys.executable, "-m", "fakesim", "run", "--resume", str(cut), "--quiet"],
                           env=env, capture_output=True, text=True, timeout=90)
     assert done.returncode == 0, done.stderr
     go(cfg, tmp_path / "whole")

@@ -209,6 +209,24 @@ def test_every_case_runs_once_and_results_are_recorded(tmp_path, client):
     assert studies.read_results(tmp_path) == list(rows.values())
 
 
+def test_the_problem_factory_reaches_the_workers(tmp_path, client, no_plots):
+    """run_sweep(make_problem=...) runs each case on that problem (fakesim's, pickled by
+    reference to the workers): the same run directory as the fake run made here."""
+    import fakesim
+    from capswim.run import run
+
+    fixed = {"capsule.mesh_level": 1, "squirmer.mesh_level": 0, "run.dt": 0.01, "run.t_end": 0.5}
+    plan = studies.parse_sweep({"fixed": fixed, "vary": {"capsule.Ca": [0.1, 0.2]}})
+    res = studies.run_sweep(plan, tmp_path / "sweep", client=client, progress=False,
+                            make_problem=fakesim.make_problem)
+    assert res.n_completed == 2
+    for case in plan.cases:
+        here = run(case.config, tmp_path / "here" / case.name, progress=False,
+                   make_problem=fakesim.make_problem)
+        assert here.summary["timing"].keys() == {"rates", "step", "output_io"}   # fake timings
+        fakesim.assert_same_run(here.out_dir, tmp_path / "sweep" / "cases" / case.name)
+
+
 def test_a_dying_worker_is_a_failed_case_not_a_failed_sweep(tmp_path, client):
     plan = _plan([0.05, 0.17, 0.15])
     res = studies.run_sweep(plan, tmp_path, client=client, runner=fake_run, progress=False)
