@@ -1,4 +1,4 @@
-"""Helfrich bending by discrete differential geometry (MODEL.md sections 2 and 10).
+"""Helfrich bending by discrete differential geometry (docs/model.md sections 2 and 10).
 
 Curvatures of a sphere, the 8 pi E_b energy, the vanishing bending force on a
 sphere with fitted rates, the sign of the force against minus the

@@ -61,7 +61,7 @@ def test_derived_quantities():
     assert c.capsule.damage_hardening_energy == pytest.approx(40.0, rel=1e-15)
     assert c.squirmer.B2 == pytest.approx(4.5, rel=1e-15)
     assert c.squirmer.swimming_speed == pytest.approx(1.0, rel=1e-15)
-    # MODEL.md section 1: theta = 30 deg gives y0 = a_c sin(theta) = 2 a_s
+    # docs/model.md section 1: theta = 30 deg gives y0 = a_c sin(theta) = 2 a_s
     np.testing.assert_allclose(c.initial_position(), [0.0, 2.0, 0.0], atol=1e-15)
     np.testing.assert_allclose(c.field.unit_direction, [math.sqrt(3) / 2, 0.5, 0.0], atol=1e-15)
 

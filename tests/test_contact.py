@@ -1,4 +1,4 @@
-"""Contact: closest points, repulsion, winding number (MODEL.md sections 5 and 7b)."""
+"""Contact: closest points, repulsion, winding number (docs/model.md sections 5 and 7.7)."""
 
 import numpy as np
 import pytest
@@ -352,7 +352,7 @@ def test_winding_number_on_a_crumpled_mesh():
     w = winding_number(points, mesh)
     np.testing.assert_allclose(w, truth.astype(float), atol=1e-10)
     np.testing.assert_array_equal(inside(points, mesh), truth)
-    # the naive test by the nearest triangle's normal errs here (MODEL.md 7b)
+    # the naive test by the nearest triangle's normal errs here (docs/model.md section 7.7)
     _, face, _, closest = nearest_points_on_surface(points, mesh)
     naive = np.einsum("kd,kd->k", points - closest, mesh.face_normals[face]) < 0.0
     assert np.count_nonzero(naive != truth) >= 1

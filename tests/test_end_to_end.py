@@ -101,7 +101,7 @@ def test_readme_quick_command_in_a_fresh_virtual_environment(tmp_path):
         assert (out / "plots" / f"{fig}.png").is_file() and (out / "plots" / f"{fig}.pdf").is_file()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["t_end"] == pytest.approx(10.0)
-    # the quick default shows damage (MODEL.md section 7 states)
+    # the quick default shows damage (docs/model.md section 7 states)
     assert summary["state"] in ("damaged", "ruptured") and summary["d_max"] > 0
     rows = (out / "timeseries.csv").read_text().splitlines()
     assert len(rows) == 1 + 201

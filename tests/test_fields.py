@@ -1,4 +1,4 @@
-"""Magnetic field protocols, magnetic torque and background flows (MODEL.md 4 and 6)."""
+"""Magnetic field protocols, magnetic torque and background flows (docs/model.md sections 4 and 6)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Neo-Hookean P1 membrane with damage (MODEL.md sections 2 and 10).
+"""Neo-Hookean P1 membrane with damage (docs/model.md sections 2 and 10).
 
 Analytic inflation, forces against finite differences of the energy,
 momentum balance, rigid-motion invariance, the fast kernel against its NumPy
@@ -44,7 +44,7 @@ def ref3(sphere3):
 
 
 # ---------------------------------------------------------------------------
-# isotropic inflation: the analytic solution of MODEL.md section 10
+# isotropic inflation: the analytic solution of docs/model.md section 10
 # ---------------------------------------------------------------------------
 
 @pytest.mark.parametrize("level", [2, 3])
@@ -98,7 +98,7 @@ def test_inflation_tangential_residue_falls_at_first_order():
 
 
 def test_barycentric_areas_would_be_wrong_at_five_valent_nodes():
-    """MODEL.md section 2: thirds are ~14 % off at the twelve five-valent nodes."""
+    """docs/model.md section 2: thirds are ~14 % off at the twelve five-valent nodes."""
     lam, a = 1.3, 4.0
     mesh = icosphere(3, radius=a)
     current = mesh.with_nodes(lam * mesh.nodes)

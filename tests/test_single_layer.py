@@ -1,4 +1,4 @@
-"""The single-layer operator against the analytic checks of MODEL.md section 10.
+"""The single-layer operator against the analytic checks of docs/model.md section 10.
 
 Translating sphere: a uniform density f on a sphere of radius a induces the
 uniform velocity 2 a f / (3 mu) on and inside it and the Stokes solution

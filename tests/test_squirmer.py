@@ -1,4 +1,4 @@
-"""The squirmer solver against the analytic checks of MODEL.md section 10."""
+"""The squirmer solver against the analytic checks of docs/model.md section 10."""
 
 import numpy as np
 import pytest

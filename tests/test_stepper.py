@@ -1,4 +1,4 @@
-"""The coupled time step against analytic results (MODEL.md sections 3-7 and 10).
+"""The coupled time step against analytic results (docs/model.md sections 3-7 and 10).
 
 Free squirmer: straight path at 2 B1/3; magnetic alignment at the rate of the
 rotational mobility of a sphere, and the step-out of a rotating field;

@@ -481,7 +481,7 @@ def test_bad_sweep_file_exit_2_before_any_run(tmp_path, capsys, sweep_text, mess
 
 
 # ---------------------------------------------------------------------------
-# the examples of MODEL.md section 9
+# the examples of docs/model.md section 9
 # ---------------------------------------------------------------------------
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

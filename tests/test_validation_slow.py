@@ -5,7 +5,7 @@
   volume drift falls with refinement. Measured at t = 1 shear time, when D12 is
   steady: without bending the membrane then starts to wrinkle where it is
   compressed (D12 drifts up from t = 1.1 at level 4, the same at dt = 1e-3 and
-  5e-4, so not a time-step instability; MODEL.md section 7).
+  5e-4, so not a time-step instability; docs/model.md section 7).
 """
 
 import pytest

@@ -184,7 +184,7 @@ def _gaussian_curvature(mesh: Mesh, angle: np.ndarray) -> np.ndarray:
 def mean_curvature(mesh: Mesh) -> np.ndarray:
     """Mean curvature ``H_i = (1/2) n_i . (L x)_i`` at the nodes, ``(N,)`` (1/length).
 
-    ``n`` outward, so ``H = -1/R`` on a sphere of radius ``R`` (MODEL.md section 2).
+    ``n`` outward, so ``H = -1/R`` on a sphere of radius ``R`` (docs/model.md section 2).
     """
     mesh = _check_mesh(mesh)
     edges, cot, _ = _corner_geometry(mesh)

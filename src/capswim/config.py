@@ -15,7 +15,7 @@ sections or keys (with a suggestion for typos), wrong types and out-of-range
 values raise :class:`ConfigError`, whose message names the key, the value and
 what is allowed. Nothing deeper in capswim guesses.
 
-Units (MODEL.md section 1): lengths by the squirmer radius ``a_s``,
+Units (docs/model.md section 1): lengths by the squirmer radius ``a_s``,
 velocities by the free-swimming speed ``U0``, viscosity ``mu = 1``; so time is
 in ``a_s / U0`` and the membrane shear modulus is ``G_s = 1 / Ca``. The values
 are stored as written (vectors unnormalised, so that a config written with
@@ -71,7 +71,7 @@ class ConfigError(ValueError):
 
 
 #: Smallest clearance ``a_c - (|x_g| + a_s)`` (in ``a_s``) between the squirmer
-#: and the undeformed capsule at t = 0 (MODEL.md section 1: "fits inside the
+#: and the undeformed capsule at t = 0 (docs/model.md section 1: "fits inside the
 #: capsule with a gap"). With a_c = 4, a_s = 1 it admits |theta_deg| <= 46.47.
 MIN_START_GAP = 0.1
 
@@ -87,7 +87,7 @@ Vec3 = tuple[float, float, float]
 
 @dataclasses.dataclass(frozen=True)
 class CapsuleParams:
-    """The elastic capsule (MODEL.md section 2).
+    """The elastic capsule (docs/model.md section 2).
 
     ``radius`` a_c of the stress-free sphere (a_s); ``mesh_level`` L of the
     icosphere; ``Ca = mu U0 / G_s``; ``bending = E_b / (G_s a_s^2)``;
@@ -133,7 +133,7 @@ class CapsuleParams:
 
 @dataclasses.dataclass(frozen=True)
 class SquirmerParams:
-    """The squirmer (MODEL.md section 3).
+    """The squirmer (docs/model.md section 3).
 
     ``radius`` a_s (1 in the reference setting); ``B1`` first slip mode
     (U0 = 2 B1 / 3, so B1 = 1.5 swims at speed 1); ``beta = B2 / B1``
@@ -159,13 +159,13 @@ class SquirmerParams:
 
     @property
     def swimming_speed(self) -> float:
-        """Free-swimming speed 2 B1 / 3 (MODEL.md section 3)."""
+        """Free-swimming speed 2 B1 / 3 (docs/model.md section 3)."""
         return 2.0 * self.B1 / 3.0
 
 
 @dataclasses.dataclass(frozen=True)
 class RepulsionParams:
-    """Short-range repulsion between squirmer and membrane (MODEL.md section 5).
+    """Short-range repulsion between squirmer and membrane (docs/model.md section 5).
 
     ``F = alpha1 alpha2 exp(-alpha2 r) / (1 - exp(-alpha2 r)) d``; pairs beyond
     ``cutoff`` (a_s) are skipped; ``distance`` is "surface" (squirmer node to
@@ -180,7 +180,7 @@ class RepulsionParams:
 
 @dataclasses.dataclass(frozen=True)
 class FieldParams:
-    """External magnetic field (MODEL.md section 6): torque ``A_m e x b``.
+    """External magnetic field (docs/model.md section 6): torque ``A_m e x b``.
 
     ``kind``: "none", "static" (direction ``direction`` from ``t_on``) or
     "rotating" (``b = (cos(omega t), -sin(omega t), 0)``); ``amplitude`` A_m
@@ -202,7 +202,7 @@ class FieldParams:
 
 @dataclasses.dataclass(frozen=True)
 class FlowParams:
-    """Background flow (MODEL.md section 4): "none" or simple shear ``u = shear_rate (y, 0, 0)``."""
+    """Background flow (docs/model.md section 4): "none" or simple shear ``u = shear_rate (y, 0, 0)``."""
 
     kind: str
     shear_rate: float
@@ -228,7 +228,7 @@ class RunParams:
 
 @dataclasses.dataclass(frozen=True)
 class NumericsParams:
-    """Numerical settings (MODEL.md section 4, quadrature).
+    """Numerical settings (docs/model.md section 4, quadrature).
 
     ``near_field_radius`` (mean edge lengths): triangles treated by the
     7-point rule around an on-surface target; ``near_singular_radius`` (mean
@@ -236,7 +236,7 @@ class NumericsParams:
     target; ``singular_points``: angular Gauss points of the singular rule;
     ``max_subdivision``: depth limit of the adaptive subdivision;
     ``volume_correction``: remove the volume-changing uniform normal
-    velocity (MODEL.md section 7).
+    velocity (docs/model.md section 7).
     """
 
     backend: str
@@ -266,7 +266,7 @@ class Config:
 
         ``squirmer.position`` when set, else ``(0, a_c sin(theta), 0)`` with
         ``a_c = capsule.radius`` and ``theta = squirmer.theta_deg``
-        (MODEL.md section 1).
+        (docs/model.md section 1).
         """
         return _initial_position(self.capsule.radius, self.squirmer)
 
@@ -558,7 +558,7 @@ def _build(values: Mapping[str, Mapping[str, Any]], preset: str) -> Config:
 
 
 def _check_consistency(config: Config) -> None:
-    """Conditions across keys (MODEL.md section 1)."""
+    """Conditions across keys (docs/model.md section 1)."""
     c, s, r = config.capsule, config.squirmer, config.run
     if r.output_interval < r.dt:
         raise ConfigError(f"run.output_interval = {r.output_interval!r} is not allowed: "

@@ -1,6 +1,6 @@
 """Contact between the squirmer and the membrane: distances, repulsion, penetration.
 
-MODEL.md sections 5 and 7b.
+docs/model.md sections 5 and 7.7.
 
 Distances. The gap is measured from each squirmer node to the capsule
 surface, either to the exact closest point of the triangulated surface
@@ -8,7 +8,7 @@ surface, either to the exact closest point of the triangulated surface
 node could pass between capsule nodes) or to the nearest capsule node
 (``distance="nodes"``, the reference work's variant).
 
-Repulsion (Brady & Bossis 1985, Ishikawa et al. 2006; MODEL.md section 5).
+Repulsion (Brady & Bossis 1985, Ishikawa et al. 2006; docs/model.md section 5).
 For a squirmer node ``x_k`` and its nearest capsule point ``p``,
 ``d = x_k - p``, ``r = |d|``:
 
@@ -30,7 +30,7 @@ of the corners that receive ``-F_k``, so ``x_k x F_k - sum_a w_a x_a x F_k =
 d x F_k = 0``. These nodal forces are what each surface exerts on the fluid
 (the package's sign convention); the capsule's enter ``f_c`` as ``F / A_i``.
 
-Penetration (MODEL.md section 7b). The generalised winding number of a
+Penetration (docs/model.md section 7.7). The generalised winding number of a
 closed outward surface, the sum of the triangles' signed solid angles over
 ``4 pi`` (Van Oosterom & Strackee 1983), is 1 inside and 0 outside, and stays
 so on crumpled patches where a test by the nearest triangle's normal gives
@@ -295,7 +295,7 @@ def nearest_points_on_surface(points, mesh: Mesh, *, max_distance: float = np.in
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Repulsion:
-    """Nodal repulsion forces between the squirmer and the membrane (MODEL.md 5).
+    """Nodal repulsion forces between the squirmer and the membrane (docs/model.md section 5).
 
     Attributes
     ----------
@@ -324,7 +324,7 @@ def repulsion_magnitude(r, *, alpha1: float, alpha2: float):
 
     The force on a squirmer node is this factor times ``d`` (so its norm is
     the factor times ``r``); written ``alpha1 alpha2 / expm1(alpha2 r)`` for
-    accuracy at small and large ``alpha2 r``. MODEL.md section 5.
+    accuracy at small and large ``alpha2 r``. docs/model.md section 5.
 
     Parameters
     ----------
@@ -391,7 +391,7 @@ def _min_gap_surface(points, mesh, rho):
 
 def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: float,
               cutoff: float, distance: str = "surface") -> Repulsion:
-    """Short-range repulsion between the squirmer's nodes and the capsule (MODEL.md 5).
+    """Short-range repulsion between the squirmer's nodes and the capsule (docs/model.md section 5).
 
     ``F_k = alpha1 alpha2 exp(-alpha2 r) / (1 - exp(-alpha2 r)) d``,
     ``d = x_k - p``, ``r = |d|``, on squirmer node ``k``; ``-F_k`` on the
@@ -486,7 +486,7 @@ def force_and_torque(forces, points, center):
     Returns
     -------
     F : (3,) float64
-        ``sum_k F_k`` (enters ``F_ext``, MODEL.md section 3).
+        ``sum_k F_k`` (enters ``F_ext``, docs/model.md section 3).
     T : (3,) float64
         ``sum_k (x_k - center) x F_k`` (enters ``T_ext``).
     """
@@ -540,7 +540,7 @@ def winding_number(points, mesh: Mesh) -> np.ndarray:
     closed, outward-oriented (counter-clockwise seen from outside) surface
     ``w = 1`` inside and ``0`` outside, to rounding, however close to the
     surface and however crumpled it is; a point on the surface gets an
-    intermediate value. MODEL.md section 7b. Cost ``K x M`` (parallel
+    intermediate value. docs/model.md section 7.7. Cost ``K x M`` (parallel
     over points).
 
     Parameters

@@ -1,6 +1,6 @@
 """Diagnostics of a run: deformation, damage, volume and area drift, gaps.
 
-Taylor deformation (MODEL.md section 10; Barthes-Biesel & Rallison 1981).
+Taylor deformation (docs/model.md section 10; Barthes-Biesel & Rallison 1981).
 The capsule is replaced by the ellipsoid that has the same inertia tensor
 as the homogeneous volume it encloses. The centred second-moment tensor
 
@@ -93,7 +93,7 @@ def taylor_deformation(mesh: Mesh):
     ``D12 = (L - B) / (L + B)`` with ``L >= B`` the semi-axes, in the x-y
     plane, of the ellipsoid that has the enclosed volume's inertia tensor
     (from the 2x2 x-y block of the centred second moments, module
-    docstring); MODEL.md section 10 (small-deformation theory ``D12 ~
+    docstring); docs/model.md section 10 (small-deformation theory ``D12 ~
     (25/12) Ca_shear``, inclination 45 deg).
 
     Parameters
@@ -127,7 +127,7 @@ def taylor_deformation(mesh: Mesh):
 
 
 def max_damage(d) -> float:
-    """``d_max = max_e d_e`` of the element damage ``d (M,)`` in [0, 1] (MODEL.md 7).
+    """``d_max = max_e d_e`` of the element damage ``d (M,)`` in [0, 1] (docs/model.md section 7).
 
     Feed it to :func:`capswim.membrane.membrane_state` for the state.
     """
@@ -140,7 +140,7 @@ def max_damage(d) -> float:
 
 
 def volume_drift(mesh: Mesh, v0: float) -> float:
-    """Relative change of the enclosed volume, ``(V - v0) / v0`` (MODEL.md 7).
+    """Relative change of the enclosed volume, ``(V - v0) / v0`` (docs/model.md section 7).
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """External fields: magnetic field protocols and background flows.
 
-Magnetic steering (MODEL.md section 6). The squirmer carries a
+Magnetic steering (docs/model.md section 6). The squirmer carries a
 magnetisation along its orientation ``e``; a field of amplitude ``A_m`` and
 unit direction ``b(t)`` exerts the torque
 
@@ -16,7 +16,7 @@ A freely rotating sphere of radius ``a`` under torque ``T`` turns at
 ``Omega = T / (8 pi mu a^3)``, so the orientation can follow a rotating field
 only up to the step-out frequency ``omega_c = A_m / (8 pi mu a^3)``.
 
-Background flows (MODEL.md section 4): ``u_inf(x)``, called with points
+Background flows (docs/model.md section 4): ``u_inf(x)``, called with points
 ``(K, 3)``, returning velocities ``(K, 3)`` in ``U0``. Presets: none, and the
 simple shear ``u_inf = gammadot (y, 0, 0)`` (flow along x, gradient along y,
 vorticity along ``-z``).
@@ -49,7 +49,7 @@ def _time(t):
 
 
 # ---------------------------------------------------------------------------
-# magnetic field protocols (MODEL.md section 6)
+# magnetic field protocols (docs/model.md section 6)
 # ---------------------------------------------------------------------------
 
 @dataclasses.dataclass(frozen=True)
@@ -67,7 +67,7 @@ _DEFAULT_DIRECTION = (math.sqrt(3.0) / 2.0, 0.5, 0.0)
 
 @dataclasses.dataclass(frozen=True)
 class StaticField:
-    """A uniform, constant field switched on at ``t_on`` (MODEL.md section 6).
+    """A uniform, constant field switched on at ``t_on`` (docs/model.md section 6).
 
     ``B(t) = 0`` for ``t < t_on`` and ``A_m b`` for ``t >= t_on``.
 
@@ -106,10 +106,10 @@ class StaticField:
 
 @dataclasses.dataclass(frozen=True)
 class RotatingField:
-    """A field rotating in the x-y plane, clockwise seen from ``+z`` (MODEL.md 6).
+    """A field rotating in the x-y plane, clockwise seen from ``+z`` (docs/model.md section 6).
 
     ``B(t) = A_m (cos(omega t), -sin(omega t), 0)`` for ``t >= t_on`` (the
-    phase is ``omega t``, absolute time, as in MODEL.md), zero before. Its
+    phase is ``omega t``, absolute time, as in docs/model.md section 6), zero before. Its
     angular velocity is ``-omega e_z``.
 
     Parameters
@@ -176,7 +176,7 @@ class CustomField:
 
 
 def magnetic_torque(e, B) -> np.ndarray:
-    """Magnetic torque on the squirmer, ``T_m = e x B`` (MODEL.md section 6).
+    """Magnetic torque on the squirmer, ``T_m = e x B`` (docs/model.md section 6).
 
     Parameters
     ----------
@@ -220,7 +220,7 @@ def step_out_frequency(amplitude: float, radius: float = 1.0, mu: float = 1.0) -
 
 
 # ---------------------------------------------------------------------------
-# background flows (MODEL.md section 4)
+# background flows (docs/model.md section 4)
 # ---------------------------------------------------------------------------
 
 def _check_x(x):
@@ -246,7 +246,7 @@ class NoFlow:
 
 @dataclasses.dataclass(frozen=True)
 class ShearFlow:
-    """Simple shear ``u_inf = gammadot (y, 0, 0)`` (MODEL.md section 4).
+    """Simple shear ``u_inf = gammadot (y, 0, 0)`` (docs/model.md section 4).
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """Membrane mechanics: neo-Hookean P1 triangles with isotropic brittle damage.
 
-MODEL.md section 2. The membrane is a closed triangulated surface whose
+docs/model.md section 2. The membrane is a closed triangulated surface whose
 stress-free reference shape is the mesh it was built from. On each flat (P1)
 triangle the in-plane deformation gradient maps reference edge vectors to
 current ones,
@@ -34,14 +34,14 @@ i.e. the force the membrane exerts ON THE FLUID (sign convention of the whole
 package: loads are what a surface exerts on the fluid). The damage ``d_e`` is
 held fixed in the derivative.
 
-Damage law (Grandmaison, Brancherie & Salsac 2021; MODEL.md section 2):
+Damage law (Grandmaison, Brancherie & Salsac 2021; docs/model.md section 2):
 
     w_max_e(t) = max over tau <= t of w_e(tau)          (never decreases; undamaged w)
     d_e        = clip((w_max_e - Y_D) / Y_C, 0, 1)
 
 so the Cauchy tension of a damaged element is ``(1 - d_e)`` times the
 undamaged one. States from ``d_max = max_e d_e``: undamaged (0), damaged
-(0 < d_max < 0.9), ruptured (d_max >= 0.9) (MODEL.md section 7).
+(0 < d_max < 0.9), ruptured (d_max >= 0.9) (docs/model.md section 7).
 
 Units: lengths by the squirmer radius, the shear modulus ``G_s`` in
 ``mu U0`` (``G_s = 1/Ca``), energies per area like ``G_s``, forces in
@@ -405,7 +405,7 @@ def _forces_fast(ref: MembraneReference, nodes, g, d, *, law=0, c_sk=0.0):
 
 def membrane_forces(reference, nodes, *, shear_modulus, damage=None, law="neo-hookean",
                     skalak_C=None):
-    """Elastic nodal forces on the fluid and undamaged energies (MODEL.md section 2).
+    """Elastic nodal forces on the fluid and undamaged energies (docs/model.md section 2).
 
     Parameters
     ----------
@@ -431,7 +431,7 @@ def membrane_forces(reference, nodes, *, shear_modulus, damage=None, law="neo-ho
         Force each node exerts ON THE FLUID, ``-dE/dx_i`` with
         ``E = sum_e A0_e (1 - d_e) w_e`` (``d`` held fixed). They sum to
         zero and have zero net torque. Divide by the current mixed Voronoi
-        areas for the load density (MODEL.md section 2).
+        areas for the load density (docs/model.md section 2).
     w : (M,) float64
         UNDAMAGED energy per reference area of each element (neo-Hookean:
         ``(G_s/2)(I1 - 1 + 1/(I2 + 1))``): what the damage history tracks.
@@ -485,7 +485,7 @@ def principal_stretches(reference, nodes) -> np.ndarray:
 def update_history(w_max, w_nh) -> np.ndarray:
     """New history ``max(w_max, w_nh)``, ``(M,)``: the largest undamaged energy seen so far.
 
-    Called once per accepted time step (MODEL.md section 7); never decreases.
+    Called once per accepted time step (docs/model.md section 7); never decreases.
     """
     w_max = np.asarray(w_max, dtype=np.float64)
     w_nh = np.asarray(w_nh, dtype=np.float64)
@@ -522,7 +522,7 @@ def damage(w_max, *, threshold, hardening) -> np.ndarray:
 def membrane_state(d_max, *, rupture_damage=0.9) -> str:
     """``"undamaged"`` (d_max = 0), ``"damaged"`` (0 < d_max < rupture) or ``"ruptured"``.
 
-    MODEL.md section 7; ``d_max = max_e d_e`` in [0, 1], ``rupture_damage`` in (0, 1].
+    docs/model.md section 7; ``d_max = max_e d_e`` in [0, 1], ``rupture_damage`` in (0, 1].
     """
     if isinstance(d_max, bool) or not isinstance(d_max, Real) or not (0.0 <= d_max <= 1.0):
         raise ValueError(f"d_max must be a number in [0, 1], got {d_max!r}")

@@ -1,6 +1,6 @@
 """Triangulated closed surfaces: the icosphere, topology and geometry.
 
-Conventions (MODEL.md section 1-2, DESIGN.md):
+Conventions (docs/model.md sections 1-2, docs/design.md):
 
 - ``nodes`` is ``(N, 3) float64``, ``faces`` is ``(M, 3) int64`` with the
   corners of every face ordered counter-clockwise seen from outside, so that
@@ -167,7 +167,7 @@ def _face_geometry_kernel(nodes, faces):
 def mixed_areas(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """Mixed Voronoi nodal areas (Meyer et al. 2003), ``(N,)``.
 
-    The area MODEL.md section 2 prescribes for the membrane load density: on
+    The area docs/model.md section 2 prescribes for the membrane load density: on
     an inscribed sphere mesh ``grad(area)_i / A_i = (2/R) n_i`` at every node.
     """
     return scatter_corners(faces, mixed_area_shares(nodes, faces), len(nodes))

@@ -1,4 +1,4 @@
-"""Singular and near-singular quadrature of the single layer (MODEL.md section 4).
+"""Singular and near-singular quadrature of the single layer (docs/model.md section 4).
 
 The single layer of a P1 density ``f`` (force per area exerted on the fluid)
 over a triangulated surface S is
@@ -25,7 +25,7 @@ accurate integral of the linearly interpolated density:
 Each correction subtracts exactly what the far field added for the same
 triangle: the triangle's share ``w_{t,a}`` of each corner weight, with
 ``w_j = sum_t w_{t,j}`` (barycentric thirds or mixed Voronoi shares,
-MODEL.md section 7b), so nothing is counted twice.
+docs/model.md section 7.7), so nothing is counted twice.
 
 All lengths in the caller's units; ``mu`` the viscosity. The functions here
 return velocities *without* the background flow.
@@ -769,7 +769,7 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
                  weights: str = "barycentric", plan: SelfPlan | None = None,
                  settings: QuadratureSettings = QuadratureSettings(), pairs=None,
                  reference: Mesh | None = None, clock=None) -> np.ndarray:
-    """Velocity induced by the single layer of a P1 density (MODEL.md section 4).
+    """Velocity induced by the single layer of a P1 density (docs/model.md section 4).
 
     ``u(x) = 1/(8 pi mu) int_S J(x - y) f(y) dS_y``.
 

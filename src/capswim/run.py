@@ -84,7 +84,7 @@ class RunFailed(RuntimeError):
 
 
 def membrane_state(d_max: float, rupture_damage: float = 0.9) -> str:
-    """The membrane state from the largest element damage (MODEL.md section 7).
+    """The membrane state from the largest element damage (docs/model.md section 7).
 
     "undamaged" for ``d_max == 0`` (or no capsule: ``d_max`` NaN), "ruptured"
     for ``d_max >= rupture_damage``, "damaged" in between.
@@ -392,7 +392,7 @@ class _Session:
         return self.wall_before + (time.perf_counter() - self.wall_start)
 
     def summary(self, status: str, reason: str | None = None) -> dict[str, Any]:
-        """``summary.json``'s content for the current state (MODEL.md section 7 states)."""
+        """``summary.json``'s content for the current state (docs/model.md section 7 states)."""
         b, c = self.book, self.config
         d_max = _finite_or_none(self.problem.d_max(self.state)) if self.state is not None else None
         drift = None

@@ -1,4 +1,4 @@
-"""The squirmer: a rigid sphere with a Lighthill-Blake tangential slip (MODEL.md sections 3-4).
+"""The squirmer: a rigid sphere with a Lighthill-Blake tangential slip (docs/model.md sections 3-4).
 
 Slip on the surface (body frame, swimming direction ``e``; ``r_hat`` the unit
 radial vector from the centre):
@@ -43,7 +43,7 @@ __all__ = ["Squirmer", "SquirmerSolution", "make_squirmer", "slip_velocity",
 def slip_velocity(r_hat: np.ndarray, e: np.ndarray, *, B1: float, B2: float) -> np.ndarray:
     """Tangential slip ``u_s (K, 3)`` at unit radial vectors ``r_hat (K, 3)`` for orientation ``e (3,)``.
 
-    ``u_s = (B1 + B2 c)(c r_hat - e)``, ``c = e . r_hat`` (MODEL.md section 3).
+    ``u_s = (B1 + B2 c)(c r_hat - e)``, ``c = e . r_hat`` (docs/model.md section 3).
     """
     c = r_hat @ e
     return (B1 + B2 * c)[:, None] * (c[:, None] * r_hat - e[None, :])
@@ -51,7 +51,7 @@ def slip_velocity(r_hat: np.ndarray, e: np.ndarray, *, B1: float, B2: float) -> 
 
 def squirmer_flow_analytic(x: np.ndarray, center: np.ndarray, e: np.ndarray, *, radius: float,
                            B1: float, B2: float) -> np.ndarray:
-    """Lab-frame flow ``(K, 3)`` of a free squirmer at points ``x (K, 3)`` outside it (MODEL.md section 10)."""
+    """Lab-frame flow ``(K, 3)`` of a free squirmer at points ``x (K, 3)`` outside it (docs/model.md section 10)."""
     d = x - center
     r = np.linalg.norm(d, axis=1)
     rh = d / r[:, None]

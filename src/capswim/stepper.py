@@ -7,7 +7,7 @@ numerical settings; the capsule and the squirmer are optional components),
 :class:`Rates`, and :func:`step` returns the new state with its own rates,
 which serve its output row and the next step (no cache anywhere).
 
-MODEL.md sections 3-7 and DESIGN.md "Data flow". One evaluation of the
+docs/model.md sections 3-7 and docs/design.md "One step, from state to state". One evaluation of the
 velocities at a state (a Runge-Kutta stage):
 
 1. membrane loads: elastic with damage held fixed + bending + repulsion,
@@ -143,7 +143,7 @@ class Capsule:
     reference : Mesh                  stress-free sphere, radius ``a_c``
     membrane : MembraneReference      reference edge matrices and areas of the elements
     plan : SelfPlan                   on-surface neighbour lists (Lagrangian, from ``reference``)
-    shear_modulus, bending_modulus    ``G_s = 1/Ca`` and ``E_b`` (MODEL.md section 2)
+    shear_modulus, bending_modulus    ``G_s = 1/Ca`` and ``E_b`` (docs/model.md section 2)
     law, skalak_C                     the membrane law and the Skalak area parameter
     bending_scheme                    the discretisation of the bending force
     damage_threshold, damage_hardening  ``Y_D``, ``Y_C`` (energies per area)
@@ -171,7 +171,7 @@ class Capsule:
         return self.reference.mean_edge_length
 
     def damage(self, w_max: np.ndarray) -> np.ndarray:
-        """Element damage ``d_e (M,)`` from the history ``w_max`` (MODEL.md section 2)."""
+        """Element damage ``d_e (M,)`` from the history ``w_max`` (docs/model.md section 2)."""
         return membrane.damage(w_max, threshold=self.damage_threshold,
                                hardening=self.damage_hardening)
 
@@ -381,7 +381,7 @@ def _evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = 
 
 
 def _load_density(forces: np.ndarray, mesh: Mesh, t: float) -> np.ndarray:
-    """``f_c = F_i / A_i`` with the mixed Voronoi areas (MODEL.md section 2)."""
+    """``f_c = F_i / A_i`` with the mixed Voronoi areas (docs/model.md section 2)."""
     f_c = forces / mesh.mixed_areas[:, None]
     if not np.all(np.isfinite(f_c)):
         raise NumericalError(f"non-finite membrane load at t = {t:.6g} (a degenerate element)")
@@ -389,7 +389,7 @@ def _load_density(forces: np.ndarray, mesh: Mesh, t: float) -> np.ndarray:
 
 
 def _remove_volume_change(mesh: Mesh, u: np.ndarray) -> np.ndarray:
-    """Subtract the uniform normal velocity that changes the enclosed volume (MODEL.md 7).
+    """Subtract the uniform normal velocity that changes the enclosed volume (docs/model.md section 7).
 
     ``dV/dt = sum_i u_i . n_i A_i``; returns ``u - (dV/dt / area) n``.
     """
@@ -420,7 +420,7 @@ def step(problem: Problem, state: State, rates: Rates, *, dt: float | None = Non
     step); ``dt`` defaults to ``run.dt`` (then ``t = step * dt`` exactly,
     else ``t + dt``). The damage is held fixed during the step and the
     history updated from the energies at the new state, whose rates (with
-    that damage) are returned, timed for the whole step (MODEL.md section 7).
+    that damage) are returned, timed for the whole step (docs/model.md section 7).
 
     Raises NumericalError on non-finite values, an unstable step, a
     squirmer node outside the capsule or a capsule node inside the squirmer
@@ -452,7 +452,7 @@ def step(problem: Problem, state: State, rates: Rates, *, dt: float | None = Non
 def _check_step_size(problem: Problem, state: State, u_c, dt: float) -> None:
     """Stop a step in which membrane nodes would move a mesh length relative to the capsule.
 
-    Within the explicit stability limit (MODEL.md section 7) a node moves
+    Within the explicit stability limit (docs/model.md section 7) a node moves
     a small fraction of an element per step; an unstable step shows as
     velocities growing by a large factor each step, long before the
     membrane's damage or the element areas say anything is wrong (a

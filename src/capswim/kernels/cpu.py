@@ -1,7 +1,7 @@
 """Free-space Stokeslet sums on the CPU (Numba, all cores) and their direct twin.
 
 The velocity that point forces ``F_j`` (exerted on the fluid, force units) at
-``y_j`` induce at ``x_k`` (MODEL.md section 4):
+``y_j`` induce at ``x_k`` (docs/model.md section 4):
 
     u(x_k) = 1/(8 pi mu) sum_j J(x_k - y_j) F_j,   J(r) = I/|r| + r r^T/|r|^3
 
