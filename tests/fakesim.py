@@ -64,6 +64,17 @@ class FakeRates:
     timing: dict
 
 
+@dataclasses.dataclass(frozen=True)
+class FakeTrial:
+    """What ``capswim.adaptive.advance`` reads of a trial."""
+
+    state: State
+    rates: FakeRates
+    error: float
+    rhs: int
+    reason: str | None = None
+
+
 class FakeProblem:
     def __init__(self, config, field_protocol=None):
         self.config = config
@@ -128,6 +139,17 @@ class FakeProblem:
             changes["w_max"] = np.maximum(state.w_max, self._energy(t))
         new = dataclasses.replace(state, **changes)
         return new, FakeRates(t=new.t, timing={"step": time.perf_counter() - t0})
+
+    def trial(self, state: State, rates: FakeRates, *, dt, tolerance, t_new=None):
+        """An adaptive trial: the fixed step of ``dt`` with a made-up error estimate
+        ``(dt / H(t))^2 * 1e-3 / tolerance``, ``H(t) = 0.02 (1.2 + cos 20t)`` (so
+        that steps are rejected and the step size wanders); 3 evaluations."""
+        new, r = self.step(state, rates, dt=dt)
+        if t_new is not None:
+            new = dataclasses.replace(new, t=t_new)
+            r = FakeRates(t=t_new, timing=r.timing)
+        scale = 0.02 * (1.2 + math.cos(20.0 * state.t))
+        return FakeTrial(new, r, (dt / scale) ** 2 * 1e-3 / tolerance, 3)
 
     def d_max(self, state: State) -> float:
         if state.w_max is None:

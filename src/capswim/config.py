@@ -212,10 +212,15 @@ class FlowParams:
 class RunParams:
     """Time stepping and outputs, all in simulated time ``a_s / U0``.
 
-    ``dt`` the RK2 step; ``t_end`` the final time; rows of the time series
-    every ``output_interval``, snapshots every ``snapshot_interval``,
-    checkpoints every ``checkpoint_interval``; ``stop_on_rupture`` stops the
-    run at the first step where ``d_max >= capsule.rupture_damage``.
+    ``dt`` the RK2 step (with ``integrator = "adaptive"``: the first step);
+    ``t_end`` the final time; rows of the time series every
+    ``output_interval``, snapshots every ``snapshot_interval``, checkpoints
+    every ``checkpoint_interval``; ``stop_on_rupture`` stops the run at the
+    first step where ``d_max >= capsule.rupture_damage``. ``integrator``:
+    ``"midpoint"`` (fixed ``dt``) or ``"adaptive"`` (embedded Runge-Kutta pair
+    with error control, docs/model.md section 7); ``tolerance`` the local
+    error allowed per unit simulated time (a_s); ``dt_max`` the largest
+    adaptive step (None: no cap).
     """
 
     dt: float
@@ -224,6 +229,9 @@ class RunParams:
     snapshot_interval: float
     checkpoint_interval: float
     stop_on_rupture: bool
+    integrator: str = "midpoint"
+    tolerance: float = 1e-3
+    dt_max: float | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -382,6 +390,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "snapshot_interval": _POSITIVE,
         "checkpoint_interval": _POSITIVE,
         "stop_on_rupture": _BOOL,
+        "integrator": _choice("midpoint", "adaptive"),
+        "tolerance": _POSITIVE,
+        "dt_max": _Key("float", "> 0 (or unset: no cap)", lambda v: v > 0, optional=True),
     },
     "numerics": {
         "backend": _choice("cpu"),
@@ -411,7 +422,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "t_on": 15.0, "omega": 1.0,
     },
     "flow": {"kind": "none", "shear_rate": 1.0},
-    "run": {"stop_on_rupture": True},
+    "run": {"stop_on_rupture": True, "integrator": "midpoint", "tolerance": 1e-3,
+            "dt_max": None},
     "numerics": {
         "backend": "cpu", "precision": "float64",
         "near_field_radius": 2.0, "near_singular_radius": 3.0, "singular_points": 8,

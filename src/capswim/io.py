@@ -211,6 +211,7 @@ TIMESERIES_COLUMNS: Mapping[str, tuple[str, str]] = {
     "damaged_fraction": ("1", "fraction of the elements with d_e > 0"),
     "repulsion_force": ("mu U0 a_s", "magnitude of the net repulsion on the squirmer"),
     "multiplier": ("U0", "Lagrange multiplier of the squirmer solve's null space (small)"),
+    "dt": ("a_s/U0", "the time step that reached this state (at t = 0: the first step)"),
 }
 
 

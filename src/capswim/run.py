@@ -107,7 +107,10 @@ class _Bookkeeping:
     row / snapshot; ``t_rupture``: first time ``d_max >= rupture_damage``;
     ``min_gap``, ``volume_first``, ``volume_last``: from the rows;
     ``wall_seconds``: wall time of the run up to this record; ``sessions``:
-    how many times the run was started or resumed.
+    how many times the run was started or resumed; ``rhs_evaluations``,
+    ``steps_rejected``, ``dt_min``, ``last_dt``: the integrator's work and
+    steps (``last_dt`` the step that reached the current state); ``dt_next``,
+    ``err_prev``: the adaptive controller's state (None for the midpoint rule).
     """
 
     next_output: int = 0
@@ -123,6 +126,12 @@ class _Bookkeeping:
     volume_last: float | None = None
     wall_seconds: float = 0.0
     sessions: int = 1
+    rhs_evaluations: int = 0
+    steps_rejected: int = 0
+    dt_min: float | None = None
+    last_dt: float | None = None
+    dt_next: float | None = None
+    err_prev: float = 1.0
 
 
 def _next_index(t: float, interval: float, tol: float) -> int:
@@ -263,6 +272,11 @@ class _Session:
         self.timing: dict[str, float] = {}
         self.book = _Bookkeeping()
         self.wall_before = 0.0          # wall time of the earlier sessions (resume)
+        self.controller = None          # the adaptive step control (None: fixed steps)
+        if getattr(config.run, "integrator", "midpoint") == "adaptive":
+            from .adaptive import controller_for
+
+            self.controller = controller_for(config.run)
 
     # -- start -------------------------------------------------------------
     def _set(self, state: Any, rates: Any) -> None:
@@ -272,8 +286,9 @@ class _Session:
     def start_fresh(self) -> None:
         self.state = self.problem.initial_state()
         self._set(self.state, self.problem.rates(self.state))
-        self.book = _Bookkeeping()
-        row = dict(self.problem.observe(self.state, self.rates))
+        first = self.controller.dt_first if self.controller is not None else None
+        self.book = _Bookkeeping(rhs_evaluations=1, dt_next=first)
+        row = self._row()
         self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE, columns=list(row))
         self._write_row(row)
         self._snapshot()
@@ -317,7 +332,7 @@ class _Session:
         self.loop_start = time.perf_counter()
         with self._progress() as bar:
             while not self._done():
-                self._set(*self.problem.step(self.state, self.rates))
+                self._step()
                 self.steps_here += 1
                 d_max = float(self.problem.d_max(self.state))
                 if self.book.t_rupture is None and d_max >= rupture:
@@ -327,13 +342,39 @@ class _Session:
                 self._tick(bar, d_max)
         self.final_outputs()
 
+    def _step(self) -> None:
+        """One accepted step (fixed, or adaptive up to the next output time) and its record."""
+        b = self.book
+        if self.controller is None:
+            self._set(*self.problem.step(self.state, self.rates))
+            h, rejected, rhs, cstate = self.dt, 0, 2, None
+        else:
+            from .adaptive import ControllerState, advance
+
+            state, rates, cstate, rec = advance(
+                self.problem, self.state, self.rates, self.controller,
+                ControllerState(b.dt_next, b.err_prev), t_target=self._next_time())
+            self._set(state, rates)
+            h, rejected, rhs = rec.dt, rec.rejected, rec.rhs
+        self.book = dataclasses.replace(
+            b, rhs_evaluations=b.rhs_evaluations + rhs, steps_rejected=b.steps_rejected + rejected,
+            dt_min=h if b.dt_min is None else min(b.dt_min, h), last_dt=h,
+            dt_next=cstate.dt_next if cstate is not None else None,
+            err_prev=cstate.err_prev if cstate is not None else 1.0)
+
+    def _next_time(self) -> float:
+        """The next time an output, snapshot or checkpoint falls due, or ``t_end``."""
+        b, r = self.book, self.config.run
+        return min(b.next_output * r.output_interval, b.next_snapshot * r.snapshot_interval,
+                   b.next_checkpoint * r.checkpoint_interval, r.t_end)
+
     def _due(self, index: int, interval: float) -> bool:
         return self.state.t >= index * interval - self.tol
 
     def _outputs_due(self) -> None:
         r = self.config.run
         if self._due(self.book.next_output, r.output_interval):
-            self._write_row(dict(self.problem.observe(self.state, self.rates)))
+            self._write_row(self._row())
         if self._due(self.book.next_snapshot, r.snapshot_interval):
             self._snapshot()
         if self._due(self.book.next_checkpoint, r.checkpoint_interval):
@@ -342,12 +383,19 @@ class _Session:
     def final_outputs(self) -> None:
         """A row and a snapshot of the last state (unless already written), and a checkpoint."""
         if self.book.last_row_t != self.state.t:
-            self._write_row(dict(self.problem.observe(self.state, self.rates)))
+            self._write_row(self._row())
         if self.book.last_snapshot_t != self.state.t:
             self._snapshot()
         self._checkpoint()
 
     # -- observers -----------------------------------------------------------
+    def _row(self) -> dict[str, float]:
+        """The time-series row of the current state, with the step ``dt`` that reached it."""
+        row = dict(self.problem.observe(self.state, self.rates))
+        b = self.book
+        row["dt"] = b.last_dt if b.last_dt is not None else (b.dt_next or self.dt)
+        return row
+
     def _write_row(self, row: dict[str, float]) -> None:
         t0 = time.perf_counter()
         self.writer.write_row(row)
@@ -409,7 +457,13 @@ class _Session:
             "steps": int(self.state.step) if self.state is not None else 0,
             "wall_seconds": self.wall_seconds(), "sessions": b.sessions,
             "min_gap": b.min_gap, "volume_drift": drift, "rows": b.n_rows,
-            "snapshots": b.n_snapshots, "preset": c.preset, "timing": timing,
+            "snapshots": b.n_snapshots, "preset": c.preset,
+            "integrator": getattr(c.run, "integrator", "midpoint"),
+            "rhs_evaluations": b.rhs_evaluations, "steps_rejected": b.steps_rejected,
+            "dt_min": b.dt_min,
+            "dt_mean": (float(self.state.t) / self.state.step
+                        if self.state is not None and self.state.step > 0 else None),
+            "timing": timing,
             "capswim_version": _version(), "platform": _platform(),
         }
 

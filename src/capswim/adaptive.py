@@ -1,0 +1,323 @@
+"""Adaptive time stepping: an embedded Runge-Kutta pair with error control.
+
+``run.integrator = "adaptive"`` (docs/model.md section 7). One *trial*
+(:func:`trial`) advances the state by ``h`` with an embedded pair and
+returns the candidate state, its rates and the scaled error estimate; the
+driver (:func:`advance`) accepts it when the error is at most 1, else redoes
+the step shorter, and proposes the next step with a PI controller.
+
+The state is advanced in flat coordinates relative to the step's start,
+``y = (capsule nodes, squirmer centre, phi)`` with the rotation
+``R = exp([phi]_x) R_0``; ``phi' = dexp^{-1}_phi(Omega)
+= Omega - phi x Omega / 2 + phi x (phi x Omega) / 12`` (Munthe-Kaas), so any
+Runge-Kutta tableau applies and ``R`` stays a rotation. The damage is held
+fixed during a step (that of the start state) and the history ``w_max`` is
+updated only for the candidate state from its energies; a rejected trial's
+candidate is dropped, so it never touches the history of the run.
+
+Error norm (local error per unit step, "EPUS"): the largest Euclidean norm
+of the error estimate over the capsule nodes, the squirmer centre and the
+squirmer surface (``|e_phi| a_s``), divided by ``tolerance * h``; its sum
+over a run bounds the global position error by about ``tolerance * t``
+(a_s). With error per unit step the estimate scales as ``h^q`` with ``q``
+the order of the embedded (lower-order) solution.
+
+The safety checks of the stepper (node displacement per step, element
+areas, enclosed volume, penetration) apply to every trial; a trial that
+fails them counts as rejected (the step is quartered) and the run stops
+with a :class:`~capswim.stepper.NumericalError` only when even the
+smallest allowed step ``dt_floor`` fails.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from . import membrane
+from .stepper import (NumericalError, Problem, Rates, State, _check, _check_step_size, _evaluate,
+                      rotation_exponential)
+from .timing import Clock
+
+__all__ = ["Tableau", "BS32", "MIDPOINT_EULER", "SCHEMES", "Trial", "Controller",
+           "ControllerState", "StepRecord", "trial", "advance", "controller_for"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Tableau:
+    """An explicit embedded Runge-Kutta pair.
+
+    a : (s, s) stage coefficients (strictly lower triangular); c : (s,) nodes;
+    b : (s,) weights of the propagated solution (order ``order``);
+    b_hat : (s,) weights of the embedded solution (order ``order_hat``).
+    ``fsal``: the last stage is the new state (``b == a[-1]``), whose rates
+    the step returns anyway, so a step costs ``s - 1`` evaluations.
+    """
+
+    name: str
+    a: tuple[tuple[float, ...], ...]
+    c: tuple[float, ...]
+    b: tuple[float, ...]
+    b_hat: tuple[float, ...]
+    order: int
+    order_hat: int
+    fsal: bool
+
+    @property
+    def rhs_per_step(self) -> int:
+        """Right-hand sides per trial (the rates at the new state included)."""
+        return len(self.c) - 1 if self.fsal else len(self.c)
+
+
+#: Bogacki-Shampine 3(2), FSAL: three evaluations per step.
+BS32 = Tableau(
+    name="bs32",
+    a=((0.0, 0.0, 0.0, 0.0), (0.5, 0.0, 0.0, 0.0), (0.0, 0.75, 0.0, 0.0),
+       (2.0 / 9.0, 1.0 / 3.0, 4.0 / 9.0, 0.0)),
+    c=(0.0, 0.5, 0.75, 1.0),
+    b=(2.0 / 9.0, 1.0 / 3.0, 4.0 / 9.0, 0.0),
+    b_hat=(7.0 / 24.0, 0.25, 1.0 / 3.0, 0.125),
+    order=3, order_hat=2, fsal=True)
+
+#: The explicit midpoint rule with the explicit Euler step embedded, 2(1):
+#: two evaluations per step (the midpoint and the new state).
+MIDPOINT_EULER = Tableau(
+    name="midpoint_euler",
+    a=((0.0, 0.0, 0.0), (0.5, 0.0, 0.0), (0.0, 1.0, 0.0)),
+    c=(0.0, 0.5, 1.0),
+    b=(0.0, 1.0, 0.0),
+    b_hat=(1.0, 0.0, 0.0),
+    order=2, order_hat=1, fsal=True)
+
+SCHEMES = {t.name: t for t in (BS32, MIDPOINT_EULER)}
+
+#: The scheme behind ``run.integrator = "adaptive"`` (docs/model.md section 7).
+DEFAULT_SCHEME = BS32
+
+
+# ---------------------------------------------------------------------------
+# flat coordinates of a step
+# ---------------------------------------------------------------------------
+
+def _dexpinv(phi: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """``dexp^{-1}_phi(omega)`` to third order: ``omega - phi x omega / 2 + phi x (phi x omega) / 12``."""
+    c = np.cross(phi, omega)
+    return omega - 0.5 * c + np.cross(phi, c) / 12.0
+
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """Where each body's coordinates sit in the flat vector of a step."""
+
+    n_nodes: int            # capsule nodes (0 without a capsule)
+    squirmer: bool
+
+    def pack(self, state: State) -> np.ndarray:
+        parts = []
+        if self.n_nodes:
+            parts.append(state.capsule_nodes.ravel())
+        if self.squirmer:
+            parts += [state.squirmer_center, np.zeros(3)]
+        return np.concatenate(parts)
+
+    def velocity(self, r: Rates, phi: np.ndarray | None) -> np.ndarray:
+        parts = []
+        if self.n_nodes:
+            parts.append(r.capsule_velocity.ravel())
+        if self.squirmer:
+            parts += [r.U, r.Omega if phi is None else _dexpinv(phi, r.Omega)]
+        return np.concatenate(parts)
+
+    def phi(self, y: np.ndarray) -> np.ndarray | None:
+        return y[-3:] if self.squirmer else None
+
+    def state(self, start: State, y: np.ndarray, t: float, step: int) -> State:
+        nodes = y[:3 * self.n_nodes].reshape(-1, 3) if self.n_nodes else None
+        centre = rot = None
+        if self.squirmer:
+            centre = y[-6:-3].copy()
+            rot = rotation_exponential(y[-3:]) @ start.squirmer_rotation
+        return State(t, step, nodes, start.w_max, centre, rot)
+
+    def error(self, e: np.ndarray, radius: float) -> float:
+        """Largest displacement error (a_s) over the capsule nodes, the centre and the surface."""
+        worst = 0.0
+        if self.n_nodes:
+            worst = float(np.sqrt((e[:3 * self.n_nodes].reshape(-1, 3) ** 2).sum(axis=1)).max())
+        if self.squirmer:
+            worst = max(worst, float(np.linalg.norm(e[-6:-3])), radius * float(np.linalg.norm(e[-3:])))
+        return worst
+
+
+def _layout(problem: Problem) -> _Layout:
+    n = problem.capsule.reference.n_nodes if problem.capsule is not None else 0
+    return _Layout(n_nodes=n, squirmer=problem.squirmer is not None)
+
+
+# ---------------------------------------------------------------------------
+# one trial
+# ---------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Trial:
+    """One attempted step: candidate ``state`` and its ``rates`` (None if it failed),
+    ``error`` (scaled: accept if <= 1; inf on a failed check), ``rhs`` (evaluations
+    spent) and ``reason`` (the failed check's message, else None)."""
+
+    state: State | None
+    rates: Rates | None
+    error: float
+    rhs: int
+    reason: str | None = None
+
+
+def trial(problem: Problem, state: State, rates: Rates, *, dt: float, tolerance: float,
+          t_new: float | None = None, scheme: Tableau = DEFAULT_SCHEME) -> Trial:
+    """Attempt one step of ``dt`` from ``state`` (whose ``rates`` are given) with ``scheme``.
+
+    ``t_new`` (default ``state.t + dt``) is the new state's time, given
+    exactly when the step lands on an output time. ``error`` is the local
+    error estimate's norm divided by ``tolerance * dt`` (module docstring).
+    The candidate's history is ``max(w_max, w_nh(new nodes))`` and its
+    rates are evaluated with the damage that follows (those of the next step).
+    """
+    h = float(dt)
+    lay = _layout(problem)
+    t_new = state.t + h if t_new is None else float(t_new)
+    clock = Clock()
+    y0 = lay.pack(state)
+    k = [lay.velocity(rates, None)]
+    rhs = 0
+    a, c = scheme.a, scheme.c
+    try:
+        _check_step_size(problem, state, rates.capsule_velocity, h)
+        for i in range(1, len(c) - (1 if scheme.fsal else 0)):
+            y = y0 + h * sum(a[i][j] * k[j] for j in range(i) if a[i][j] != 0.0)
+            r = _evaluate(problem, lay.state(state, y, state.t + c[i] * h, state.step), clock)
+            rhs += 1
+            _check_step_size(problem, state, r.capsule_velocity, h)
+            k.append(lay.velocity(r, lay.phi(y)))
+        y_new = y0 + h * sum(bj * kj for bj, kj in zip(scheme.b, k) if bj != 0.0)
+        new = lay.state(state, y_new, t_new, state.step + 1)
+        cap = problem.capsule
+        if cap is not None:
+            with clock.part("membrane"):
+                _, w_nh = membrane.membrane_forces(cap.membrane, new.capsule_nodes,
+                                                   shear_modulus=cap.shear_modulus)
+            new = dataclasses.replace(new, w_max=membrane.update_history(state.w_max, w_nh))
+        with clock.part("checks"):
+            mesh = _check(problem, new, h)
+        r_new = _evaluate(problem, new, clock, mesh)
+        rhs += 1
+    except NumericalError as exc:
+        return Trial(None, None, math.inf, rhs, str(exc).strip().splitlines()[0])
+    if scheme.fsal:
+        k.append(lay.velocity(r_new, lay.phi(y_new)))
+    e = h * sum((bj - bh) * kj for bj, bh, kj in zip(scheme.b, scheme.b_hat, k) if bj != bh)
+    radius = problem.squirmer.radius if problem.squirmer is not None else 0.0
+    err = lay.error(e, radius) / (tolerance * h)
+    r_new = dataclasses.replace(r_new, timing=clock.totals())
+    return Trial(new, r_new, err, rhs)
+
+
+# ---------------------------------------------------------------------------
+# the controller
+# ---------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class Controller:
+    """Step-size control: a PI controller on the scaled error (docs/model.md section 7).
+
+    After an accepted step ``h_new = h * clip(safety * err^-k_I * err_prev^k_P,
+    shrink, grow)`` with ``k_I = 0.7 / q``, ``k_P = 0.4 / q`` (Gustafsson), no
+    growth right after a rejection; after a rejected one ``h * clip(safety *
+    err^(-1/q), shrink, 0.9)`` (a failed check: ``h / 4``). ``dt_max`` caps
+    the step (None: no cap); below ``dt_floor`` the run stops.
+    """
+
+    tolerance: float
+    dt_first: float
+    dt_floor: float
+    dt_max: float | None = None
+    order: int = DEFAULT_SCHEME.order_hat
+    safety: float = 0.9
+    grow: float = 5.0
+    shrink: float = 0.2
+
+    def cap(self, h: float) -> float:
+        return h if self.dt_max is None else min(h, self.dt_max)
+
+    def after_accept(self, h: float, err: float, err_prev: float, rejected: bool) -> float:
+        q = self.order
+        err = max(err, 1e-10)
+        fac = self.safety * err ** (-0.7 / q) * max(err_prev, 1e-10) ** (0.4 / q)
+        fac = min(self.grow, max(self.shrink, fac))
+        return self.cap(h * (min(fac, 1.0) if rejected else fac))
+
+    def after_reject(self, h: float, err: float) -> float:
+        if not math.isfinite(err):
+            return 0.25 * h
+        return h * min(0.9, max(self.shrink, self.safety * err ** (-1.0 / self.order)))
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerState:
+    """What the controller carries from step to step (checkpointed): the next step and the last error."""
+
+    dt_next: float
+    err_prev: float = 1.0
+
+
+@dataclasses.dataclass(frozen=True)
+class StepRecord:
+    """One accepted step: its size ``dt``, the rejected trials before it, the evaluations spent."""
+
+    dt: float
+    rejected: int
+    rhs: int
+
+
+def controller_for(run_params, *, scheme: Tableau = DEFAULT_SCHEME) -> Controller:
+    """The controller of a ``[run]`` section: first step ``min(dt, dt_max)``, floor ``1e-3 dt``."""
+    first = run_params.dt if run_params.dt_max is None else min(run_params.dt, run_params.dt_max)
+    return Controller(tolerance=run_params.tolerance, dt_first=first, dt_floor=1e-3 * run_params.dt,
+                      dt_max=run_params.dt_max, order=scheme.order_hat)
+
+
+def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: ControllerState,
+            *, t_target: float):
+    """One accepted step, never past ``t_target`` (landing on it exactly when it is within reach).
+
+    ``problem.trial(state, rates, dt=, tolerance=, t_new=) -> Trial`` (the
+    Problem protocol; :func:`trial` for the real problem). Returns
+    ``(state, rates, ControllerState, StepRecord)``; raises NumericalError
+    when a trial at ``dt_floor`` is rejected.
+    """
+    proposal = ctrl.cap(cstate.dt_next)
+    remaining = t_target - state.t
+    h, landing = proposal, False
+    if remaining <= proposal:
+        h, landing = remaining, True
+    elif remaining < 2.0 * proposal:
+        h = 0.5 * remaining                 # two equal steps rather than a sliver
+    rejected, rhs = 0, 0
+    while True:
+        tr = problem.trial(state, rates, dt=h, tolerance=ctrl.tolerance,
+                           t_new=t_target if landing else None)
+        rhs += tr.rhs
+        if tr.error <= 1.0:
+            break
+        rejected += 1
+        if h <= ctrl.dt_floor:
+            why = tr.reason or f"error estimate {tr.error:.3g} times the tolerance"
+            raise NumericalError(f"adaptive step below its floor {ctrl.dt_floor:.3g} at "
+                                 f"t = {state.t:.6g}: {why}")
+        h = max(ctrl.after_reject(h, tr.error), ctrl.dt_floor)
+        landing = False
+    h_next = ctrl.after_accept(h, tr.error, cstate.err_prev, rejected > 0)
+    if landing and h < proposal:
+        h_next = max(h_next, proposal)      # a step shortened to land says little about the next
+    return tr.state, tr.rates, ControllerState(h_next, tr.error), StepRecord(h, rejected, rhs)
