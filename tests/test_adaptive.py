@@ -168,3 +168,27 @@ def test_midpoint_rule_counts_and_fixed_dt(tmp_path, fake):
     assert s["rhs_evaluations"] == 1 + 2 * 100 and s["dt_min"] == 0.01
     assert s["dt_mean"] == pytest.approx(0.01, rel=1e-12)
     assert np.all(io.read_timeseries(tmp_path / "m")["dt"] == 0.01)
+
+
+class _Jumpy:
+    """A trial whose scaled error does not fall with the step (a jump of the rates at the start)."""
+
+    def __init__(self, error):
+        self.error, self.steps = error, []
+
+    def trial(self, state, rates, *, dt, tolerance, t_new=None):
+        self.steps.append(dt)
+        new = dataclasses.replace(state, t=state.t + dt if t_new is None else t_new, step=state.step + 1)
+        return adaptive.Trial(new, rates, self.error(dt), 3)
+
+
+def test_a_jump_of_the_rates_is_accepted_not_chased(smooth):
+    _, s0, r0 = smooth
+    ctrl = adaptive.Controller(tolerance=1e-3, dt_first=0.01, dt_floor=1e-6)
+    jumpy = _Jumpy(lambda h: 3.0 + 1e4 * h ** 2)           # a floor of 3 times the tolerance
+    new, _, cs, rec = adaptive.advance(jumpy, s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0)
+    assert rec.jump and rec.rejected == 1 and len(jumpy.steps) == 2 and jumpy.steps[1] <= 0.005
+    assert new.t == rec.dt == jumpy.steps[1] and cs.dt_next == rec.dt
+    smooth_error = _Jumpy(lambda h: 3e4 * h ** 2)         # a truncation error: chased
+    _, _, _, rec = adaptive.advance(smooth_error, s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0)
+    assert not rec.jump and rec.rejected == 1 and smooth_error.steps[-1] <= 0.005

@@ -15,12 +15,24 @@ fixed during a step (that of the start state) and the history ``w_max`` is
 updated only for the candidate state from its energies; a rejected trial's
 candidate is dropped, so it never touches the history of the run.
 
-Error norm (local error per unit step, "EPUS"): the largest Euclidean norm
-of the error estimate over the capsule nodes, the squirmer centre and the
-squirmer surface (``|e_phi| a_s``), divided by ``tolerance * h``; its sum
-over a run bounds the global position error by about ``tolerance * t``
-(a_s). With error per unit step the estimate scales as ``h^q`` with ``q``
-the order of the embedded (lower-order) solution.
+Error norm (local error per unit step, "EPUS"): the largest of the
+root-mean-square over the capsule nodes of their error estimates' Euclidean
+norms, that of the squirmer centre and that of its surface
+(``|e_phi| a_s``), divided by ``tolerance * h``; its sum over a run bounds
+the global position error by about ``tolerance * t`` (a_s). With error per
+unit step the estimate scales as ``h^q`` with ``q`` the order of the
+embedded (lower-order) solution.
+
+The right-hand side is only piecewise smooth near contact: the adaptive
+near-singular quadrature switches its subdivision as nodes move, and in
+close contact a switch changes one node's velocity by up to about 10 % (a
+jump ``delta`` in ``f`` puts ``|b - b_hat| delta ~ delta / 8`` into the
+error per unit step, however short the step). The controller does not chase
+such jumps: the capsule's error is a mean over its nodes (one node's jump
+counts ``1 / sqrt(N)``), and a rejected step whose halved (or shorter) retry
+does not bring the scaled error down by at least half, as a truncation
+error would (by ``(h'/h)^q``), is taken as jump-dominated and accepted
+(``StepRecord.jumps``).
 
 The safety checks of the stepper (node displacement per step, element
 areas, enclosed volume, penetration) apply to every trial; a trial that
@@ -143,10 +155,10 @@ class _Layout:
         return State(t, step, nodes, start.w_max, centre, rot)
 
     def error(self, e: np.ndarray, radius: float) -> float:
-        """Largest displacement error (a_s) over the capsule nodes, the centre and the surface."""
+        """Displacement error (a_s): the largest of the capsule's RMS, the centre's and the surface's."""
         worst = 0.0
         if self.n_nodes:
-            worst = float(np.sqrt((e[:3 * self.n_nodes].reshape(-1, 3) ** 2).sum(axis=1)).max())
+            worst = float(np.sqrt((e[:3 * self.n_nodes] ** 2).sum() / self.n_nodes))
         if self.squirmer:
             worst = max(worst, float(np.linalg.norm(e[-6:-3])), radius * float(np.linalg.norm(e[-3:])))
         return worst
@@ -260,7 +272,7 @@ class Controller:
     def after_reject(self, h: float, err: float) -> float:
         if not math.isfinite(err):
             return 0.25 * h
-        return h * min(0.9, max(self.shrink, self.safety * err ** (-1.0 / self.order)))
+        return h * min(0.5, max(self.shrink, self.safety * err ** (-1.0 / self.order)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -273,11 +285,13 @@ class ControllerState:
 
 @dataclasses.dataclass(frozen=True)
 class StepRecord:
-    """One accepted step: its size ``dt``, the rejected trials before it, the evaluations spent."""
+    """One accepted step: its size ``dt``, the rejected trials before it, the evaluations
+    spent, and whether it was accepted as jump-dominated (module docstring)."""
 
     dt: float
     rejected: int
     rhs: int
+    jump: bool = False
 
 
 def controller_for(run_params, *, scheme: Tableau = DEFAULT_SCHEME) -> Controller:
@@ -303,14 +317,19 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
         h, landing = remaining, True
     elif remaining < 2.0 * proposal:
         h = 0.5 * remaining                 # two equal steps rather than a sliver
-    rejected, rhs = 0, 0
+    rejected, rhs, jump, last = 0, 0, False, None
     while True:
         tr = problem.trial(state, rates, dt=h, tolerance=ctrl.tolerance,
                            t_new=t_target if landing else None)
         rhs += tr.rhs
         if tr.error <= 1.0:
             break
+        if last is not None and math.isfinite(tr.error) and math.isfinite(last[1]) \
+                and h <= 0.5 * last[0] and tr.error > 0.5 * last[1]:
+            jump = True                     # not a truncation error: a jump of the rates
+            break
         rejected += 1
+        last = (h, tr.error)
         if h <= ctrl.dt_floor:
             why = tr.reason or f"error estimate {tr.error:.3g} times the tolerance"
             raise NumericalError(f"adaptive step below its floor {ctrl.dt_floor:.3g} at "
@@ -320,4 +339,7 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
     h_next = ctrl.after_accept(h, tr.error, cstate.err_prev, rejected > 0)
     if landing and h < proposal:
         h_next = max(h_next, proposal)      # a step shortened to land says little about the next
-    return tr.state, tr.rates, ControllerState(h_next, tr.error), StepRecord(h, rejected, rhs)
+    if jump:
+        h_next = h
+    return (tr.state, tr.rates, ControllerState(h_next, min(tr.error, 1.0)),
+            StepRecord(h, rejected, rhs, jump))
