@@ -19,7 +19,7 @@ import cloudpickle
 import pytest
 
 from capswim import io, studies
-from capswim.config import ConfigError, config_to_toml
+from capswim.config import ConfigError, config_to_toml, load_config
 from conftest import CHEAP_SHEAR_CASE
 
 # The stand-in runner below must reach spawned worker processes, which cannot
@@ -225,6 +225,31 @@ def test_the_problem_factory_reaches_the_workers(tmp_path, client, no_plots):
                    make_problem=fakesim.make_problem)
         assert here.summary["timing"].keys() == {"rates", "step", "output_io"}   # fake timings
         fakesim.assert_same_run(here.out_dir, tmp_path / "sweep" / "cases" / case.name)
+
+
+def fake_problem_run(config, out_dir, *, resume, progress):
+    """The real run loop on the fake problem of tests/fakesim.py."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import fakesim
+    from capswim.run import run
+
+    return run(config, out_dir, resume=resume, progress=False, make_problem=fakesim.make_problem)
+
+
+def test_the_integrator_keys_pass_through_a_sweep(tmp_path, client):
+    fixed = {"run.t_end": 0.3, "run.dt": 0.01, "run.tolerance": 1e-4, "run.dt_max": 0.02,
+             "capsule.mesh_level": 1, "squirmer.mesh_level": 0}
+    plan = studies.parse_sweep({"fixed": fixed, "vary": {"run.integrator": ["midpoint", "adaptive"]}})
+    studies.run_sweep(plan, tmp_path, client=client, runner=fake_problem_run, progress=False)
+    for integrator in ("midpoint", "adaptive"):
+        case = tmp_path / "cases" / f"integrator={integrator}"
+        summary = studies.read_summary(case)
+        assert summary["status"] == "completed" and summary["integrator"] == integrator
+        run_cfg = load_config(case / "config.toml").run
+        assert (run_cfg.integrator, run_cfg.tolerance, run_cfg.dt_max) == (integrator, 1e-4, 0.02)
+    steps = {i: studies.read_summary(tmp_path / "cases" / f"integrator={i}")["steps"]
+             for i in ("midpoint", "adaptive")}
+    assert steps["midpoint"] == 30 and steps["adaptive"] != 30
 
 
 def test_a_dying_worker_is_a_failed_case_not_a_failed_sweep(tmp_path, client):
