@@ -10,10 +10,14 @@ The state is advanced in flat coordinates relative to the step's start,
 ``y = (capsule nodes, squirmer centre, phi)`` with the rotation
 ``R = exp([phi]_x) R_0``; ``phi' = dexp^{-1}_phi(Omega)
 = Omega - phi x Omega / 2 + phi x (phi x Omega) / 12`` (Munthe-Kaas), so any
-Runge-Kutta tableau applies and ``R`` stays a rotation. The damage is held
-fixed during a step (that of the start state) and the history ``w_max`` is
-updated only for the candidate state from its energies; a rejected trial's
-candidate is dropped, so it never touches the history of the run.
+Runge-Kutta tableau applies and ``R`` stays a rotation. Each stage sees
+the damage of its own geometry, ``d(max(w_max_n, w_NH(Y_i)))``, without
+committing it: the history ``w_max`` of the run is updated only at the
+accepted state, ``w_max_n+1 = max(w_max_n, w_NH(y_n+1))``, and a rejected
+trial's candidate is dropped, so it never touches the history. (Holding the
+damage of the start state through the step, as the midpoint rule does, is
+a first-order splitting: at the adaptive steps of contact, 0.05-0.1, it put
+d_max 2 % below the fixed-step reference.)
 
 Error norm (local error per unit step, "EPUS"): the largest of the
 root-mean-square over the capsule nodes of their error estimates' Euclidean
@@ -30,9 +34,9 @@ jump ``delta`` in ``f`` puts ``|b - b_hat| delta ~ delta / 8`` into the
 error per unit step, however short the step). The controller does not chase
 such jumps: the capsule's error is a mean over its nodes (one node's jump
 counts ``1 / sqrt(N)``), and a rejected step whose halved (or shorter) retry
-does not bring the scaled error down by at least half, as a truncation
-error would (by ``(h'/h)^q``), is taken as jump-dominated and accepted
-(``StepRecord.jumps``).
+does not bring the scaled error below ``JUMP_RATIO = 0.3`` of the rejected
+one, as a truncation error would (by ``(h'/h)^q <= 1/4``), is taken as
+jump-dominated and accepted (``StepRecord.jump``).
 
 The safety checks of the stepper (node displacement per step, element
 areas, enclosed volume, penetration) apply to every trial; a trial that
@@ -108,6 +112,12 @@ SCHEMES = {t.name: t for t in (BS32, MIDPOINT_EULER)}
 
 #: The scheme behind ``run.integrator = "adaptive"`` (docs/model.md section 7).
 DEFAULT_SCHEME = BS32
+
+#: A retry at half the step (or less) whose scaled error stays above this
+#: fraction of the rejected one's is jump-dominated: a truncation error would
+#: fall to 1/4 or less, a jump of the rates inside the step keeps between
+#: 0.55 and 1.8 of it (the weights ``|sum (b - b_hat)|`` past the jump).
+JUMP_RATIO = 0.3
 
 
 # ---------------------------------------------------------------------------
@@ -186,6 +196,21 @@ class Trial:
     reason: str | None = None
 
 
+def _with_history(problem: Problem, state: State, w_max: np.ndarray | None, clock: Clock) -> State:
+    """``state`` with the history ``max(w_max, w_NH(its nodes))`` (no capsule: unchanged)."""
+    cap = problem.capsule
+    if cap is None:
+        return state
+    if not np.all(np.isfinite(state.capsule_nodes)):
+        raise NumericalError(f"non-finite membrane position at t = {state.t:.6g}")
+    with clock.part("membrane"):
+        _, w_nh = membrane.membrane_forces(cap.membrane, state.capsule_nodes,
+                                           shear_modulus=cap.shear_modulus)
+    if not np.all(np.isfinite(w_nh)):
+        raise NumericalError(f"non-finite membrane energy at t = {state.t:.6g}")
+    return dataclasses.replace(state, w_max=membrane.update_history(w_max, w_nh))
+
+
 def trial(problem: Problem, state: State, rates: Rates, *, dt: float, tolerance: float,
           t_new: float | None = None, scheme: Tableau = DEFAULT_SCHEME) -> Trial:
     """Attempt one step of ``dt`` from ``state`` (whose ``rates`` are given) with ``scheme``.
@@ -208,18 +233,15 @@ def trial(problem: Problem, state: State, rates: Rates, *, dt: float, tolerance:
         _check_step_size(problem, state, rates.capsule_velocity, h)
         for i in range(1, len(c) - (1 if scheme.fsal else 0)):
             y = y0 + h * sum(a[i][j] * k[j] for j in range(i) if a[i][j] != 0.0)
-            r = _evaluate(problem, lay.state(state, y, state.t + c[i] * h, state.step), clock)
+            stage = _with_history(problem, lay.state(state, y, state.t + c[i] * h, state.step),
+                                  state.w_max, clock)
+            r = _evaluate(problem, stage, clock)
             rhs += 1
             _check_step_size(problem, state, r.capsule_velocity, h)
             k.append(lay.velocity(r, lay.phi(y)))
         y_new = y0 + h * sum(bj * kj for bj, kj in zip(scheme.b, k) if bj != 0.0)
-        new = lay.state(state, y_new, t_new, state.step + 1)
-        cap = problem.capsule
-        if cap is not None:
-            with clock.part("membrane"):
-                _, w_nh = membrane.membrane_forces(cap.membrane, new.capsule_nodes,
-                                                   shear_modulus=cap.shear_modulus)
-            new = dataclasses.replace(new, w_max=membrane.update_history(state.w_max, w_nh))
+        new = _with_history(problem, lay.state(state, y_new, t_new, state.step + 1), state.w_max,
+                            clock)
         with clock.part("checks"):
             mesh = _check(problem, new, h)
         r_new = _evaluate(problem, new, clock, mesh)
@@ -325,7 +347,7 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
         if tr.error <= 1.0:
             break
         if last is not None and math.isfinite(tr.error) and math.isfinite(last[1]) \
-                and h <= 0.5 * last[0] and tr.error > 0.5 * last[1]:
+                and h <= 0.5 * last[0] and tr.error > JUMP_RATIO * last[1]:
             jump = True                     # not a truncation error: a jump of the rates
             break
         rejected += 1
