@@ -188,7 +188,7 @@ def test_a_jump_of_the_rates_is_accepted_not_chased(smooth):
     jumpy = _Jumpy(lambda h: 3.0 + 1e4 * h ** 2)           # a floor of 3 times the tolerance
     new, _, cs, rec = adaptive.advance(jumpy, s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0)
     assert rec.jump and rec.rejected == 1 and len(jumpy.steps) == 2 and jumpy.steps[1] <= 0.005
-    assert new.t == rec.dt == jumpy.steps[1] and cs.dt_next == rec.dt
+    assert new.t == rec.dt == jumpy.steps[1] and cs.dt_next == 0.01      # not walked down
     smooth_error = _Jumpy(lambda h: 3e4 * h ** 2)         # a truncation error: chased
     _, _, _, rec = adaptive.advance(smooth_error, s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0)
     assert not rec.jump and rec.rejected == 1 and smooth_error.steps[-1] <= 0.005

@@ -36,7 +36,9 @@ such jumps: the capsule's error is a mean over its nodes (one node's jump
 counts ``1 / sqrt(N)``), and a rejected step whose halved (or shorter) retry
 does not bring the scaled error below ``JUMP_RATIO = 0.3`` of the rejected
 one, as a truncation error would (by ``(h'/h)^q <= 1/4``), is taken as
-jump-dominated and accepted (``StepRecord.jump``).
+jump-dominated and accepted (``StepRecord.jump``), and the next step
+goes back to the rejected step's size (halving it again at every jump would
+walk the step down to the floor).
 
 The safety checks of the stepper (node displacement per step, element
 areas, enclosed volume, penetration) apply to every trial; a trial that
@@ -362,6 +364,6 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
     if landing and h < proposal:
         h_next = max(h_next, proposal)      # a step shortened to land says little about the next
     if jump:
-        h_next = h
+        h_next = last[0]                    # the error does not depend on the step: keep it
     return (tr.state, tr.rates, ControllerState(h_next, min(tr.error, 1.0)),
             StepRecord(h, rejected, rhs, jump))
