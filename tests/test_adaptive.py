@@ -192,3 +192,17 @@ def test_a_jump_of_the_rates_is_accepted_not_chased(smooth):
     smooth_error = _Jumpy(lambda h: 3e4 * h ** 2)         # a truncation error: chased
     _, _, _, rec = adaptive.advance(smooth_error, s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0)
     assert not rec.jump and rec.rejected == 1 and smooth_error.steps[-1] <= 0.005
+
+
+def test_at_most_run_dt_a_step_is_accepted_whatever_its_error(smooth):
+    _, s0, r0 = smooth
+    noisy = _Jumpy(lambda h: 5.0 if h > 0.004 else 0.3 + 1e3 * h)   # noise can mimic truncation
+    ctrl = adaptive.Controller(tolerance=1e-3, dt_first=0.01, dt_floor=1e-6, dt_accept=0.002)
+    new, _, cs, rec = adaptive.advance(noisy, s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0)
+    assert rec.dt < 0.01 and cs.dt_next >= 0.002
+    capped = _Jumpy(lambda h: 50.0)
+    ctrl = adaptive.Controller(tolerance=1e-3, dt_first=0.01, dt_floor=1e-6, dt_accept=0.01)
+    new, _, cs, rec = adaptive.advance(capped, s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0)
+    assert rec.dt == 0.01 and rec.rejected == 0 and cs.dt_next == 0.01
+    loop = adaptive.controller_for(load_config(overrides=["run.dt=0.004", "run.integrator=adaptive"]).run)
+    assert (loop.dt_first, loop.dt_accept, loop.dt_floor) == (0.004, 0.004, 4e-6)

@@ -38,7 +38,11 @@ does not bring the scaled error below ``JUMP_RATIO = 0.3`` of the rejected
 one, as a truncation error would (by ``(h'/h)^q <= 1/4``), is taken as
 jump-dominated and accepted (``StepRecord.jump``), and the next step
 goes back to the rejected step's size (halving it again at every jump would
-walk the step down to the floor).
+walk the step down to the floor). Jumps can mimic a truncation error,
+though, and where they reach the tolerance the controller would still walk
+the step down; so a step of at most ``run.dt`` (the preset's fixed step,
+stable for the midpoint rule) is accepted whatever its error estimate, and
+the controller never asks for less (``Controller.dt_accept``).
 
 The safety checks of the stepper (node displacement per step, element
 areas, enclosed volume, penetration) apply to every trial; a trial that
@@ -50,6 +54,7 @@ smallest allowed step ``dt_floor`` fails.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any
 
@@ -61,7 +66,7 @@ from .stepper import (NumericalError, Problem, Rates, State, _check, _check_step
 from .timing import Clock
 
 __all__ = ["Tableau", "BS32", "MIDPOINT_EULER", "SCHEMES", "Trial", "Controller",
-           "ControllerState", "StepRecord", "trial", "advance", "controller_for"]
+           "ControllerState", "StepRecord", "trial", "advance", "controller_for", "loop_step"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -271,13 +276,18 @@ class Controller:
     shrink, grow)`` with ``k_I = 0.7 / q``, ``k_P = 0.4 / q`` (Gustafsson), no
     growth right after a rejection; after a rejected one ``h * clip(safety *
     err^(-1/q), shrink, 0.9)`` (a failed check: ``h / 4``). ``dt_max`` caps
-    the step (None: no cap); below ``dt_floor`` the run stops.
+    the step (None: no cap); below ``dt_floor`` the run stops. A trial of at
+    most ``dt_accept`` with a finite error is accepted whatever its error, and
+    the controller never proposes less (the jumps of the rates, module
+    docstring, are not resolved by shorter steps); only a failed check
+    shrinks a step below it, down to ``dt_floor``.
     """
 
     tolerance: float
     dt_first: float
     dt_floor: float
     dt_max: float | None = None
+    dt_accept: float = 0.0
     order: int = DEFAULT_SCHEME.order_hat
     safety: float = 0.9
     grow: float = 5.0
@@ -319,18 +329,20 @@ class StepRecord:
 
 
 def controller_for(run_params, *, scheme: Tableau = DEFAULT_SCHEME) -> Controller:
-    """The controller of a ``[run]`` section: first step ``min(dt, dt_max)``, floor ``1e-3 dt``."""
+    """The controller of a ``[run]`` section: first and smallest error-controlled step
+    ``min(dt, dt_max)``, floor ``1e-3 dt``."""
     first = run_params.dt if run_params.dt_max is None else min(run_params.dt, run_params.dt_max)
     return Controller(tolerance=run_params.tolerance, dt_first=first, dt_floor=1e-3 * run_params.dt,
-                      dt_max=run_params.dt_max, order=scheme.order_hat)
+                      dt_max=run_params.dt_max, order=scheme.order_hat, dt_accept=first)
 
 
 def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: ControllerState,
             *, t_target: float):
     """One accepted step, never past ``t_target`` (landing on it exactly when it is within reach).
 
-    ``problem.trial(state, rates, dt=, tolerance=, t_new=) -> Trial`` (the
-    Problem protocol; :func:`trial` for the real problem). Returns
+    A problem with its own ``trial(state, rates, *, dt, tolerance, t_new) ->
+    Trial`` method (a test double of the Problem protocol) is stepped by it,
+    a :class:`~capswim.stepper.Problem` by :func:`trial`. Returns
     ``(state, rates, ControllerState, StepRecord)``; raises NumericalError
     when a trial at ``dt_floor`` is rejected.
     """
@@ -341,12 +353,13 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
         h, landing = remaining, True
     elif remaining < 2.0 * proposal:
         h = 0.5 * remaining                 # two equal steps rather than a sliver
+    attempt = problem.trial if hasattr(problem, "trial") else functools.partial(trial, problem)
     rejected, rhs, jump, last = 0, 0, False, None
     while True:
-        tr = problem.trial(state, rates, dt=h, tolerance=ctrl.tolerance,
-                           t_new=t_target if landing else None)
+        tr = attempt(state, rates, dt=h, tolerance=ctrl.tolerance,
+                     t_new=t_target if landing else None)
         rhs += tr.rhs
-        if tr.error <= 1.0:
+        if tr.error <= 1.0 or (math.isfinite(tr.error) and h <= ctrl.dt_accept):
             break
         if last is not None and math.isfinite(tr.error) and math.isfinite(last[1]) \
                 and h <= 0.5 * last[0] and tr.error > JUMP_RATIO * last[1]:
@@ -365,5 +378,32 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
         h_next = max(h_next, proposal)      # a step shortened to land says little about the next
     if jump:
         h_next = last[0]                    # the error does not depend on the step: keep it
+    h_next = max(h_next, ctrl.cap(ctrl.dt_accept))
     return (tr.state, tr.rates, ControllerState(h_next, min(tr.error, 1.0)),
             StepRecord(h, rejected, rhs, jump))
+
+
+def loop_step(problem: Any, state: Any, rates: Any, ctrl: Controller | None, book: Any, *,
+              t_target: float, dt: float):
+    """One accepted step of the run loop and its record: ``(state, rates, changes)``.
+
+    ``ctrl`` None: ``problem.step`` with the fixed ``dt`` (2 evaluations);
+    else :func:`advance` to at most ``t_target`` from the controller state
+    in ``book`` (``dt_next``, ``err_prev``). ``changes`` are the new values of
+    ``book``'s ``rhs_evaluations``, ``steps_rejected``, ``dt_min``,
+    ``last_dt``, ``dt_next`` and ``err_prev`` (capswim.run's bookkeeping).
+    """
+    if ctrl is None:
+        state, rates = problem.step(state, rates)
+        rec, cstate = StepRecord(dt, 0, 2), None
+    else:
+        state, rates, cstate, rec = advance(problem, state, rates, ctrl,
+                                            ControllerState(book.dt_next, book.err_prev),
+                                            t_target=t_target)
+    return state, rates, {
+        "rhs_evaluations": book.rhs_evaluations + rec.rhs,
+        "steps_rejected": book.steps_rejected + rec.rejected,
+        "dt_min": rec.dt if book.dt_min is None else min(book.dt_min, rec.dt),
+        "last_dt": rec.dt,
+        "dt_next": cstate.dt_next if cstate is not None else None,
+        "err_prev": cstate.err_prev if cstate is not None else 1.0}

@@ -343,24 +343,13 @@ class _Session:
         self.final_outputs()
 
     def _step(self) -> None:
-        """One accepted step (fixed, or adaptive up to the next output time) and its record."""
-        b = self.book
-        if self.controller is None:
-            self._set(*self.problem.step(self.state, self.rates))
-            h, rejected, rhs, cstate = self.dt, 0, 2, None
-        else:
-            from .adaptive import ControllerState, advance
+        """One accepted step and the integrator's record (:func:`capswim.adaptive.loop_step`)."""
+        from .adaptive import loop_step
 
-            state, rates, cstate, rec = advance(
-                self.problem, self.state, self.rates, self.controller,
-                ControllerState(b.dt_next, b.err_prev), t_target=self._next_time())
-            self._set(state, rates)
-            h, rejected, rhs = rec.dt, rec.rejected, rec.rhs
-        self.book = dataclasses.replace(
-            b, rhs_evaluations=b.rhs_evaluations + rhs, steps_rejected=b.steps_rejected + rejected,
-            dt_min=h if b.dt_min is None else min(b.dt_min, h), last_dt=h,
-            dt_next=cstate.dt_next if cstate is not None else None,
-            err_prev=cstate.err_prev if cstate is not None else 1.0)
+        state, rates, record = loop_step(self.problem, self.state, self.rates, self.controller,
+                                         self.book, t_target=self._next_time(), dt=self.dt)
+        self._set(state, rates)
+        self.book = dataclasses.replace(self.book, **record)
 
     def _next_time(self) -> float:
         """The next time an output, snapshot or checkpoint falls due, or ``t_end``."""

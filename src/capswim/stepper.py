@@ -205,13 +205,6 @@ class Problem:
     def step(self, state: State, rates: "Rates", *, dt: float | None = None):
         return step(self, state, rates, dt=dt)
 
-    def trial(self, state: State, rates: "Rates", *, dt: float, tolerance: float,
-              t_new: float | None = None):
-        """One adaptive trial step (:func:`capswim.adaptive.trial`)."""
-        from .adaptive import trial
-
-        return trial(self, state, rates, dt=dt, tolerance=tolerance, t_new=t_new)
-
     def observe(self, state: State, rates: "Rates") -> dict[str, float]:
         return observe(self, state, rates)
 
