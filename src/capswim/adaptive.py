@@ -66,7 +66,8 @@ from .stepper import (NumericalError, Problem, Rates, State, _check, _check_step
 from .timing import Clock
 
 __all__ = ["Tableau", "BS32", "MIDPOINT_EULER", "SCHEMES", "Trial", "Controller",
-           "ControllerState", "StepRecord", "trial", "advance", "controller_for", "loop_step"]
+           "ControllerState", "StepRecord", "trial", "advance", "controller_for", "loop_controller",
+           "loop_step"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -381,6 +382,13 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
     h_next = max(h_next, ctrl.cap(ctrl.dt_accept))
     return (tr.state, tr.rates, ControllerState(h_next, min(tr.error, 1.0)),
             StepRecord(h, rejected, rhs, jump))
+
+
+def loop_controller(run_params) -> Controller | None:
+    """The run loop's controller: None for ``run.integrator = "midpoint"`` (fixed steps)."""
+    if getattr(run_params, "integrator", "midpoint") != "adaptive":
+        return None
+    return controller_for(run_params)
 
 
 def loop_step(problem: Any, state: Any, rates: Any, ctrl: Controller | None, book: Any, *,

@@ -107,10 +107,8 @@ class _Bookkeeping:
     row / snapshot; ``t_rupture``: first time ``d_max >= rupture_damage``;
     ``min_gap``, ``volume_first``, ``volume_last``: from the rows;
     ``wall_seconds``: wall time of the run up to this record; ``sessions``:
-    how many times the run was started or resumed; ``rhs_evaluations``,
-    ``steps_rejected``, ``dt_min``, ``last_dt``: the integrator's work and
-    steps (``last_dt`` the step that reached the current state); ``dt_next``,
-    ``err_prev``: the adaptive controller's state (None for the midpoint rule).
+    how many times the run was started or resumed; the integrator's record
+    and the adaptive controller's state (:func:`capswim.adaptive.loop_step`).
     """
 
     next_output: int = 0
@@ -272,11 +270,9 @@ class _Session:
         self.timing: dict[str, float] = {}
         self.book = _Bookkeeping()
         self.wall_before = 0.0          # wall time of the earlier sessions (resume)
-        self.controller = None          # the adaptive step control (None: fixed steps)
-        if getattr(config.run, "integrator", "midpoint") == "adaptive":
-            from .adaptive import controller_for
+        from .adaptive import loop_controller
 
-            self.controller = controller_for(config.run)
+        self.controller = loop_controller(config.run)     # None: fixed midpoint steps
 
     # -- start -------------------------------------------------------------
     def _set(self, state: Any, rates: Any) -> None:
@@ -449,9 +445,8 @@ class _Session:
             "snapshots": b.n_snapshots, "preset": c.preset,
             "integrator": getattr(c.run, "integrator", "midpoint"),
             "rhs_evaluations": b.rhs_evaluations, "steps_rejected": b.steps_rejected,
-            "dt_min": b.dt_min,
-            "dt_mean": (float(self.state.t) / self.state.step
-                        if self.state is not None and self.state.step > 0 else None),
+            "dt_min": b.dt_min, "dt_mean": (float(self.state.t) / self.state.step
+                                            if self.state is not None and self.state.step else None),
             "timing": timing,
             "capswim_version": _version(), "platform": _platform(),
         }
