@@ -67,7 +67,7 @@ from .timing import Clock
 
 __all__ = ["Tableau", "BS32", "MIDPOINT_EULER", "SCHEMES", "Trial", "Controller",
            "ControllerState", "StepRecord", "trial", "advance", "controller_for", "loop_controller",
-           "loop_step"]
+           "loop_work", "loop_step", "step_size", "loop_summary"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -391,27 +391,52 @@ def loop_controller(run_params) -> Controller | None:
     return controller_for(run_params)
 
 
-def loop_step(problem: Any, state: Any, rates: Any, ctrl: Controller | None, book: Any, *,
+def loop_work(ctrl: Controller | None) -> dict:
+    """The run loop's record at t = 0 (one evaluation: the initial rates)."""
+    return {"rhs_evaluations": 1, "steps_rejected": 0, "dt_min": None, "last_dt": None,
+            "dt_next": ctrl.dt_first if ctrl is not None else None, "err_prev": 1.0}
+
+
+def loop_step(problem: Any, state: Any, rates: Any, ctrl: Controller | None, work: dict, *,
               t_target: float, dt: float):
-    """One accepted step of the run loop and its record: ``(state, rates, changes)``.
+    """One accepted step of the run loop and its record: ``(state, rates, work)``.
 
     ``ctrl`` None: ``problem.step`` with the fixed ``dt`` (2 evaluations);
     else :func:`advance` to at most ``t_target`` from the controller state
-    in ``book`` (``dt_next``, ``err_prev``). ``changes`` are the new values of
-    ``book``'s ``rhs_evaluations``, ``steps_rejected``, ``dt_min``,
-    ``last_dt``, ``dt_next`` and ``err_prev`` (capswim.run's bookkeeping).
+    in ``work`` (``dt_next``, ``err_prev``). ``work`` (JSON, checkpointed
+    with the loop's bookkeeping) also counts ``rhs_evaluations``,
+    ``steps_rejected`` and records ``dt_min`` and ``last_dt`` (the step
+    that reached the state).
     """
+    w = {**loop_work(ctrl), **work}
     if ctrl is None:
         state, rates = problem.step(state, rates)
         rec, cstate = StepRecord(dt, 0, 2), None
     else:
         state, rates, cstate, rec = advance(problem, state, rates, ctrl,
-                                            ControllerState(book.dt_next, book.err_prev),
+                                            ControllerState(w["dt_next"], w["err_prev"]),
                                             t_target=t_target)
     return state, rates, {
-        "rhs_evaluations": book.rhs_evaluations + rec.rhs,
-        "steps_rejected": book.steps_rejected + rec.rejected,
-        "dt_min": rec.dt if book.dt_min is None else min(book.dt_min, rec.dt),
+        "rhs_evaluations": w["rhs_evaluations"] + rec.rhs,
+        "steps_rejected": w["steps_rejected"] + rec.rejected,
+        "dt_min": rec.dt if w["dt_min"] is None else min(w["dt_min"], rec.dt),
         "last_dt": rec.dt,
         "dt_next": cstate.dt_next if cstate is not None else None,
         "err_prev": cstate.err_prev if cstate is not None else 1.0}
+
+
+def step_size(work: dict, dt: float) -> float:
+    """The ``dt`` column: the step that reached the state (at t = 0, the first step)."""
+    if work.get("last_dt") is not None:
+        return work["last_dt"]
+    return work.get("dt_next") or dt
+
+
+def loop_summary(work: dict, state: Any, run_params) -> dict:
+    """``summary.json``'s integrator fields: ``integrator``, ``rhs_evaluations``,
+    ``steps_rejected``, ``dt_min``, ``dt_mean`` (simulated time per accepted step)."""
+    steps = int(state.step) if state is not None else 0
+    return {"integrator": getattr(run_params, "integrator", "midpoint"),
+            "rhs_evaluations": work.get("rhs_evaluations"),
+            "steps_rejected": work.get("steps_rejected"), "dt_min": work.get("dt_min"),
+            "dt_mean": float(state.t) / steps if steps else None}

@@ -52,6 +52,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import io, stepper
+from .adaptive import loop_controller, loop_step, loop_summary, loop_work, step_size
 from .config import Config, ConfigError, config_from_dict, config_to_dict, config_to_toml, load_config
 from .timing import add_timings
 
@@ -107,8 +108,8 @@ class _Bookkeeping:
     row / snapshot; ``t_rupture``: first time ``d_max >= rupture_damage``;
     ``min_gap``, ``volume_first``, ``volume_last``: from the rows;
     ``wall_seconds``: wall time of the run up to this record; ``sessions``:
-    how many times the run was started or resumed; the integrator's record
-    and the adaptive controller's state (:func:`capswim.adaptive.loop_step`).
+    how many times the run was started or resumed; ``work``: the integrator's
+    record and controller state (:func:`capswim.adaptive.loop_step`).
     """
 
     next_output: int = 0
@@ -124,12 +125,7 @@ class _Bookkeeping:
     volume_last: float | None = None
     wall_seconds: float = 0.0
     sessions: int = 1
-    rhs_evaluations: int = 0
-    steps_rejected: int = 0
-    dt_min: float | None = None
-    last_dt: float | None = None
-    dt_next: float | None = None
-    err_prev: float = 1.0
+    work: dict = dataclasses.field(default_factory=dict)
 
 
 def _next_index(t: float, interval: float, tol: float) -> int:
@@ -270,8 +266,6 @@ class _Session:
         self.timing: dict[str, float] = {}
         self.book = _Bookkeeping()
         self.wall_before = 0.0          # wall time of the earlier sessions (resume)
-        from .adaptive import loop_controller
-
         self.controller = loop_controller(config.run)     # None: fixed midpoint steps
 
     # -- start -------------------------------------------------------------
@@ -282,10 +276,9 @@ class _Session:
     def start_fresh(self) -> None:
         self.state = self.problem.initial_state()
         self._set(self.state, self.problem.rates(self.state))
-        first = self.controller.dt_first if self.controller is not None else None
-        self.book = _Bookkeeping(rhs_evaluations=1, dt_next=first)
-        row = self._row()
-        self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE, columns=list(row))
+        self.book = _Bookkeeping(work=loop_work(self.controller))
+        row = dict(self.problem.observe(self.state, self.rates))
+        self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE, columns=[*row, "dt"])
         self._write_row(row)
         self._snapshot()
         self._checkpoint()
@@ -339,19 +332,13 @@ class _Session:
         self.final_outputs()
 
     def _step(self) -> None:
-        """One accepted step and the integrator's record (:func:`capswim.adaptive.loop_step`)."""
-        from .adaptive import loop_step
-
-        state, rates, record = loop_step(self.problem, self.state, self.rates, self.controller,
-                                         self.book, t_target=self._next_time(), dt=self.dt)
-        self._set(state, rates)
-        self.book = dataclasses.replace(self.book, **record)
-
-    def _next_time(self) -> float:
-        """The next time an output, snapshot or checkpoint falls due, or ``t_end``."""
         b, r = self.book, self.config.run
-        return min(b.next_output * r.output_interval, b.next_snapshot * r.snapshot_interval,
-                   b.next_checkpoint * r.checkpoint_interval, r.t_end)
+        t_target = min(b.next_output * r.output_interval, b.next_snapshot * r.snapshot_interval,
+                       b.next_checkpoint * r.checkpoint_interval, r.t_end)
+        state, rates, work = loop_step(self.problem, self.state, self.rates, self.controller,
+                                       b.work, t_target=t_target, dt=self.dt)
+        self._set(state, rates)
+        self.book = dataclasses.replace(self.book, work=work)
 
     def _due(self, index: int, interval: float) -> bool:
         return self.state.t >= index * interval - self.tol
@@ -359,7 +346,7 @@ class _Session:
     def _outputs_due(self) -> None:
         r = self.config.run
         if self._due(self.book.next_output, r.output_interval):
-            self._write_row(self._row())
+            self._write_row(dict(self.problem.observe(self.state, self.rates)))
         if self._due(self.book.next_snapshot, r.snapshot_interval):
             self._snapshot()
         if self._due(self.book.next_checkpoint, r.checkpoint_interval):
@@ -368,22 +355,15 @@ class _Session:
     def final_outputs(self) -> None:
         """A row and a snapshot of the last state (unless already written), and a checkpoint."""
         if self.book.last_row_t != self.state.t:
-            self._write_row(self._row())
+            self._write_row(dict(self.problem.observe(self.state, self.rates)))
         if self.book.last_snapshot_t != self.state.t:
             self._snapshot()
         self._checkpoint()
 
     # -- observers -----------------------------------------------------------
-    def _row(self) -> dict[str, float]:
-        """The time-series row of the current state, with the step ``dt`` that reached it."""
-        row = dict(self.problem.observe(self.state, self.rates))
-        b = self.book
-        row["dt"] = b.last_dt if b.last_dt is not None else (b.dt_next or self.dt)
-        return row
-
     def _write_row(self, row: dict[str, float]) -> None:
         t0 = time.perf_counter()
-        self.writer.write_row(row)
+        self.writer.write_row({**row, "dt": step_size(self.book.work, self.dt)})
         b, t = self.book, float(self.state.t)
         gap = _finite_or_none(row.get("min_gap"))
         vol = _finite_or_none(row.get("volume"))
@@ -443,10 +423,7 @@ class _Session:
             "wall_seconds": self.wall_seconds(), "sessions": b.sessions,
             "min_gap": b.min_gap, "volume_drift": drift, "rows": b.n_rows,
             "snapshots": b.n_snapshots, "preset": c.preset,
-            "integrator": getattr(c.run, "integrator", "midpoint"),
-            "rhs_evaluations": b.rhs_evaluations, "steps_rejected": b.steps_rejected,
-            "dt_min": b.dt_min, "dt_mean": (float(self.state.t) / self.state.step
-                                            if self.state is not None and self.state.step else None),
+            **loop_summary(b.work, self.state, c.run),
             "timing": timing,
             "capswim_version": _version(), "platform": _platform(),
         }
