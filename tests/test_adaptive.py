@@ -90,7 +90,8 @@ def test_rejected_trials_leave_the_history_alone(smooth):
     assert rec.rejected >= 1 and rec.dt < 1.0 and rec.rhs > 3
     np.testing.assert_array_equal(s.w_max, before)
     cap = problem.capsule
-    _, w_nh = membrane.membrane_forces(cap.membrane, new.capsule_nodes, shear_modulus=cap.shear_modulus)
+    _, w_nh = membrane.membrane_forces(cap.membrane, new.capsule_nodes, shear_modulus=cap.shear_modulus,
+                                       law=cap.law, skalak_C=cap.skalak_C)
     np.testing.assert_array_equal(new.w_max, membrane.update_history(before, w_nh))
     assert new.w_max.max() > 0
 

@@ -213,7 +213,8 @@ def _with_history(problem: Problem, state: State, w_max: np.ndarray | None, cloc
         raise NumericalError(f"non-finite membrane position at t = {state.t:.6g}")
     with clock.part("membrane"):
         _, w_nh = membrane.membrane_forces(cap.membrane, state.capsule_nodes,
-                                           shear_modulus=cap.shear_modulus)
+                                           shear_modulus=cap.shear_modulus, law=cap.law,
+                                           skalak_C=cap.skalak_C)
     if not np.all(np.isfinite(w_nh)):
         raise NumericalError(f"non-finite membrane energy at t = {state.t:.6g}")
     return dataclasses.replace(state, w_max=membrane.update_history(w_max, w_nh))
