@@ -20,7 +20,7 @@ import fakesim
 from fakesim import assert_same_run
 from capswim import adaptive, io, membrane, stepper
 from capswim.config import load_config
-from capswim.run import SIMULATION_FACTORY_ENV, run
+from capswim.run import run as _run
 
 SMOOTH = ["capsule.mesh_level=1", "squirmer.mesh_level=1", "squirmer.position=[0.0, 0.5, 0.0]",
           "run.dt=0.01"]
@@ -125,10 +125,13 @@ BASE = ["capsule.mesh_level=1", "squirmer.mesh_level=0", "run.dt=0.01", "run.t_e
 def fake(monkeypatch):
     for var in ("FAKESIM_RATE", "FAKESIM_FAIL_AT_STEP", "FAKESIM_KILL_AT_STEP", "FAKESIM_SLEEP"):
         monkeypatch.delenv(var, raising=False)
-    monkeypatch.setenv(SIMULATION_FACTORY_ENV, "fakesim:make_problem")
     import capswim.plots
 
     monkeypatch.setattr(capswim.plots, "plot_run", lambda run_dir: [])
+
+
+def run(config, out_dir, **kw):
+    return _run(config, out_dir, make_problem=fakesim.make_problem, **kw)
 
 
 def test_adaptive_outputs_land_on_their_times(tmp_path, fake):
