@@ -92,7 +92,7 @@ def test_face_quadrature_and_the_on_surface_operator_at_level_5(monkeypatch):
     f = np.tile(1.5 * U, (m.n_nodes, 1))
     call = lambda: single_layer(m, f)             # noqa: E731
     par, ser = both_builds(monkeypatch, quadrature._face_quadrature, call)
-    np.testing.assert_array_equal(par, ser)       # one face per iteration, then the same sums
+    np.testing.assert_allclose(par, ser, rtol=0, atol=1e-14 * np.abs(ser).max())  # fastmath builds
     err = np.linalg.norm(par - U, axis=1).max() / np.linalg.norm(U)
     assert 1e-6 < err < 2e-3, err                 # level 5: the mesh's own error, not zero
 
@@ -111,7 +111,7 @@ def test_target_correction_near_the_surface(monkeypatch):
     f = np.tile(1.5 * U, (m.n_nodes, 1))
     par, ser = both_builds(monkeypatch, quadrature._target_correction_kernel,
                            lambda: single_layer(m, f, x))
-    np.testing.assert_array_equal(par, ser)       # one target per iteration
+    np.testing.assert_allclose(par, ser, rtol=0, atol=1e-14 * np.abs(ser).max())  # fastmath builds
     err = np.linalg.norm(par - U, axis=1).max() / np.linalg.norm(U)
     assert err < 5e-3, err                        # the exact inside flow is U
 
