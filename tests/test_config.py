@@ -175,7 +175,7 @@ def test_toml_is_fully_resolved():
     ("capsule.skalak_C=nan", r"capsule\.skalak_C = nan is not allowed"),
     # out of range, at and beyond the limits
     ("capsule.Ca=0", r"capsule\.Ca = 0 is not allowed: expected > 0"),
-    ("capsule.radius=-4", r"capsule\.radius = -4 is not allowed: expected > 0"),
+    ("capsule.radius=-4", r"capsule\.radius = -4 is not allowed: expected in \[1e-06, 1e\+06\]"),
     ("capsule.bending=-1e-9", r"capsule\.bending = -1e-09 is not allowed: expected >= 0"),
     ("capsule.damage_hardening=0", r"capsule\.damage_hardening = 0 is not allowed: expected > 0"),
     ("capsule.rupture_damage=0", r"capsule\.rupture_damage = 0 is not allowed: expected in \(0, 1\]"),
@@ -186,7 +186,7 @@ def test_toml_is_fully_resolved():
     ("squirmer.B1=inf", r"squirmer\.B1 = inf is not allowed: expected a finite number"),
     ("squirmer.beta=nan", r"squirmer\.beta = nan is not allowed: expected a finite number"),
     ("squirmer.theta_deg=-90.5", r"squirmer\.theta_deg = -90\.5 is not allowed: expected in \[-90, 90\]"),
-    ("squirmer.orientation=[0, 0, 0]", r"squirmer\.orientation = \[0, 0, 0\] is not allowed: .*not all zero"),
+    ("squirmer.orientation=[0, 0, 0]", r"squirmer\.orientation = \[0, 0, 0\] is not allowed: .*length is in \[1e-100, 1e\+100\]"),
     ("repulsion.alpha1=-1", r"repulsion\.alpha1 = -1 is not allowed: expected >= 0"),
     ("repulsion.alpha2=0", r"repulsion\.alpha2 = 0 is not allowed: expected > 0"),
     ("repulsion.cutoff=0", r"repulsion\.cutoff = 0 is not allowed: expected > 0"),
@@ -208,7 +208,7 @@ def test_toml_is_fully_resolved():
     ("numerics.volume_correction=yes", r"numerics\.volume_correction = 'yes' is not allowed: expected true or false"),
     # consistency across keys
     ("squirmer.radius=4", r"squirmer\.radius = 4\.0 is not allowed: expected < capsule\.radius = 4\.0"),
-    ("squirmer.theta_deg=47", r"squirmer\.theta_deg = 47\.0 is not allowed: .*\|theta_deg\| <= 46\.47"),
+    ("squirmer.theta_deg=47", r"squirmer\.theta_deg = 47\.0 is not allowed: .*\|theta_deg\| <= 46\.4688 for"),
     ("squirmer.position=[2.5, 2.0, 0.0]", r"squirmer\.position = \[2\.5, 2\.0, 0\.0\] is not allowed: the squirmer must fit"),
     # bad --set syntax and unknown names
     ("capsule.Ca", r"bad override 'capsule\.Ca': expected section\.key=value"),

@@ -275,11 +275,29 @@ def test_repulsion_rejects_a_node_on_the_membrane(distance):
         repulsion(x, capsule, cutoff=0.3, distance=distance, **ALPHA)
 
 
+@pytest.mark.parametrize("distance", ["surface", "nodes"])
+def test_repulsion_alpha1_zero_is_no_repulsion(distance):
+    # alpha1 = 0 (docs/config.md: >= 0) means no force, even for a node on the membrane;
+    # the gap is still measured (the same as with a repulsion)
+    capsule = icosphere(2, 4.0)
+    x = np.array([[0.0, 3.8, 0.0], [0.0, 0.0, 0.0]])
+    off = repulsion(x, capsule, alpha1=0.0, alpha2=50.0, cutoff=0.5, distance=distance)
+    on = repulsion(x, capsule, alpha1=1000.0, alpha2=50.0, cutoff=0.5, distance=distance)
+    assert on.n_pairs >= 1 and np.abs(on.on_squirmer).max() > 0
+    assert off.n_pairs == 0
+    assert np.all(off.on_squirmer == 0) and np.all(off.on_capsule == 0)
+    assert off.min_gap == on.min_gap
+    x_on = np.vstack([capsule.nodes[5], [0.0, 0.0, 0.0]])
+    touching = repulsion(x_on, capsule, alpha1=0.0, alpha2=50.0, cutoff=0.3, distance=distance)
+    assert touching.min_gap == 0.0 and np.all(touching.on_capsule == 0)
+
+
 def test_repulsion_bad_arguments():
     capsule = icosphere(1, 4.0)
     x = np.zeros((2, 3))
     for kwargs, word in [
-        (dict(alpha1=0.0, alpha2=50.0, cutoff=0.3), "alpha1"),
+        (dict(alpha1=-1.0, alpha2=50.0, cutoff=0.3), "alpha1"),
+        (dict(alpha1=np.inf, alpha2=50.0, cutoff=0.3), "alpha1"),
         (dict(alpha1=1.0, alpha2=-1.0, cutoff=0.3), "alpha2"),
         (dict(alpha1=1.0, alpha2=np.inf, cutoff=0.3), "alpha2"),
         (dict(alpha1=1.0, alpha2=50.0, cutoff=0.0), "cutoff"),

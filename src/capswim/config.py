@@ -72,7 +72,7 @@ class ConfigError(ValueError):
 
 #: Smallest clearance ``a_c - (|x_g| + a_s)`` (in ``a_s``) between the squirmer
 #: and the undeformed capsule at t = 0 (MODEL.md section 1: "fits inside the
-#: capsule with a gap"). With a_c = 4, a_s = 1 it admits |theta_deg| <= 46.47.
+#: capsule with a gap"). With a_c = 4, a_s = 1 it admits |theta_deg| <= 46.4688.
 MIN_START_GAP = 0.1
 
 DEFAULT_PRESET = "quick"
@@ -326,12 +326,32 @@ _NONNEGATIVE = _float(">= 0", lambda v: v >= 0)
 _FINITE = _float("any finite value")
 _BOOL = _Key("bool", "true or false")
 _MESH_LEVEL = _int_range(0, 7)
-_NONZERO_VEC = _Key("vec3", "a list of 3 finite numbers, not all zero", lambda v: any(c != 0 for c in v))
+
+#: Bounds of a radius (a_s) and of the length of a direction vector: inside
+#: them every product the geometry forms (areas, squared norms, inverse
+#: distances) is a normal float64, outside them a norm under- or overflows.
+LENGTH_RANGE = (1e-6, 1e6)
+VECTOR_LENGTH_RANGE = (1e-100, 1e100)
+
+
+def _in_range(lo: float, hi: float) -> Callable[[float], bool]:
+    return lambda v: lo <= v <= hi
+
+
+def _vector_length_ok(v: Vec3) -> bool:
+    lo, hi = VECTOR_LENGTH_RANGE
+    return lo <= math.hypot(*v) <= hi
+
+
+_LENGTH = _float(f"in [{LENGTH_RANGE[0]:g}, {LENGTH_RANGE[1]:g}]", _in_range(*LENGTH_RANGE))
+_NONZERO_VEC = _Key("vec3", f"a list of 3 finite numbers whose length is in "
+                            f"[{VECTOR_LENGTH_RANGE[0]:g}, {VECTOR_LENGTH_RANGE[1]:g}]",
+                    _vector_length_ok)
 
 SCHEMA: dict[str, dict[str, _Key]] = {
     "capsule": {
         "enabled": _BOOL,
-        "radius": _POSITIVE,
+        "radius": _LENGTH,
         "mesh_level": _MESH_LEVEL,
         "Ca": _POSITIVE,
         "bending": _NONNEGATIVE,
@@ -344,7 +364,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
     },
     "squirmer": {
         "enabled": _BOOL,
-        "radius": _POSITIVE,
+        "radius": _LENGTH,
         "mesh_level": _MESH_LEVEL,
         "B1": _POSITIVE,
         "beta": _FINITE,
@@ -474,7 +494,8 @@ def _coerce(name: str, value: Any, spec: _Key) -> Any:
         return int(value)
     if spec.kind == "float":
         if not _is_number(value) or not math.isfinite(value):
-            raise _fail(name, value, "a finite number " + spec.allowed)
+            raise _fail(name, value, "a finite number" if spec is _FINITE
+                        else "a finite number " + spec.allowed)
         if spec.check is not None and not spec.check(float(value)):
             raise _fail(name, value, spec.allowed)
         return float(value)
@@ -569,7 +590,7 @@ def _check_consistency(config: Config) -> None:
         raise ConfigError(f"squirmer.radius = {s.radius!r} is not allowed: expected "
                           f"< capsule.radius = {c.radius!r}")
     x_g = _initial_position(c.radius, s)
-    clearance = c.radius - (float(np.linalg.norm(x_g)) + s.radius)
+    clearance = c.radius - (math.hypot(*x_g) + s.radius)     # hypot: no overflow
     if clearance >= MIN_START_GAP:
         return
     if s.position is not None:
@@ -579,11 +600,26 @@ def _check_consistency(config: Config) -> None:
             f"capsule.radius - {MIN_START_GAP} = {c.radius - MIN_START_GAP!r} "
             f"(here {c.radius - clearance!r})")
     sin_max = (c.radius - s.radius - MIN_START_GAP) / c.radius
-    limit = math.degrees(math.asin(sin_max)) if sin_max > 0 else float("nan")
+    if sin_max < 0:
+        raise ConfigError(
+            f"capsule.radius = {c.radius!r} is not allowed with squirmer.radius = {s.radius!r}: "
+            f"the squirmer must fit inside the capsule with a gap, expected capsule.radius >= "
+            f"squirmer.radius + {MIN_START_GAP} = {s.radius + MIN_START_GAP!r}")
+    limit = _theta_limit(c.radius, s.radius)
     raise ConfigError(
         f"squirmer.theta_deg = {s.theta_deg!r} is not allowed: the squirmer starting at "
         f"(0, capsule.radius sin(theta), 0) would not fit inside the capsule with a gap of "
-        f"{MIN_START_GAP}; expected |theta_deg| <= {limit:.4g} for these radii")
+        f"{MIN_START_GAP}; expected |theta_deg| <= {limit} for these radii")
+
+
+def _theta_limit(capsule_radius: float, squirmer_radius: float) -> float:
+    """The largest |theta_deg| that starts with the gap, rounded DOWN to 4 decimals (so it is allowed)."""
+    sin_max = (capsule_radius - squirmer_radius - MIN_START_GAP) / capsule_radius
+    limit = math.floor(math.degrees(math.asin(min(sin_max, 1.0))) * 1e4) / 1e4
+    while limit > 0 and capsule_radius - (capsule_radius * abs(math.sin(math.radians(limit)))
+                                           + squirmer_radius) < MIN_START_GAP:
+        limit = round(limit - 1e-4, 4)
+    return limit
 
 
 # ---------------------------------------------------------------------------

@@ -361,6 +361,16 @@ def _positive(name, value, allow_inf=False):
     return v
 
 
+def _nonnegative(name, value):
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number >= 0, got {value!r}") from None
+    if not (0.0 <= v < np.inf):
+        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+    return v
+
+
 @dual_kernel(cache=True, fastmath=False)
 def _min_distance_pruned(points, nodes, faces, centroids, rho, upper, out):
     """``out[k] = min(upper, distance of points[k] to the faces)``, skipping
@@ -432,8 +442,9 @@ def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: floa
         Squirmer node positions (``a_s``).
     capsule_mesh : Mesh
         The deformed capsule (``N`` nodes).
-    alpha1 : float > 0, keyword-only
-        Strength (``mu U0``; paper 1000).
+    alpha1 : float >= 0, keyword-only
+        Strength (``mu U0``; paper 1000); 0 means no repulsion (zero forces,
+        the gap still measured, a node on the membrane allowed).
     alpha2 : float > 0, keyword-only
         Inverse range (``1/a_s``; paper 50).
     cutoff : float > 0 (inf allowed), keyword-only
@@ -449,11 +460,11 @@ def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: floa
     ------
     ValueError
         For bad arguments, and when a squirmer node lies exactly on the
-        membrane (``r = 0``, where the force is infinite).
+        membrane (``r = 0``, where the force is infinite) with ``alpha1 > 0``.
     """
     x = _check_points("squirmer_nodes", squirmer_nodes)
     mesh = _check_mesh("capsule_mesh", capsule_mesh)
-    alpha1 = _positive("alpha1", alpha1)
+    alpha1 = _nonnegative("alpha1", alpha1)
     alpha2 = _positive("alpha2", alpha2)
     cutoff = _positive("cutoff", cutoff, allow_inf=True)
     if distance not in ("surface", "nodes"):
@@ -479,6 +490,8 @@ def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: floa
                    else _min_gap_surface(x, mesh, _face_radius(mesh)))
         p = p_all[hit]
 
+    if alpha1 == 0.0:               # no repulsion: only the gap is measured
+        return Repulsion(on_squirmer, on_capsule, min_gap, 0)
     if min_gap == 0.0:
         raise ValueError("a squirmer node lies exactly on the membrane (r = 0): "
                          "the repulsion is infinite there")
