@@ -112,7 +112,7 @@ def test_bad_input_in_a_real_process_has_no_traceback(tmp_path):
     assert done.stderr.strip().splitlines() == [
         "capswim: error: squirmer.theta_deg = 80.0 is not allowed: the squirmer starting at "
         "(0, capsule.radius sin(theta), 0) would not fit inside the capsule with a gap of 0.1; "
-        "expected |theta_deg| <= 46.47 for these radii"]
+        "expected |theta_deg| <= 46.4688 for these radii"]
     assert not (tmp_path / "capswim-runs").exists()
 
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import warnings
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -361,14 +362,44 @@ def _log_to_stderr() -> logging.Handler:
     return handler
 
 
+def _warning_to_log(message, category, filename, lineno, file=None, line=None) -> None:
+    """A Python warning (NumPy's RuntimeWarning of a failing step, ...) goes to run.log, not stderr."""
+    logging.getLogger("capswim.run").info("%s: %s (%s:%s)", category.__name__, message,
+                                          filename, lineno)
+
+
+def _os_error_message(exc: OSError) -> str:
+    """``cannot use 'FILE': reason`` for an OSError (a file that cannot be read or written)."""
+    names = [n for n in (exc.filename, getattr(exc, "filename2", None)) if n is not None]
+    reason = exc.strerror or str(exc)
+    if names:
+        return f"cannot use {' -> '.join(repr(str(n)) for n in names)}: {reason}"
+    return f"input/output error: {reason}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``capswim`` console script; returns the exit status."""
+    """Entry point of the ``capswim`` console script; returns the exit status.
+
+    Exit status: 0 success, 2 bad input (one ``capswim: error:`` line: a
+    configuration error, a file that cannot be read, written or decoded, an
+    unusable directory, an absurd amount of work), 3 numerical failure, 130
+    interrupted. Python warnings go to the run's ``run.log``, not stderr.
+    """
     args = build_parser().parse_args(argv)
     handler = _log_to_stderr()
     try:
-        return args.func(args)
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            warnings.showwarning = _warning_to_log
+            return args.func(args)
     except _bad_input_errors() as exc:
         print(f"capswim: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        print(f"capswim: error: {_os_error_message(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except UnicodeError as exc:
+        print(f"capswim: error: a file is not UTF-8 text: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("capswim: interrupted; continue with 'capswim run --resume DIR'", file=sys.stderr)

@@ -35,6 +35,8 @@ import os
 import re
 import shutil
 import xml.etree.ElementTree as ET
+import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
@@ -52,7 +54,7 @@ __all__ = [
     "truncate_timeseries",
     "SnapshotRecord", "snapshot_path", "write_snapshot", "read_snapshot", "list_snapshots",
     "remove_snapshots", "write_xdmf",
-    "save_checkpoint", "load_checkpoint", "remove_outputs",
+    "save_checkpoint", "load_checkpoint", "read_checkpoint", "Checkpoint", "remove_outputs",
 ]
 
 
@@ -156,20 +158,39 @@ def read_json_if_present(path: str | Path) -> Any:
         return None
 
 
+def _left_by_a_killed_first_write(out: Path) -> bool:
+    """Only the temporary ``.config.toml.tmp`` of a run killed during its very first write."""
+    return [p.name for p in out.iterdir()] == [_tmp_name(Path(CONFIG_FILE)).name]
+
+
 def create_run_directory(out_dir: str | Path) -> Path:
     """Create a new, empty run directory; refuse an existing non-empty one.
 
     Raises :class:`RunDirectoryError` when ``out_dir`` exists and is not an
-    empty folder: a run directory is never silently overwritten.
+    empty folder (a run directory is never silently overwritten; a folder
+    holding only the ``.config.toml.tmp`` of a run killed during its first
+    write counts as empty), is a dangling symbolic link, or cannot be made.
     """
     out = Path(out_dir)
+    if out.is_symlink() and not out.exists():
+        raise RunDirectoryError(f"output directory {str(out)!r} is a dangling symbolic link "
+                                f"(to {os.readlink(out)!r}); choose another --out")
     if out.exists() and not out.is_dir():
         raise RunDirectoryError(f"output directory {str(out)!r} exists and is not a directory; "
                                 f"choose another --out")
     if out.is_dir() and any(out.iterdir()):
-        raise RunDirectoryError(f"output directory {str(out)!r} exists and is not empty; "
-                                f"use --resume {out} to continue that run, or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
+        if not _left_by_a_killed_first_write(out):
+            raise RunDirectoryError(f"output directory {str(out)!r} exists and is not empty; "
+                                    f"use --resume {out} to continue that run, or choose another --out")
+        _tmp_name(out / CONFIG_FILE).unlink()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".capswim-write-test.tmp"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise RunDirectoryError(f"cannot create the output directory {str(out)!r}: "
+                                f"{exc.strerror or exc}; choose another --out") from None
     return out
 
 
@@ -503,19 +524,22 @@ _FROM_KIND = {"bool": lambda a: bool(a), "int": lambda a: int(a), "float": lambd
               "array": lambda a: a}
 
 
-def save_checkpoint(path: str | Path, state: Any, bookkeeping: Mapping[str, Any]) -> Path:
+def save_checkpoint(path: str | Path, state: Any, bookkeeping: Mapping[str, Any],
+                    *, fingerprint: Mapping[str, Any] | None = None) -> Path:
     """Save a state dataclass and the loop's bookkeeping to ``checkpoint.npz`` atomically.
 
     Arrays are stored bit for bit (``np.savez``, no pickling); scalar fields
-    keep their Python type; ``bookkeeping`` must be JSON-serialisable
-    (floats round-trip exactly through ``repr``).
+    keep their Python type; ``bookkeeping`` and ``fingerprint`` (the physics
+    and numerics the state was made with, checked on resume) must be
+    JSON-serialisable (floats round-trip exactly through ``repr``).
     """
     path = Path(path)
     kinds = {f.name: _field_kind(getattr(state, f.name)) for f in dataclasses.fields(state)}
     arrays = {f"state.{name}": np.asarray(getattr(state, name))
               for name, kind in kinds.items() if kind != "none"}
     meta = {"format": _CHECKPOINT_FORMAT, "state_fields": kinds,
-            "bookkeeping": dict(bookkeeping)}
+            "bookkeeping": dict(bookkeeping),
+            "fingerprint": None if fingerprint is None else dict(fingerprint)}
     arrays["meta"] = np.array(json.dumps(meta, allow_nan=True))
     tmp = _tmp_name(path)
     with open(tmp, "wb") as fh:
@@ -527,16 +551,84 @@ def save_checkpoint(path: str | Path, state: Any, bookkeeping: Mapping[str, Any]
     return path
 
 
-def load_checkpoint(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Read ``checkpoint.npz``: ``(state_fields, bookkeeping)``; build the state with ``State(**state_fields)``."""
-    with np.load(path, allow_pickle=False) as npz:
-        meta = json.loads(str(npz["meta"][()]))
-        if meta.get("format") != _CHECKPOINT_FORMAT:
-            raise RunDirectoryError(f"{str(path)!r}: unknown checkpoint format {meta.get('format')!r}")
+_CHECKPOINT_ADVICE = ("to start the run again from t = 0, delete that file and run "
+                      "'capswim run --resume DIR' (or start a new run with --out)")
+
+
+def _bad_checkpoint(path: Path, why: str) -> RunDirectoryError:
+    return RunDirectoryError(f"checkpoint {str(path)!r} cannot be read: {why}; {_CHECKPOINT_ADVICE}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Checkpoint:
+    """A checkpoint read back: state fields, the loop's bookkeeping and the
+    configuration fingerprint it was made with (None from checkpoints older than it)."""
+
+    fields: dict
+    bookkeeping: dict
+    fingerprint: dict | None
+
+
+def read_checkpoint(path: str | Path) -> Checkpoint:
+    """Read ``checkpoint.npz`` into a :class:`Checkpoint`.
+
+    Raises :class:`RunDirectoryError` naming the file for anything that is
+    not a checkpoint written by :func:`save_checkpoint`: empty, truncated,
+    bit-flipped (zip CRC), random or foreign bytes, object arrays (never
+    unpickled), missing or malformed metadata.
+    """
+    path = Path(path)
+    try:
+        npz = np.load(path, allow_pickle=False)
+        if not isinstance(npz, np.lib.npyio.NpzFile):
+            raise _bad_checkpoint(path, "it is a bare .npy array, not an .npz archive")
+        with npz:
+            # read every member now: a bit flip shows up as a CRC error of its member
+            members = {name: npz[name] for name in npz.files}
+    except RunDirectoryError:
+        raise
+    except ValueError as exc:     # numpy's own text would advise loading it unsafely: never
+        why = ("it holds object arrays (a checkpoint never does; they are not unpickled)"
+               if "Object arrays" in str(exc) else "not a NumPy archive (random or foreign bytes)")
+        raise _bad_checkpoint(path, why) from None
+    except (OSError, EOFError, zipfile.BadZipFile, zlib.error, KeyError) as exc:
+        raise _bad_checkpoint(path, f"not a complete NumPy archive ({type(exc).__name__}: "
+                                    f"{_first_line(exc)})") from None
+    try:
+        meta = json.loads(str(members["meta"][()]))
+        if not isinstance(meta, dict) or meta.get("format") != _CHECKPOINT_FORMAT:
+            raise ValueError(f"unknown checkpoint format "
+                             f"{meta.get('format') if isinstance(meta, dict) else meta!r}")
+        kinds, book = meta["state_fields"], meta["bookkeeping"]
+        if not isinstance(kinds, dict) or not isinstance(book, dict):
+            raise ValueError("malformed metadata")
         fields = {}
-        for name, kind in meta["state_fields"].items():
-            fields[name] = None if kind == "none" else _FROM_KIND[kind](npz[f"state.{name}"][()])
-    return fields, meta["bookkeeping"]
+        for name, kind in kinds.items():
+            if kind == "none":
+                fields[name] = None
+                continue
+            value = members[f"state.{name}"]
+            if kind != "array" and value.shape != ():
+                raise ValueError(f"state field {name} is not a scalar")
+            fields[name] = _FROM_KIND[kind](value[()])
+        fingerprint = meta.get("fingerprint")
+        if fingerprint is not None and not isinstance(fingerprint, dict):
+            raise ValueError("malformed fingerprint")
+    except (KeyError, ValueError, TypeError, AttributeError) as exc:
+        raise _bad_checkpoint(path, f"not a capswim checkpoint ({type(exc).__name__}: "
+                                    f"{_first_line(exc)})") from None
+    return Checkpoint(fields, book, fingerprint)
+
+
+def load_checkpoint(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(state_fields, bookkeeping)`` of :func:`read_checkpoint`; build the state with ``State(**state_fields)``."""
+    cp = read_checkpoint(path)
+    return cp.fields, cp.bookkeeping
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def remove_outputs(run_dir: str | Path) -> None:

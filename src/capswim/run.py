@@ -49,7 +49,8 @@ from tqdm.auto import tqdm
 from . import io
 from .config import Config, ConfigError, config_from_dict, config_to_dict, config_to_toml, load_config
 
-__all__ = ["run", "RunResult", "RunFailed", "membrane_state", "SIMULATION_FACTORY_ENV"]
+__all__ = ["run", "RunResult", "RunFailed", "membrane_state", "SIMULATION_FACTORY_ENV",
+           "RESUMABLE_KEYS", "config_fingerprint"]
 
 SIMULATION_FACTORY_ENV = "CAPSWIM_SIMULATION_FACTORY"
 
@@ -105,7 +106,8 @@ class _Bookkeeping:
     row / snapshot; ``t_rupture``: first time ``d_max >= rupture_damage``;
     ``min_gap``, ``volume_first``, ``volume_last``: from the rows;
     ``wall_seconds``: wall time of the run up to this record; ``sessions``:
-    how many times the run was started or resumed.
+    how many times the run was started or resumed; ``config_changes``: the
+    changes of :data:`RESUMABLE_KEYS` made between sessions ("key: old -> new").
     """
 
     next_output: int = 0
@@ -121,6 +123,7 @@ class _Bookkeeping:
     volume_last: float | None = None
     wall_seconds: float = 0.0
     sessions: int = 1
+    config_changes: tuple = ()
 
 
 def _next_index(t: float, interval: float, tol: float) -> int:
@@ -160,8 +163,8 @@ def _default_out_dir() -> Path:
     return out
 
 
-def _config_differences(a: Config, b: Config) -> list[str]:
-    """``section.key`` names whose values differ (the preset name alone does not count)."""
+def _config_differences(a: Config, b: Config) -> list[tuple[str, str]]:
+    """``(section.key, description)`` of the values that differ (the preset name alone does not count)."""
     da, db = config_to_dict(a), config_to_dict(b)
     diffs = []
     for section in da:
@@ -170,8 +173,38 @@ def _config_differences(a: Config, b: Config) -> list[str]:
         for key in sorted(set(da[section]) | set(db[section])):
             va, vb = da[section].get(key), db[section].get(key)
             if va != vb:
-                diffs.append(f"{section}.{key} ({vb!r} in the directory, {va!r} given)")
+                diffs.append((f"{section}.{key}",
+                              f"{section}.{key} ({vb!r} in the directory, {va!r} given)"))
     return diffs
+
+
+#: The keys a resume may change (in ``DIR/config.toml``): they decide when the
+#: run stops and what it writes, not the states its steps go through.
+RESUMABLE_KEYS = ("run.t_end", "run.output_interval", "run.snapshot_interval",
+                  "run.checkpoint_interval", "run.stop_on_rupture")
+
+
+def config_fingerprint(config: Config) -> dict[str, Any]:
+    """``{"section.key": value}`` of the whole configuration (no preset name), stored in
+    every checkpoint; a resume refuses a change of any key not in :data:`RESUMABLE_KEYS`."""
+    return {f"{section}.{key}": value for section, body in config_to_dict(config).items()
+            if section != "preset" for key, value in body.items()}
+
+
+def _fingerprint_changes(stored: Mapping[str, Any], config: Config, out: Path) -> list[str]:
+    """The resumable changes ("key: old -> new"); RunDirectoryError naming any other change."""
+    now = config_fingerprint(config)
+    changed = sorted(k for k in set(stored) | set(now) if stored.get(k) != now.get(k))
+    refused = [k for k in changed if k not in RESUMABLE_KEYS]
+    if refused:
+        raise io.RunDirectoryError(
+            f"cannot resume {str(out)!r}: its {io.CONFIG_FILE} was changed since the checkpoint "
+            f"was made, in keys that change the physics or numerics: "
+            + "; ".join(f"{k} ({stored.get(k)!r} at the checkpoint, {now.get(k)!r} now)"
+                        for k in refused)
+            + f"; only {', '.join(RESUMABLE_KEYS)} may change on resume (start a new run "
+              f"with --out for the others)")
+    return [f"{k}: {stored.get(k)!r} -> {now.get(k)!r}" for k in changed]
 
 
 def _resume_config(config: Any, out: Path) -> Config:
@@ -187,10 +220,24 @@ def _resume_config(config: Any, out: Path) -> Config:
         return stored
     given = _as_config(config)
     diffs = _config_differences(given, stored)
-    if diffs:
+    refused = [text for key, text in diffs if key not in RESUMABLE_KEYS]
+    if refused:
         raise io.RunDirectoryError(f"cannot resume {str(out)!r} with a different configuration: "
-                                   + "; ".join(diffs))
+                                   + "; ".join(refused) + f" (only {', '.join(RESUMABLE_KEYS)} "
+                                   f"may change on resume)")
+    if diffs:             # e.g. a longer run.t_end: the directory's config.toml says so from now on
+        io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(given))
+        return given
     return stored
+
+
+def _check_work(config: Config, *, t_start: float = 0.0) -> None:
+    """Refuse absurd work (ConfigError with the estimate); log a warning for large work."""
+    from .work import check_work
+
+    note = check_work(config, t_start=t_start)
+    if note:
+        _log.warning("%s", note)
 
 
 def _make_simulation(config: Config, field_protocol: Callable | None):
@@ -292,16 +339,38 @@ class _Session:
 
     def start_resumed(self) -> None:
         initial = self.sim.initial_state()
-        fields, book = io.load_checkpoint(self.out / io.CHECKPOINT_FILE)
-        self._check_state_fields(initial, fields)
-        self.state = dataclasses.replace(initial, **fields)
-        self.book = dataclasses.replace(_Bookkeeping(**book), sessions=book["sessions"] + 1)
+        path = self.out / io.CHECKPOINT_FILE
+        cp = io.read_checkpoint(path)
+        changes = ([] if cp.fingerprint is None
+                   else _fingerprint_changes(cp.fingerprint, self.config, self.out))
+        self._check_state_fields(initial, cp.fields)
+        self.state = dataclasses.replace(initial, **cp.fields)
+        try:
+            book = _Bookkeeping(**cp.bookkeeping)
+        except TypeError as exc:
+            raise io.RunDirectoryError(f"checkpoint {str(path)!r} cannot be read: its bookkeeping "
+                                       f"is not capswim's ({exc}); {io._CHECKPOINT_ADVICE}") from None
+        self.book = dataclasses.replace(book, sessions=book.sessions + 1,
+                                        config_changes=(*book.config_changes, *changes))
+        if any("interval" in change.split(":")[0] for change in changes):
+            self._renumber_outputs()
+        if changes:
+            _log.info("resumed with changed %s", "; ".join(changes))
         self.wall_before = self.book.wall_seconds
+        _check_work(self.config, t_start=float(self.state.t))
         io.truncate_timeseries(self.out / io.TIMESERIES_FILE, self.book.n_rows)
         io.remove_snapshots(self.out, self.book.n_snapshots)
         io.write_xdmf(self.out)
         self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE)
         _log.info("resumed at t = %r (step %d) in %s", self.state.t, self.state.step, self.out)
+
+    def _renumber_outputs(self) -> None:
+        """After a change of an output interval on resume: the next outputs on the new grids."""
+        r, t = self.config.run, float(self.state.t)
+        self.book = dataclasses.replace(
+            self.book, next_output=_next_index(t, r.output_interval, self.tol),
+            next_snapshot=_next_index(t, r.snapshot_interval, self.tol),
+            next_checkpoint=_next_index(t, r.checkpoint_interval, self.tol))
 
     def _check_state_fields(self, initial: Any, fields: Mapping[str, Any]) -> None:
         names = {f.name for f in dataclasses.fields(initial)}
@@ -392,7 +461,8 @@ class _Session:
                                 _next_index(float(self.state.t), self.config.run.checkpoint_interval,
                                             self.tol)))
         self.writer.sync()
-        io.save_checkpoint(self.out / io.CHECKPOINT_FILE, self.state, dataclasses.asdict(self.book))
+        io.save_checkpoint(self.out / io.CHECKPOINT_FILE, self.state, dataclasses.asdict(self.book),
+                           fingerprint=config_fingerprint(self.config))
         self.write_summary("running")
         self.io_seconds += time.perf_counter() - t0
 
@@ -419,6 +489,7 @@ class _Session:
             "wall_seconds": self.wall_seconds(), "sessions": b.sessions,
             "min_gap": b.min_gap, "volume_drift": drift, "rows": b.n_rows,
             "snapshots": b.n_snapshots, "preset": c.preset, "timing": timing,
+            "config_changes": list(b.config_changes),
             "capswim_version": _version(), "platform": _platform(),
         }
 
@@ -514,6 +585,7 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         if config is None:
             raise ValueError("config: required unless resume=True")
         cfg = _as_config(config)
+        _check_work(cfg)
         out = io.create_run_directory(out_dir if out_dir is not None else _default_out_dir())
         io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
     with _run_log(out):
