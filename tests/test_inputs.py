@@ -1,0 +1,445 @@
+"""Every input answered (issue 10): hostile configurations, files and work, through the real CLI.
+
+The contract: bad input is exit 2 with one ``capswim: error:`` line naming
+what is wrong (the file, the key, the estimate); a numerical failure is
+exit 3 with one line; a valid run is exit 0; never a traceback. Each class of
+issue 10 has its cases here, run through :func:`capswim.cli.main` in-process
+(or in a subprocess where the exit status and stderr of a real process
+matter), and a Hypothesis fuzzer over config values and ``--set`` strings on
+tiny real runs (squirmer alone or capsule alone at mesh level 1, two steps).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from unittest import mock
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import capswim.plots
+from capswim import config as cfgmod
+from capswim import io, work
+from capswim.cli import EXIT_BAD_INPUT, EXIT_NUMERICAL, EXIT_OK, main
+
+SRC = str(Path(capswim.plots.__file__).resolve().parents[1])
+
+#: two steps of the squirmer alone at mesh level 1 (about 0.3 s once compiled)
+TINY = ["--set", "capsule.enabled=false", "--set", "squirmer.mesh_level=1",
+        "--set", "run.dt=0.01", "--set", "run.t_end=0.02", "--set", "run.output_interval=0.01",
+        "--set", "run.checkpoint_interval=0.01", "--quiet"]
+#: the same for the capsule alone
+TINY_CAPSULE = ["--set", "squirmer.enabled=false", "--set", "capsule.mesh_level=1",
+                "--set", "run.dt=0.01", "--set", "run.t_end=0.02",
+                "--set", "run.output_interval=0.01", "--quiet"]
+
+
+@pytest.fixture(autouse=True)
+def no_plots(monkeypatch):
+    """Figures are tested elsewhere; here they only cost time."""
+    monkeypatch.setattr(capswim.plots, "plot_run", lambda run_dir: [])
+
+
+def cli(capsys, *argv):
+    """``capswim *argv`` in-process: (status, stdout, stderr)."""
+    try:
+        status = main([str(a) for a in argv])
+    except SystemExit as exc:                      # argparse usage errors
+        status = exc.code
+    out, err = capsys.readouterr()
+    return status, out, err
+
+
+def assert_error(status, err, *fragments):
+    """Exit 2, the last stderr line ``capswim: error: ...`` holding every fragment, no traceback."""
+    assert status == EXIT_BAD_INPUT, err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("capswim: error: "), err
+    for fragment in fragments:
+        assert fragment in last, (fragment, last)
+
+
+def capswim_process(*argv, cwd=None, timeout=300):
+    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "capswim.cli", *map(str, argv)], cwd=cwd,
+                          env=env, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    """A finished tiny run directory (copied by the tests that damage it)."""
+    out = tmp_path_factory.mktemp("base") / "run"
+    with mock.patch.object(capswim.plots, "plot_run", lambda run_dir: []):
+        assert main(["run", *TINY, "--out", str(out)]) == EXIT_OK
+    return out
+
+
+def copy_of(run_dir, tmp_path, name="copy"):
+    dst = tmp_path / name
+    shutil.copytree(run_dir, dst)
+    return dst
+
+
+# ---------------------------------------------------------------------------
+# 1. values the docs allow must run; norms that under/overflow are refused
+# ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("override, fragments", [
+    ("squirmer.radius=1e-300", ["squirmer.radius = 1e-300 is not allowed", "[1e-06, 1e+06]"]),
+    ("capsule.radius=1e300", ["capsule.radius = 1e+300 is not allowed", "[1e-06, 1e+06]"]),
+    ("squirmer.orientation=[1e-300, 0, 0]", ["squirmer.orientation", "length is in [1e-100, 1e+100]"]),
+    ("squirmer.orientation=[1e300, 1e300, 0]", ["squirmer.orientation", "length is in"]),
+    ("field.direction=[1e-300, 0, 0]", ["field.direction", "length is in [1e-100, 1e+100]"]),
+    ("field.direction=[0, 1e300, 1e300]", ["field.direction", "length is in"]),
+    ("squirmer.position=[1e300, 0, 0]", ["squirmer.position", "fit inside the capsule"]),
+])
+def test_norms_that_under_or_overflow_are_refused(capsys, tmp_path, override, fragments):
+    status, _, err = cli(capsys, "run", "--set", override, "--out", tmp_path / "r", "--quiet")
+    assert_error(status, err, *fragments)
+    assert "RuntimeWarning" not in err and not (tmp_path / "r").exists()
+
+
+def test_alpha1_zero_means_no_repulsion_and_runs(capsys, tmp_path):
+    # docs/config.md: repulsion.alpha1 >= 0; both bodies, the coarsest meshes, two steps
+    out = tmp_path / "r"
+    status, stdout, err = cli(capsys, "run", "--set", "repulsion.alpha1=0",
+                              "--set", "capsule.mesh_level=1", "--set", "squirmer.mesh_level=0",
+                              "--set", "run.dt=0.01", "--set", "run.t_end=0.02",
+                              "--set", "run.output_interval=0.01", "--quiet", "--out", out)
+    assert status == EXIT_OK, err
+    assert json.loads((out / "summary.json").read_text())["status"] == "completed"
+
+
+# ---------------------------------------------------------------------------
+# 7. messages that say what is wrong
+# ---------------------------------------------------------------------------
+
+def test_theta_limit_printed_is_itself_allowed(capsys, tmp_path):
+    status, _, err = cli(capsys, "run", "--set", "squirmer.theta_deg=46.47", "--out", tmp_path / "r")
+    assert_error(status, err, "squirmer.theta_deg = 46.47 is not allowed", "|theta_deg| <= 46.4688")
+    cfgmod.load_config(overrides=["squirmer.theta_deg=46.4688"])          # the printed limit runs
+    with pytest.raises(cfgmod.ConfigError, match="46.4688"):
+        cfgmod.load_config(overrides=["squirmer.theta_deg=-46.4689"])
+
+
+def test_capsule_too_small_is_blamed_on_the_radius_not_theta(capsys, tmp_path):
+    status, _, err = cli(capsys, "run", "--set", "capsule.radius=1.05", "--out", tmp_path / "r")
+    assert_error(status, err, "capsule.radius = 1.05 is not allowed with squirmer.radius = 1.0",
+                 ">= squirmer.radius + 0.1")
+    assert "theta" not in err
+
+
+def test_a_finite_key_says_a_finite_number_once(capsys, tmp_path):
+    status, _, err = cli(capsys, "run", "--set", "squirmer.beta=nan", "--out", tmp_path / "r")
+    assert_error(status, err, "squirmer.beta = nan is not allowed: expected a finite number")
+    assert "any finite value" not in err and err.strip().endswith("a finite number")
+
+
+def test_exit_3_has_one_line_and_no_runtime_warning(capsys, tmp_path):
+    # a membrane so soft (Ca = 1e-300) that the first step blows up: exit 3, numpy's
+    # overflow warnings go to run.log, stderr holds the one-line reason only
+    out = tmp_path / "r"
+    status, stdout, err = cli(capsys, "run", *TINY_CAPSULE, "--set", "capsule.Ca=1e-300",
+                              "--out", out)
+    assert status == EXIT_NUMERICAL and stdout == "", err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("capswim: numerical failure: unstable step")
+    assert "RuntimeWarning" in (out / "run.log").read_text()
+
+
+# ---------------------------------------------------------------------------
+# 2. files that cannot be written or read
+# ---------------------------------------------------------------------------
+
+def test_out_that_cannot_be_made(capsys, tmp_path):
+    (tmp_path / "a_file").write_text("x")
+    status, _, err = cli(capsys, "run", *TINY, "--out", tmp_path / "a_file" / "run")
+    assert_error(status, err, "cannot create the output directory", "a_file/run", "Not a directory")
+    status, _, err = cli(capsys, "run", *TINY, "--out", tmp_path / "a_file")
+    assert_error(status, err, "exists and is not a directory")
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    status, _, err = cli(capsys, "run", *TINY, "--out", tmp_path / "dangling")
+    assert_error(status, err, "dangling symbolic link", "nowhere")
+    status, _, err = cli(capsys, "run", *TINY, "--out", "/proc/capswim-run")
+    assert_error(status, err, "cannot create the output directory '/proc/capswim-run'")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
+def test_out_in_a_read_only_directory(capsys, tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir(mode=0o555)
+    status, _, err = cli(capsys, "run", *TINY, "--out", ro / "run")
+    assert_error(status, err, "cannot create the output directory", "Permission denied")
+
+
+def test_non_utf8_config_names_the_file(capsys, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b"\xff\xfe[capsule]\nCa = 0.1\n")
+    status, _, err = cli(capsys, "run", bad, *TINY, "--out", tmp_path / "r")
+    assert_error(status, err, f"cannot read config file '{bad}': not UTF-8 text")
+
+
+def _truncated(p):
+    p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+
+
+def _bit_flipped(p):
+    data = bytearray(p.read_bytes())
+    data[len(data) // 2] ^= 0x10
+    p.write_bytes(bytes(data))
+
+
+def _object_array(p):
+    with open(p, "wb") as fh:
+        np.savez(fh, meta=np.array([{"format": 1}], dtype=object))
+
+
+def _foreign(p):
+    with open(p, "wb") as fh:
+        np.savez(fh, a=np.arange(3))
+
+
+def _bare_npy(p):
+    with open(p, "wb") as fh:
+        np.save(fh, np.arange(3))
+
+
+def _foreign_bookkeeping(p):
+    z = dict(np.load(p))
+    meta = json.loads(str(z["meta"][()]))
+    meta["bookkeeping"]["not_a_field"] = 1
+    z["meta"] = np.array(json.dumps(meta))
+    with open(p, "wb") as fh:
+        np.savez(fh, **z)
+
+
+@pytest.mark.parametrize("damage, why", [
+    (_truncated, "not a complete NumPy archive"),
+    (lambda p: p.write_bytes(b""), "not a complete NumPy archive"),
+    (lambda p: p.write_bytes(np.random.default_rng(3).bytes(5000)), "not a NumPy archive"),
+    (_bit_flipped, "Bad CRC-32"),
+    (_foreign, "not a capswim checkpoint"),
+    (_object_array, "object arrays"),
+    (_bare_npy, "bare .npy array"),
+    (_foreign_bookkeeping, "bookkeeping is not capswim's"),
+], ids=["truncated", "empty", "random", "bit-flipped", "foreign", "object-array", "npy",
+        "foreign-bookkeeping"])
+def test_a_damaged_checkpoint_is_exit_2_naming_the_file(capsys, tmp_path, finished_run, damage, why):
+    run_dir = copy_of(finished_run, tmp_path)
+    path = run_dir / io.CHECKPOINT_FILE
+    damage(path)
+    status, _, err = cli(capsys, "run", "--resume", run_dir, "--quiet")
+    assert_error(status, err, f"checkpoint '{path}' cannot be read", why, "delete that file")
+    assert "unsafely" not in err and "allow_pickle" not in err
+
+
+def test_a_damaged_checkpoint_in_a_real_process(tmp_path, finished_run):
+    run_dir = copy_of(finished_run, tmp_path)
+    _bit_flipped(run_dir / io.CHECKPOINT_FILE)
+    res = capswim_process("run", "--resume", run_dir, "--quiet")
+    assert res.returncode == EXIT_BAD_INPUT and "Traceback" not in res.stderr
+    assert res.stderr.strip().splitlines() == [res.stderr.strip()]        # one line
+    # the advice works: without the checkpoint the run starts again from t = 0
+    (run_dir / io.CHECKPOINT_FILE).unlink()
+    with mock.patch.object(capswim.plots, "plot_run", lambda run_dir: []):
+        assert main(["run", "--resume", str(run_dir), "--quiet"]) == EXIT_OK
+    assert json.loads((run_dir / io.SUMMARY_FILE).read_text())["steps"] == 2
+
+
+def test_a_checkpoint_that_is_a_folder_is_named(capsys, tmp_path, finished_run):
+    run_dir = copy_of(finished_run, tmp_path)
+    (run_dir / io.CHECKPOINT_FILE).unlink()
+    (run_dir / io.CHECKPOINT_FILE).mkdir()
+    status, _, err = cli(capsys, "run", "--resume", run_dir, "--quiet")
+    assert_error(status, err, f"'{run_dir / io.CHECKPOINT_FILE}'", "Is a directory")
+
+
+# ---------------------------------------------------------------------------
+# 3. resume only what was started
+# ---------------------------------------------------------------------------
+
+def test_resume_after_an_edit_of_the_physics_names_the_keys(capsys, tmp_path, finished_run):
+    run_dir = copy_of(finished_run, tmp_path)
+    toml = run_dir / io.CONFIG_FILE
+    toml.write_text(toml.read_text().replace("beta = -3.0", "beta = 2.0")
+                    .replace("dt = 0.01", "dt = 0.005"))
+    status, _, err = cli(capsys, "run", "--resume", run_dir, "--quiet")
+    assert_error(status, err, "was changed since the checkpoint was made",
+                 "squirmer.beta (-3.0 at the checkpoint, 2.0 now)",
+                 "run.dt (0.01 at the checkpoint, 0.005 now)")
+
+
+def test_resume_may_extend_the_run_and_change_intervals(capsys, tmp_path, finished_run):
+    run_dir = copy_of(finished_run, tmp_path)
+    status, stdout, err = cli(capsys, "run", "--resume", run_dir, "--set", "run.t_end=0.04",
+                              "--set", "run.output_interval=0.02", "--quiet")
+    assert status == EXIT_OK, err
+    summary = json.loads((run_dir / io.SUMMARY_FILE).read_text())
+    assert summary["t_end"] == pytest.approx(0.04, abs=1e-12) and summary["sessions"] == 2
+    assert summary["config_changes"] == ["run.output_interval: 0.01 -> 0.02",
+                                         "run.t_end: 0.02 -> 0.04"]
+    assert "t_end = 0.04" in (run_dir / io.CONFIG_FILE).read_text()
+    t = io.read_timeseries(run_dir)["t"]
+    np.testing.assert_allclose(t, [0.0, 0.01, 0.02, 0.04], atol=1e-12)   # rows on the new grid
+    # a change of the physics on the command line is still refused, naming it
+    status, _, err = cli(capsys, "run", "--resume", run_dir, "--set", "capsule.Ca=0.2")
+    assert_error(status, err, "capsule.Ca (0.15 in the directory, 0.2 given)",
+                 "only run.t_end")
+
+
+def test_a_directory_left_by_a_kill_in_its_first_write_is_reused(capsys, tmp_path):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / ".config.toml.tmp").write_text("[capsule")                  # torn first write
+    status, _, err = cli(capsys, "run", *TINY, "--out", out)
+    assert status == EXIT_OK, err
+    assert not (out / ".config.toml.tmp").exists() and (out / io.CONFIG_FILE).is_file()
+
+
+# ---------------------------------------------------------------------------
+# 4. bounded work
+# ---------------------------------------------------------------------------
+
+def test_absurd_step_counts_are_refused_with_the_estimate(capsys, tmp_path):
+    status, _, err = cli(capsys, "run", *TINY, "--set", "run.dt=1e-300",
+                         "--set", "run.output_interval=1e-300", "--out", tmp_path / "r")
+    assert_error(status, err, "2e+298 steps", "more than the bound of 1e+08")
+    assert not (tmp_path / "r").exists()
+
+
+def test_a_dense_squirmer_matrix_beyond_the_machine_is_refused(capsys, tmp_path):
+    status, _, err = cli(capsys, "run", *TINY, "--set", "squirmer.mesh_level=7",
+                         "--out", tmp_path / "r")
+    # (3 * 163842 + 7)^2 float64, twice: 3.87e3 GB
+    assert_error(status, err, "squirmer.mesh_level = 7 needs about 3.87e+03 GB")
+
+
+def test_time_beyond_a_core_year_is_refused_and_a_core_day_warned():
+    paper = cfgmod.load_config(preset="paper")
+    note = work.check_work(paper)
+    assert note is not None and "core-days" in note and "300000 steps" in note
+    with pytest.raises(cfgmod.ConfigError, match=r"about 1\.\d+ core-years .*capsule\.mesh_level = 7"):
+        work.check_work(cfgmod.load_config(preset="paper", overrides=["capsule.mesh_level=7"]))
+    quick = work.estimate_work(cfgmod.load_config(preset="quick"))
+    assert work.check_work(cfgmod.load_config(preset="quick")) is None
+    # docs/studies.md: a paper step 0.42 s on one core, a quick step about 8 times less
+    assert 0.3 < work.estimate_work(paper).step_seconds < 1.5
+    assert 0.02 < quick.step_seconds < 0.1
+
+
+def test_large_work_is_warned_about_on_stderr(capsys, tmp_path, monkeypatch):
+    monkeypatch.setattr(work, "WARN_CORE_SECONDS", 0.0)
+    status, _, err = cli(capsys, "run", *TINY, "--out", tmp_path / "r")
+    assert status == EXIT_OK
+    assert "capswim: WARNING: this run is estimated at" in err and "2 steps" in err
+
+
+# ---------------------------------------------------------------------------
+# the fuzzer: config values and --set strings on tiny runs
+# ---------------------------------------------------------------------------
+
+#: keys whose valid values could make a run expensive: only cheap or invalid values
+_COSTLY = {
+    "capsule.enabled": st.sampled_from(["false", "1", "\"yes\""]),
+    "squirmer.enabled": st.sampled_from(["false", "true", "0"]),
+    "capsule.mesh_level": st.sampled_from(["0", "1", "-1", "8", "1.5", "\"1\"", "nan"]),
+    "squirmer.mesh_level": st.sampled_from(["0", "1", "-1", "8", "2.0", "[1]"]),
+    "run.dt": st.sampled_from(["0.01", "0.02", "0", "-0.01", "1e-300", "nan", "inf", "1e300"]),
+    "run.t_end": st.sampled_from(["0.01", "0.02", "0", "-1", "1e300", "nan", "\"x\""]),
+}
+_NUMBERS = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True).map(
+        lambda v: "nan" if v != v else ("inf" if v == float("inf") else
+                                        "-inf" if v == float("-inf") else repr(v))),
+    st.integers(-10**20, 10**20).map(str),
+    st.sampled_from(["1e-300", "-1e-300", "1e300", "5e-324", "0", "-0.0", "46.47", "90"]))
+_VALUES = st.one_of(
+    _NUMBERS,
+    st.sampled_from(["true", "false", "\"static\"", "\"rotating\"", "\"shear\"", "\"nodes\"",
+                     "static", "none", "[]", "[1, 2]", "\"\"", "{a = 1}", "[[1, 2, 3]]"]),
+    st.lists(_NUMBERS, min_size=3, max_size=3).map(lambda xs: "[" + ", ".join(xs) + "]"),
+    st.text(max_size=12))
+_KEYS = sorted(f"{s}.{k}" for s, keys in cfgmod.SCHEMA.items() for k in keys)
+
+
+_MAGNITUDES = st.builds(lambda sign, mantissa, exponent: repr(sign * mantissa * 10.0 ** exponent),
+                        st.sampled_from([1.0, 1.0, 1.0, -1.0]), st.floats(1.0, 9.99),
+                        st.integers(-300, 300) | st.integers(-3, 3))
+
+
+def _typed(spec) -> st.SearchStrategy[str]:
+    """Values of the key's own type, of every magnitude (most are valid, many are hostile)."""
+    if spec.kind == "float":
+        return _MAGNITUDES
+    if spec.kind == "vec3":
+        return st.lists(_MAGNITUDES | st.just("0"), min_size=3, max_size=3).map(
+            lambda xs: "[" + ", ".join(xs) + "]")
+    if spec.kind == "bool":
+        return st.sampled_from(["true", "false"])
+    if spec.kind == "str":
+        return st.sampled_from([f'"{c}"' for c in spec.choices])
+    return st.integers(-2, 40).map(str)
+
+
+@st.composite
+def _override(draw):
+    key = draw(st.sampled_from(_KEYS))
+    if key in _COSTLY:
+        return f"{key}={draw(_COSTLY[key])}"
+    section, name = key.split(".")
+    spec = cfgmod.SCHEMA[section][name]
+    return f"{key}={draw(_typed(spec) if draw(st.integers(0, 3)) else _VALUES)}"
+
+
+_CHEAP_KEYS = [k for k in _KEYS if k not in _COSTLY]
+_SET_TEXT = st.one_of(
+    st.text(max_size=30),
+    st.builds(lambda k, sep, v: f"{k}{sep}{v}", st.sampled_from(_CHEAP_KEYS),
+              st.sampled_from(["=", " = ", "==", ":", "=="]), st.text(max_size=12)),
+    st.builds(lambda k, v: f"{k}={v}", st.text(max_size=12), st.text(max_size=8)))
+
+
+def _run_and_check(base, overrides, extra=()):
+    """One tiny run in-process; exit 0, 2 or 3 and never an exception out of main."""
+    with tempfile.TemporaryDirectory() as tmp:
+        argv = ["run", *base, *extra, "--out", str(Path(tmp) / "r")]
+        for text in overrides:
+            argv += ["--set", text]
+        with mock.patch.object(capswim.plots, "plot_run", lambda run_dir: []), \
+                mock.patch("sys.stderr", new_callable=__import__("io").StringIO) as err, \
+                mock.patch("sys.stdout", new_callable=__import__("io").StringIO):
+            try:
+                status = main(argv)
+            except SystemExit as exc:
+                status = exc.code
+        assert status in (EXIT_OK, EXIT_BAD_INPUT, EXIT_NUMERICAL), (argv, err.getvalue())
+        assert "Traceback" not in err.getvalue(), (argv, err.getvalue())
+        if status != EXIT_OK:
+            last = err.getvalue().strip().splitlines()[-1]
+            assert last.startswith(("capswim: error: ", "capswim: numerical failure: ")), last
+
+
+_FUZZ = settings(max_examples=40, deadline=60_000, derandomize=True, database=None,
+                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+
+
+@_FUZZ
+@given(body=st.sampled_from(["squirmer", "capsule"]),
+       overrides=st.lists(_override(), min_size=1, max_size=2))
+def test_fuzz_config_values_exit_0_2_or_3(body, overrides):
+    _run_and_check(TINY if body == "squirmer" else TINY_CAPSULE, overrides)
+
+
+@settings(max_examples=60, deadline=60_000, derandomize=True, database=None)
+@given(texts=st.lists(_SET_TEXT, min_size=1, max_size=2))
+def test_fuzz_set_strings_exit_0_2_or_3(texts):
+    _run_and_check(TINY, texts)
