@@ -443,3 +443,204 @@ def test_fuzz_config_values_exit_0_2_or_3(body, overrides):
 @given(texts=st.lists(_SET_TEXT, min_size=1, max_size=2))
 def test_fuzz_set_strings_exit_0_2_or_3(texts):
     _run_and_check(TINY, texts)
+
+
+# ---------------------------------------------------------------------------
+# 4-6. sweeps, critical searches, scheduler addresses, plots
+# ---------------------------------------------------------------------------
+
+SWEEP = """\
+[fixed]
+"capsule.enabled" = false
+"squirmer.mesh_level" = 1
+"run.dt" = 0.01
+"run.t_end" = 0.02
+"run.output_interval" = 0.01
+"run.checkpoint_interval" = 0.01
+[vary]
+"squirmer.beta" = [-1, 1]
+"""
+
+
+def sweep_file(tmp_path, text=SWEEP, name="sweep.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("vary, fragments", [
+    ('{start = nan, stop = 1, num = 3}', ["start and stop must be finite numbers, got nan, 1"]),
+    ('[nan, 1.0]', ["values must be finite, got nan"]),
+    ('{start = 0, stop = 1, num = 1000000000000}', ["num must be an integer in [1, 100000]"]),
+    ('{start = 0, stop = 1, step = 1e-300}', ["more than 100000 values"]),
+])
+def test_sweep_ranges_that_are_not_finite_or_too_long(capsys, tmp_path, vary, fragments):
+    path = sweep_file(tmp_path, SWEEP.replace("[-1, 1]", vary))
+    status, _, err = cli(capsys, "sweep", path, "--out", tmp_path / "s", "--quiet")
+    assert_error(status, err, "vary.squirmer.beta: ", *fragments)
+    assert not (tmp_path / "s").exists()
+
+
+def test_a_sweep_of_more_cases_than_the_bound_asks_for_yes(capsys, tmp_path, monkeypatch):
+    from capswim.studies import plan
+
+    big = SWEEP.replace('"squirmer.beta" = [-1, 1]', '"squirmer.beta" = {start = -1, stop = 1, num = 1000}\n'
+                        '"squirmer.B1" = {start = 1, stop = 2, num = 1000}')
+    status, _, err = cli(capsys, "sweep", sweep_file(tmp_path, big), "--out", tmp_path / "s")
+    assert_error(status, err, "the sweep has 1000000 cases, more than 100000: give --yes")
+    monkeypatch.setattr(plan, "MAX_CASES", 1)
+    with pytest.raises(plan.SweepError, match="2 cases, more than 1"):
+        plan.load_sweep(sweep_file(tmp_path))
+    assert len(plan.load_sweep(sweep_file(tmp_path), yes=True).cases) == 2
+
+
+def test_case_names_take_linear_time():
+    from capswim.studies.plan import case_names
+
+    # 20 000 names: the quadratic names.count of 0.1.0 took about a minute here
+    names = case_names([{"squirmer.beta": i * 1e-3} for i in range(20_000)])
+    assert len(set(names)) == 20_000 and names[1] == "beta=0.001"
+
+
+def test_non_utf8_sweep_base_and_critical_files_are_named(capsys, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b"\xff\xfe[fixed]\n")
+    status, _, err = cli(capsys, "sweep", bad, "--out", tmp_path / "s")
+    assert_error(status, err, f"cannot read sweep file {bad}: not UTF-8 text")
+    with_base = sweep_file(tmp_path, 'base = "bad.toml"\n' + SWEEP, "with_base.toml")
+    status, _, err = cli(capsys, "sweep", with_base, "--out", tmp_path / "s")
+    assert_error(status, err, f"base: cannot read {bad}: not UTF-8 text")
+    status, _, err = cli(capsys, "critical", bad, "--low", "0.1", "--high", "0.2",
+                         "--out", tmp_path / "c")
+    assert_error(status, err, f"cannot read config {bad}: not UTF-8 text")
+
+
+def test_a_sweep_never_writes_into_a_run_or_another_sweep(capsys, tmp_path, finished_run):
+    run_dir = copy_of(finished_run, tmp_path)
+    before = sorted(p.name for p in run_dir.iterdir())
+    status, _, err = cli(capsys, "sweep", sweep_file(tmp_path), "--out", run_dir)
+    assert_error(status, err, "is a run directory, not a sweep directory")
+    assert sorted(p.name for p in run_dir.iterdir()) == before
+    from capswim.studies import load_sweep
+    from capswim.studies.results import write_plan
+
+    other = tmp_path / "other"
+    write_plan(load_sweep(sweep_file(tmp_path, SWEEP.replace("[-1, 1]", "[2, 3]"), "o.toml")), other)
+    status, _, err = cli(capsys, "sweep", sweep_file(tmp_path), "--out", other)
+    assert_error(status, err, "holds another sweep")
+    (tmp_path / "foreign").mkdir()
+    (tmp_path / "foreign" / "notes.txt").write_text("mine")
+    status, _, err = cli(capsys, "sweep", sweep_file(tmp_path), "--out", tmp_path / "foreign")
+    assert_error(status, err, "holds other files (notes.txt), not a sweep")
+
+
+def test_the_sweep_file_path_is_escaped_in_sweep_toml(tmp_path):
+    import tomllib
+
+    from capswim.studies import load_sweep
+    from capswim.studies.results import write_plan
+
+    path = sweep_file(tmp_path, name='evil\n"injected" = 1\n.toml')
+    plan = load_sweep(path)
+    write_plan(plan, tmp_path / "s")
+    back = tomllib.loads((tmp_path / "s" / io.SWEEP_FILE).read_text())
+    assert "injected" not in back and back == tomllib.loads(__import__("tomli_w").dumps(
+        dict(plan.effective)))
+
+
+def test_bad_scheduler_addresses_are_exit_2_at_once(capsys, tmp_path):
+    import socket
+    import time
+
+    path = sweep_file(tmp_path)
+    (tmp_path / "notjson.json").write_text("{")
+    refused = socket.socket()
+    refused.bind(("127.0.0.1", 0))
+    port = refused.getsockname()[1]
+    refused.close()                                         # nobody listens there now
+    for address, fragment in [
+        ("nonsense", "malformed address 'nonsense'"),
+        ("tcp://127.0.0.1:99999", "malformed address"),
+        (str(tmp_path / "missing.json"), "cannot read the scheduler file: No such file"),
+        (str(tmp_path / "notjson.json"), "not a Dask scheduler file"),
+        (f"tcp://127.0.0.1:{port}", "Connection refused"),
+    ]:
+        t0 = time.perf_counter()
+        status, _, err = cli(capsys, "sweep", path, "--out", tmp_path / "s", "--scheduler", address)
+        assert_error(status, err, fragment)
+        assert time.perf_counter() - t0 < 10 and not (tmp_path / "s").exists()
+
+
+def test_a_scheduler_that_never_answers_times_out(capsys, tmp_path):
+    import socket
+    import time
+
+    mute = socket.socket()
+    mute.bind(("127.0.0.1", 0))
+    mute.listen(8)                                          # accepts, never answers
+    try:
+        t0 = time.perf_counter()
+        status, _, err = cli(capsys, "sweep", sweep_file(tmp_path), "--out", tmp_path / "s",
+                             "--scheduler", f"tcp://127.0.0.1:{mute.getsockname()[1]}",
+                             "--scheduler-timeout", "1")
+        elapsed = time.perf_counter() - t0
+    finally:
+        mute.close()
+    assert_error(status, err, "did not answer within 1 s (--scheduler-timeout)")
+    assert elapsed < 30 and not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize("low, high, tol, fragment", [
+    ("0.2", "0.1", "0.01", "need finite low < high, got 0.2, 0.1"),
+    ("nan", "0.1", "0.01", "need finite low < high"),
+    ("0.1", "0.2", "-1", "tol: must be a positive number"),
+    ("0.1", "0.2", "1e-12", "below the resolution"),
+])
+def test_critical_checks_its_bracket_before_anything_starts(capsys, tmp_path, low, high, tol,
+                                                            fragment):
+    status, _, err = cli(capsys, "critical", "--set", "squirmer.enabled=false", "--low", low,
+                         "--high", high, "--tol", tol, "--out", tmp_path / "c", "--quiet")
+    assert_error(status, err, fragment)
+    assert not (tmp_path / "c").exists()
+
+
+def test_a_case_with_a_damaged_checkpoint_or_summary(capsys, tmp_path, dask_client):
+    path = sweep_file(tmp_path, SWEEP.replace("[-1, 1]", "[-1]"))
+    out = tmp_path / "s"
+    address = dask_client.scheduler.address
+    sweep = ["sweep", path, "--out", out, "--quiet", "--scheduler", address]
+    status, stdout, err = cli(capsys, *sweep)
+    assert status == EXIT_OK and "1 completed" in stdout, err
+    case = out / io.CASES_DIR / "beta=-1"
+    # killed while running (summary "running"), and its checkpoint damaged since
+    summary = json.loads((case / io.SUMMARY_FILE).read_text())
+    (case / io.SUMMARY_FILE).write_text(json.dumps({**summary, "status": "running"}))
+    _bit_flipped(case / io.CHECKPOINT_FILE)
+    status, stdout, err = cli(capsys, *sweep)
+    assert status == EXIT_OK and "1 failed" in stdout, err
+    rows = (out / io.RESULTS_FILE).read_text()
+    assert "unreadable checkpoint" in rows and "--retry-failed to restart this case from t = 0" in rows
+    status, stdout, err = cli(capsys, *sweep, "--retry-failed")
+    assert status == EXIT_OK and "1 completed" in stdout, err
+    again = json.loads((case / io.SUMMARY_FILE).read_text())
+    assert again["status"] == "completed" and again["steps"] == 2 and again["sessions"] == 1
+    # a summary.json replaced by garbage: the case is run again, and the sweep says so
+    (case / io.SUMMARY_FILE).write_text("\x00garbage")
+    status, stdout, err = cli(capsys, *sweep)
+    assert status == EXIT_OK and "1 completed" in stdout, err
+    assert "case beta=-1: its summary.json cannot be read; the case is run again" in err
+    assert json.loads((case / io.SUMMARY_FILE).read_text())["status"] == "completed"
+
+
+def test_plot_out_critical_and_bad_files(capsys, tmp_path, finished_run):
+    run_dir = copy_of(finished_run, tmp_path)
+    status, stdout, err = cli(capsys, "plot", run_dir, "--out", tmp_path / "figs")
+    assert status == EXIT_OK, err
+    assert (tmp_path / "figs" / "trajectory.png").is_file() and not (run_dir / "plots").exists()
+    status, _, err = cli(capsys, "plot", run_dir / io.CONFIG_FILE)
+    assert_error(status, err, "is a file, not a run, sweep or critical-search directory")
+    status, _, err = cli(capsys, "plot", run_dir, "--critical", tmp_path / "nope.json")
+    assert_error(status, err, f"--critical: '{tmp_path / 'nope.json'}' does not exist")
+    (run_dir / io.TIMESERIES_FILE).write_text("t,x\ngarbage,1\n")
+    status, _, err = cli(capsys, "plot", run_dir)
+    assert_error(status, err, f"'{run_dir / io.TIMESERIES_FILE}' is not a capswim time series")

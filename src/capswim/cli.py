@@ -186,8 +186,13 @@ def cmd_plot(args: argparse.Namespace) -> int:
     try:
         paths = plot_directory(args.dir, x=args.x, y=args.y, cases=args.cases, times=args.times,
                                critical=args.critical, out_dir=args.out)
-    except (ValueError, OSError) as exc:   # a directory or option that cannot be plotted
-        raise CliError(str(exc)) from exc
+    except OSError as exc:               # a file that cannot be read or written
+        raise CliError(f"cannot plot {args.dir!r}: {_os_error_message(exc)}") from None
+    except (KeyError, TypeError, IndexError) as exc:     # a file of DIR that is malformed
+        raise CliError(f"cannot plot {args.dir!r}: a file there is malformed "
+                       f"({type(exc).__name__}: {exc})") from None
+    except ValueError as exc:            # a directory or option that cannot be plotted
+        raise CliError(str(exc)) from None
     for p in paths:
         print(p)
     return EXIT_OK
@@ -210,11 +215,23 @@ def _positive_int(text: str) -> int:
     return n
 
 
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not (0 < v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return v
+
+
 def _add_cluster_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("Dask cluster")
     g.add_argument("--scheduler", metavar="ADDRESS",
                    help="address of a running Dask scheduler (tcp://host:8786) or its "
                         "scheduler JSON file; default: a local cluster")
+    g.add_argument("--scheduler-timeout", type=_positive_float, default=10.0, metavar="SECONDS",
+                   help="how long to wait for --scheduler to answer (default 10)")
     g.add_argument("--workers", type=_positive_int, metavar="N",
                    help="worker processes of the local cluster (default: cores // threads)")
     g.add_argument("--threads", type=_positive_int, default=1, metavar="T",
@@ -237,7 +254,10 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="add a fixed override, section.key=TOML value (repeatable)")
     p.add_argument("--retry-failed", action="store_true",
-                   help="re-run cases whose run failed numerically")
+                   help="re-run cases whose run failed (numerically, or on an unreadable "
+                        "checkpoint: those restart from t = 0)")
+    p.add_argument("--yes", action="store_true",
+                   help="run a sweep of more than 100 000 cases")
     _add_cluster_options(p)
     p.set_defaults(func=cmd_sweep)
     return p
@@ -247,12 +267,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """``capswim sweep``: exit 0 when the sweep ran; bad input raises ValueError."""
     from .studies import load_sweep, run_sweep
 
-    plan = load_sweep(args.sweep_file, preset=args.preset, sets=args.sets)
+    plan = load_sweep(args.sweep_file, preset=args.preset, sets=args.sets, yes=args.yes)
     out = Path(args.out) if args.out else Path(Path(args.sweep_file).stem)
     try:
         result = run_sweep(plan, out, scheduler=args.scheduler, workers=args.workers,
                            threads=args.threads, progress=not args.quiet,
-                           retry_failed=args.retry_failed)
+                           retry_failed=args.retry_failed,
+                           scheduler_timeout=args.scheduler_timeout)
     except KeyboardInterrupt:
         print(_INTERRUPTED, file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -300,9 +321,11 @@ def cmd_critical(args: argparse.Namespace) -> int:
     if args.config:
         path = Path(args.config)
         try:
-            base = tomllib.loads(path.read_text())
+            base = tomllib.loads(path.read_text(encoding="utf-8"))
         except OSError as exc:
             raise SweepError(f"cannot read config {path}: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise SweepError(f"cannot read config {path}: not UTF-8 text ({exc.reason})") from None
         except tomllib.TOMLDecodeError as exc:
             raise SweepError(f"config {path} is not valid TOML: {exc}") from None
     for item in args.sets:
@@ -312,7 +335,8 @@ def cmd_critical(args: argparse.Namespace) -> int:
         res = find_critical(base=base, preset=args.preset, low=args.low, high=args.high,
                             out_dir=args.out, tol=args.tol, parallel=args.parallel,
                             param=args.param, scheduler=args.scheduler, workers=args.workers,
-                            threads=args.threads, progress=not args.quiet)
+                            threads=args.threads, progress=not args.quiet,
+                            scheduler_timeout=args.scheduler_timeout)
     except CriticalRunFailed as exc:
         print(f"capswim: error: {exc}", file=sys.stderr)
         return EXIT_NUMERICAL

@@ -54,7 +54,8 @@ __all__ = [
     "truncate_timeseries",
     "SnapshotRecord", "snapshot_path", "write_snapshot", "read_snapshot", "list_snapshots",
     "remove_snapshots", "write_xdmf",
-    "save_checkpoint", "load_checkpoint", "read_checkpoint", "Checkpoint", "remove_outputs",
+    "save_checkpoint", "load_checkpoint", "read_checkpoint", "Checkpoint", "CheckpointError",
+    "remove_outputs",
 ]
 
 
@@ -323,8 +324,11 @@ def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
     header, body = _timeseries_lines(path)
     columns = header.split(",")
     rows = [ln.split(",") for ln in body]
-    data = np.array([[float(v) for v in r] for r in rows if len(r) == len(columns)],
-                    dtype=float).reshape(-1, len(columns))
+    try:
+        data = np.array([[float(v) for v in r] for r in rows if len(r) == len(columns)],
+                        dtype=float).reshape(-1, len(columns))
+    except ValueError as exc:
+        raise RunDirectoryError(f"{str(path)!r} is not a capswim time series: {exc}") from None
     return {c: data[:, i].copy() for i, c in enumerate(columns)}
 
 
@@ -555,8 +559,16 @@ _CHECKPOINT_ADVICE = ("to start the run again from t = 0, delete that file and r
                       "'capswim run --resume DIR' (or start a new run with --out)")
 
 
-def _bad_checkpoint(path: Path, why: str) -> RunDirectoryError:
-    return RunDirectoryError(f"checkpoint {str(path)!r} cannot be read: {why}; {_CHECKPOINT_ADVICE}")
+class CheckpointError(RunDirectoryError):
+    """A ``checkpoint.npz`` that cannot be read: ``path`` and ``why``."""
+
+    def __init__(self, path: Path, why: str):
+        super().__init__(f"checkpoint {str(path)!r} cannot be read: {why}; {_CHECKPOINT_ADVICE}")
+        self.path, self.why = path, why
+
+
+def _bad_checkpoint(path: Path, why: str) -> CheckpointError:
+    return CheckpointError(path, why)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -585,7 +597,7 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
         with npz:
             # read every member now: a bit flip shows up as a CRC error of its member
             members = {name: npz[name] for name in npz.files}
-    except RunDirectoryError:
+    except CheckpointError:
         raise
     except ValueError as exc:     # numpy's own text would advise loading it unsafely: never
         why = ("it holds object arrays (a checkpoint never does; they are not unpickled)"

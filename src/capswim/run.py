@@ -348,8 +348,7 @@ class _Session:
         try:
             book = _Bookkeeping(**cp.bookkeeping)
         except TypeError as exc:
-            raise io.RunDirectoryError(f"checkpoint {str(path)!r} cannot be read: its bookkeeping "
-                                       f"is not capswim's ({exc}); {io._CHECKPOINT_ADVICE}") from None
+            raise io.CheckpointError(path, f"its bookkeeping is not capswim's ({exc})") from None
         self.book = dataclasses.replace(book, sessions=book.sessions + 1,
                                         config_changes=(*book.config_changes, *changes))
         if any("interval" in change.split(":")[0] for change in changes):

@@ -124,8 +124,8 @@ def capsule_figure(run_dir: str | Path, *, snapshot: int = -1) -> Figure:
     return fig
 
 
-def plot_run(run_dir: str | Path) -> list[Path]:
-    """Make every figure the run directory has data for, under ``<run_dir>/plots/``.
+def plot_run(run_dir: str | Path, *, out_dir: str | Path | None = None) -> list[Path]:
+    """Make every figure the run directory has data for, under ``out_dir`` (default ``<run_dir>/plots/``).
 
     ``trajectory`` (needs the squirmer), ``damage`` and ``capsule`` (need the
     capsule), each as PNG and PDF. Returns the paths written.
@@ -142,7 +142,7 @@ def plot_run(run_dir: str | Path) -> list[Path]:
         makers += [("damage", damage_figure), ("capsule", capsule_figure)]
     paths: list[Path] = []
     for name, make in makers:
-        paths += save_figure(make(run_dir), run_dir / io.PLOTS_DIR / name)
+        paths += save_figure(make(run_dir), Path(out_dir or run_dir / io.PLOTS_DIR) / name)
     return paths
 
 

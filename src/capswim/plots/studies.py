@@ -45,6 +45,9 @@ __all__ = ["phase_points", "phase_diagram", "critical_marks", "damage_histories"
 
 def _kind(path: Path) -> str:
     path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"DIR: {str(path)!r} is a file, not a run, sweep or critical-search "
+                         f"directory")
     if not path.is_dir():
         raise ValueError(f"DIR: directory {str(path)!r} does not exist")
     if (path / io.CASES_FILE).exists():
@@ -71,13 +74,19 @@ def _sweep_rows(sweep_dir: Path) -> tuple[list[str], list[dict]]:
 
 def _critical_docs(sweep_dir: Path, extra: Iterable[Path]) -> list[dict]:
     paths = [sweep_dir / io.CRITICAL_FILE, *sorted(sweep_dir.glob(f"*/{io.CRITICAL_FILE}"))]
+    given = []
     for p in extra:
         p = Path(p)
-        paths.append(p / io.CRITICAL_FILE if p.is_dir() else p)
+        p = p / io.CRITICAL_FILE if p.is_dir() else p
+        if not p.is_file():
+            raise ValueError(f"--critical: {str(p)!r} does not exist")
+        given.append(p)
     docs = []
-    for p in dict.fromkeys(paths):
+    for p in dict.fromkeys(paths + given):
         doc = io.read_json_if_present(p) if p.exists() else None
-        if doc and doc.get("bracket"):
+        if p in given and not isinstance(doc, dict):
+            raise ValueError(f"--critical: {str(p)!r} is not a critical.json (unreadable JSON)")
+        if isinstance(doc, dict) and doc.get("bracket"):
             docs.append(doc)
     return docs
 
@@ -438,12 +447,14 @@ def plot_directory(path: Path | str, *, x: str | None = None, y: str | None = No
     """Every figure of a run, sweep or critical-search directory; the files written."""
     path = Path(path)
     kind = _kind(path)
+    if critical:
+        _critical_docs(path, critical)            # every --critical PATH exists and reads
     if kind == "sweep":
         return plot_sweep(path, x=x, y=y, cases=cases, times=times, critical=critical,
                           out_dir=out_dir, formats=formats)
     if kind == "critical":
         return critical_plot(path, out_dir=out_dir, formats=formats)
-    paths = list(plot_run(path))
+    paths = list(plot_run(path) if out_dir is None else plot_run(path, out_dir=out_dir))
     if times:
         paths += damage_fields(path, times=times, out_dir=out_dir, formats=formats)
     return paths

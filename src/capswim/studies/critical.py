@@ -53,6 +53,16 @@ class CriticalResult:
         return self.high - self.low
 
 
+def check_bracket(low: float, high: float, tol: float) -> None:
+    """SweepError unless ``low < high`` are finite and ``tol`` a usable positive width."""
+    if not (math.isfinite(low) and math.isfinite(high) and low < high):
+        raise SweepError(f"low, high: need finite low < high, got {low!r}, {high!r}")
+    if not (tol > 0 and math.isfinite(tol)):
+        raise SweepError(f"tol: must be a positive number, got {tol!r}")
+    if tol < 1e-9 * max(abs(low), abs(high)):
+        raise SweepError(f"tol: {tol!r} is below the resolution of the values")
+
+
 def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float, high: float,
                     *, tol: float = 0.01, parallel: int = 2,
                     on_round: Callable[[CriticalResult], None] | None = None) -> CriticalResult:
@@ -71,12 +81,7 @@ def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float
     rupture is kept. Values are rounded to 12 significant digits.
     ``on_round`` is called with the bracket after every round.
     """
-    if not (math.isfinite(low) and math.isfinite(high) and low < high):
-        raise SweepError(f"low, high: need finite low < high, got {low!r}, {high!r}")
-    if not (tol > 0 and math.isfinite(tol)):
-        raise SweepError(f"tol: must be a positive number, got {tol!r}")
-    if tol < 1e-9 * max(abs(low), abs(high)):
-        raise SweepError(f"tol: {tol!r} is below the resolution of the values")
+    check_bracket(low, high, tol)
     if not (isinstance(parallel, int) and parallel >= 1):
         raise SweepError(f"parallel: must be an integer >= 1, got {parallel!r}")
     evaluations: list[tuple[float, str, int]] = []
@@ -145,7 +150,8 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
                   out_dir: Path | str, tol: float = 0.01, parallel: int | None = None,
                   param: str = "capsule.Ca", client=None, scheduler: str | None = None,
                   workers: int | None = None, threads: int = 1, progress: bool = True,
-                  runner: Callable | None = None) -> CriticalResult:
+                  runner: Callable | None = None,
+                  scheduler_timeout: float = 10.0) -> CriticalResult:
     """The critical value of ``param`` (Ca_0 by default) for a configuration.
 
     base: the configuration as a nested dict (without ``param``'s value, which
@@ -162,6 +168,7 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     """
     from capswim.config import config_from_dict, config_to_dict
 
+    check_bracket(low, high, tol)                 # before any directory or cluster exists
     out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
     label = param.rsplit(".", 1)[-1]
 
@@ -217,7 +224,7 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
         if client is None:
             gpus = cuda_gpus([make(low)]) if scheduler is None else None
             client = stack.enter_context(open_client(scheduler, workers=workers, threads=threads,
-                                                     gpus=gpus))
+                                                     gpus=gpus, timeout=scheduler_timeout))
         k = parallel if parallel is not None else n_workers(client)
         try:
             result = critical_search(evaluate_on(client, k), low, high, tol=tol, parallel=k,

@@ -15,15 +15,22 @@ also bounds the threads on an external Dask cluster).
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import dataclasses
+import json
 import os
+import re
+import logging
+import socket
 import sys
 import uuid
 import warnings
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
+
+import tomli_w
 
 from .. import io
 from ..errors import SweepError
@@ -32,6 +39,13 @@ from .results import read_summary, record, write_plan, write_results
 
 __all__ = ["SweepResult", "thread_environment", "run_case", "open_client", "cuda_gpus",
            "n_workers", "run_cases", "check_reusable", "run_sweep"]
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+_log = logging.getLogger("capswim.studies")
 
 _THREAD_VARIABLES = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
                      "MKL_NUM_THREADS")
@@ -74,8 +88,19 @@ def run_case(config: Any, case_dir: str, *, threads: int = 1,
     if done is not None:
         return record(done)
     runner = runner or _default_runner
+    resume = _resumable(case_dir)
+    if resume and (case_dir / io.CHECKPOINT_FILE).exists():
+        try:
+            io.read_checkpoint(case_dir / io.CHECKPOINT_FILE)
+        except io.CheckpointError as exc:
+            if not retry_failed:
+                return record(read_summary(case_dir), status="failed",
+                              reason=f"unreadable checkpoint {str(exc.path)!r} ({exc.why}); "
+                                     f"re-run the sweep with --retry-failed to restart this "
+                                     f"case from t = 0")
+            io.remove_outputs(case_dir)                 # --retry-failed: from the beginning
     try:
-        result = runner(config, case_dir, resume=_resumable(case_dir), progress=False)
+        result = runner(config, case_dir, resume=resume, progress=False)
     except Exception as exc:  # noqa: BLE001 - every failure is a result here
         return record(read_summary(case_dir), status="failed",
                        reason=f"{type(exc).__name__}: {exc}")
@@ -122,13 +147,67 @@ def cuda_gpus(configs) -> list[str] | None:
     return visible_gpus() or None
 
 
+_ADDRESS = re.compile(r"^(?:(?:tcp|tls|ws|wss)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):(\d{1,5})/?$")
+
+
+def _scheduler_address(scheduler: str) -> str:
+    """The address of ``--scheduler``: itself, or the ``address`` of a scheduler JSON file."""
+    if not isinstance(scheduler, str) or not scheduler.strip():
+        raise SweepError(f"--scheduler {scheduler!r}: expected tcp://HOST:PORT or a scheduler "
+                         f"JSON file")
+    if "://" in scheduler or not (scheduler.endswith(".json") or os.sep in scheduler):
+        return scheduler
+    try:
+        info = json.loads(Path(scheduler).read_text(encoding="utf-8"))
+        address = info["address"]
+        if not isinstance(address, str):
+            raise TypeError(address)
+    except OSError as exc:
+        raise SweepError(f"--scheduler {scheduler!r}: cannot read the scheduler file: "
+                         f"{exc.strerror or exc}") from None
+    except (ValueError, KeyError, TypeError):
+        raise SweepError(f"--scheduler {scheduler!r}: not a Dask scheduler file (JSON with "
+                         f"an 'address')") from None
+    return address
+
+
+def connect(scheduler: str, *, timeout: float = 10.0):
+    """A Client on a running scheduler, or SweepError within about ``timeout`` seconds.
+
+    The address is checked first (``tcp://HOST:PORT``, ``HOST:PORT``, or a
+    scheduler JSON file; a malformed one, an unknown host or a refused port
+    fail at once); a port that accepts but never answers fails after
+    ``timeout`` (``--scheduler-timeout``).
+    """
+    from distributed import Client
+
+    address = _scheduler_address(scheduler)
+    if not address.startswith("inproc://"):
+        m = _ADDRESS.match(address)
+        if m is None or not 0 < int(m.group(2)) < 65536:
+            raise SweepError(f"--scheduler {scheduler!r}: malformed address {address!r}; "
+                             f"expected tcp://HOST:PORT (port 1-65535) or a scheduler JSON file")
+        host, port = m.group(1).strip("[]"), int(m.group(2))
+        try:
+            socket.create_connection((host, port), timeout=min(timeout, 5.0)).close()
+        except OSError as exc:
+            raise SweepError(f"cannot reach the Dask scheduler at {address}: "
+                             f"{exc.strerror or exc}") from None
+    try:
+        return Client(address, timeout=f"{timeout}s")
+    except (OSError, asyncio.TimeoutError, ValueError) as exc:
+        raise SweepError(f"the Dask scheduler at {address} did not answer within {timeout:g} s "
+                         f"(--scheduler-timeout): {type(exc).__name__}: {exc}") from None
+
+
 @contextlib.contextmanager
 def open_client(scheduler: str | None = None, *, workers: int | None = None,
-                threads: int = 1, gpus=None):
+                threads: int = 1, gpus=None, timeout: float = 10.0):
     """A ``dask.distributed.Client``: on ``scheduler`` (an address such as
-    ``tcp://host:8786``, or a scheduler JSON file) if given, else on a
-    ``LocalCluster`` of ``workers`` processes (default cpu_count // threads)
-    with one Dask thread each and ``threads`` compute threads per process.
+    ``tcp://host:8786``, or a scheduler JSON file; :func:`connect`, waiting at
+    most ``timeout`` seconds) if given, else on a ``LocalCluster`` of
+    ``workers`` processes (default cpu_count // threads) with one Dask thread
+    each and ``threads`` compute threads per process.
     ``gpus`` (``CUDA_VISIBLE_DEVICES`` entries, local clusters only): worker
     ``i`` sees only ``gpus[i % len(gpus)]``, and ``workers`` defaults to
     ``len(gpus)`` (:class:`capswim.studies.gpus.OneGpuPerWorker`).
@@ -138,10 +217,7 @@ def open_client(scheduler: str | None = None, *, workers: int | None = None,
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
-        if scheduler.endswith(".json") and Path(scheduler).exists():
-            client = Client(scheduler_file=scheduler)
-        else:
-            client = Client(scheduler, timeout="30s")
+        client = connect(scheduler, timeout=timeout)
         try:
             yield client
         finally:
@@ -262,7 +338,8 @@ def check_reusable(case: Case, case_dir: Path) -> None:
 
 def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: str | None = None,
               workers: int | None = None, threads: int = 1, progress: bool = True,
-              retry_failed: bool = False, runner: Callable | None = None) -> SweepResult:
+              retry_failed: bool = False, runner: Callable | None = None,
+              scheduler_timeout: float = 10.0) -> SweepResult:
     """Run every case of ``plan`` under ``out_dir/cases/<name>`` on Dask.
 
     client: an existing ``distributed.Client``; else one is opened with
@@ -273,35 +350,73 @@ def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: s
     ``runner`` replaces ``capswim.run.run`` (for tests).
     """
     out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
+    check_sweep_directory(plan, out_dir)
     for case in plan.cases:
         check_reusable(case, out_dir / io.CASES_DIR / case.name)
-    write_plan(plan, out_dir)
-    records: dict[str, dict] = {}
-    jobs = {}
-    for case in plan.cases:
-        case_dir = out_dir / io.CASES_DIR / case.name
-        done = _finished(read_summary(case_dir), retry_failed)
-        if done is not None:
-            records[case.name] = record(done)
-        else:
-            jobs[case.name] = (case.config, case_dir)
-    reused = len(records)
+    with contextlib.ExitStack() as stack:
+        if client is None and scheduler is not None:     # a bad address: nothing written
+            client = stack.enter_context(open_client(scheduler, timeout=scheduler_timeout))
+        write_plan(plan, out_dir)
+        records: dict[str, dict] = {}
+        jobs = {}
+        for case in plan.cases:
+            case_dir = out_dir / io.CASES_DIR / case.name
+            summary = read_summary(case_dir)
+            if summary is None and (case_dir / io.SUMMARY_FILE).exists():
+                _log.warning("case %s: its %s cannot be read; the case is run again (resumed "
+                             "from its checkpoint)", case.name, io.SUMMARY_FILE)
+            done = _finished(summary, retry_failed)
+            if done is not None:
+                records[case.name] = record(done)
+            else:
+                jobs[case.name] = (case.config, case_dir)
+        reused = len(records)
 
-    def case_done(name, rec):
-        records[name] = rec
+        def case_done(name, rec):
+            records[name] = rec
+            write_results(plan, out_dir, records)
+
         write_results(plan, out_dir, records)
-
-    write_results(plan, out_dir, records)
-    if jobs:
-        with contextlib.ExitStack() as stack:
+        if jobs:
             if client is None:
-                gpus = cuda_gpus(c for c, _ in jobs.values()) if scheduler is None else None
-                client = stack.enter_context(open_client(scheduler, workers=workers,
-                                                         threads=threads, gpus=gpus))
+                gpus = cuda_gpus(c for c, _ in jobs.values())
+                client = stack.enter_context(open_client(workers=workers, threads=threads,
+                                                         gpus=gpus))
             run_cases(client, jobs, on_done=case_done, progress=progress, desc="sweep",
                       initial=reused, total=len(plan.cases), threads=threads,
                       runner=runner, retry_failed=retry_failed)
     return SweepResult(out_dir=out_dir, records=dict(records), reused=reused)
+
+
+def check_sweep_directory(plan: SweepPlan, out_dir: Path) -> None:
+    """Refuse to write a sweep into a run directory, another sweep's directory or a
+    folder of other files; the same sweep (equal ``sweep.toml``) continues there."""
+    if not out_dir.exists():
+        return
+    if not out_dir.is_dir():
+        raise SweepError(f"sweep directory {str(out_dir)!r} exists and is not a directory; "
+                         f"choose another --out")
+    stored = out_dir / io.SWEEP_FILE
+    if stored.is_file():
+        try:
+            old = tomllib.loads(stored.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise SweepError(f"{str(stored)!r} cannot be read ({type(exc).__name__}); "
+                             f"choose another --out") from None
+        new = tomllib.loads(tomli_w.dumps(dict(plan.effective)))
+        if old != new:
+            raise SweepError(f"{str(out_dir)!r} holds another sweep (its {io.SWEEP_FILE} "
+                             f"differs: another configuration of the cases); re-run that "
+                             f"sweep there, or choose another --out")
+        return
+    if (out_dir / io.CONFIG_FILE).exists() or (out_dir / io.CHECKPOINT_FILE).exists():
+        raise SweepError(f"{str(out_dir)!r} is a run directory, not a sweep directory; "
+                         f"choose another --out")
+    leftovers = {p.name for p in out_dir.iterdir()} - {io.CASES_DIR, f".{io.SWEEP_FILE}.tmp"}
+    if leftovers or any((out_dir / io.CASES_DIR).glob("*")):
+        raise SweepError(f"{str(out_dir)!r} exists and holds other files "
+                         f"({', '.join(sorted(leftovers)[:3]) or io.CASES_DIR}), not a sweep; "
+                         f"choose another --out")
 
 
 # ---------------------------------------------------------------------------

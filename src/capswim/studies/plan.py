@@ -23,6 +23,7 @@ case names stay readable).
 
 from __future__ import annotations
 
+import collections
 import copy
 import dataclasses
 import hashlib
@@ -42,12 +43,14 @@ else:  # pragma: no cover
 
 from ..errors import SweepError
 
-__all__ = ["Case", "SweepPlan", "expand_values", "format_value", "case_names", "parse_set",
+__all__ = ["MAX_CASES", "Case", "SweepPlan", "expand_values", "format_value", "case_names", "parse_set",
            "parse_sweep", "load_sweep", "round_value", "sanitise_name", "set_dotted"]
 
 _TOP_KEYS = {"base", "preset", "fixed", "vary", "zip", "description"}
 _NAME_MAX = 80
 _SIG_DIGITS = 12
+_MAX_VALUES = 100_000       #: values one [vary]/[zip] entry may stand for
+MAX_CASES = 100_000         #: a larger sweep needs ``yes=True`` (``capswim sweep --yes``)
 
 # ---------------------------------------------------------------------------
 # values and names
@@ -75,6 +78,9 @@ def expand_values(key: str, spec: Any) -> list:
     if isinstance(spec, list):
         if not spec:
             raise SweepError(f"{key}: empty list of values")
+        bad = [v for v in spec if isinstance(v, float) and not math.isfinite(v)]
+        if bad:
+            raise SweepError(f"{key}: values must be finite, got {bad[0]!r}")
         return list(spec)
     if not isinstance(spec, dict):
         raise SweepError(f"{key}: expected a list of values or a range table "
@@ -84,21 +90,26 @@ def expand_values(key: str, spec: Any) -> list:
         raise SweepError(f"{key}: a range table takes start, stop and exactly one of "
                          f"num or step, got keys {sorted(keys)}")
     start, stop = spec["start"], spec["stop"]
-    if not (_is_number(start) and _is_number(stop)):
-        raise SweepError(f"{key}: start and stop must be numbers, got {start!r}, {stop!r}")
+    if not (_is_number(start) and _is_number(stop) and math.isfinite(start)
+            and math.isfinite(stop)):
+        raise SweepError(f"{key}: start and stop must be finite numbers, got {start!r}, {stop!r}")
     if "num" in spec:
         num = spec["num"]
-        if not isinstance(num, int) or isinstance(num, bool) or num < 1:
-            raise SweepError(f"{key}: num must be an integer >= 1, got {num!r}")
+        if not isinstance(num, int) or isinstance(num, bool) or not 1 <= num <= _MAX_VALUES:
+            raise SweepError(f"{key}: num must be an integer in [1, {_MAX_VALUES}], got {num!r}")
         if num == 1:
             return [start]
         return [round_value(start + (stop - start) * i / (num - 1)) for i in range(num)]
     step = spec["step"]
-    if not _is_number(step) or step == 0 or (stop - start) * step < 0:
+    if (not _is_number(step) or not math.isfinite(step) or step == 0
+            or (stop - start) * step < 0):
         raise SweepError(f"{key}: step must be a non-zero number going from start "
                          f"to stop, got step={step!r} for start={start!r}, stop={stop!r}")
-    n = int(math.floor((stop - start) / step + 1e-9)) + 1
-    if n > 100_000:
+    ratio = (stop - start) / step
+    if not ratio < _MAX_VALUES:
+        raise SweepError(f"{key}: more than {_MAX_VALUES} values: is the step {step!r} meant?")
+    n = int(math.floor(ratio + 1e-9)) + 1
+    if n > _MAX_VALUES:
         raise SweepError(f"{key}: {n} values: is the step {step!r} meant?")
     if all(isinstance(v, int) for v in (start, stop, step)):
         return [start + i * step for i in range(n)]
@@ -145,11 +156,12 @@ def case_names(cases: Sequence[Mapping[str, Any]]) -> list[str]:
     labels = _short_labels(keys)
     names = [sanitise_name("_".join(f"{labels[k]}={format_value(v)}" for k, v in c.items()))
              for c in cases]
+    counts = collections.Counter(names)          # linear in the cases (no names.count)
     out = []
     for name, params in zip(names, cases):
         if len(name) > _NAME_MAX:
             name = f"{name[:_NAME_MAX - 9]}_{_digest(params)}"
-        elif names.count(name) > 1 or not name:
+        elif counts[name] > 1 or not name:
             name = f"{name}_{_digest(params)}" if name else _digest(params)
         out.append(name)
     if len(set(out)) != len(out):
@@ -224,7 +236,7 @@ def _zip_groups(data: Any) -> list[dict]:
     return groups
 
 
-def _grid(vary: Mapping[str, Any], zips: list[dict]) -> list[dict]:
+def _grid(vary: Mapping[str, Any], zips: list[dict], max_cases: int | None) -> list[dict]:
     """All cases: the product of every [vary] entry and every [zip] group."""
     axes: list[list[dict]] = []
     for key, spec in vary.items():
@@ -241,17 +253,23 @@ def _grid(vary: Mapping[str, Any], zips: list[dict]) -> list[dict]:
         axes.append([{k: columns[k][j] for k in columns} for j in range(n)])
     if not axes:
         raise SweepError("nothing to vary: give at least one parameter in [vary] or [zip]")
+    n_cases = math.prod(len(a) for a in axes)
+    if max_cases is not None and n_cases > max_cases:
+        raise SweepError(f"the sweep has {n_cases} cases, more than {max_cases}: give --yes "
+                         f"(yes=True) to run it anyway")
     return [{k: v for part in combo for k, v in part.items()} for combo in itertools.product(*axes)]
 
 
 def parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
                 source: Path | str | None = None, preset: str | None = None,
-                sets: Iterable[str] = ()) -> SweepPlan:
+                sets: Iterable[str] = (), yes: bool = False) -> SweepPlan:
     """Validate a sweep (the parsed TOML) and build every case's configuration.
 
     base_dir: folder that a relative ``base`` is read from. preset, sets:
     command-line overrides of the file's ``preset`` and additions to its
-    ``[fixed]`` (``"section.key=value"`` strings). Raises :class:`SweepError`
+    ``[fixed]`` (``"section.key=value"`` strings). More than :data:`MAX_CASES`
+    cases need ``yes=True``; the plan is built in time linear in its cases.
+    Raises :class:`SweepError`
     for a malformed sweep and ``capswim.config.ConfigError`` (prefixed by the
     case name) for a configuration that the config module rejects.
     """
@@ -268,9 +286,11 @@ def parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
             raise SweepError(f"base: expected a path string, got {data['base']!r}")
         base_path = (Path(base_dir) / data["base"]).resolve()
         try:
-            base_cfg = tomllib.loads(base_path.read_text())
+            base_cfg = tomllib.loads(base_path.read_text(encoding="utf-8"))
         except OSError as exc:
             raise SweepError(f"base: cannot read {base_path}: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise SweepError(f"base: cannot read {base_path}: not UTF-8 text ({exc.reason})") from None
         except tomllib.TOMLDecodeError as exc:
             raise SweepError(f"base: {base_path} is not valid TOML: {exc}") from None
     fixed = dict(data.get("fixed", {}))
@@ -290,7 +310,7 @@ def parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
             if k in fixed:
                 raise SweepError(f"{k}: both fixed and varied")
             varied.append(k)
-    grid = _grid(vary, zips)
+    grid = _grid(vary, zips, None if yes else MAX_CASES)
     grid = [{k: c[k] for k in varied} for c in grid]
     names = case_names(grid)
     cases, errors = [], {}
@@ -321,13 +341,15 @@ def parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
 
 
 def load_sweep(path: Path | str, *, preset: str | None = None,
-               sets: Iterable[str] = ()) -> SweepPlan:
+               sets: Iterable[str] = (), yes: bool = False) -> SweepPlan:
     """Read and validate a sweep file (see :func:`parse_sweep`)."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise SweepError(f"cannot read sweep file {path}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise SweepError(f"cannot read sweep file {path}: not UTF-8 text ({exc.reason})") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepError(f"sweep file {path} is not valid TOML: {exc}") from None
-    return parse_sweep(data, base_dir=path.parent, source=path, preset=preset, sets=sets)
+    return parse_sweep(data, base_dir=path.parent, source=path, preset=preset, sets=sets, yes=yes)

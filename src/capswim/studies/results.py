@@ -17,6 +17,7 @@ table. The file names are :mod:`capswim.io`'s.
 from __future__ import annotations
 
 import csv
+import json
 import io as _text_io
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -71,8 +72,9 @@ def write_plan(plan: SweepPlan, out_dir: Path) -> None:
     """Write ``sweep.toml`` and ``cases.csv`` of a sweep directory."""
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / io.CASES_DIR).mkdir(exist_ok=True)
-    head = f"# effective sweep{f' from {plan.source}' if plan.source else ''}; " \
-           "re-run with: capswim sweep <this file> --out <this folder>\n"
+    # the source path is JSON-escaped: a file name with a newline cannot end the comment
+    source = f" from {json.dumps(str(plan.source))}" if plan.source else ""
+    head = f"# effective sweep{source}; re-run with: capswim sweep <this file> --out <this folder>\n"
     io.atomic_write_text(out_dir / io.SWEEP_FILE, head + tomli_w.dumps(dict(plan.effective)))
     rows = [{"name": c.name, **c.params} for c in plan.cases]
     io.atomic_write_text(out_dir / io.CASES_FILE, _csv_text(("name",) + plan.varied, rows))
