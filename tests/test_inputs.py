@@ -300,6 +300,8 @@ def test_a_directory_left_by_a_kill_in_its_first_write_is_reused(capsys, tmp_pat
     out = tmp_path / "r"
     out.mkdir()
     (out / ".config.toml.tmp").write_text("[capsule")                  # torn first write
+    status, _, err = cli(capsys, "run", "--resume", out)
+    assert_error(status, err, "killed while writing its first file", f"--out {out}")
     status, _, err = cli(capsys, "run", *TINY, "--out", out)
     assert status == EXIT_OK, err
     assert not (out / ".config.toml.tmp").exists() and (out / io.CONFIG_FILE).is_file()

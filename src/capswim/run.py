@@ -209,6 +209,10 @@ def _fingerprint_changes(stored: Mapping[str, Any], config: Config, out: Path) -
 
 def _resume_config(config: Any, out: Path) -> Config:
     if not (out / io.CONFIG_FILE).is_file():
+        if out.is_dir() and [p.name for p in out.iterdir()] == [f".{io.CONFIG_FILE}.tmp"]:
+            raise io.RunDirectoryError(
+                f"cannot resume {str(out)!r}: the run was killed while writing its first file; "
+                f"nothing ran yet: start it again with --out {out}")
         raise io.RunDirectoryError(f"cannot resume {str(out)!r}: it has no {io.CONFIG_FILE} "
                                    f"(not a capswim run directory)")
     try:
