@@ -6,7 +6,11 @@ exit 3 with one line; a valid run is exit 0; never a traceback. Each class of
 issue 10 has its cases here, run through :func:`capswim.cli.main` in-process
 (or in a subprocess where the exit status and stderr of a real process
 matter), and a Hypothesis fuzzer over config values and ``--set`` strings on
-tiny real runs (squirmer alone or capsule alone at mesh level 1, two steps).
+tiny real runs (squirmer alone or capsule alone at mesh level 1, two steps;
+bounded: 40 + 60 derandomized examples, 60 s deadline each). The sweep case
+test on real Dask workers is marked ``e2e`` (it shares the session cluster
+of tests/conftest.py); the rest of the module runs in about 30 s on a busy
+2-core machine.
 """
 
 from __future__ import annotations
@@ -606,6 +610,7 @@ def test_critical_checks_its_bracket_before_anything_starts(capsys, tmp_path, lo
     assert not (tmp_path / "c").exists()
 
 
+@pytest.mark.e2e                                   # real runs on the session's Dask workers
 def test_a_case_with_a_damaged_checkpoint_or_summary(capsys, tmp_path, dask_client):
     path = sweep_file(tmp_path, SWEEP.replace("[-1, 1]", "[-1]"))
     out = tmp_path / "s"
