@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import warnings
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -114,6 +115,9 @@ def _run_config(args: argparse.Namespace):
     # with --resume, a CONFIG, --preset or --set must agree with DIR/config.toml
     base = args.config if args.config is not None else Path(args.resume) / "config.toml"
     if not Path(base).is_file():
+        from .run import _resume_config
+
+        _resume_config(None, Path(args.resume))       # says why (killed first write, ...)
         raise CliError(f"cannot resume {args.resume!r}: it has no config.toml")
     return load_config(base, preset=args.preset, overrides=args.overrides)
 
@@ -188,8 +192,13 @@ def cmd_plot(args: argparse.Namespace, *, make_problem: Callable | None = None) 
     try:
         paths = plot_directory(args.dir, x=args.x, y=args.y, cases=args.cases, times=args.times,
                                critical=args.critical, out_dir=args.out)
-    except (ValueError, OSError) as exc:   # a directory or option that cannot be plotted
-        raise CliError(str(exc)) from exc
+    except OSError as exc:               # a file that cannot be read or written
+        raise CliError(f"cannot plot {args.dir!r}: {_os_error_message(exc)}") from None
+    except (KeyError, TypeError, IndexError) as exc:     # a file of DIR that is malformed
+        raise CliError(f"cannot plot {args.dir!r}: a file there is malformed "
+                       f"({type(exc).__name__}: {exc})") from None
+    except ValueError as exc:            # a directory or option that cannot be plotted
+        raise CliError(str(exc)) from None
     for p in paths:
         print(p)
     return EXIT_OK
@@ -212,11 +221,23 @@ def _positive_int(text: str) -> int:
     return n
 
 
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not (0 < v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return v
+
+
 def _add_cluster_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("Dask cluster")
     g.add_argument("--scheduler", metavar="ADDRESS",
                    help="address of a running Dask scheduler (tcp://host:8786) or its "
                         "scheduler JSON file; default: a local cluster")
+    g.add_argument("--scheduler-timeout", type=_positive_float, default=10.0, metavar="SECONDS",
+                   help="how long to wait for --scheduler to answer (default 10)")
     g.add_argument("--workers", type=_positive_int, metavar="N",
                    help="worker processes of the local cluster (default: cores // threads)")
     g.add_argument("--threads", type=_positive_int, default=1, metavar="T",
@@ -239,7 +260,10 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="add a fixed override, section.key=TOML value (repeatable)")
     p.add_argument("--retry-failed", action="store_true",
-                   help="re-run cases whose run failed numerically")
+                   help="re-run cases whose run failed (numerically, or on an unreadable "
+                        "checkpoint: those restart from t = 0)")
+    p.add_argument("--yes", action="store_true",
+                   help="run a sweep of more than 100 000 cases")
     _add_cluster_options(p)
     p.set_defaults(func=cmd_sweep)
     return p
@@ -249,12 +273,13 @@ def cmd_sweep(args: argparse.Namespace, *, make_problem: Callable | None = None)
     """``capswim sweep``: exit 0 when the sweep ran; bad input raises ValueError."""
     from .studies import load_sweep, run_sweep
 
-    plan = load_sweep(args.sweep_file, preset=args.preset, sets=args.sets)
+    plan = load_sweep(args.sweep_file, preset=args.preset, sets=args.sets, yes=args.yes)
     out = Path(args.out) if args.out else Path(Path(args.sweep_file).stem)
     try:
         result = run_sweep(plan, out, scheduler=args.scheduler, workers=args.workers,
                            threads=args.threads, progress=not args.quiet,
-                           retry_failed=args.retry_failed, make_problem=make_problem)
+                           retry_failed=args.retry_failed, make_problem=make_problem,
+                           scheduler_timeout=args.scheduler_timeout)
     except KeyboardInterrupt:
         print(_INTERRUPTED, file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -302,9 +327,11 @@ def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = No
     if args.config:
         path = Path(args.config)
         try:
-            base = tomllib.loads(path.read_text())
+            base = tomllib.loads(path.read_text(encoding="utf-8"))
         except OSError as exc:
             raise SweepError(f"cannot read config {path}: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise SweepError(f"cannot read config {path}: not UTF-8 text ({exc.reason})") from None
         except tomllib.TOMLDecodeError as exc:
             raise SweepError(f"config {path} is not valid TOML: {exc}") from None
     for item in args.sets:
@@ -315,7 +342,7 @@ def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = No
                             out_dir=args.out, tol=args.tol, parallel=args.parallel,
                             param=args.param, scheduler=args.scheduler, workers=args.workers,
                             threads=args.threads, progress=not args.quiet,
-                            make_problem=make_problem)
+                            make_problem=make_problem, scheduler_timeout=args.scheduler_timeout)
     except CriticalRunFailed as exc:
         print(f"capswim: error: {exc}", file=sys.stderr)
         return EXIT_NUMERICAL
@@ -365,19 +392,48 @@ def _log_to_stderr() -> logging.Handler:
     return handler
 
 
+def _warning_to_log(message, category, filename, lineno, file=None, line=None) -> None:
+    """A Python warning (NumPy's RuntimeWarning of a failing step, ...) goes to run.log, not stderr."""
+    logging.getLogger("capswim.run").info("%s: %s (%s:%s)", category.__name__, message,
+                                          filename, lineno)
+
+
+def _os_error_message(exc: OSError) -> str:
+    """``cannot use 'FILE': reason`` for an OSError (a file that cannot be read or written)."""
+    names = [n for n in (exc.filename, getattr(exc, "filename2", None)) if n is not None]
+    reason = exc.strerror or str(exc)
+    if names:
+        return f"cannot use {' -> '.join(repr(str(n)) for n in names)}: {reason}"
+    return f"input/output error: {reason}"
+
+
 def main(argv: Sequence[str] | None = None, *, make_problem: Callable | None = None) -> int:
     """Entry point of the ``capswim`` console script; returns the exit status.
 
     argv: the arguments (default ``sys.argv[1:]``). make_problem: the factory
     of the problem every run drives (see :func:`capswim.run.run`; None: the
     stepper's), handed to the command's handler.
+
+    Exit status: 0 success, 2 bad input (one ``capswim: error:`` line: a
+    configuration error, a file that cannot be read, written or decoded, an
+    unusable directory, an absurd amount of work), 3 numerical failure, 130
+    interrupted. Python warnings go to the run's ``run.log``, not stderr.
     """
     args = build_parser().parse_args(argv)
     handler = _log_to_stderr()
     try:
-        return args.func(args, make_problem=make_problem)
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            warnings.showwarning = _warning_to_log
+            return args.func(args, make_problem=make_problem)
     except _bad_input_errors() as exc:
         print(f"capswim: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        print(f"capswim: error: {_os_error_message(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except UnicodeError as exc:
+        print(f"capswim: error: a file is not UTF-8 text: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("capswim: interrupted; continue with 'capswim run --resume DIR'", file=sys.stderr)

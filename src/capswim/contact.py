@@ -51,7 +51,7 @@ from scipy.spatial import cKDTree
 
 from .kernels.cpu import dual_kernel
 from .mesh import Mesh
-from .validation import check_mesh, check_points, positive
+from .validation import check_mesh, check_points, positive, real
 from .quadrature import near_pairs
 
 __all__ = [
@@ -407,8 +407,9 @@ def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: floa
         Squirmer node positions (``a_s``).
     capsule_mesh : Mesh
         The deformed capsule (``N`` nodes).
-    alpha1 : float > 0, keyword-only
-        Strength (``mu U0``; paper 1000).
+    alpha1 : float >= 0, keyword-only
+        Strength (``mu U0``; paper 1000); 0 means no repulsion (zero forces,
+        the gap still measured, a node on the membrane allowed).
     alpha2 : float > 0, keyword-only
         Inverse range (``1/a_s``; paper 50).
     cutoff : float > 0 (inf allowed), keyword-only
@@ -424,11 +425,11 @@ def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: floa
     ------
     ValueError
         For bad arguments, and when a squirmer node lies exactly on the
-        membrane (``r = 0``, where the force is infinite).
+        membrane (``r = 0``, where the force is infinite) with ``alpha1 > 0``.
     """
     x = check_points("squirmer_nodes", squirmer_nodes)
     mesh = check_mesh("capsule_mesh", capsule_mesh)
-    alpha1 = positive("alpha1", alpha1)
+    alpha1 = real("alpha1", alpha1, nonnegative=True)
     alpha2 = positive("alpha2", alpha2)
     cutoff = positive("cutoff", cutoff, allow_inf=True)
     if distance not in ("surface", "nodes"):
@@ -454,6 +455,8 @@ def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: floa
                    else _min_gap_surface(x, mesh, _face_radius(mesh)))
         p = p_all[hit]
 
+    if alpha1 == 0.0:               # no repulsion: only the gap is measured
+        return Repulsion(on_squirmer, on_capsule, min_gap, 0)
     if min_gap == 0.0:
         raise ValueError("a squirmer node lies exactly on the membrane (r = 0): "
                          "the repulsion is infinite there")

@@ -56,7 +56,7 @@ from .adaptive import loop_controller, loop_step, loop_summary, loop_work, step_
 from .config import Config, ConfigError, config_from_dict, config_to_dict, config_to_toml, load_config
 from .timing import add_timings
 
-__all__ = ["run", "RunResult", "RunFailed", "membrane_state"]
+__all__ = ["run", "RunResult", "RunFailed", "membrane_state", "RESUMABLE_KEYS", "config_fingerprint"]
 
 #: Name of the logger that every run's records are passed on to.
 LOGGER_NAME = "capswim.run"
@@ -109,7 +109,9 @@ class _Bookkeeping:
     ``min_gap``, ``volume_first``, ``volume_last``: from the rows;
     ``wall_seconds``: wall time of the run up to this record; ``sessions``:
     how many times the run was started or resumed; ``work``: the integrator's
-    record and controller state (:func:`capswim.adaptive.loop_step`).
+    record and controller state (:func:`capswim.adaptive.loop_step`);
+    ``config_changes``: the changes of :data:`RESUMABLE_KEYS` made between
+    sessions ("key: old -> new").
     """
 
     next_output: int = 0
@@ -126,6 +128,7 @@ class _Bookkeeping:
     wall_seconds: float = 0.0
     sessions: int = 1
     work: dict = dataclasses.field(default_factory=dict)
+    config_changes: tuple = ()
 
 
 def _next_index(t: float, interval: float, tol: float) -> int:
@@ -165,8 +168,8 @@ def _default_out_dir() -> Path:
     return out
 
 
-def _config_differences(a: Config, b: Config) -> list[str]:
-    """``section.key`` names whose values differ (the preset name alone does not count)."""
+def _config_differences(a: Config, b: Config) -> list[tuple[str, str]]:
+    """``(section.key, description)`` of the values that differ (the preset name alone does not count)."""
     da, db = config_to_dict(a), config_to_dict(b)
     diffs = []
     for section in da:
@@ -175,12 +178,46 @@ def _config_differences(a: Config, b: Config) -> list[str]:
         for key in sorted(set(da[section]) | set(db[section])):
             va, vb = da[section].get(key), db[section].get(key)
             if va != vb:
-                diffs.append(f"{section}.{key} ({vb!r} in the directory, {va!r} given)")
+                diffs.append((f"{section}.{key}",
+                              f"{section}.{key} ({vb!r} in the directory, {va!r} given)"))
     return diffs
+
+
+#: The keys a resume may change (in ``DIR/config.toml``): they decide when the
+#: run stops and what it writes, not the states its steps go through.
+RESUMABLE_KEYS = ("run.t_end", "run.output_interval", "run.snapshot_interval",
+                  "run.checkpoint_interval", "run.stop_on_rupture")
+
+
+def config_fingerprint(config: Config) -> dict[str, Any]:
+    """``{"section.key": value}`` of the whole configuration (no preset name), stored in
+    every checkpoint; a resume refuses a change of any key not in :data:`RESUMABLE_KEYS`."""
+    return {f"{section}.{key}": value for section, body in config_to_dict(config).items()
+            if section != "preset" for key, value in body.items()}
+
+
+def _fingerprint_changes(stored: Mapping[str, Any], config: Config, out: Path) -> list[str]:
+    """The resumable changes ("key: old -> new"); RunDirectoryError naming any other change."""
+    now = config_fingerprint(config)
+    changed = sorted(k for k in set(stored) | set(now) if stored.get(k) != now.get(k))
+    refused = [k for k in changed if k not in RESUMABLE_KEYS]
+    if refused:
+        raise io.RunDirectoryError(
+            f"cannot resume {str(out)!r}: its {io.CONFIG_FILE} was changed since the checkpoint "
+            f"was made, in keys that change the physics or numerics: "
+            + "; ".join(f"{k} ({stored.get(k)!r} at the checkpoint, {now.get(k)!r} now)"
+                        for k in refused)
+            + f"; only {', '.join(RESUMABLE_KEYS)} may change on resume (start a new run "
+              f"with --out for the others)")
+    return [f"{k}: {stored.get(k)!r} -> {now.get(k)!r}" for k in changed]
 
 
 def _resume_config(config: Any, out: Path) -> Config:
     if not (out / io.CONFIG_FILE).is_file():
+        if out.is_dir() and [p.name for p in out.iterdir()] == [f".{io.CONFIG_FILE}.tmp"]:
+            raise io.RunDirectoryError(
+                f"cannot resume {str(out)!r}: the run was killed while writing its first file; "
+                f"nothing ran yet: start it again with --out {out}")
         raise io.RunDirectoryError(f"cannot resume {str(out)!r}: it has no {io.CONFIG_FILE} "
                                    f"(not a capswim run directory)")
     try:
@@ -192,10 +229,24 @@ def _resume_config(config: Any, out: Path) -> Config:
         return stored
     given = _as_config(config)
     diffs = _config_differences(given, stored)
-    if diffs:
+    refused = [text for key, text in diffs if key not in RESUMABLE_KEYS]
+    if refused:
         raise io.RunDirectoryError(f"cannot resume {str(out)!r} with a different configuration: "
-                                   + "; ".join(diffs))
+                                   + "; ".join(refused) + f" (only {', '.join(RESUMABLE_KEYS)} "
+                                   f"may change on resume)")
+    if diffs:             # e.g. a longer run.t_end: the directory's config.toml says so from now on
+        io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(given))
+        return given
     return stored
+
+
+def _check_work(config: Config, *, t_start: float = 0.0) -> None:
+    """Refuse absurd work (ConfigError with the estimate); log a warning for large work."""
+    from .work import check_work
+
+    note = check_work(config, t_start=t_start)
+    if note:
+        logging.getLogger(LOGGER_NAME).warning("%s", note)
 
 
 def _make_problem(config: Config, field_protocol: Callable | None,
@@ -286,17 +337,38 @@ class _Session:
 
     def start_resumed(self) -> None:
         initial = self.problem.initial_state()
-        fields, book = io.load_checkpoint(self.out / io.CHECKPOINT_FILE)
-        self._check_state_fields(initial, fields)
-        self.state = dataclasses.replace(initial, **fields)
+        path = self.out / io.CHECKPOINT_FILE
+        cp = io.read_checkpoint(path)
+        changes = ([] if cp.fingerprint is None
+                   else _fingerprint_changes(cp.fingerprint, self.config, self.out))
+        self._check_state_fields(initial, cp.fields)
+        self.state = dataclasses.replace(initial, **cp.fields)
         self._set(self.state, self.problem.rates(self.state))
-        self.book = dataclasses.replace(_Bookkeeping(**book), sessions=book["sessions"] + 1)
+        try:
+            book = _Bookkeeping(**cp.bookkeeping)
+        except TypeError as exc:
+            raise io.CheckpointError(path, f"its bookkeeping is not capswim's ({exc})") from None
+        self.book = dataclasses.replace(book, sessions=book.sessions + 1,
+                                        config_changes=(*book.config_changes, *changes))
+        if any("interval" in change.split(":")[0] for change in changes):
+            self._renumber_outputs()
+        if changes:
+            self.log.info("resumed with changed %s", "; ".join(changes))
         self.wall_before = self.book.wall_seconds
+        _check_work(self.config, t_start=float(self.state.t))
         io.truncate_timeseries(self.out / io.TIMESERIES_FILE, self.book.n_rows)
         io.remove_snapshots(self.out, self.book.n_snapshots)
         io.write_xdmf(self.out)
         self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE)
         self.log.info("resumed at t = %r (step %d) in %s", self.state.t, self.state.step, self.out)
+
+    def _renumber_outputs(self) -> None:
+        """After a change of an output interval on resume: the next outputs on the new grids."""
+        r, t = self.config.run, float(self.state.t)
+        self.book = dataclasses.replace(
+            self.book, next_output=_next_index(t, r.output_interval, self.tol),
+            next_snapshot=_next_index(t, r.snapshot_interval, self.tol),
+            next_checkpoint=_next_index(t, r.checkpoint_interval, self.tol))
 
     def _check_state_fields(self, initial: Any, fields: Mapping[str, Any]) -> None:
         names = {f.name for f in dataclasses.fields(initial)}
@@ -396,7 +468,8 @@ class _Session:
                                 _next_index(float(self.state.t), self.config.run.checkpoint_interval,
                                             self.tol)))
         self.writer.sync()
-        io.save_checkpoint(self.out / io.CHECKPOINT_FILE, self.state, dataclasses.asdict(self.book))
+        io.save_checkpoint(self.out / io.CHECKPOINT_FILE, self.state, dataclasses.asdict(self.book),
+                           fingerprint=config_fingerprint(self.config))
         self.write_summary("running")
         self.io_seconds += time.perf_counter() - t0
 
@@ -425,6 +498,7 @@ class _Session:
             "snapshots": b.n_snapshots, "preset": c.preset,
             **loop_summary(b.work, self.state, c.run),
             "timing": timing,
+            "config_changes": list(b.config_changes),
             "capswim_version": _version(), "platform": _platform(),
         }
 
@@ -524,6 +598,7 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         if config is None:
             raise ValueError("config: required unless resume=True")
         cfg = _as_config(config)
+        _check_work(cfg)
         out = io.create_run_directory(out_dir if out_dir is not None else _default_out_dir())
         io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
     with _run_logger(out) as log:
