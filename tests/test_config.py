@@ -200,7 +200,7 @@ def test_toml_is_fully_resolved():
     ("run.checkpoint_interval=-2", r"run\.checkpoint_interval = -2 is not allowed: expected > 0"),
     ("run.output_interval=1e-3", r"run\.output_interval = 0\.001 is not allowed: expected >= run\.dt = 0\.005"),
     ("numerics.backend=cuda", r"numerics\.backend = 'cuda' is not allowed: expected one of 'cpu'"),
-    ("numerics.precision=float32", r"numerics\.precision = 'float32' is not allowed: expected one of 'float64'"),
+    ("numerics.precision=float32", r"numerics\.precision = 'float32' is not allowed: expected one of 'float64', 'mixed'"),
     ("numerics.singular_points=1", r"numerics\.singular_points = 1 is not allowed: expected an integer in \[2, 32\]"),
     ("numerics.singular_points=33", r"numerics\.singular_points = 33 is not allowed"),
     ("numerics.max_subdivision=13", r"numerics\.max_subdivision = 13 is not allowed: expected an integer in \[0, 12\]"),

@@ -47,3 +47,54 @@ def test_bad_input(kw, match):
         stokeslet_sum(**kw)
     with pytest.raises(ValueError, match=match):
         stokeslet_sum_direct(**kw)
+
+
+# --------------------------------------------------------------------------- mixed precision
+
+def _term_scale(src, F, tgt):
+    """``sum_j |J(x_k - y_j) F_j| / (8 pi)`` per target: the scale of float32 rounding."""
+    d = tgt[:, None, :] - src[None]
+    r = np.linalg.norm(d, axis=2)
+    with np.errstate(divide="ignore"):
+        rinv = np.where(r > 0, 1.0 / r, 0.0)
+    terms = F[None] * rinv[..., None] + (np.einsum("knd,nd->kn", d, F) * rinv**3)[..., None] * d
+    return np.linalg.norm(terms, axis=2).sum(axis=1) / (8 * np.pi)
+
+
+@pytest.mark.parametrize("direct", [False, True], ids=["fast", "twin"])
+def test_mixed_precision_error_is_float32_rounding_relative_to_the_sum(direct):
+    # sources far from the origin: without re-centring, rounding the
+    # coordinates to float32 would cost 100 times more
+    rng = np.random.default_rng(3)
+    src = rng.normal(size=(1000, 3)) * 3 + [100.0, -100.0, 100.0]
+    F = rng.normal(size=(1000, 3))
+    tgt = np.vstack([src[:200], src[200:400] + rng.normal(size=(200, 3))])
+    fn = stokeslet_sum_direct if direct else stokeslet_sum
+    u = fn(src, F, tgt, mu=1.3, precision="mixed")
+    u64 = stokeslet_sum_direct(src, F, tgt, mu=1.3)
+    err = np.linalg.norm(u - u64, axis=1) / (_term_scale(src, F, tgt) / 1.3)
+    # a few float32 ulps (eps32 = 6e-8) at worst, and really float32 (not float64)
+    assert err.max() < 1e-6, err.max()
+    assert np.median(err) > 1e-10, np.median(err)
+
+
+@pytest.mark.parametrize("n", [1, 255, 256, 257, 700])
+def test_mixed_fast_kernel_equals_its_twin_across_block_edges(n):
+    rng = np.random.default_rng(n)
+    src = rng.normal(size=(n, 3))
+    F = rng.normal(size=(n, 3))
+    tgt = np.vstack([src, rng.normal(size=(50, 3)) * 2.0])       # self pairs skipped
+    a = stokeslet_sum(src, F, tgt, precision="mixed")
+    b = stokeslet_sum_direct(src, F, tgt, precision="mixed")
+    assert np.all(np.isfinite(a))
+    scale = _term_scale(src, F, tgt)[:, None]
+    excess = np.abs(a - b) - 1e-6 * scale
+    assert excess.max() <= 0.0, excess.max()
+    np.testing.assert_allclose(a, stokeslet_sum(src, F, tgt), rtol=0, atol=1e-6 * scale.max())
+
+
+def test_bad_precision_is_named():
+    with pytest.raises(ValueError, match="precision must be one of 'float64', 'mixed'"):
+        stokeslet_sum(np.zeros((3, 3)), np.zeros((3, 3)), precision="float32")
+    with pytest.raises(ValueError, match="precision"):
+        stokeslet_sum_direct(np.zeros((3, 3)), np.zeros((3, 3)), precision="half")

@@ -244,7 +244,9 @@ class NumericsParams:
     target; ``singular_points``: angular Gauss points of the singular rule;
     ``max_subdivision``: depth limit of the adaptive subdivision;
     ``volume_correction``: remove the volume-changing uniform normal
-    velocity (docs/model.md section 7).
+    velocity (docs/model.md section 7); ``precision``: ``"float64"`` or
+    ``"mixed"`` (the far-field Stokeslet sums in float32 with float64
+    accumulation, everything else float64).
     """
 
     backend: str
@@ -396,7 +398,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
     },
     "numerics": {
         "backend": _choice("cpu"),
-        "precision": _choice("float64"),
+        "precision": _choice("float64", "mixed"),
         "near_field_radius": _POSITIVE,
         "near_singular_radius": _POSITIVE,
         "singular_points": _int_range(*SINGULAR_POINTS_RANGE),

@@ -768,7 +768,8 @@ def _part(clock, name: str):
 def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
                  weights: str = "barycentric", plan: SelfPlan | None = None,
                  settings: QuadratureSettings = QuadratureSettings(), pairs=None,
-                 reference: Mesh | None = None, clock=None) -> np.ndarray:
+                 reference: Mesh | None = None, clock=None,
+                 precision: str = "float64") -> np.ndarray:
     """Velocity induced by the single layer of a P1 density (docs/model.md section 4).
 
     ``u(x) = 1/(8 pi mu) int_S J(x - y) f(y) dS_y``.
@@ -804,6 +805,9 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
     clock : capswim.timing.Clock, optional
         Receives the wall time of the far-field sum (``"far_field"``) and of
         the corrections with their neighbour lists (``"corrections"``).
+    precision : {"float64", "mixed"}
+        Precision of the far-field sum (:func:`capswim.kernels.stokeslet_sum`);
+        the corrections are always float64.
 
     Returns
     -------
@@ -820,7 +824,7 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
         if plan is None:
             plan = self_plan(sized, near_field_radius=settings.near_field_radius)
         with _part(clock, "far_field"):
-            u = stokeslet_sum(mesh.nodes, forces, mu=mu)
+            u = stokeslet_sum(mesh.nodes, forces, mu=mu, precision=precision)
         with _part(clock, "corrections"):
             corr = self_correction(mesh, density, shares, plan, settings)
         return u + corr / (8.0 * np.pi * mu)
@@ -830,7 +834,7 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
     if not np.all(np.isfinite(targets)):
         raise ValueError("targets contain NaN or infinite values")
     with _part(clock, "far_field"):
-        u = stokeslet_sum(mesh.nodes, forces, targets, mu=mu)
+        u = stokeslet_sum(mesh.nodes, forces, targets, mu=mu, precision=precision)
     with _part(clock, "corrections"):
         if pairs is None:
             pairs = near_pairs(mesh, targets, settings.near_singular_radius * sized.mean_edge_length)

@@ -184,7 +184,8 @@ class Problem:
     ``squirmer`` (:class:`capswim.squirmer.Squirmer`, the factorised
     body-frame system). ``field`` is ``t -> B (3,)``, ``flow`` is
     ``x (K, 3) -> u (K, 3)``; ``settings`` the quadrature, ``dt`` the default
-    step (``run.dt``). The methods delegate to the module's pure functions.
+    step (``run.dt``); ``precision`` that of the far-field sums (``numerics.precision``).
+    The methods delegate to the module's pure functions.
     """
 
     config: Any
@@ -195,6 +196,7 @@ class Problem:
     settings: quadrature.QuadratureSettings
     dt: float
     volume_correction: bool
+    precision: str = "float64"
 
     def initial_state(self) -> State:
         return initial_state(self)
@@ -242,7 +244,7 @@ def make_problem(config, *, field_protocol=None) -> Problem:
     return Problem(config=config, capsule=capsule, squirmer=squirmer,
                    field=_field_protocol(config, field_protocol), flow=_background_flow(config),
                    settings=settings, dt=float(config.run.dt),
-                   volume_correction=bool(num.volume_correction))
+                   volume_correction=bool(num.volume_correction), precision=num.precision)
 
 
 def initial_state(problem: Problem) -> State:
@@ -345,7 +347,7 @@ def _evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = 
             f_c = _load_density(forces, mesh, t)
             u_ext = u_ext + quadrature.single_layer(
                 mesh, f_c, s_nodes, mu=MU, weights="mixed", settings=problem.settings,
-                reference=cap.reference, clock=clock)
+                reference=cap.reference, clock=clock, precision=problem.precision)
         with clock.part("squirmer_solve"):
             sol = sq.solve(rot, u_external=u_ext, force=force_ext, torque=torque_ext)
     elif cap is not None:
@@ -355,11 +357,12 @@ def _evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = 
         x = state.capsule_nodes
         u_c = problem.flow(x) + quadrature.single_layer(
             mesh, f_c, mu=MU, weights="mixed", plan=cap.plan, settings=problem.settings,
-            reference=cap.reference, clock=clock)
+            reference=cap.reference, clock=clock, precision=problem.precision)
         if sq is not None:
             u_c = u_c + quadrature.single_layer(
                 sq.lab_mesh(centre, rot), sol.density, x, mu=MU, weights="barycentric",
-                settings=problem.settings, reference=sq.body_mesh, clock=clock)
+                settings=problem.settings, reference=sq.body_mesh, clock=clock,
+                precision=problem.precision)
         if problem.volume_correction:
             u_c = _remove_volume_change(mesh, u_c)
         if not np.all(np.isfinite(u_c)):
