@@ -218,3 +218,38 @@ def test_duffy_rule_against_an_independent_polar_integral():
         got = np.array(_duffy(p0, p1, p2, f0, f1, f2, area, gv, gw))
         ref = _polar_reference(p0, p1, p2, f0, f1, f2)
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-5 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("weights", ["barycentric", "mixed"])
+@pytest.mark.parametrize("ratio,depth", [(1.0, 8), (3.0, 8), (1.0, 0), (0.5, 3)])
+def test_target_correction_equals_its_simple_twin(weights, ratio, depth):
+    from capswim.quadrature import near_pairs, target_correction, target_correction_direct
+    rng = np.random.default_rng(11)
+    m = icosphere(3)
+    m = m.with_nodes(m.nodes * [1.1, 0.9, 1.0] + 0.01 * rng.normal(size=m.nodes.shape))
+    f = rng.normal(size=(m.n_nodes, 3))
+    # targets from far inside to just off the surface, on both sides, and one on a node
+    dirs = rng.normal(size=(120, 3))
+    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+    x = np.vstack([dirs * rng.uniform(0.6, 1.4, (120, 1)), m.nodes[:20] * (1 + 1e-3),
+                   m.nodes[20:40] * (1 - 1e-4), m.nodes[40:41]])
+    settings = QuadratureSettings(subdivision_ratio=ratio, max_subdivision=depth)
+    shares = corner_shares(m, weights)
+    pairs = near_pairs(m, x, settings.near_singular_radius * m.mean_edge_length)
+    assert len(pairs[1]) > 1000
+    a = target_correction(m, f, shares, x, settings, pairs)
+    b = target_correction_direct(m, f, shares, x, settings, pairs)
+    assert np.all(np.isfinite(a)) and np.abs(b).max() > 0
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * np.abs(b).max())
+
+
+def test_mixed_precision_single_layer_within_1e5_of_float64():
+    m = icosphere(4, 4.0)
+    rng = np.random.default_rng(12)
+    f = rng.normal(size=(m.n_nodes, 3))
+    x = m.nodes[::7] * 0.95
+    for targets in (None, x):
+        u64 = single_layer(m, f, targets, weights="mixed")
+        u32 = single_layer(m, f, targets, weights="mixed", precision="mixed")
+        rel = np.abs(u32 - u64).max() / np.abs(u64).max()
+        assert 1e-10 < rel < 1e-5, rel

@@ -58,6 +58,7 @@ __all__ = [
     "nodal_weights",
     "self_correction",
     "target_correction",
+    "target_correction_direct",
     "near_pairs",
     "single_layer",
     "single_layer_matrix",
@@ -459,13 +460,14 @@ def _self_correction_kernel(nodes, faces, f, shares, areas, ring_ptr, ring_faces
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
-def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth, stack, depth, pts):
+def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth, stack, depth, pts, b):
     """``int_T J(x - y) f(y) dS`` by adaptive 4-way subdivision and the 7-point rule.
 
     A piece is a leaf when its longest edge is below ``ratio`` times the
     distance from ``x`` to its nearest corner or centroid, or at ``max_depth``.
     Pieces are kept as barycentric corner coordinates of the parent triangle;
-    ``stack (4 max_depth + 8, 3, 3)``, ``depth`` and ``pts (3, 3)`` are scratch.
+    ``stack (4 max_depth + 8, 3, 3)``, ``depth``, ``pts (3, 3)`` and ``b (3, 3)`` are
+    scratch (allocated once per thread by the caller, not per face).
     """
     area0 = 0.5 * np.sqrt(
         ((p1[1] - p0[1]) * (p2[2] - p0[2]) - (p1[2] - p0[2]) * (p2[1] - p0[1])) ** 2
@@ -479,7 +481,6 @@ def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth, stack, dep
     ax = 0.0
     ay = 0.0
     az = 0.0
-    b = np.empty((3, 3))
     while top > 0:
         top -= 1
         b[:, :] = stack[top]
@@ -537,18 +538,151 @@ def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth, stack, dep
 
 @dual_kernel(work=lambda targets, nodes, faces, f, shares, ptr, near_faces, *_:
              40 * near_faces.shape[0],             # ~ a few pieces of 7 points per pair
-             cache=True, fastmath=_FASTMATH)
+             cache=True, fastmath=_FASTMATH, error_model="numpy")
 def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
+                              bary, wts, ratio, max_depth, active, max_touch, nchunks):
+    """Per listed target: the faces that are leaves as they stand (longest edge
+    within ``ratio`` times the distance to their nearest corner or centroid,
+    :func:`_adaptive`'s first test) take the 7-point rule in 8 vector lanes,
+    the others :func:`_adaptive`; the point forces to remove are gathered per
+    source node first (each node's share summed over the listed faces it is a
+    corner of), so each is evaluated once. ``active`` holds the targets with
+    listed faces, dealt out cyclically to ``nchunks`` chunks: those close to
+    the surface, which need deep subdivision, tend to be consecutive."""
+    k = targets.shape[0]
+    n = nodes.shape[0]
+    out = np.zeros((k, 3))
+    cap = 4 * max_depth + 8
+    na = active.shape[0]
+    nchunks = max(1, min(na, nchunks))
+    r2max = ratio * ratio
+    for chunk in numba.prange(nchunks):
+        stack = np.empty((cap, 3, 3))
+        depth = np.empty(cap, dtype=np.int64)
+        pts = np.empty((3, 3))
+        b = np.empty((3, 3))
+        coef = np.zeros(n)
+        stamp = np.full(n, -1, dtype=np.int64)
+        touched = np.empty(max_touch, dtype=np.int64)
+        accx = np.zeros(_NQ)
+        accy = np.zeros(_NQ)
+        accz = np.zeros(_NQ)
+        qb = np.zeros((3, _NQ))
+        qw = np.zeros(_NQ)
+        for q in range(bary.shape[0]):
+            qw[q] = wts[q]
+            for a in range(3):
+                qb[a, q] = bary[q, a]
+        for a in range(3):
+            qb[a, _NQ - 1] = 1.0 / 3.0
+        for ia in range(chunk, na, nchunks):
+            i = active[ia]
+            x0 = targets[i, 0]
+            x1 = targets[i, 1]
+            x2 = targets[i, 2]
+            ax = 0.0
+            ay = 0.0
+            az = 0.0
+            for q in range(_NQ):
+                accx[q] = 0.0
+                accy[q] = 0.0
+                accz[q] = 0.0
+            nt = 0
+            for m in range(ptr[i], ptr[i + 1]):
+                t = near_faces[m]
+                a0, a1, a2 = faces[t, 0], faces[t, 1], faces[t, 2]
+                size2 = 0.0
+                for a in range(3):
+                    e = 0.0
+                    for c in range(3):
+                        e += (nodes[faces[t, (a + 1) % 3], c] - nodes[faces[t, a], c]) ** 2
+                    size2 = max(size2, e)
+                dist2 = 1e300
+                for a in range(4):
+                    e = 0.0
+                    for c in range(3):
+                        y = nodes[faces[t, a], c] if a < 3 else (
+                            nodes[a0, c] + nodes[a1, c] + nodes[a2, c]) / 3.0
+                        e += (targets[i, c] - y) ** 2
+                    dist2 = min(dist2, e)
+                if max_depth == 0 or size2 <= r2max * dist2:
+                    p0 = nodes[a0]
+                    p1 = nodes[a1]
+                    p2 = nodes[a2]
+                    g0 = f[a0]
+                    g1 = f[a1]
+                    g2 = f[a2]
+                    cx = (p1[1] - p0[1]) * (p2[2] - p0[2]) - (p1[2] - p0[2]) * (p2[1] - p0[1])
+                    cy = (p1[2] - p0[2]) * (p2[0] - p0[0]) - (p1[0] - p0[0]) * (p2[2] - p0[2])
+                    cz = (p1[0] - p0[0]) * (p2[1] - p0[1]) - (p1[1] - p0[1]) * (p2[0] - p0[0])
+                    area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
+                    for q in range(_NQ):          # independent lanes: vectorised
+                        l0 = qb[0, q]
+                        l1 = qb[1, q]
+                        l2 = qb[2, q]
+                        w = qw[q] * area
+                        dx = x0 - (l0 * p0[0] + l1 * p1[0] + l2 * p2[0])
+                        dy = x1 - (l0 * p0[1] + l1 * p1[1] + l2 * p2[1])
+                        dz = x2 - (l0 * p0[2] + l1 * p1[2] + l2 * p2[2])
+                        gx = w * (l0 * g0[0] + l1 * g1[0] + l2 * g2[0])
+                        gy = w * (l0 * g0[1] + l1 * g1[1] + l2 * g2[1])
+                        gz = w * (l0 * g0[2] + l1 * g1[2] + l2 * g2[2])
+                        r2 = dx * dx + dy * dy + dz * dz
+                        nz = r2 > 0.0
+                        rinv = 1.0 / np.sqrt(r2 if nz else 1.0)
+                        rinv = rinv if nz else 0.0
+                        fr = (dx * gx + dy * gy + dz * gz) * rinv * rinv
+                        accx[q] += (gx + fr * dx) * rinv
+                        accy[q] += (gy + fr * dy) * rinv
+                        accz[q] += (gz + fr * dz) * rinv
+                else:
+                    sx, sy, sz = _adaptive(targets[i], nodes[a0], nodes[a1], nodes[a2], f[a0],
+                                           f[a1], f[a2], bary, wts, ratio, max_depth, stack,
+                                           depth, pts, b)
+                    ax += sx
+                    ay += sy
+                    az += sz
+                for a in range(3):
+                    j = faces[t, a]
+                    if stamp[j] != i:
+                        stamp[j] = i
+                        coef[j] = 0.0
+                        touched[nt] = j
+                        nt += 1
+                    coef[j] += shares[t, a]
+            for q in range(_NQ):
+                ax += accx[q]
+                ay += accy[q]
+                az += accz[q]
+            for m in range(nt):
+                j = touched[m]
+                w = coef[j]
+                jx, jy, jz = _jf_safe(x0 - nodes[j, 0], x1 - nodes[j, 1], x2 - nodes[j, 2],
+                                      w * f[j, 0], w * f[j, 1], w * f[j, 2])
+                ax -= jx
+                ay -= jy
+                az -= jz
+            out[i, 0] = ax
+            out[i, 1] = ay
+            out[i, 2] = az
+    return out
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH)
+def _target_correction_simple(targets, nodes, faces, f, shares, ptr, near_faces,
                               bary, wts, ratio, max_depth):
+    """Simple twin of :func:`_target_correction_kernel`: every listed face by
+    :func:`_adaptive`, every corner's point force subtracted on its own."""
     k = targets.shape[0]
     out = np.zeros((k, 3))
     cap = 4 * max_depth + 8
-    for i in numba.prange(k):
+    for i in range(k):
         if ptr[i + 1] == ptr[i]:
             continue
         stack = np.empty((cap, 3, 3))
         depth = np.empty(cap, dtype=np.int64)
         pts = np.empty((3, 3))
+        b = np.empty((3, 3))
         x = targets[i]
         ax = 0.0
         ay = 0.0
@@ -557,7 +691,7 @@ def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
             t = near_faces[m]
             a0, a1, a2 = faces[t, 0], faces[t, 1], faces[t, 2]
             sx, sy, sz = _adaptive(x, nodes[a0], nodes[a1], nodes[a2], f[a0], f[a1], f[a2],
-                                   bary, wts, ratio, max_depth, stack, depth, pts)
+                                   bary, wts, ratio, max_depth, stack, depth, pts, b)
             ax += sx
             ay += sy
             az += sz
@@ -573,6 +707,7 @@ def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
         out[i, 1] = ay
         out[i, 2] = az
     return out
+
 
 
 #: The 7-point rule padded to 8 points (the eighth at the centroid with zero
@@ -636,13 +771,33 @@ def self_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, plan: S
 
 def target_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, targets: np.ndarray,
                       settings: QuadratureSettings, pairs=None) -> np.ndarray:
-    """Near-singular correction at off-surface ``targets (K, 3)``, times ``8 pi mu``."""
+    """Near-singular correction at off-surface ``targets (K, 3)``, times ``8 pi mu``.
+
+    ``pairs`` (optional): the lists of :func:`near_pairs`. Equals
+    :func:`target_correction_direct` to rounding.
+    """
     if pairs is None:
         pairs = near_pairs(mesh, targets, settings.near_singular_radius * mesh.mean_edge_length)
     ptr, near = pairs
     if len(near) == 0:
         return np.zeros((len(targets), 3))
-    return _target_correction_kernel(targets, mesh.nodes, mesh.faces, density, shares, ptr, near,
+    counts = np.diff(ptr)
+    active = np.flatnonzero(counts)
+    return _target_correction_kernel(
+        targets, mesh.nodes, mesh.faces, density, shares, ptr, near, GAUSS7_BARY, GAUSS7_WEIGHTS,
+        float(settings.subdivision_ratio), int(settings.max_subdivision), active,
+        3 * int(counts.max()), 8 * numba.get_num_threads())
+
+
+def target_correction_direct(mesh: Mesh, density: np.ndarray, shares: np.ndarray,
+                             targets: np.ndarray, settings: QuadratureSettings,
+                             pairs=None) -> np.ndarray:
+    """Simple twin of :func:`target_correction` (same signature and result):
+    every listed face by adaptive subdivision, one thread."""
+    if pairs is None:
+        pairs = near_pairs(mesh, targets, settings.near_singular_radius * mesh.mean_edge_length)
+    ptr, near = pairs
+    return _target_correction_simple(targets, mesh.nodes, mesh.faces, density, shares, ptr, near,
                                      GAUSS7_BARY, GAUSS7_WEIGHTS, float(settings.subdivision_ratio),
                                      int(settings.max_subdivision))
 

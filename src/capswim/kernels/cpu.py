@@ -122,7 +122,8 @@ def _stokeslet_soa(sx, sy, sz, fx, fy, fz, tx, ty, tz, ux, uy, uz):
         uz[k] = az
 
 
-@dual_kernel(fastmath=_FASTMATH, cache=True, boundscheck=False)
+@dual_kernel(work=lambda sx, sy, sz, fx, fy, fz, tx, *_: sx.shape[0] * tx.shape[0],
+             fastmath=_FASTMATH, cache=True, boundscheck=False)
 def _stokeslet_soa_mixed(sx, sy, sz, fx, fy, fz, tx, ty, tz, ux, uy, uz):
     """float32 pair terms, float32 sums over blocks of MIXED_BLOCK sources,
     float64 accumulation of the blocks (sources padded to whole blocks)."""
@@ -229,8 +230,8 @@ def stokeslet_sum(sources, forces, targets=None, *, mu=1.0, precision="float64")
     if precision == "mixed":
         s, f, t = _mixed_inputs(sources, forces, targets)
         u = np.empty(t.shape)
-        _stokeslet_soa_mixed(len(sources) * t.shape[1])(s[0], s[1], s[2], f[0], f[1], f[2],
-                                                         t[0], t[1], t[2], u[0], u[1], u[2])
+        _stokeslet_soa_mixed(s[0], s[1], s[2], f[0], f[1], f[2],
+                             t[0], t[1], t[2], u[0], u[1], u[2])
         return u.T / (8.0 * np.pi * mu)
     s = np.ascontiguousarray(sources.T)
     f = np.ascontiguousarray(forces.T)
