@@ -519,20 +519,21 @@ def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth, stack, dep
                 ay += jy
                 az += jz
         else:
-            m01 = 0.5 * (b[0] + b[1])
-            m12 = 0.5 * (b[1] + b[2])
-            m20 = 0.5 * (b[2] + b[0])
+            # the four children (corners, edge midpoints), written in place: no allocation
+            for c in range(3):
+                v0 = b[0, c]
+                v1 = b[1, c]
+                v2 = b[2, c]
+                h01 = 0.5 * (v0 + v1)
+                h12 = 0.5 * (v1 + v2)
+                h20 = 0.5 * (v2 + v0)
+                stack[top, 0, c], stack[top, 1, c], stack[top, 2, c] = v0, h01, h20
+                stack[top + 1, 0, c], stack[top + 1, 1, c], stack[top + 1, 2, c] = h01, v1, h12
+                stack[top + 2, 0, c], stack[top + 2, 1, c], stack[top + 2, 2, c] = h20, h12, v2
+                stack[top + 3, 0, c], stack[top + 3, 1, c], stack[top + 3, 2, c] = h12, h20, h01
             for child in range(4):
-                if child == 0:
-                    stack[top, 0], stack[top, 1], stack[top, 2] = b[0], m01, m20
-                elif child == 1:
-                    stack[top, 0], stack[top, 1], stack[top, 2] = m01, b[1], m12
-                elif child == 2:
-                    stack[top, 0], stack[top, 1], stack[top, 2] = m20, m12, b[2]
-                else:
-                    stack[top, 0], stack[top, 1], stack[top, 2] = m12, m20, m01
-                depth[top] = dep + 1
-                top += 1
+                depth[top + child] = dep + 1
+            top += 4
     return ax, ay, az
 
 
