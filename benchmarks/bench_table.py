@@ -81,7 +81,8 @@ def kernel_rates(level: int, rounds: int) -> dict[str, float]:
     return {p: pairs / best[p] for p in PRECISIONS}
 
 
-@dual_kernel(fastmath={"reassoc", "contract", "arcp", "nsz"}, boundscheck=False)
+@dual_kernel(work=lambda sx, *_: sx.shape[0] ** 2,
+             fastmath={"reassoc", "contract", "arcp", "nsz"}, boundscheck=False)
 def _root_bound(sx, sy, sz, one, eps, out):
     """The far-field kernel stripped to its distance and ``1/sqrt`` (``one``, ``eps``
     and the arrays of one dtype)."""
@@ -107,8 +108,7 @@ def bound_rates(level: int, rounds: int) -> dict[str, float]:
         s = np.ascontiguousarray(nodes.T, dtype=dtype)
         out = np.empty(len(nodes), dtype=dtype)
         one, eps = dtype(1.0), dtype(1e-3)
-        kernel = _root_bound(len(nodes) ** 2)           # serial or parallel, as the kernel
-        t = min(best_time(lambda: kernel(s[0], s[1], s[2], one, eps, out), 3)
+        t = min(best_time(lambda: _root_bound(s[0], s[1], s[2], one, eps, out), 3)
                 for _ in range(rounds))
         rates[p] = len(nodes) ** 2 / t
     return rates

@@ -36,9 +36,10 @@ def test_velocities_change_by_float32_rounding_only(pair):
     sim64, _ = pair["float64"]
     sim32, _ = pair["mixed"]
     _, state = pair["float64"]                   # the same state for both
-    u64, U64, O64, info = sim64.rates(state)
-    u32, U32, O32, _ = sim32.rates(state)
-    assert info.min_gap < 0.2                     # in contact: repulsion and near-singular rules
+    r64, r32 = sim64.rates(state), sim32.rates(state)
+    u64, U64, O64 = r64.capsule_velocity, r64.U, r64.Omega
+    u32, U32, O32 = r32.capsule_velocity, r32.U, r32.Omega
+    assert r64.min_gap < 0.2                     # in contact: repulsion and near-singular rules
     rel = np.abs(u32 - u64).max() / np.abs(u64).max()
     assert 1e-10 < rel < 1e-5, rel                # really float32 sums, and within 1e-5
     for a, b in ((U32, U64), (O32, O64)):
