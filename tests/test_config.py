@@ -45,7 +45,7 @@ def test_defaults_are_the_reference_setting():
         1000.0, 50.0, 0.5, "surface")
     assert c.field.kind == "none" and c.flow.kind == "none" and c.run.stop_on_rupture is True
     assert c.numerics == dataclasses.replace(
-        c.numerics, backend="cpu", precision="float64", near_field_radius=2.0,
+        c.numerics, backend="cpu", precision="float64", device=0, near_field_radius=2.0,
         near_singular_radius=3.0, singular_points=8, max_subdivision=8, volume_correction=False)
     # the quick preset
     assert (c.capsule.mesh_level, c.squirmer.mesh_level) == (3, 2)
@@ -150,7 +150,7 @@ def test_toml_is_fully_resolved():
     assert d["preset"] == "quick"
     assert set(d) == {"preset", "capsule", "squirmer", "repulsion", "field", "flow", "run", "numerics"}
     assert d["run"]["dt"] == 5e-3 and d["capsule"]["mesh_level"] == 3
-    assert "position" not in d["squirmer"] and len(d["capsule"]) == 11 and len(d["numerics"]) == 7
+    assert "position" not in d["squirmer"] and len(d["capsule"]) == 11 and len(d["numerics"]) == 8
 
 
 # ---------------------------------------------------------------------------
@@ -199,7 +199,9 @@ def test_toml_is_fully_resolved():
     ("run.snapshot_interval=0", r"run\.snapshot_interval = 0 is not allowed: expected > 0"),
     ("run.checkpoint_interval=-2", r"run\.checkpoint_interval = -2 is not allowed: expected > 0"),
     ("run.output_interval=1e-3", r"run\.output_interval = 0\.001 is not allowed: expected >= run\.dt = 0\.005"),
-    ("numerics.backend=cuda", r"numerics\.backend = 'cuda' is not allowed: expected one of 'cpu'"),
+    ("numerics.backend=gpu", r"numerics\.backend = 'gpu' is not allowed: expected one of 'cpu', 'cuda'"),
+    ("numerics.device=-1", r"numerics\.device = -1 is not allowed: expected an integer in \[0, 1023\]"),
+    ("numerics.device=1.0", r"numerics\.device = 1\.0 is not allowed: expected an integer in \[0, 1023\]"),
     ("numerics.precision=float32", r"numerics\.precision = 'float32' is not allowed: expected one of 'float64'"),
     ("numerics.singular_points=1", r"numerics\.singular_points = 1 is not allowed: expected an integer in \[2, 32\]"),
     ("numerics.singular_points=33", r"numerics\.singular_points = 33 is not allowed"),

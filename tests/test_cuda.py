@@ -14,16 +14,19 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from capswim import ConfigError, icosphere
+from capswim import ConfigError, icosphere, load_config
+from capswim.config import SCHEMA
 from capswim.kernels import check_backend, make_far_field, stokeslet_sum
 from capswim.kernels import cpu
 
 os.environ.setdefault("NUMBA_ENABLE_CUDASIM", "1")
 SIMULATOR = os.environ["NUMBA_ENABLE_CUDASIM"] not in ("", "0")
+ROOT = Path(__file__).resolve().parents[1]
 
 try:
     import numba_cuda  # noqa: F401
@@ -193,7 +196,108 @@ def test_the_real_compiler_takes_both_kernels():
 
 
 # ---------------------------------------------------------------------------
-# CUDA asked for and absent: a clear error
+# the coupled problem
+# ---------------------------------------------------------------------------
+
+def _tiny(backend, precision="float64"):
+    return load_config(overrides=[
+        "capsule.mesh_level=2", "squirmer.mesh_level=1", "run.dt=0.005", "run.t_end=0.01",
+        f"numerics.backend={backend}", f"numerics.precision={precision}"])
+
+
+class _SpyFarField:
+    """Records which far-field sums a velocity evaluation asks for (and does them on the CPU)."""
+
+    def __init__(self, far):
+        self.far, self.calls = far, []
+
+    def __call__(self, sources, forces, targets=None, *, mu=1.0):
+        self.calls.append("capsule on capsule" if targets is None else "other")
+        return self.far(sources, forces, targets, mu=mu)
+
+    def onto_rigid(self, centre, rotation):
+        def far(sources, forces, targets=None, *, mu=1.0):
+            self.calls.append("capsule on squirmer")
+            return self.far.onto_rigid(centre, rotation)(sources, forces, targets, mu=mu)
+        return far
+
+    def from_rigid(self, centre, rotation):
+        def far(sources, forces, targets=None, *, mu=1.0):
+            self.calls.append("squirmer on capsule")
+            return self.far.from_rigid(centre, rotation)(sources, forces, targets, mu=mu)
+        return far
+
+
+def test_every_far_field_sum_goes_through_the_problems_operator():
+    """No numba-cuda needed: make_problem chooses the operator, the stepper uses only it."""
+    import dataclasses
+
+    from capswim.stepper import make_problem
+
+    problem = make_problem(_tiny("cpu"))
+    assert (problem.far_field.backend, problem.far_field.precision) == ("cpu", "float64")
+    np.testing.assert_array_equal(problem.far_field.rigid_nodes, problem.squirmer.body_mesh.nodes)
+    spy = _SpyFarField(problem.far_field)
+    state = problem.initial_state()
+    r = dataclasses.replace(problem, far_field=spy).rates(state)
+    assert sorted(spy.calls) == ["capsule on capsule", "capsule on squirmer", "squirmer on capsule"]
+    np.testing.assert_array_equal(r.capsule_velocity, problem.rates(state).capsule_velocity)
+
+
+@needs_cuda
+def test_coupled_steps_equal_the_cpu_backend(monkeypatch):
+    from capswim.kernels import cuda
+    from capswim.stepper import make_problem
+
+    launches = []
+    launch = cuda._launch
+    monkeypatch.setattr(cuda, "_launch", lambda *a: launches.append(a[0]) or launch(*a))
+    runs = {}
+    for backend in ("cpu", "cuda"):
+        problem = make_problem(_tiny(backend))
+        state = start = problem.initial_state()
+        r = problem.rates(state)
+        for _ in range(2):
+            state, r = problem.step(state, r)
+        runs[backend] = (state, r)
+    (s0, r0), (s1, r1) = runs["cpu"], runs["cuda"]
+    assert s1.step == 2
+    moved = s0.capsule_nodes - start.capsule_nodes
+    assert np.abs(moved).max() > 1e-5                      # the membrane did move
+    assert _rel(s1.capsule_nodes - start.capsule_nodes, moved) < 1e-10
+    assert _rel(s1.squirmer_center - start.squirmer_center,
+                s0.squirmer_center - start.squirmer_center) < 1e-10
+    np.testing.assert_allclose(s1.squirmer_rotation, s0.squirmer_rotation, rtol=0, atol=1e-12)
+    assert _rel(r1.capsule_velocity, r0.capsule_velocity) < 1e-10
+    assert _rel(r1.U, r0.U) < 1e-10 and _rel(r1.Omega, r0.Omega) < 1e-8
+    # the CUDA run's far field ran on the device: three sums per evaluation, the
+    # first state's and two per step
+    assert launches == ["float64"] * 15
+    assert r1.timing["far_field"] > 0
+
+
+@needs_cuda
+@pytest.mark.skipif("mixed" not in SCHEMA["numerics"]["precision"].choices,
+                    reason="numerics.precision has no mixed mode yet")
+def test_mixed_velocities_are_float32_rounding_of_the_cpu_ones():
+    import dataclasses
+
+    from capswim.stepper import make_problem
+
+    cpu_problem = make_problem(_tiny("cpu"))
+    state = cpu_problem.initial_state()
+    h = cpu_problem.capsule.reference.mean_edge_length
+    x = state.capsule_nodes + 0.05 * h * np.random.default_rng(7).normal(size=state.capsule_nodes.shape)
+    state = dataclasses.replace(state, capsule_nodes=x)            # a loaded membrane
+    ref = cpu_problem.rates(state)
+    got = make_problem(_tiny("cuda", "mixed")).rates(state)
+    err = _rel(got.capsule_velocity, ref.capsule_velocity)
+    assert 1e-10 < err < 1e-5, err
+    assert _rel(got.U, ref.U) < 1e-5
+
+
+# ---------------------------------------------------------------------------
+# CUDA asked for and absent: a clear error, exit status 2, no traceback
 # ---------------------------------------------------------------------------
 
 def test_cpu_backend_always_passes_the_check():
@@ -202,10 +306,46 @@ def test_cpu_backend_always_passes_the_check():
         check_backend("opencl", 0)
 
 
-@pytest.mark.skipif(HAVE_NUMBA_CUDA, reason="numba-cuda is installed here")
+@pytest.mark.skipif(HAVE_NUMBA_CUDA, reason="numba-cuda is installed (the next test covers that case)")
 def test_missing_numba_cuda_is_a_config_error():
     with pytest.raises(ConfigError, match=r"numba-cuda package is not installed.*pip install"):
         check_backend("cuda", 0)
+
+
+def _cli(tmp_path, *sets, env=None, block_numba_cuda=False):
+    code = ("import sys\n"
+            + ("sys.modules['numba_cuda'] = None\n" if block_numba_cuda else "")
+            + "from capswim.cli import main\nsys.exit(main(sys.argv[1:]))\n")
+    args = ["run", "--quiet", "--out", str(tmp_path / "run"), "--set", "run.t_end=0.005",
+            "--set", "capsule.mesh_level=1", "--set", "squirmer.mesh_level=0", *sets]
+    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
+                          env={**os.environ, **(env or {})}, timeout=300, cwd=tmp_path)
+
+
+def _assert_exit_2(proc, *words):
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("capswim: error: numerics.backend = 'cuda'")
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+def test_cli_without_numba_cuda_exits_2(tmp_path):
+    proc = _cli(tmp_path, "--set", "numerics.backend=cuda", block_numba_cuda=True)
+    _assert_exit_2(proc, "numba-cuda package is not installed", 'pip install -e ".[cuda]"')
+    assert not (tmp_path / "run").exists()      # checked before the run directory is made
+
+
+@pytest.mark.skipif(not HAVE_NUMBA_CUDA, reason="numba-cuda is not installed")
+def test_cli_without_a_device_exits_2(tmp_path):
+    # device 7 does not exist on the simulator's one device nor on a one-GPU
+    # machine; without the simulator and without a GPU, no device at all
+    proc = _cli(tmp_path, "--set", "numerics.backend=cuda", "--set", "numerics.device=7")
+    _assert_exit_2(proc, "device 7 does not exist", "numerics.device from 0 to")
+    proc = _cli(tmp_path, "--set", "numerics.backend=cuda",
+                env={"NUMBA_ENABLE_CUDASIM": "0", "CUDA_VISIBLE_DEVICES": ""})
+    _assert_exit_2(proc, "no CUDA device is available", "NUMBA_ENABLE_CUDASIM=1")
 
 
 # ---------------------------------------------------------------------------

@@ -236,11 +236,14 @@ class NumericsParams:
     target; ``singular_points``: angular Gauss points of the singular rule;
     ``max_subdivision``: depth limit of the adaptive subdivision;
     ``volume_correction``: remove the volume-changing uniform normal
-    velocity (MODEL.md section 7).
+    velocity (MODEL.md section 7); ``backend``: where the far-field Stokeslet
+    sums run (``"cpu"`` or ``"cuda"``, :mod:`capswim.kernels.far_field`);
+    ``device``: the CUDA device index of the ``"cuda"`` backend.
     """
 
     backend: str
     precision: str
+    device: int
     near_field_radius: float
     near_singular_radius: float
     singular_points: int
@@ -378,8 +381,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "stop_on_rupture": _BOOL,
     },
     "numerics": {
-        "backend": _choice("cpu"),
+        "backend": _choice("cpu", "cuda"),
         "precision": _choice("float64"),
+        "device": _int_range(0, 1023),
         "near_field_radius": _POSITIVE,
         "near_singular_radius": _POSITIVE,
         "singular_points": _int_range(2, 32),
@@ -407,7 +411,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "flow": {"kind": "none", "shear_rate": 1.0},
     "run": {"stop_on_rupture": True},
     "numerics": {
-        "backend": "cpu", "precision": "float64", "near_field_radius": 2.0,
+        "backend": "cpu", "precision": "float64", "device": 0, "near_field_radius": 2.0,
         "near_singular_radius": 3.0, "singular_points": 8, "max_subdivision": 8,
         "volume_correction": False,
     },

@@ -47,6 +47,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from . import io
+from .kernels import check_backend
 from .config import Config, ConfigError, config_from_dict, config_to_dict, config_to_toml, load_config
 
 __all__ = ["run", "RunResult", "RunFailed", "membrane_state", "SIMULATION_FACTORY_ENV"]
@@ -514,6 +515,7 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         if config is None:
             raise ValueError("config: required unless resume=True")
         cfg = _as_config(config)
+        check_backend(cfg.numerics.backend, cfg.numerics.device)    # before the directory exists
         out = io.create_run_directory(out_dir if out_dir is not None else _default_out_dir())
         io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
     with _run_log(out):

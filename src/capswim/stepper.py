@@ -33,7 +33,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from . import bending, contact, diagnostics, fields, membrane, quadrature
-from .kernels import stokeslet_sum
+from .kernels import make_far_field
 from .mesh import Mesh, icosphere
 from .squirmer import make_squirmer
 
@@ -203,6 +203,10 @@ class Simulation:
             self.squirmer = make_squirmer(sq.mesh_level, sq.radius, B1=sq.B1, beta=sq.beta, mu=MU,
                                           settings=self.settings)
             self.squirmer_edge = self.squirmer.body_mesh.mean_edge_length
+        # the far-field sums' backend, chosen once (ConfigError when it cannot run here)
+        self.far_field = make_far_field(
+            num.backend, precision=num.precision, device=num.device,
+            rigid_nodes=self.squirmer.body_mesh.nodes if self.squirmer_enabled else None)
 
     # ------------------------------------------------------------------ state
     def initial_state(self) -> State:
@@ -280,7 +284,8 @@ class Simulation:
                     torque_ext = torque_ext + np.cross(s_nodes - centre, rep.on_squirmer).sum(axis=0)
                 f_c = forces / mesh.mixed_areas[:, None]
                 u_ext = u_ext + self._layer(mesh, f_c, "mixed", targets=s_nodes,
-                                            edge=self.reference_edge)
+                                            edge=self.reference_edge,
+                                            far=self.far_field.onto_rigid(centre, rot))
             with _timed(timing, "squirmer_solve"):
                 sol = sq.solve(rot, u_external=u_ext, force=force_ext, torque=torque_ext)
             U, Omega = sol.U, sol.Omega
@@ -294,7 +299,8 @@ class Simulation:
             u_c = self.flow(x) + self._layer(mesh, f_c, "mixed")
             if self.squirmer_enabled:
                 u_c = u_c + self._layer(sq.lab_mesh(centre, rot), sol.density, "barycentric",
-                                        targets=x, edge=self.squirmer_edge)
+                                        targets=x, edge=self.squirmer_edge,
+                                        far=self.far_field.from_rigid(centre, rot))
             if cfg.numerics.volume_correction:
                 u_c = _remove_volume_change(mesh, u_c)
             if not np.all(np.isfinite(u_c)):
@@ -315,16 +321,18 @@ class Simulation:
         return u_c, U, Omega, info
 
     def _layer(self, mesh: Mesh, density: np.ndarray, weights: str, targets=None,
-               edge: float | None = None) -> np.ndarray:
+               edge: float | None = None, far=None) -> np.ndarray:
         """Single layer of ``density`` on ``mesh``, at its nodes or at ``targets``, timed by part.
 
         ``edge`` is the mesh size that scales the near-singular radius: the
         reference mean edge of each body (Lagrangian, like the on-surface lists).
+        ``far`` is the far-field sum (default the problem's ``far_field``).
         """
+        far = self.far_field if far is None else far
         shares = quadrature.corner_shares(mesh, weights)
         w = quadrature.nodal_weights(mesh, weights)
         with _timed(self.timing, "far_field"):
-            u = stokeslet_sum(mesh.nodes, density * w[:, None], targets, mu=MU)
+            u = far(mesh.nodes, density * w[:, None], targets, mu=MU)
         with _timed(self.timing, "corrections"):
             if targets is None:
                 corr = quadrature.self_correction(mesh, density, shares, self.plan, self.settings)
