@@ -246,11 +246,14 @@ class NumericsParams:
     ``volume_correction``: remove the volume-changing uniform normal
     velocity (docs/model.md section 7); ``precision``: ``"float64"`` or
     ``"mixed"`` (the far-field Stokeslet sums in float32 with float64
-    accumulation, everything else float64).
+    accumulation, everything else float64); ``backend``: where the far-field
+    Stokeslet sums run (``"cpu"`` or ``"cuda"``, :mod:`capswim.kernels.far_field`);
+    ``device``: the CUDA device index of the ``"cuda"`` backend.
     """
 
     backend: str
     precision: str
+    device: int
     near_field_radius: float
     near_singular_radius: float
     singular_points: int
@@ -417,8 +420,9 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "dt_max": _Key("float", "> 0 (or unset: no cap)", lambda v: v > 0, optional=True),
     },
     "numerics": {
-        "backend": _choice("cpu"),
+        "backend": _choice("cpu", "cuda"),
         "precision": _choice("float64", "mixed"),
+        "device": _int_range(0, 1023),
         "near_field_radius": _POSITIVE,
         "near_singular_radius": _POSITIVE,
         "singular_points": _int_range(*SINGULAR_POINTS_RANGE),
@@ -447,7 +451,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "run": {"stop_on_rupture": True, "integrator": "midpoint", "tolerance": 1e-3,
             "dt_max": None},
     "numerics": {
-        "backend": "cpu", "precision": "float64",
+        "backend": "cpu", "precision": "float64", "device": 0,
         "near_field_radius": 2.0, "near_singular_radius": 3.0, "singular_points": 8,
         "max_subdivision": 8,
         "volume_correction": False,

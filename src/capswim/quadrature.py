@@ -925,7 +925,7 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
                  weights: str = "barycentric", plan: SelfPlan | None = None,
                  settings: QuadratureSettings = QuadratureSettings(), pairs=None,
                  reference: Mesh | None = None, clock=None,
-                 precision: str = "float64") -> np.ndarray:
+                 precision: str = "float64", far_field=None) -> np.ndarray:
     """Velocity induced by the single layer of a P1 density (docs/model.md section 4).
 
     ``u(x) = 1/(8 pi mu) int_S J(x - y) f(y) dS_y``.
@@ -964,6 +964,11 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
     precision : {"float64", "mixed"}
         Precision of the far-field sum (:func:`capswim.kernels.stokeslet_sum`);
         the corrections are always float64.
+    far_field : callable, optional
+        The far-field sum, called as ``far_field(sources, forces, targets,
+        mu=mu)`` like :func:`capswim.kernels.stokeslet_sum`: a problem's
+        :class:`capswim.kernels.FarField` with its backend and precision
+        (``precision`` is then not used); default the CPU sum.
 
     Returns
     -------
@@ -980,7 +985,8 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
         if plan is None:
             plan = self_plan(sized, near_field_radius=settings.near_field_radius)
         with _part(clock, "far_field"):
-            u = stokeslet_sum(mesh.nodes, forces, mu=mu, precision=precision)
+            u = (stokeslet_sum(mesh.nodes, forces, mu=mu, precision=precision) if far_field is None
+                 else far_field(mesh.nodes, forces, mu=mu))
         with _part(clock, "corrections"):
             corr = self_correction(mesh, density, shares, plan, settings)
         return u + corr / (8.0 * np.pi * mu)
@@ -990,7 +996,8 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
     if not np.all(np.isfinite(targets)):
         raise ValueError("targets contain NaN or infinite values")
     with _part(clock, "far_field"):
-        u = stokeslet_sum(mesh.nodes, forces, targets, mu=mu, precision=precision)
+        u = (stokeslet_sum(mesh.nodes, forces, targets, mu=mu, precision=precision)
+             if far_field is None else far_field(mesh.nodes, forces, targets, mu=mu))
     with _part(clock, "corrections"):
         if pairs is None:
             pairs = near_pairs(mesh, targets, settings.near_singular_radius * sized.mean_edge_length)

@@ -53,6 +53,7 @@ from tqdm.auto import tqdm
 
 from . import io, stepper
 from .adaptive import loop_controller, loop_step, loop_summary, loop_work, step_size
+from .kernels import check_backend
 from .config import Config, ConfigError, config_from_dict, config_to_dict, config_to_toml, load_config
 from .timing import add_timings
 
@@ -598,6 +599,7 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         if config is None:
             raise ValueError("config: required unless resume=True")
         cfg = _as_config(config)
+        check_backend(cfg.numerics.backend, cfg.numerics.device)    # before the directory exists
         _check_work(cfg)
         out = io.create_run_directory(out_dir if out_dir is not None else _default_out_dir())
         io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))

@@ -39,6 +39,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from . import bending, contact, diagnostics, fields, membrane, quadrature
+from .kernels import make_far_field
 from .mesh import Mesh, icosphere
 from .outputs import observe, snapshot
 from .squirmer import Squirmer, make_squirmer
@@ -197,6 +198,7 @@ class Problem:
     dt: float
     volume_correction: bool
     precision: str = "float64"
+    far_field: Any = None
 
     def initial_state(self) -> State:
         return initial_state(self)
@@ -241,10 +243,14 @@ def make_problem(config, *, field_protocol=None) -> Problem:
     if sq.enabled:
         squirmer = make_squirmer(sq.mesh_level, sq.radius, B1=sq.B1, beta=sq.beta, mu=MU,
                                  settings=settings)
+    # the far-field sums' backend, chosen once (ConfigError when it cannot run here)
+    far_field = make_far_field(num.backend, precision=num.precision, device=num.device,
+                               rigid_nodes=squirmer.body_mesh.nodes if squirmer is not None else None)
     return Problem(config=config, capsule=capsule, squirmer=squirmer,
                    field=_field_protocol(config, field_protocol), flow=_background_flow(config),
                    settings=settings, dt=float(config.run.dt),
-                   volume_correction=bool(num.volume_correction), precision=num.precision)
+                   volume_correction=bool(num.volume_correction), precision=num.precision,
+                   far_field=far_field)
 
 
 def initial_state(problem: Problem) -> State:
@@ -347,7 +353,8 @@ def _evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = 
             f_c = _load_density(forces, mesh, t)
             u_ext = u_ext + quadrature.single_layer(
                 mesh, f_c, s_nodes, mu=MU, weights="mixed", settings=problem.settings,
-                reference=cap.reference, clock=clock, precision=problem.precision)
+                reference=cap.reference, clock=clock, precision=problem.precision,
+                far_field=_far(problem, "onto_rigid", centre, rot))
         with clock.part("squirmer_solve"):
             sol = sq.solve(rot, u_external=u_ext, force=force_ext, torque=torque_ext)
     elif cap is not None:
@@ -357,12 +364,13 @@ def _evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = 
         x = state.capsule_nodes
         u_c = problem.flow(x) + quadrature.single_layer(
             mesh, f_c, mu=MU, weights="mixed", plan=cap.plan, settings=problem.settings,
-            reference=cap.reference, clock=clock, precision=problem.precision)
+            reference=cap.reference, clock=clock, precision=problem.precision,
+            far_field=problem.far_field)
         if sq is not None:
             u_c = u_c + quadrature.single_layer(
                 sq.lab_mesh(centre, rot), sol.density, x, mu=MU, weights="barycentric",
                 settings=problem.settings, reference=sq.body_mesh, clock=clock,
-                precision=problem.precision)
+                precision=problem.precision, far_field=_far(problem, "from_rigid", centre, rot))
         if problem.volume_correction:
             u_c = _remove_volume_change(mesh, u_c)
         if not np.all(np.isfinite(u_c)):
@@ -381,6 +389,13 @@ def _evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = 
         multiplier=sol.multiplier if sol is not None else 0.0,
         squirmer_velocity=s_vel, squirmer_density=sol.density if sol is not None else None,
         capsule_mesh=mesh, timing=clock.totals())
+
+
+def _far(problem: Problem, which: str, centre, rot):
+    """The far-field sum with the squirmer at its pose as sources or targets
+    (``which``: ``"from_rigid"`` / ``"onto_rigid"``), or None for the default."""
+    ff = problem.far_field
+    return None if ff is None else getattr(ff, which)(centre, rot)
 
 
 def _load_density(forces: np.ndarray, mesh: Mesh, t: float) -> np.ndarray:
