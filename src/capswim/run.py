@@ -45,6 +45,7 @@ import os
 import platform
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Callable, Iterator, Mapping
 
@@ -287,6 +288,20 @@ def _run_logger(out: Path) -> Iterator[logging.Logger]:
     finally:
         log.removeHandler(handler)
         handler.close()
+
+
+@contextlib.contextmanager
+def _warnings_to(log: logging.Logger) -> Iterator[None]:
+    """Python warnings raised during the run (NumPy's RuntimeWarning of a
+    failing step, ...) go to the run's ``run.log``, not to stderr, so that an
+    exit 3 prints its one-line reason alone."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        log.info("%s: %s (%s:%s)", category.__name__, message, filename, lineno)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("default")
+        warnings.showwarning = show
+        yield
 
 
 # ---------------------------------------------------------------------------
@@ -601,7 +616,7 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         _check_work(cfg)
         out = io.create_run_directory(out_dir if out_dir is not None else _default_out_dir())
         io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
-    with _run_logger(out) as log:
+    with _run_logger(out) as log, _warnings_to(log):
         return _execute(cfg, out, resume=resume, progress=progress, field_protocol=field_protocol,
                         make_problem=make_problem, wall_start=wall_start, log=log)
 

@@ -25,6 +25,7 @@ import re
 import logging
 import socket
 import sys
+import threading
 import uuid
 import warnings
 from collections.abc import Callable, Mapping
@@ -176,6 +177,35 @@ def _scheduler_address(scheduler: str) -> str:
     return address
 
 
+def _handshake(address: str, timeout: float) -> None:
+    """Open and close one Dask comm to ``address`` (its handshake included), or
+    SweepError after ``timeout`` seconds: a port that accepts but never answers
+    would otherwise keep ``Client()`` waiting for ever. Runs on a daemon thread
+    with its own event loop, so that a hung handshake cannot block the caller."""
+    from distributed.comm import connect as comm_connect
+
+    errors: list[BaseException] = []
+
+    async def attempt():
+        comm = await asyncio.wait_for(comm_connect(address, timeout=timeout), timeout)
+        await comm.close()
+
+    def target():
+        try:
+            asyncio.run(attempt())
+        except BaseException as exc:  # noqa: BLE001 - reported to the caller below
+            errors.append(exc)
+
+    probe = threading.Thread(target=target, name="capswim-scheduler-probe", daemon=True)
+    probe.start()
+    probe.join(timeout + 1.0)
+    if probe.is_alive() or errors:
+        why = (f"{type(errors[0]).__name__}: {errors[0]}" if errors and not probe.is_alive()
+               else "no answer")
+        raise SweepError(f"the Dask scheduler at {address} did not answer within {timeout:g} s "
+                         f"(--scheduler-timeout): {why}")
+
+
 def connect(scheduler: str, *, timeout: float = 10.0):
     """A Client on a running scheduler, or SweepError within about ``timeout`` seconds.
 
@@ -198,6 +228,8 @@ def connect(scheduler: str, *, timeout: float = 10.0):
         except OSError as exc:
             raise SweepError(f"cannot reach the Dask scheduler at {address}: "
                              f"{exc.strerror or exc}") from None
+    if "://" not in address or address.startswith("tcp://"):     # tls/ws need security args
+        _handshake(address if "://" in address else f"tcp://{address}", timeout)
     try:
         return Client(address, timeout=f"{timeout}s")
     except (OSError, asyncio.TimeoutError, ValueError) as exc:
