@@ -11,7 +11,7 @@ import meshio
 import numpy as np
 import pytest
 
-from capswim import io
+from capswim import io, xdmf
 from capswim.mesh import icosphere
 
 
@@ -145,7 +145,7 @@ def write_series(run_dir, n, rng):
         snaps.append(fake_snapshot(k, rng))
         times.append(0.25 * k + 0.1)
         io.write_snapshot(run_dir, k, time=times[-1], step=10 * k, snapshot=snaps[-1])
-        io.write_xdmf(run_dir)
+        xdmf.write_xdmf(run_dir)
     return snaps, times
 
 
@@ -208,11 +208,11 @@ def test_remove_snapshots_and_rewrite_xdmf(tmp_path):
     removed = io.remove_snapshots(tmp_path, 3)
     assert sorted(p.name for p in removed) == [".snap_000005.h5.tmp", "snap_000003.h5", "snap_000004.h5"]
     assert [r.index for r in io.list_snapshots(tmp_path)] == [0, 1, 2]
-    io.write_xdmf(tmp_path)
+    xdmf.write_xdmf(tmp_path)
     with meshio.xdmf.TimeSeriesReader(tmp_path / "capsule.xdmf") as reader:
         assert reader.num_steps == 3
     io.remove_snapshots(tmp_path, 0)
-    assert io.write_xdmf(tmp_path) == [] and not (tmp_path / "capsule.xdmf").exists()
+    assert xdmf.write_xdmf(tmp_path) == [] and not (tmp_path / "capsule.xdmf").exists()
 
 
 # ---------------------------------------------------------------------------

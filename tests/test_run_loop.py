@@ -385,3 +385,19 @@ def test_runs_in_threads_keep_their_logs_apart(tmp_path):
         log = (out / "run.log").read_text()
         assert str(out) in log and str(other) not in log
         assert json.loads((out / "summary.json").read_text())["status"] == "completed"
+
+
+@pytest.mark.parametrize("t_end, steps", [(0.05, 1), (0.0501, 1), (0.25, 3)])
+def test_the_last_fixed_step_lands_on_t_end(tmp_path, t_end, steps):
+    """A t_end that is not a multiple of run.dt: the last midpoint step is shortened to land on it
+    (a free squirmer, whose centre then moves exactly U0 t_end along e)."""
+    cfg = {"capsule": {"enabled": False}, "squirmer": {"mesh_level": 1},
+           "run": {"dt": 0.1, "t_end": t_end, "output_interval": 0.1,
+                   "snapshot_interval": 0.1, "checkpoint_interval": 0.1}}
+    result = run(cfg, tmp_path / "r", progress=False)
+    assert result.summary["t_end"] == pytest.approx(t_end, rel=1e-12, abs=1e-15)
+    assert result.summary["steps"] == steps
+    ts = result.timeseries
+    assert ts["t"][-1] == pytest.approx(t_end, rel=1e-12, abs=1e-15)
+    speed = (ts["x"][-1] - ts["x"][0]) / t_end            # U0 = 1 at this mesh within 5 %
+    assert 0.9 < speed < 1.1

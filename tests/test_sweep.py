@@ -48,10 +48,10 @@ def test_range_tables_include_stop_and_round():
     ([], "empty list"),
     ({"start": 0, "stop": 1}, "exactly one of num or step"),
     ({"start": 0, "stop": 1, "num": 2, "step": 1}, "exactly one of num or step"),
-    ({"start": 0, "stop": 1, "num": 0}, "num must be an integer >= 1"),
+    ({"start": 0, "stop": 1, "num": 0}, r"num must be an integer in \[1, 100000\]"),
     ({"start": 0, "stop": 1, "step": -0.5}, "step must be a non-zero number"),
     ({"start": 0, "stop": 1, "step": 0}, "step must be a non-zero number"),
-    ({"start": "a", "stop": 1, "num": 3}, "start and stop must be numbers"),
+    ({"start": "a", "stop": 1, "num": 3}, "start and stop must be finite numbers"),
     (0.1, "expected a list of values or a range table"),
 ])
 def test_bad_value_specs_name_the_key(spec, match):

@@ -399,10 +399,11 @@ def loop_work(ctrl: Controller | None) -> dict:
 
 
 def loop_step(problem: Any, state: Any, rates: Any, ctrl: Controller | None, work: dict, *,
-              t_target: float, dt: float):
+              t_target: float, dt: float, t_end: float | None = None):
     """One accepted step of the run loop and its record: ``(state, rates, work)``.
 
-    ``ctrl`` None: ``problem.step`` with the fixed ``dt`` (2 evaluations);
+    ``ctrl`` None: ``problem.step`` with the fixed ``dt`` (2 evaluations),
+    shortened only for the last step so that it lands on ``t_end``;
     else :func:`advance` to at most ``t_target`` from the controller state
     in ``work`` (``dt_next``, ``err_prev``). ``work`` (JSON, checkpointed
     with the loop's bookkeeping) also counts ``rhs_evaluations``,
@@ -411,8 +412,11 @@ def loop_step(problem: Any, state: Any, rates: Any, ctrl: Controller | None, wor
     """
     w = {**loop_work(ctrl), **work}
     if ctrl is None:
-        state, rates = problem.step(state, rates)
-        rec, cstate = StepRecord(dt, 0, 2), None
+        h = dt
+        if t_end is not None and t_end - state.t < dt * (1.0 - 1e-9):
+            h = t_end - state.t            # the last step lands on run.t_end
+        state, rates = problem.step(state, rates, dt=None if h == dt else h)
+        rec, cstate = StepRecord(h, 0, 2), None
     else:
         state, rates, cstate, rec = advance(problem, state, rates, ctrl,
                                             ControllerState(w["dt_next"], w["err_prev"]),

@@ -115,9 +115,9 @@ def _run_config(args: argparse.Namespace):
     # with --resume, a CONFIG, --preset or --set must agree with DIR/config.toml
     base = args.config if args.config is not None else Path(args.resume) / "config.toml"
     if not Path(base).is_file():
-        from .run import _resume_config
+        from .resume import resume_config
 
-        _resume_config(None, Path(args.resume))       # says why (killed first write, ...)
+        resume_config(None, Path(args.resume))       # says why (killed first write, ...)
         raise CliError(f"cannot resume {args.resume!r}: it has no config.toml")
     return load_config(base, preset=args.preset, overrides=args.overrides)
 

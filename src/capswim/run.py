@@ -52,10 +52,11 @@ from typing import Any, Callable, Iterator, Mapping
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import io, stepper
+from . import io, stepper, xdmf
 from .adaptive import loop_controller, loop_step, loop_summary, loop_work, step_size
 from .kernels import check_backend
-from .config import Config, ConfigError, config_from_dict, config_to_dict, config_to_toml, load_config
+from .config import Config, config_from_dict, config_to_toml, load_config
+from .resume import RESUMABLE_KEYS, config_fingerprint, fingerprint_changes, resume_config
 from .timing import add_timings
 
 __all__ = ["run", "RunResult", "RunFailed", "membrane_state", "RESUMABLE_KEYS", "config_fingerprint"]
@@ -168,78 +169,6 @@ def _default_out_dir() -> Path:
         n += 1
         out = base.with_name(f"{base.name}-{n}")
     return out
-
-
-def _config_differences(a: Config, b: Config) -> list[tuple[str, str]]:
-    """``(section.key, description)`` of the values that differ (the preset name alone does not count)."""
-    da, db = config_to_dict(a), config_to_dict(b)
-    diffs = []
-    for section in da:
-        if section == "preset":
-            continue
-        for key in sorted(set(da[section]) | set(db[section])):
-            va, vb = da[section].get(key), db[section].get(key)
-            if va != vb:
-                diffs.append((f"{section}.{key}",
-                              f"{section}.{key} ({vb!r} in the directory, {va!r} given)"))
-    return diffs
-
-
-#: The keys a resume may change (in ``DIR/config.toml``): they decide when the
-#: run stops and what it writes, not the states its steps go through.
-RESUMABLE_KEYS = ("run.t_end", "run.output_interval", "run.snapshot_interval",
-                  "run.checkpoint_interval", "run.stop_on_rupture")
-
-
-def config_fingerprint(config: Config) -> dict[str, Any]:
-    """``{"section.key": value}`` of the whole configuration (no preset name), stored in
-    every checkpoint; a resume refuses a change of any key not in :data:`RESUMABLE_KEYS`."""
-    return {f"{section}.{key}": value for section, body in config_to_dict(config).items()
-            if section != "preset" for key, value in body.items()}
-
-
-def _fingerprint_changes(stored: Mapping[str, Any], config: Config, out: Path) -> list[str]:
-    """The resumable changes ("key: old -> new"); RunDirectoryError naming any other change."""
-    now = config_fingerprint(config)
-    changed = sorted(k for k in set(stored) | set(now) if stored.get(k) != now.get(k))
-    refused = [k for k in changed if k not in RESUMABLE_KEYS]
-    if refused:
-        raise io.RunDirectoryError(
-            f"cannot resume {str(out)!r}: its {io.CONFIG_FILE} was changed since the checkpoint "
-            f"was made, in keys that change the physics or numerics: "
-            + "; ".join(f"{k} ({stored.get(k)!r} at the checkpoint, {now.get(k)!r} now)"
-                        for k in refused)
-            + f"; only {', '.join(RESUMABLE_KEYS)} may change on resume (start a new run "
-              f"with --out for the others)")
-    return [f"{k}: {stored.get(k)!r} -> {now.get(k)!r}" for k in changed]
-
-
-def _resume_config(config: Any, out: Path) -> Config:
-    if not (out / io.CONFIG_FILE).is_file():
-        if out.is_dir() and [p.name for p in out.iterdir()] == [f".{io.CONFIG_FILE}.tmp"]:
-            raise io.RunDirectoryError(
-                f"cannot resume {str(out)!r}: the run was killed while writing its first file; "
-                f"nothing ran yet: start it again with --out {out}")
-        raise io.RunDirectoryError(f"cannot resume {str(out)!r}: it has no {io.CONFIG_FILE} "
-                                   f"(not a capswim run directory)")
-    try:
-        stored = load_config(out / io.CONFIG_FILE)
-    except ConfigError as exc:
-        raise io.RunDirectoryError(f"cannot resume {str(out)!r}: its {io.CONFIG_FILE} is "
-                                   f"not valid: {exc}") from None
-    if config is None:
-        return stored
-    given = _as_config(config)
-    diffs = _config_differences(given, stored)
-    refused = [text for key, text in diffs if key not in RESUMABLE_KEYS]
-    if refused:
-        raise io.RunDirectoryError(f"cannot resume {str(out)!r} with a different configuration: "
-                                   + "; ".join(refused) + f" (only {', '.join(RESUMABLE_KEYS)} "
-                                   f"may change on resume)")
-    if diffs:             # e.g. a longer run.t_end: the directory's config.toml says so from now on
-        io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(given))
-        return given
-    return stored
 
 
 def _check_work(config: Config, *, t_start: float = 0.0) -> None:
@@ -356,7 +285,7 @@ class _Session:
         path = self.out / io.CHECKPOINT_FILE
         cp = io.read_checkpoint(path)
         changes = ([] if cp.fingerprint is None
-                   else _fingerprint_changes(cp.fingerprint, self.config, self.out))
+                   else fingerprint_changes(cp.fingerprint, self.config, self.out))
         self._check_state_fields(initial, cp.fields)
         self.state = dataclasses.replace(initial, **cp.fields)
         self._set(self.state, self.problem.rates(self.state))
@@ -374,7 +303,7 @@ class _Session:
         _check_work(self.config, t_start=float(self.state.t))
         io.truncate_timeseries(self.out / io.TIMESERIES_FILE, self.book.n_rows)
         io.remove_snapshots(self.out, self.book.n_snapshots)
-        io.write_xdmf(self.out)
+        xdmf.write_xdmf(self.out)
         self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE)
         self.log.info("resumed at t = %r (step %d) in %s", self.state.t, self.state.step, self.out)
 
@@ -424,7 +353,7 @@ class _Session:
         t_target = min(b.next_output * r.output_interval, b.next_snapshot * r.snapshot_interval,
                        b.next_checkpoint * r.checkpoint_interval, r.t_end)
         state, rates, work = loop_step(self.problem, self.state, self.rates, self.controller,
-                                       b.work, t_target=t_target, dt=self.dt)
+                                       b.work, t_target=t_target, dt=self.dt, t_end=r.t_end)
         self._set(state, rates)
         self.book = dataclasses.replace(self.book, work=work)
 
@@ -468,7 +397,7 @@ class _Session:
         b, t = self.book, float(self.state.t)
         snap = self.problem.snapshot(self.state, self.rates)
         io.write_snapshot(self.out, b.n_snapshots, time=t, step=int(self.state.step), snapshot=snap)
-        io.write_xdmf(self.out)
+        xdmf.write_xdmf(self.out)
         self.book = dataclasses.replace(
             b, n_snapshots=b.n_snapshots + 1, last_snapshot_t=t,
             next_snapshot=max(b.next_snapshot,
@@ -609,7 +538,7 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         if out_dir is None:
             raise ValueError("out_dir: required with resume=True (the run directory to continue)")
         out = Path(out_dir)
-        cfg = _resume_config(config, out)
+        cfg = resume_config(None if config is None else _as_config(config), out)
     else:
         if config is None:
             raise ValueError("config: required unless resume=True")
