@@ -35,11 +35,6 @@ import warnings
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
 from .errors import BracketError, CliError, CriticalRunFailed, SweepError
 
 __all__ = ["main", "build_parser", "COMMANDS", "CliError", "add_run_parser", "cmd_run",
@@ -321,19 +316,12 @@ def add_critical_parser(subparsers) -> argparse.ArgumentParser:
 def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = None) -> int:
     """``capswim critical``: 0 when bracketed, 2 on bad input/bracket, 3 on a failed run."""
     from .studies import find_critical, parse_set
-    from .studies.plan import set_dotted
+    from .studies.plan import read_toml, set_dotted
 
     base: dict = {}
     if args.config:
         path = Path(args.config)
-        try:
-            base = tomllib.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise SweepError(f"cannot read config {path}: {exc.strerror}") from None
-        except UnicodeDecodeError as exc:
-            raise SweepError(f"cannot read config {path}: not UTF-8 text ({exc.reason})") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise SweepError(f"config {path} is not valid TOML: {exc}") from None
+        base = read_toml(path, f"config {path}")
     for item in args.sets:
         key, value = parse_set(item)
         set_dotted(base, key, value)

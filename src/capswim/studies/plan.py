@@ -285,14 +285,7 @@ def parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
         if not isinstance(data["base"], str):
             raise SweepError(f"base: expected a path string, got {data['base']!r}")
         base_path = (Path(base_dir) / data["base"]).resolve()
-        try:
-            base_cfg = tomllib.loads(base_path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise SweepError(f"base: cannot read {base_path}: {exc.strerror}") from None
-        except UnicodeDecodeError as exc:
-            raise SweepError(f"base: cannot read {base_path}: not UTF-8 text ({exc.reason})") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise SweepError(f"base: {base_path} is not valid TOML: {exc}") from None
+        base_cfg = read_toml(base_path, str(base_path), prefix="base: ")
     fixed = dict(data.get("fixed", {}))
     for item in sets:
         key, value = parse_set(item)
@@ -340,16 +333,22 @@ def parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
                      cases=tuple(cases), effective=effective)
 
 
+def read_toml(path: Path, label: str, *, prefix: str = "") -> dict:
+    """The TOML file ``path`` as a dict, or SweepError ``{prefix}cannot read
+    {label}: why`` / ``{prefix}{label} is not valid TOML: why`` (one line)."""
+    try:
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise SweepError(f"{prefix}cannot read {label}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise SweepError(f"{prefix}cannot read {label}: not UTF-8 text ({exc.reason})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepError(f"{prefix}{label} is not valid TOML: {exc}") from None
+
+
 def load_sweep(path: Path | str, *, preset: str | None = None,
                sets: Iterable[str] = (), yes: bool = False) -> SweepPlan:
     """Read and validate a sweep file (see :func:`parse_sweep`)."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise SweepError(f"cannot read sweep file {path}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise SweepError(f"cannot read sweep file {path}: not UTF-8 text ({exc.reason})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"sweep file {path} is not valid TOML: {exc}") from None
+    data = read_toml(path, f"sweep file {path}")
     return parse_sweep(data, base_dir=path.parent, source=path, preset=preset, sets=sets, yes=yes)
