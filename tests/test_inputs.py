@@ -651,3 +651,14 @@ def test_plot_out_critical_and_bad_files(capsys, tmp_path, finished_run):
     (run_dir / io.TIMESERIES_FILE).write_text("t,x\ngarbage,1\n")
     status, _, err = cli(capsys, "plot", run_dir)
     assert_error(status, err, f"'{run_dir / io.TIMESERIES_FILE}' is not a capswim time series")
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "abc", "1e300", "86401"])
+def test_scheduler_timeout_out_of_range_is_bad_input(capsys, tmp_path, value):
+    """A time-out that is not a number of seconds in (0, 1 day] is exit 2 (1e300 used to
+    overflow the thread wait with a traceback)."""
+    status, _, err = cli(capsys, "sweep", sweep_file(tmp_path), "--out", tmp_path / "s",
+                         "--scheduler", "tcp://127.0.0.1:1", "--scheduler-timeout", value)
+    assert status == EXIT_BAD_INPUT and "Traceback" not in err
+    assert "expected a number of seconds in (0, 86400]" in err.strip().splitlines()[-1]
+    assert not (tmp_path / "s").exists()

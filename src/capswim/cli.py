@@ -216,13 +216,18 @@ def _positive_int(text: str) -> int:
     return n
 
 
-def _positive_float(text: str) -> float:
+#: Longest --scheduler-timeout (one day): beyond it the wait is no time-out at all.
+MAX_SCHEDULER_TIMEOUT = 86400.0
+
+
+def _scheduler_timeout(text: str) -> float:
     try:
         v = float(text)
     except ValueError:
         v = float("nan")
-    if not (0 < v < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    if not (0 < v <= MAX_SCHEDULER_TIMEOUT):
+        raise argparse.ArgumentTypeError(
+            f"expected a number of seconds in (0, {MAX_SCHEDULER_TIMEOUT:g}], got {text!r}")
     return v
 
 
@@ -231,8 +236,8 @@ def _add_cluster_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--scheduler", metavar="ADDRESS",
                    help="address of a running Dask scheduler (tcp://host:8786) or its "
                         "scheduler JSON file; default: a local cluster")
-    g.add_argument("--scheduler-timeout", type=_positive_float, default=10.0, metavar="SECONDS",
-                   help="how long to wait for --scheduler to answer (default 10)")
+    g.add_argument("--scheduler-timeout", type=_scheduler_timeout, default=10.0, metavar="SECONDS",
+                   help="how long to wait for --scheduler to answer (default 10, at most 86400)")
     g.add_argument("--workers", type=_positive_int, metavar="N",
                    help="worker processes of the local cluster (default: cores // threads)")
     g.add_argument("--threads", type=_positive_int, default=1, metavar="T",
