@@ -303,7 +303,7 @@ class _Session:
         _check_work(self.config, t_start=float(self.state.t))
         io.truncate_timeseries(self.out / io.TIMESERIES_FILE, self.book.n_rows)
         io.remove_snapshots(self.out, self.book.n_snapshots)
-        xdmf.write_xdmf(self.out)
+        xdmf.sync_xdmf(self.out, self.book.n_snapshots)
         self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE)
         self.log.info("resumed at t = %r (step %d) in %s", self.state.t, self.state.step, self.out)
 
@@ -397,7 +397,7 @@ class _Session:
         b, t = self.book, float(self.state.t)
         snap = self.problem.snapshot(self.state, self.rates)
         io.write_snapshot(self.out, b.n_snapshots, time=t, step=int(self.state.step), snapshot=snap)
-        xdmf.write_xdmf(self.out)
+        xdmf.append_xdmf(self.out, b.n_snapshots)
         self.book = dataclasses.replace(
             b, n_snapshots=b.n_snapshots + 1, last_snapshot_t=t,
             next_snapshot=max(b.next_snapshot,
