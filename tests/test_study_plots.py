@@ -203,3 +203,23 @@ def test_plot_directory_dispatches_on_the_kind_of_directory(sweep_dir, tmp_path)
     assert sorted(p.name for p in paths) == ["critical.pdf", "critical.png",
                                              "damage_histories.pdf", "damage_histories.png"]
     assert all(p.parent == crit / "plots" for p in paths)
+
+
+def test_phase_diagram_draws_each_bracket_as_the_interval_low_high(sweep_dir, tmp_path, monkeypatch):
+    crit = sweep_dir / "crit_beta3"
+    crit.mkdir(exist_ok=True)
+    (crit / "critical.json").write_text(json.dumps({
+        "parameter": "capsule.Ca", "bracket": [0.11, 0.13],
+        "config": {"squirmer": {"beta": 3.0, "theta_deg": 20.0}}}))
+    figs = []
+    monkeypatch.setattr(plot_studies, "save_figure", lambda fig, base, formats=(): figs.append(fig) or [])
+    plots.phase_diagram(sweep_dir, x="capsule.Ca", y="squirmer.beta", out_dir=tmp_path)
+    (crit / "critical.json").unlink()
+    panel = next(ax for ax in figs[0].axes if ax.get_title() == r"$\theta$ = 20")
+    from matplotlib.collections import LineCollection
+
+    spans = [seg for c in panel.collections if isinstance(c, LineCollection)
+             for seg in c.get_segments()]
+    assert len(spans) == 1, spans                  # one bracket in its panel, drawn as a segment
+    (x0, y0), (x1, y1) = spans[0]
+    assert (min(x0, x1), max(x0, x1)) == pytest.approx((0.11, 0.13)) and y0 == y1 == 3.0

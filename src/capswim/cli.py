@@ -5,6 +5,8 @@ Commands::
     capswim run [CONFIG] [--preset quick|paper] [--set section.key=value ...]
                 [--out DIR] [--resume DIR] [--quiet]      (capswim.run.run)
     capswim plot DIR            (run, sweep or critical-search directory; capswim.plots)
+    capswim movie RUN_DIR [--every K] [--fps F] [--out FILE] [--quiet]
+                                (capswim.plots.movie.write_movie)
     capswim sweep SWEEP.toml    (capswim.studies.run_sweep)
     capswim critical ...        (capswim.studies.find_critical)
     capswim --version
@@ -38,7 +40,8 @@ from typing import Any, Callable, Sequence
 from .errors import BracketError, CliError, CriticalRunFailed, SweepError
 
 __all__ = ["main", "build_parser", "COMMANDS", "CliError", "add_run_parser", "cmd_run",
-           "add_plot_parser", "cmd_plot", "add_sweep_parser", "cmd_sweep",
+           "add_plot_parser", "cmd_plot", "add_movie_parser", "cmd_movie",
+           "add_sweep_parser", "cmd_sweep",
            "add_critical_parser", "cmd_critical",
            "EXIT_OK", "EXIT_BAD_INPUT", "EXIT_NUMERICAL", "EXIT_INTERRUPTED"]
 
@@ -200,6 +203,58 @@ def cmd_plot(args: argparse.Namespace, *, make_problem: Callable | None = None) 
 
 
 # ---------------------------------------------------------------------------
+# capswim movie
+# ---------------------------------------------------------------------------
+
+def _positive_float(text: str) -> float:
+    try:
+        x = float(text)
+    except ValueError:
+        x = float("nan")
+    if not (x > 0 and x < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return x
+
+
+def add_movie_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``capswim movie RUN_DIR`` on an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "movie", help="a movie of a run: the capsule coloured by damage, the squirmer, the field",
+        description="Render one frame per snapshot of a run directory (the capsule coloured "
+                    "by element damage, the squirmer, its swimming direction e and the field "
+                    "direction b) and encode them as an MP4 (imageio-ffmpeg), or as a GIF "
+                    "where no ffmpeg encoder is present.")
+    p.add_argument("dir", metavar="RUN_DIR", help="a run directory with snapshots")
+    p.add_argument("--every", type=_positive_int, default=1, metavar="K",
+                   help="use every K-th snapshot (default 1: all)")
+    p.add_argument("--fps", type=_positive_float, default=10.0, metavar="F",
+                   help="frames per second (default 10)")
+    p.add_argument("--out", metavar="FILE",
+                   help="the movie, .mp4 or .gif (default RUN_DIR/plots/movie.mp4)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_movie)
+    return p
+
+
+def cmd_movie(args: argparse.Namespace, *, make_problem: Callable | None = None) -> int:
+    """``capswim movie``: 0 when the movie was written (its path on stdout); bad input raises CliError."""
+    from .plots.movie import write_movie
+
+    try:
+        path = write_movie(args.dir, every=args.every, fps=args.fps, out=args.out,
+                           progress=not args.quiet)
+    except OSError as exc:               # a file that cannot be read or written
+        raise CliError(f"cannot make a movie of {args.dir!r}: {_os_error_message(exc)}") from None
+    except (KeyError, TypeError, IndexError) as exc:     # a snapshot that is malformed
+        raise CliError(f"cannot make a movie of {args.dir!r}: a file there is malformed "
+                       f"({type(exc).__name__}: {exc})") from None
+    except ValueError as exc:            # a directory or option that cannot be used
+        raise CliError(str(exc)) from None
+    print(path)
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------------
 # capswim sweep, capswim critical
 # ---------------------------------------------------------------------------
 
@@ -352,8 +407,8 @@ def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = No
 
 
 #: The subcommands' register functions, in the order ``--help`` lists them.
-COMMANDS: list[Register] = [add_run_parser, add_plot_parser, add_sweep_parser,
-                            add_critical_parser]
+COMMANDS: list[Register] = [add_run_parser, add_plot_parser, add_movie_parser,
+                            add_sweep_parser, add_critical_parser]
 
 
 def build_parser(commands: Sequence[Register] | None = None) -> argparse.ArgumentParser:

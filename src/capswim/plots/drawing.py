@@ -30,6 +30,7 @@ __all__ = [
     "STATE_STYLE", "FORMATS", "MAX_LINES", "axis_label", "symbol", "state_of",
     "new_figure", "save_figure", "colors", "state_handles",
     "DAMAGE_CMAP", "draw_damage", "damage_colorbar", "damage_of", "view_towards_damage",
+    "opposite_view", "cross_section", "field_directions",
     "run_config", "config_value", "timeseries",
 ]
 
@@ -154,13 +155,16 @@ def draw_damage(ax, points: np.ndarray, cells: np.ndarray, damage: np.ndarray, *
     return coll
 
 
-def damage_colorbar(fig, ax, *, label: str = "element damage $d_e$"):
-    """The colour bar of :func:`draw_damage` (0 to 1) beside ``ax`` (an axis or a list)."""
+def damage_colorbar(fig, ax, *, label: str = "element damage $d_e$", cax=None):
+    """The colour bar of :func:`draw_damage` (0 to 1) beside ``ax`` (an axis or a list),
+    or in the axis ``cax``."""
     from matplotlib import colormaps
     from matplotlib.cm import ScalarMappable
     from matplotlib.colors import Normalize
 
     mappable = ScalarMappable(norm=Normalize(0.0, 1.0), cmap=colormaps[DAMAGE_CMAP])
+    if cax is not None:
+        return fig.colorbar(mappable, cax=cax, label=label)
     return fig.colorbar(mappable, ax=ax, shrink=0.7, label=label)
 
 
@@ -181,6 +185,54 @@ def view_towards_damage(points: np.ndarray, cells: np.ndarray, d: np.ndarray) ->
     hot = points[cells[int(np.argmax(d))]].mean(axis=0) - points.mean(axis=0)
     return (math.degrees(math.atan2(hot[2], math.hypot(hot[0], hot[1]))),
             math.degrees(math.atan2(hot[1], hot[0])))
+
+
+def opposite_view(elev: float, azim: float) -> tuple[float, float]:
+    """The view from the other side: ``(-elev, azim + 180)`` (degrees, azim in (-180, 180])."""
+    return -elev, (azim + 360.0) % 360.0 - 180.0
+
+
+def cross_section(points: np.ndarray, cells: np.ndarray, *, axis: int, level: float) -> np.ndarray:
+    """The intersection of a triangle mesh with the plane ``x[axis] = level``, as segments.
+
+    points (N, 3), cells (M, 3). Returns ``(K, 2, 2)``: K segments, each two
+    end points in the plane's coordinates (the two other axes, in order),
+    one per triangle that the plane cuts. A vertex on the plane counts as
+    above it (so an edge in the plane is drawn once, and a triangle that only
+    touches the plane at a vertex gives no segment).
+    """
+    s = points[:, axis] - level
+    s = np.where(s == 0.0, np.finfo(float).tiny, s)
+    others = [k for k in range(3) if k != axis]
+    tri_s, tri_p = s[cells], points[cells][:, :, others]          # (M, 3), (M, 3, 2)
+    ends = []
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        sa, sb = tri_s[:, a], tri_s[:, b]
+        cut = sa * sb < 0.0
+        w = np.where(cut, sa / np.where(cut, sa - sb, 1.0), 0.0)[:, None]
+        ends.append((cut, tri_p[:, a] + w * (tri_p[:, b] - tri_p[:, a])))
+    cuts = np.stack([c for c, _ in ends], axis=1)                   # (M, 3): two per cut triangle
+    pts = np.stack([q for _, q in ends], axis=1)                    # (M, 3, 2)
+    hit = cuts.sum(axis=1) == 2
+    segs = pts[hit][cuts[hit]].reshape(-1, 2, 2)
+    tiny = 1e-12 * max(1.0, float(np.abs(points).max(initial=0.0)))
+    return segs[np.linalg.norm(segs[:, 1] - segs[:, 0], axis=1) > tiny]   # not a vertex alone
+
+
+def field_directions(cfg: Mapping, t: np.ndarray) -> np.ndarray | None:
+    """Unit field direction b(t) of a run's configuration, ``(T, 3)`` (zero before
+    ``field.t_on``; docs/model.md section 6), or None without a field."""
+    kind = config_value(cfg, "field.kind")
+    if kind not in ("static", "rotating"):
+        return None
+    from .. import fields
+
+    t_on = float(config_value(cfg, "field.t_on") or 0.0)
+    if kind == "static":
+        proto = fields.StaticField(1.0, tuple(config_value(cfg, "field.direction")), t_on)
+    else:
+        proto = fields.RotatingField(1.0, float(config_value(cfg, "field.omega")), t_on)
+    return np.array([proto(float(s)) for s in np.atleast_1d(t)]).reshape(-1, 3)
 
 
 # ---------------------------------------------------------------------------

@@ -32,7 +32,7 @@ from .. import io
 from ..studies.results import RESULT_COLUMNS, read_results
 from .drawing import (FORMATS, MAX_LINES, STATE_STYLE, axis_label, colors, config_value,
                       new_figure, run_config, save_figure, state_handles, state_of, symbol,
-                      timeseries)
+                      timeseries, field_directions)
 from .run import damage_fields, plot_run
 
 __all__ = ["phase_points", "phase_diagram", "critical_marks", "damage_histories", "trajectories",
@@ -284,20 +284,8 @@ def damage_histories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | 
     return save_figure(fig, Path(out_dir) / stem, formats)
 
 
-def _field_directions(cfg: Mapping, t: np.ndarray) -> np.ndarray | None:
-    """Unit field direction b(t), ``(T, 3)`` (zero before t_on), or None without a field."""
-    kind = config_value(cfg, "field.kind")
-    if kind not in ("static", "rotating"):
-        return None
-    from .. import fields
-
-    amp = 1.0
-    t_on = float(config_value(cfg, "field.t_on") or 0.0)
-    if kind == "static":
-        proto = fields.StaticField(amp, tuple(config_value(cfg, "field.direction")), t_on)
-    else:
-        proto = fields.RotatingField(amp, float(config_value(cfg, "field.omega")), t_on)
-    return np.array([proto(float(s)) for s in t])
+#: Kept for callers of the former private name (now :func:`capswim.plots.drawing.field_directions`).
+_field_directions = field_directions
 
 
 def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None = None,
@@ -321,7 +309,7 @@ def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None
         cfg = run_config(run)
         radius = radius or config_value(cfg, "capsule.radius")
         picks = np.unique(np.linspace(0, len(ts["t"]) - 1, arrows).astype(int))
-        b = _field_directions(cfg, ts["t"][picks])
+        b = field_directions(cfg, ts["t"][picks])
         for ax, (a, c) in zip(axes.flat, planes):
             ax.plot(ts[a], ts[c], color=color, lw=1.2, label=label)
             ax.plot(ts[a][:1], ts[c][:1], marker="+", color=color, ms=9)
@@ -454,7 +442,7 @@ def plot_directory(path: Path | str, *, x: str | None = None, y: str | None = No
                           out_dir=out_dir, formats=formats)
     if kind == "critical":
         return critical_plot(path, out_dir=out_dir, formats=formats)
-    paths = list(plot_run(path) if out_dir is None else plot_run(path, out_dir=out_dir))
+    paths = list(plot_run(path, out_dir=out_dir, times=times))
     if times:
         paths += damage_fields(path, times=times, out_dir=out_dir, formats=formats)
     return paths
