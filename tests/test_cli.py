@@ -59,11 +59,11 @@ def test_version_and_help_of_every_command(capsys):
     assert status == 0 and out.strip() == f"capswim {capswim.__version__}"
     status, out, _ = cli(capsys, "--help")
     assert status == 0
-    for name in ("run", "plot", "sweep", "critical"):
+    for name in ("run", "plot", "movie", "sweep", "critical"):
         assert name in out
         status, out_cmd, _ = cli(capsys, name, "--help")
         assert status == 0 and out_cmd.startswith(f"usage: capswim {name}")
-    assert len(COMMANDS) == 4
+    assert len(COMMANDS) == 5
 
 
 def test_registry_builds_a_parser_from_any_register_functions():
