@@ -77,7 +77,7 @@ def trajectory_figure(run_dir: str | Path, *, arrows: int = 12,
     ts = io.read_timeseries(run_dir / io.TIMESERIES_FILE)
     if not _has_column(ts, "x", "y", "z"):
         raise ValueError(f"run_dir: {str(run_dir)!r} has no squirmer trajectory (x, y, z)")
-    fig = Figure(figsize=(12, 4.2), layout="constrained")
+    fig = Figure(figsize=(13.5, 4.2), layout="constrained")
     axes = fig.subplots(1, 3)
     pos = np.column_stack([ts["x"], ts["y"], ts["z"]])
     ori = np.column_stack([ts[c] if c in ts else np.zeros(len(pos)) for c in ("ex", "ey", "ez")])
@@ -120,9 +120,9 @@ def trajectory_figure(run_dir: str | Path, *, arrows: int = 12,
         handles, _ = axes[0].get_legend_handles_labels()
         handles += [Line2D([], [], color=c, lw=1.0, label=f"outline at t = {t:.3g}")
                     for (t, _), c in zip(outlines, shades)]
-        axes[0].legend(handles=handles, loc="upper left", fontsize="small")
     else:
-        axes[0].legend(loc="upper left", fontsize="small")
+        handles, _ = axes[0].get_legend_handles_labels()
+    fig.legend(handles=handles, loc="outside right upper", fontsize="small", frameon=False)
     fig.suptitle(f"Squirmer trajectory, t = 0 to {ts['t'][-1]:.3g}")
     return fig
 
