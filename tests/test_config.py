@@ -53,6 +53,19 @@ def test_defaults_are_the_reference_setting():
             c.run.checkpoint_interval) == (5e-3, 10.0, 0.05, 1.0, 2.0)
 
 
+def test_paper_preset_measures_the_repulsion_node_to_node():
+    """docs/model.md section 5: the reference work's distance in the paper preset,
+    the surface distance (robust on coarse meshes) in the quick one; a file wins."""
+    paper = load_config(preset="paper")
+    assert paper.repulsion.distance == "nodes"
+    assert (paper.capsule.mesh_level, paper.squirmer.mesh_level, paper.run.dt) == (5, 3, 5e-4)
+    assert load_config(preset="quick").repulsion.distance == "surface"
+    chosen = load_config(preset="paper", overrides=['repulsion.distance="surface"'])
+    assert chosen.repulsion.distance == "surface"
+    # the resolved configuration a run directory keeps says so too
+    assert config_to_dict(paper)["repulsion"]["distance"] == "nodes"
+
+
 def test_derived_quantities():
     c = load_config(overrides=["capsule.Ca=0.05", "squirmer.beta=3"])
     assert c.capsule.shear_modulus == pytest.approx(20.0, rel=1e-15)

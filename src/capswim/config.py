@@ -442,7 +442,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "enabled": True, "radius": 1.0, "B1": 1.5, "beta": -3.0, "theta_deg": 30.0,
         "position": None, "orientation": [1.0, 0.0, 0.0],
     },
-    "repulsion": {"alpha1": 1000.0, "alpha2": 50.0, "cutoff": 0.5, "distance": "surface"},
+    "repulsion": {"alpha1": 1000.0, "alpha2": 50.0, "cutoff": 0.5},
     "field": {
         "kind": "none", "amplitude": 30.0, "direction": [0.8660254037844386, 0.5, 0.0],
         "t_on": 15.0, "omega": 1.0,
@@ -464,12 +464,16 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "quick": {
         "capsule": {"mesh_level": 3},
         "squirmer": {"mesh_level": 2},
+        # the surface distance: a squirmer node cannot slip between coarse capsule nodes
+        "repulsion": {"distance": "surface"},
         "run": {"dt": 5e-3, "t_end": 10.0, "output_interval": 0.05,
                 "snapshot_interval": 1.0, "checkpoint_interval": 2.0},
     },
     "paper": {
         "capsule": {"mesh_level": 5},
         "squirmer": {"mesh_level": 3},
+        # node to node, as the reference work measures it (docs/model.md section 5)
+        "repulsion": {"distance": "nodes"},
         "run": {"dt": 5e-4, "t_end": 150.0, "output_interval": 0.1,
                 "snapshot_interval": 5.0, "checkpoint_interval": 5.0},
     },
