@@ -77,7 +77,26 @@ def test_a_non_monotone_round_is_reported_and_the_lowest_rupture_kept():
     assert "0.09, 0.11 did not rupture above the rupture at 0.07" in res.non_monotone[0]
 
 
+def test_damage_criterion_brackets_the_onset_of_damage():
+    def evaluate(values):              # damaged from 0.0712, ruptured from 0.1234
+        return ["ruptured" if v >= 0.1234 else ("damaged" if v >= 0.0712 else "undamaged")
+                for v in values]
+
+    onset = studies.critical_search(evaluate, 0.05, 0.15, tol=0.005, parallel=3,
+                                    criterion="damaged")
+    assert onset.low < 0.0712 <= onset.high and onset.width <= 0.005
+    assert onset.criterion == "damaged"
+    rupture = studies.critical_search(evaluate, 0.05, 0.15, tol=0.005, parallel=3)
+    assert rupture.low < 0.1234 <= rupture.high and rupture.criterion == "ruptured"
+    # a damaged low end is not below the onset; an undamaged high end is not above it
+    with pytest.raises(studies.BracketError, match="low end 0.08 is already damaged: lower --low"):
+        studies.critical_search(evaluate, 0.08, 0.15, criterion="damaged")
+    with pytest.raises(studies.BracketError, match="high end 0.07 is not damaged: raise --high"):
+        studies.critical_search(evaluate, 0.05, 0.07, criterion="damaged")
+
+
 @pytest.mark.parametrize("kwargs, match", [
+    (dict(criterion="broken"), "criterion: 'broken' is not allowed: expected one of 'ruptured', 'damaged'"),
     (dict(low=0.2, high=0.1), "low < high"),
     (dict(tol=0.0), "tol"),
     (dict(tol=-1.0), "tol"),
@@ -134,6 +153,7 @@ def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client):
     assert res.low < 0.1234 <= res.high and res.width <= 0.005
     doc = json.loads((tmp_path / "critical.json").read_text())
     assert doc["status"] == "completed" and doc["parameter"] == "capsule.Ca"
+    assert doc["criterion"] == "ruptured"
     assert doc["bracket"] == [res.low, res.high] and doc["estimate"] == res.estimate
     assert doc["config"]["squirmer"]["beta"] == 0.0
     # two workers: two candidates per round
@@ -155,6 +175,28 @@ def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client):
                                 out_dir=tmp_path, client=client, runner=fake_run, progress=False)
     assert finer.low < 0.1234 <= finer.high and finer.width <= 0.001
     assert n_calls(tmp_path) == len(finer.evaluations) == calls + 2 * (finer.rounds - res.rounds)
+
+
+def fake_run_with_onset(config, out_dir, *, resume, progress):
+    """fake_run, undamaged below Ca = 0.0712."""
+    rec = fake_run(config, out_dir, resume=resume, progress=progress)
+    if config.capsule.Ca < 0.0712:
+        rec.summary.update(state="undamaged", d_max=0.0)
+        (Path(out_dir) / "summary.json").write_text(json.dumps(rec.summary))
+    return rec
+
+
+def test_find_critical_with_the_damage_criterion_records_it(tmp_path, client):
+    res = studies.find_critical(base={}, preset=None, low=0.05, high=0.15, tol=0.01,
+                                out_dir=tmp_path, client=client, runner=fake_run_with_onset,
+                                progress=False, criterion="damaged")
+    assert res.low < 0.0712 <= res.high and res.width <= 0.01
+    doc = json.loads((tmp_path / "critical.json").read_text())
+    assert doc["criterion"] == "damaged" and doc["bracket"] == [res.low, res.high]
+    with pytest.raises(ValueError, match="criterion: 'torn'"):
+        studies.find_critical(base={}, preset=None, low=0.05, high=0.15, out_dir=tmp_path / "x",
+                              client=client, runner=fake_run, progress=False, criterion="torn")
+    assert not (tmp_path / "x").exists()
 
 
 def test_find_critical_end_point_and_failure_reports(tmp_path, client):

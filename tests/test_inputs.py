@@ -610,6 +610,14 @@ def test_critical_checks_its_bracket_before_anything_starts(capsys, tmp_path, lo
     assert not (tmp_path / "c").exists()
 
 
+def test_critical_criterion_names_the_allowed_states(capsys, tmp_path):
+    status, _, err = cli(capsys, "critical", "--low", "0.1", "--high", "0.2", "--criterion",
+                         "rupture", "--out", tmp_path / "c", "--quiet")
+    assert_error(status, err, "--criterion: invalid choice: 'rupture' (choose from")
+    assert "'ruptured', 'damaged'" in err or "ruptured, damaged" in err
+    assert not (tmp_path / "c").exists()
+
+
 @pytest.mark.e2e                                   # real runs on the session's Dask workers
 def test_a_case_with_a_damaged_checkpoint_or_summary(capsys, tmp_path, dask_client):
     path = sweep_file(tmp_path, SWEEP.replace("[-1, 1]", "[-1]"))

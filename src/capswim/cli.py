@@ -351,7 +351,8 @@ def add_critical_parser(subparsers) -> argparse.ArgumentParser:
         description="Bracket the critical capillary number Ca_0 (not ruptured below, "
                     "ruptured above) by k-section on a Dask cluster. Rupture is assumed "
                     "monotone in Ca. Writes DIR/critical.json and DIR/runs/Ca=<value>; "
-                    "re-running reuses finished runs. Exit 2 when --low ruptures or "
+                    "re-running reuses finished runs. With --criterion damaged, brackets the "
+                    "onset of damage instead. Exit 2 when --low reaches the criterion or "
                     "--high does not, 3 when a run fails.")
     p.add_argument("config", nargs="?", metavar="CONFIG", help="configuration file (TOML)")
     p.add_argument("--preset", help="preset (quick, paper)")
@@ -366,6 +367,9 @@ def add_critical_parser(subparsers) -> argparse.ArgumentParser:
                    help="candidates per round (default: the number of workers)")
     p.add_argument("--param", default="capsule.Ca",
                    help="the parameter searched (default capsule.Ca)")
+    p.add_argument("--criterion", choices=("ruptured", "damaged"), default="ruptured",
+                   help="the state that defines the threshold: ruptured (default; Ca_0) or "
+                        "damaged (the onset of damage, damaged or ruptured above)")
     p.add_argument("--out", metavar="DIR", default="critical",
                    help="output directory (default ./critical)")
     _add_cluster_options(p)
@@ -390,7 +394,8 @@ def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = No
                             out_dir=args.out, tol=args.tol, parallel=args.parallel,
                             param=args.param, scheduler=args.scheduler, workers=args.workers,
                             threads=args.threads, progress=not args.quiet,
-                            make_problem=make_problem, scheduler_timeout=args.scheduler_timeout)
+                            make_problem=make_problem, scheduler_timeout=args.scheduler_timeout,
+                            criterion=args.criterion)
     except CriticalRunFailed as exc:
         print(f"capswim: error: {exc}", file=sys.stderr)
         return EXIT_NUMERICAL
@@ -399,7 +404,8 @@ def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = No
         return EXIT_INTERRUPTED
     for note in res.non_monotone:
         print(f"capswim: warning: non-monotone states: {note}", file=sys.stderr)
-    print(f"critical {args.param}: {res.low!r} < {args.param.rsplit('.', 1)[-1]}_0 <= "
+    print(f"critical {args.param} ({res.criterion}): "
+          f"{res.low!r} < {args.param.rsplit('.', 1)[-1]}_0 <= "
           f"{res.high!r}, estimate {res.estimate:.6g} (width {res.width:.3g}, "
           f"{len(res.evaluations)} runs, {res.rounds} rounds); "
           f"{Path(args.out) / 'critical.json'}")

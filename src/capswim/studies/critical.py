@@ -2,7 +2,8 @@
 
 The *critical search* brackets the capillary number ``Ca_0`` that separates
 membranes that do not rupture from membranes that do (docs/model.md sections
-7 and 9). :func:`critical_search` is the search alone (any ``evaluate``);
+7 and 9); with ``criterion="damaged"`` it brackets the onset of damage
+instead (undamaged below, damaged or ruptured above). :func:`critical_search` is the search alone (any ``evaluate``);
 :func:`find_critical` runs it on Dask, one run directory per value under
 ``DIR/runs/``, and keeps ``DIR/critical.json`` up to date.
 """
@@ -24,18 +25,30 @@ from ..errors import BracketError, CriticalRunFailed, SweepError
 from .execution import check_reusable, cuda_gpus, run_cases, n_workers, open_client
 from .plan import Case, round_value, sanitise_name, set_dotted, format_value
 
-__all__ = ["CriticalResult", "critical_search", "find_critical"]
+__all__ = ["CRITERIA", "CriticalResult", "critical_search", "find_critical"]
+
+#: The membrane states that count as "above the threshold", per criterion.
+CRITERIA: dict[str, frozenset[str]] = {
+    "ruptured": frozenset({"ruptured"}),
+    "damaged": frozenset({"damaged", "ruptured"}),
+}
+
+#: Words for messages: (reaches it, does not reach it), per criterion.
+_WORDS = {"ruptured": ("already ruptures", "does not rupture"),
+          "damaged": ("is already damaged", "is not damaged")}
 
 
 @dataclasses.dataclass(frozen=True)
 class CriticalResult:
-    """A bracket ``low < Ca_0 <= high`` of the rupture threshold.
+    """A bracket ``low < Ca_0 <= high`` of the rupture (or damage) threshold.
 
-    low: largest value seen not to rupture below the lowest rupture; high:
-    lowest value seen to rupture; estimate: the midpoint; evaluations:
+    low: largest value seen below the threshold under the lowest value above
+    it; high: lowest value seen above it ("above": the state is in
+    ``CRITERIA[criterion]``); estimate: the midpoint; evaluations:
     ``(value, state, round)`` of every run used (round 0: the end points);
     non_monotone: human-readable notes of states that contradict a monotone
-    threshold (a value above the lowest rupture that did not rupture).
+    threshold (a value above the lowest one above it that is below it);
+    criterion: "ruptured" or "damaged".
     """
 
     low: float
@@ -43,6 +56,7 @@ class CriticalResult:
     evaluations: tuple[tuple[float, str, int], ...]
     rounds: int
     non_monotone: tuple[str, ...] = ()
+    criterion: str = "ruptured"
 
     @property
     def estimate(self) -> float:
@@ -63,10 +77,23 @@ def check_bracket(low: float, high: float, tol: float) -> None:
         raise SweepError(f"tol: {tol!r} is below the resolution of the values")
 
 
+def check_criterion(criterion: Any) -> str:
+    """The criterion itself, or SweepError naming the allowed ones."""
+    if not isinstance(criterion, str) or criterion not in CRITERIA:
+        raise SweepError(f"criterion: {criterion!r} is not allowed: expected one of "
+                         + ", ".join(repr(c) for c in CRITERIA))
+    return criterion
+
+
 def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float, high: float,
                     *, tol: float = 0.01, parallel: int = 2,
-                    on_round: Callable[[CriticalResult], None] | None = None) -> CriticalResult:
+                    on_round: Callable[[CriticalResult], None] | None = None,
+                    criterion: str = "ruptured") -> CriticalResult:
     """Bracket the threshold between "not ruptured" and "ruptured" by k-section.
+
+    With ``criterion="damaged"`` the threshold is between "undamaged" and
+    "damaged or ruptured" (the onset of damage); the words below read
+    "rupture" as "reach the criterion's states".
 
     evaluate: ``evaluate(values) -> states`` runs (in parallel) one case per
     value and returns each state ("undamaged", "damaged", "ruptured"). The
@@ -82,6 +109,8 @@ def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float
     ``on_round`` is called with the bracket after every round.
     """
     check_bracket(low, high, tol)
+    above_states = CRITERIA[check_criterion(criterion)]
+    reaches, misses = _WORDS[criterion]
     if not (isinstance(parallel, int) and parallel >= 1):
         raise SweepError(f"parallel: must be an integer >= 1, got {parallel!r}")
     evaluations: list[tuple[float, str, int]] = []
@@ -92,16 +121,16 @@ def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float
         if len(states) != len(values):
             raise RuntimeError(f"evaluate returned {len(states)} states for {len(values)} values")
         evaluations.extend((v, s, rnd) for v, s in zip(values, states))
-        return [s == "ruptured" for s in states]
+        return [s in above_states for s in states]
 
     low, high = round_value(low), round_value(high)
     lo_rup, hi_rup = ask([low, high], 0)
     if lo_rup:
-        raise BracketError(f"low end {low!r} already ruptures: lower --low")
+        raise BracketError(f"low end {low!r} {reaches}: lower --low")
     if not hi_rup:
-        raise BracketError(f"high end {high!r} does not rupture: raise --high")
+        raise BracketError(f"high end {high!r} {misses}: raise --high")
     rnd = 0
-    result = CriticalResult(low, high, tuple(evaluations), rnd)
+    result = CriticalResult(low, high, tuple(evaluations), rnd, criterion=criterion)
     # each round divides the bracket by K + 1: a guard against a search that stalls
     max_rounds = math.ceil(math.log((high - low) / tol) / math.log(parallel + 1)) + 3
     while high - low > tol:
@@ -118,10 +147,11 @@ def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float
         j = flags.index(True)
         above = [f"{v!r}" for v, r in zip(points[j:], flags[j:]) if not r]
         if above:
-            notes.append(f"round {rnd}: {', '.join(above)} did not rupture above the "
-                         f"rupture at {points[j]!r}; kept the lowest rupture")
+            what = "rupture" if criterion == "ruptured" else "damage"
+            notes.append(f"round {rnd}: {', '.join(above)} did not {what} above the "
+                         f"{what} at {points[j]!r}; kept the lowest {what}")
         low, high = points[j - 1], points[j]
-        result = CriticalResult(low, high, tuple(evaluations), rnd, tuple(notes))
+        result = CriticalResult(low, high, tuple(evaluations), rnd, tuple(notes), criterion)
         if on_round is not None:
             on_round(result)
     return result
@@ -129,9 +159,10 @@ def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float
 
 def _critical_json(result: CriticalResult | None, *, param: str, low: float, high: float,
                    tol: float, status: str, base: Mapping, runs: Mapping[str, Mapping],
-                   message: str | None = None) -> str:
+                   criterion: str, message: str | None = None) -> str:
     doc = {
         "parameter": param,
+        "criterion": criterion,
         "status": status,
         "requested": {"low": low, "high": high, "tol": tol},
         "message": message,
@@ -152,8 +183,13 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
                   workers: int | None = None, threads: int = 1, progress: bool = True,
                   runner: Callable | None = None,
                   make_problem: Callable | None = None,
-                  scheduler_timeout: float = 10.0) -> CriticalResult:
+                  scheduler_timeout: float = 10.0,
+                  criterion: str = "ruptured") -> CriticalResult:
     """The critical value of ``param`` (Ca_0 by default) for a configuration.
+
+    criterion: the state that defines the threshold, "ruptured" (default:
+    Ca_0, the rupture threshold) or "damaged" (the onset of damage: any
+    element with ``d > 0``); recorded in ``critical.json``.
 
     base: the configuration as a nested dict (without ``param``'s value, which
     each run sets); preset: passed to ``config_from_dict``. Runs live in
@@ -171,6 +207,7 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     from ..config import config_from_dict, config_to_dict
 
     check_bracket(low, high, tol)                 # before any directory or cluster exists
+    check_criterion(criterion)
     out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
     label = param.rsplit(".", 1)[-1]
 
@@ -190,7 +227,7 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
             return                  # a failed request never hides a finished search
         io.atomic_write_text(path, _critical_json(
             state["result"], param=param, low=low, high=high, tol=tol, status=status,
-            base=base_dict, runs=runs, message=message))
+            base=base_dict, runs=runs, criterion=criterion, message=message))
 
     def on_round(result):
         state["result"] = result
@@ -231,7 +268,7 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
         k = parallel if parallel is not None else n_workers(client)
         try:
             result = critical_search(evaluate_on(client, k), low, high, tol=tol, parallel=k,
-                                     on_round=on_round)
+                                     on_round=on_round, criterion=criterion)
         except (BracketError, CriticalRunFailed) as exc:
             save("failed", str(exc))
             raise
