@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from capswim import icosphere
-from capswim.mesh import Mesh, barycentric_areas, enclosed_volume, mixed_areas
+from capswim.mesh import Mesh, barycentric_areas, enclosed_volume, mixed_areas, volume_gradient
 
 
 @pytest.mark.parametrize("level", range(0, 6))
@@ -137,3 +137,24 @@ def test_longest_edge():
     x = m.nodes + np.random.default_rng(4).normal(size=m.nodes.shape) * 0.05
     d = m.with_nodes(x)
     assert d.longest_edge == pytest.approx(d.edge_lengths.max(), rel=1e-14)
+
+
+def test_volume_gradient_is_the_exact_derivative_of_the_enclosed_volume():
+    rng = np.random.default_rng(7)
+    mesh = icosphere(2, radius=4.0)
+    nodes = mesh.nodes * (1 + 0.2 * rng.standard_normal((mesh.n_nodes, 1))) \
+        + 0.1 * rng.standard_normal(mesh.nodes.shape)
+    g = volume_gradient(nodes, mesh.faces)
+    # V is a cubic in x: the five-point difference along any direction is exact
+    def vol(s):
+        return enclosed_volume(nodes + s * v, mesh.faces)
+
+    for _ in range(5):
+        v = rng.standard_normal(nodes.shape)
+        eps = 1e-3
+        fd = (8 * (vol(eps) - vol(-eps)) - (vol(2 * eps) - vol(-2 * eps))) / (12 * eps)
+        assert np.einsum("nd,nd->", g, v) == pytest.approx(fd, rel=1e-9)
+    # a uniform translation does not change the volume; a dilation by s scales it by s^3
+    assert np.abs(g.sum(axis=0)).max() < 1e-12 * np.abs(g).max()
+    assert np.einsum("nd,nd->", g, nodes) == pytest.approx(3 * enclosed_volume(nodes, mesh.faces),
+                                                           rel=1e-12)

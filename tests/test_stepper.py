@@ -146,6 +146,27 @@ def test_skalak_capsule_in_shear_follows_its_poisson_ratio(C, dt):
     assert 40.0 < rows[-1]["inclination_deg"] < 46.0
 
 
+def test_volume_correction_makes_the_discrete_volume_rate_zero():
+    """docs/model.md section 7.5: the correction uses the exact gradient of the discrete
+    volume, so dV/dt = sum_i g_i . u_i vanishes to rounding for any velocity field, and
+    it changes a velocity that keeps the volume not at all."""
+    from capswim.mesh import icosphere, volume_gradient
+    from capswim.stepper import _remove_volume_change
+    rng = np.random.default_rng(3)
+    base = icosphere(3, radius=4.0)
+    mesh = base.with_nodes(base.nodes * (1 + 0.1 * rng.standard_normal((base.n_nodes, 1))))
+    g = volume_gradient(mesh.nodes, mesh.faces)
+    u = rng.standard_normal(mesh.nodes.shape)
+    rate = np.einsum("nd,nd->", g, u)
+    fixed = _remove_volume_change(mesh, u)
+    assert abs(rate) > 1.0
+    assert abs(np.einsum("nd,nd->", g, fixed)) < 1e-12 * np.abs(g).sum() * np.abs(u).max()
+    # the correction is normal-ish and only as large as it must be
+    assert np.linalg.norm(fixed - u) < np.linalg.norm(u)
+    rigid = np.cross([0.3, -0.2, 0.5], mesh.nodes) + [1.0, 2.0, 3.0]   # keeps the volume
+    assert np.abs(_remove_volume_change(mesh, rigid) - rigid).max() < 1e-12 * np.abs(rigid).max()
+
+
 def test_volume_correction_removes_the_drift():
     plain = make_problem(capsule_in_shear(2, 0.05, 0.01))
     fixed = make_problem(capsule_in_shear(2, 0.05, 0.01, volume_correction=True))

@@ -243,8 +243,8 @@ class NumericsParams:
     edge lengths): triangles subdivided adaptively around an off-surface
     target; ``singular_points``: angular Gauss points of the singular rule;
     ``max_subdivision``: depth limit of the adaptive subdivision;
-    ``volume_correction``: remove the volume-changing uniform normal
-    velocity (docs/model.md section 7); ``precision``: ``"float64"`` or
+    ``volume_correction``: remove the part of the membrane velocity that
+    changes the discrete volume, a numerical correction (docs/model.md section 7.5); ``precision``: ``"float64"`` or
     ``"mixed"`` (the far-field Stokeslet sums in float32 with float64
     accumulation, everything else float64); ``backend``: where the far-field
     Stokeslet sums run (``"cpu"`` or ``"cuda"``, :mod:`capswim.kernels.far_field`);

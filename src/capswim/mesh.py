@@ -32,6 +32,7 @@ __all__ = [
     "mixed_areas",
     "barycentric_areas",
     "enclosed_volume",
+    "volume_gradient",
     "spatial_order",
 ]
 
@@ -171,6 +172,17 @@ def mixed_areas(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
     an inscribed sphere mesh ``grad(area)_i / A_i = (2/R) n_i`` at every node.
     """
     return scatter_corners(faces, mixed_area_shares(nodes, faces), len(nodes))
+
+
+def volume_gradient(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Exact gradient of :func:`enclosed_volume` with respect to the nodes, ``(N, 3)``.
+
+    ``dV/dx_i = (1/6) sum_{f ni i} x_j x x_k`` over the faces ``(i, j, k)``
+    (cyclic) around node ``i``, which on a closed surface equals one third of
+    their area vectors, ``(1/3) sum_f A_f n_f`` (docs/model.md section 7.5).
+    """
+    a = face_area_vectors(nodes, faces)
+    return scatter_corners(faces, np.repeat(a[:, None, :] / 3.0, 3, axis=1), len(nodes))
 
 
 def enclosed_volume(nodes: np.ndarray, faces: np.ndarray) -> float:

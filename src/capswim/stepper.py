@@ -40,7 +40,7 @@ import numpy as np
 
 from . import bending, contact, diagnostics, fields, membrane, quadrature
 from .kernels import make_far_field
-from .mesh import Mesh, icosphere
+from .mesh import Mesh, icosphere, volume_gradient
 from .outputs import observe, snapshot
 from .squirmer import Squirmer, make_squirmer
 from .timing import Clock, add_timings
@@ -407,14 +407,20 @@ def _load_density(forces: np.ndarray, mesh: Mesh, t: float) -> np.ndarray:
 
 
 def _remove_volume_change(mesh: Mesh, u: np.ndarray) -> np.ndarray:
-    """Subtract the uniform normal velocity that changes the enclosed volume (docs/model.md section 7).
+    """Remove the part of ``u (N, 3)`` that changes the discrete volume (docs/model.md section 7.5).
 
-    ``dV/dt = sum_i u_i . n_i A_i``; returns ``u - (dV/dt / area) n``.
+    With ``g_i = dV/dx_i`` the exact gradient of the enclosed volume of the
+    mesh (:func:`capswim.mesh.volume_gradient`) and ``A_i`` the barycentric
+    nodal areas, ``dV/dt = sum_i g_i . u_i`` and the corrected velocity
+    ``u_i - lam g_i / A_i``, ``lam = (sum_i g_i . u_i) / (sum_i |g_i|^2 / A_i)``,
+    has ``dV/dt = 0`` to rounding; ``g_i / A_i`` is the area-averaged unit
+    normal, so the correction is a nearly uniform normal velocity (the
+    smallest one in the area-weighted norm).
     """
-    n = mesh.vertex_normals
-    a = mesh.mixed_areas
-    rate = float(np.einsum("nd,nd,n->", u, n, a))
-    return u - (rate / a.sum()) * n
+    g = volume_gradient(mesh.nodes, mesh.faces)
+    a = mesh.barycentric_areas
+    lam = float(np.einsum("nd,nd->", g, u)) / float(np.einsum("nd,nd,n->", g, g, 1.0 / a))
+    return u - lam * g / a[:, None]
 
 
 # ---------------------------------------------------------------------------
