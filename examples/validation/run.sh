@@ -1,0 +1,84 @@
+#!/usr/bin/env bash
+# The validation campaigns of docs/validation.md, each a capswim sweep or critical search.
+# Every command resumes: run it again and finished runs are reused.
+#
+#   bash examples/validation/run.sh CAMPAIGN...     (from the repository root)
+#
+# Campaigns:
+#   shear3 shear4 shear5   capsule-in-shear damage benchmark: onset and rupture Ca_shear
+#   ca0_32 ca0_43 ca0_53   Ca_0 of pusher, neutral, puller (beta = -3, 0, 3), theta = 30 deg,
+#                          at levels (3, 2), (4, 3), (5, 3)
+#   theta_43               Ca_0 at (4, 3): pusher at theta = 10, 30, 45 deg; neutral and
+#                          puller at theta = 10 and 45 deg
+#   sensitivity            (4, 3): repulsion distance, tolerance, alpha1, volume correction
+#   sensitivity_fixed      (4, 3): the fixed reference step and half of it (the costly part)
+#   fields                 (4, 3): static field on a pusher at Ca = 0.07, rotating fields
+#
+# Environment: OUT (default runs/validation), WORKERS (Dask workers, default 1; a critical
+# search then tries WORKERS values a round), THREADS (Numba threads per run, default 1).
+set -euo pipefail
+OUT=${OUT:-runs/validation}
+WORKERS=${WORKERS:-1}
+THREADS=${THREADS:-1}
+HERE=$(cd "$(dirname "$0")" && pwd)
+EXAMPLES=$(dirname "$HERE")
+CLUSTER=(--workers "$WORKERS" --threads "$THREADS")
+
+critical() {          # critical OUT_NAME CONFIG LOW HIGH TOL [capswim critical options...]
+    local name=$1 config=$2 low=$3 high=$4 tol=$5
+    shift 5
+    capswim critical "$config" --low "$low" --high "$high" --tol "$tol" \
+        --out "$OUT/$name" "${CLUSTER[@]}" "$@" || echo "campaign $name: exit $? (see above)"
+}
+
+sweep() {             # sweep SWEEP_FILE OUT_NAME
+    capswim sweep "$1" --out "$OUT/$2" "${CLUSTER[@]}" || echo "campaign $2: exit $?"
+}
+
+shear() {             # shear LEVEL: onset (damaged) and rupture thresholds, to 0.02
+    local level=$1
+    critical "shear_onset_L$level" "$EXAMPLES/09_shear_damage.toml" 0.1 0.5 0.02 \
+        --criterion damaged --set "capsule.mesh_level=$level"
+    critical "shear_rupture_L$level" "$EXAMPLES/09_shear_damage.toml" 0.3 1.0 0.02 \
+        --criterion ruptured --set "capsule.mesh_level=$level"
+}
+
+ca0() {               # ca0 LEVEL_NAME TOL [capswim critical options...]
+    local name=$1 tol=$2
+    shift 2
+    for beta in -3 0 3; do
+        critical "ca0_${name}_beta$beta" "$EXAMPLES/08_critical.toml" 0.05 0.3 "$tol" \
+            --set "squirmer.beta=$beta" "$@"
+    done
+}
+
+theta() {
+    local level=(--preset paper --set capsule.mesh_level=4)
+    for th in 10 30 45; do
+        critical "theta_43_beta-3_theta$th" "$EXAMPLES/08_critical.toml" 0.05 0.3 0.01 \
+            --set squirmer.beta=-3 --set "squirmer.theta_deg=$th" "${level[@]}"
+    done
+    for beta in 0 3; do
+        for th in 10 45; do
+            critical "theta_43_beta${beta}_theta$th" "$EXAMPLES/08_critical.toml" 0.05 0.3 0.01 \
+                --set "squirmer.beta=$beta" --set "squirmer.theta_deg=$th" "${level[@]}"
+        done
+    done
+}
+
+[ $# -ge 1 ] || { sed -n '2,17p' "$0"; exit 2; }
+for campaign in "$@"; do
+    case $campaign in
+        shear3) shear 3 ;;
+        shear4) shear 4 ;;
+        shear5) shear 5 ;;
+        ca0_32) ca0 32 0.01 ;;
+        ca0_43) ca0 43 0.01 --preset paper --set capsule.mesh_level=4 ;;
+        ca0_53) ca0 53 0.02 --preset paper ;;
+        theta_43) theta ;;
+        sensitivity) sweep "$HERE/sensitivity.toml" sensitivity ;;
+        sensitivity_fixed) sweep "$HERE/sensitivity_fixed.toml" sensitivity_fixed ;;
+        fields) sweep "$HERE/fields.toml" fields ;;
+        *) echo "unknown campaign '$campaign'; see: bash $0" >&2; exit 2 ;;
+    esac
+done
