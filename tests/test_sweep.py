@@ -519,7 +519,7 @@ def test_every_example_is_valid_at_both_resolutions_and_documented():
 
     readme = (EXAMPLES / "README.md").read_text()
     files = sorted(EXAMPLES.glob("*.toml"))
-    assert len(files) == 8
+    assert len(files) == 9
     for path in files:
         assert f"examples/{path.name}" in readme, path.name
         data = path.read_text()
@@ -539,3 +539,49 @@ def test_every_example_is_valid_at_both_resolutions_and_documented():
     names = {c.name for c in studies.load_sweep(EXAMPLES / "07_rotating_field.toml").cases}
     assert {"amplitude=40_omega=0.2", "amplitude=40_omega=2", "amplitude=40_omega=20"} <= names
     assert len(names) == 32
+
+
+def test_every_study_example_runs_long_enough_for_its_question():
+    """The final-state studies run the reference work's span (a late rupture counts),
+    with error-controlled steps; the trajectories run for laps; the shear benchmark for
+    10 shear times; the quick demo run keeps the preset's short span."""
+    from capswim.config import load_config
+
+    def spans(name, preset=None):
+        path = EXAMPLES / name
+        if "[vary]" in path.read_text() or "[zip]" in path.read_text():
+            cases = studies.load_sweep(path, preset=preset).cases
+            return {(c.config.run.t_end, c.config.run.integrator) for c in cases}
+        c = load_config(path, preset=preset)
+        return {(c.run.t_end, c.run.integrator)}
+
+    for name in ("02_damage_pusher.toml", "03_rupture_modes.toml", "04_phase_beta_ca.toml",
+                 "05_phase_theta_ca.toml", "06_static_field.toml", "07_rotating_field.toml",
+                 "08_critical.toml"):
+        assert spans(name) == spans(name, "paper") == {(150.0, "adaptive")}, name
+    assert spans("01_trajectories.toml") == {(60.0, "adaptive")}
+    shear = load_config(EXAMPLES / "09_shear_damage.toml")
+    assert (shear.run.t_end * shear.flow.shear_rate, shear.squirmer.enabled) == (10.0, False)
+    assert shear.flow.shear_rate * shear.capsule.radius == 1.0      # capsule.Ca is Ca_shear
+    assert load_config().run.t_end == 10.0                          # the quick demo run
+
+
+def test_validation_campaign_files_plan_and_the_script_names_them():
+    import subprocess
+
+    folder = EXAMPLES / "validation"
+    script = (folder / "run.sh").read_text()
+    files = sorted(folder.glob("*.toml"))
+    assert {p.name for p in files} == {"sensitivity.toml", "sensitivity_fixed.toml", "fields.toml"}
+    for path in files:
+        assert f'"$HERE/{path.name}"' in script, path.name
+        plan = studies.load_sweep(path)
+        levels = {(c.config.capsule.mesh_level, c.config.squirmer.mesh_level) for c in plan.cases}
+        assert levels == {(4, 3)}, path.name
+        assert {c.config.repulsion.distance for c in plan.cases} >= {"nodes"}
+    assert len(studies.load_sweep(folder / "sensitivity.toml").cases) == 12
+    # no campaign: the usage and exit 2; an unknown one: its name and exit 2
+    none = subprocess.run(["bash", str(folder / "run.sh")], capture_output=True, text=True)
+    assert none.returncode == 2 and "Campaigns:" in none.stdout
+    bad = subprocess.run(["bash", str(folder / "run.sh"), "shear9"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "unknown campaign 'shear9'" in bad.stderr
