@@ -585,3 +585,8 @@ def test_validation_campaign_files_plan_and_the_script_names_them():
     assert none.returncode == 2 and "Campaigns:" in none.stdout
     bad = subprocess.run(["bash", str(folder / "run.sh"), "shear9"], capture_output=True, text=True)
     assert bad.returncode == 2 and "unknown campaign 'shear9'" in bad.stderr
+    # the report of campaigns not run yet lists every table, each case "not run"
+    report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
+                            capture_output=True, text=True)
+    assert report.returncode == 0, report.stderr
+    assert report.stdout.count("### ") == 8 and report.stdout.count("| not run |") == 22

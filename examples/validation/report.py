@@ -1,0 +1,135 @@
+"""The tables of docs/validation.md from the campaigns of examples/validation/run.sh.
+
+    python examples/validation/report.py [OUT]        (OUT: default runs/validation)
+
+Prints Markdown: the shear benchmark's thresholds per level, Ca_0 per level and
+mode with the rupture time, smallest gap and rupture site of the lowest
+rupture, the theta dependence, and the rows of the sweeps (sensitivity,
+fields). A campaign not run yet is listed as missing; one still running shows
+what has finished. Where the rupture starts: the centroid of the most damaged
+element of the last snapshot, as an angle seen from the capsule's centroid,
+from the squirmer's centre (coupled runs) or from the vorticity axis z (shear).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from capswim import io
+from capswim.studies import read_results
+
+
+def _summary(run_dir: Path) -> dict:
+    return io.read_json_if_present(run_dir / io.SUMMARY_FILE) or {}
+
+
+def damage_site(run_dir: Path) -> str:
+    """Angle of the most damaged element: from the squirmer (coupled), from z (shear)."""
+    records = io.list_snapshots(run_dir)
+    if not records:
+        return "-"
+    snap = io.read_snapshot(records[-1].path)
+    cap = snap.get("capsule")
+    if cap is None or float(np.max(cap["cell_data"]["damage"])) <= 0.0:
+        return "-"
+    points, cells = np.asarray(cap["points"]), np.asarray(cap["cells"])
+    site = points[cells[int(np.argmax(cap["cell_data"]["damage"]))]].mean(axis=0)
+    r = site - points.mean(axis=0)
+    if "squirmer" in snap:
+        towards = np.asarray(snap["squirmer"]["points"]).mean(axis=0) - points.mean(axis=0)
+        what = "from the squirmer"
+    else:
+        towards, what = np.array([0.0, 0.0, 1.0]), "from the z axis"
+    c = (r @ towards) / (np.linalg.norm(r) * np.linalg.norm(towards))
+    if "squirmer" not in snap:
+        c = abs(c)                   # the two ends of the vorticity axis are alike
+    return f"{math.degrees(math.acos(max(-1.0, min(1.0, c)))):.0f} deg {what}"
+
+
+def _fmt(v, spec=".3g") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return format(v, spec) if isinstance(v, (int, float)) else str(v)
+
+
+def critical_row(folder: Path) -> list[str] | None:
+    """Bracket, runs, core time; t_rupture, min_gap and site of the lowest rupture."""
+    doc = io.read_json_if_present(folder / io.CRITICAL_FILE)
+    if doc is None:
+        return None
+    runs = doc.get("runs", [])
+    wall = sum(_summary(folder / io.RUNS_DIR / r["name"]).get("wall_seconds") or 0 for r in runs)
+    bracket = doc.get("bracket")
+    hi = [r for r in runs if bracket and r.get("capsule.Ca") == bracket[1]]
+    first = _summary(folder / io.RUNS_DIR / hi[0]["name"]) if hi else {}
+    site = damage_site(folder / io.RUNS_DIR / hi[0]["name"]) if hi else "-"
+    shown = f"({bracket[0]:.4g}, {bracket[1]:.4g}]" if bracket else "-"
+    status = doc.get("status")
+    if status != "completed":
+        shown += f" ({status}: {doc.get('message') or 'in progress'})"
+    return [shown, str(len(runs)), f"{wall / 60:.0f}", _fmt(first.get("t_rupture")),
+            _fmt(first.get("min_gap")), _fmt(first.get("d_max")), site]
+
+
+def table(title: str, head: list[str], rows: list[list[str]]) -> str:
+    lines = [f"### {title}", "", "| " + " | ".join(head) + " |",
+             "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+CRIT_HEAD = ["bracket", "runs", "core-min", "t at the high end", "min_gap", "d_max",
+             "most damaged element"]
+
+
+def critical_table(out: Path, title: str, names: list[tuple[str, str]]) -> str:
+    rows = []
+    for label, name in names:
+        row = critical_row(out / name)
+        rows.append([label] + (row if row else ["not run"] + ["-"] * 6))
+    return table(title, ["case"] + CRIT_HEAD, rows)
+
+
+def sweep_table(out: Path, name: str, title: str) -> str:
+    folder = out / name
+    if not (folder / io.CASES_FILE).exists():
+        return f"### {title}\n\nnot run\n"
+    rows = []
+    for r in read_results(folder):
+        run = folder / "cases" / r["name"]
+        s = _summary(run)
+        rows.append([r["name"], _fmt(s.get("state")), _fmt(s.get("d_max"), ".4g"),
+                     _fmt(s.get("t_rupture")), _fmt(s.get("t_end")), _fmt(s.get("min_gap"), ".3f"),
+                     _fmt(s.get("volume_drift"), ".2e"), _fmt(s.get("rhs_evaluations")),
+                     _fmt((s.get("wall_seconds") or 0) / 60, ".1f"), damage_site(run)])
+    return table(title, ["case", "state", "d_max", "t_rupture", "t_end", "min_gap",
+                         "volume drift", "right-hand sides", "wall min", "most damaged element"],
+                 rows)
+
+
+def main(argv: list[str]) -> int:
+    out = Path(argv[0] if argv else "runs/validation")
+    parts = [critical_table(out, "Capsule in shear: onset of damage and rupture (Ca_shear)",
+                            [(f"{what}, level {L}", f"shear_{what}_L{L}")
+                             for L in (3, 4, 5) for what in ("onset", "rupture")])]
+    for level in ("32", "43", "53"):
+        parts.append(critical_table(out, f"Ca_0 at levels ({level[0]}, {level[1]}), theta = 30 deg",
+                                    [(f"beta = {b}", f"ca0_{level}_beta{b}") for b in (-3, 0, 3)]))
+    parts.append(critical_table(out, "Ca_0 against theta at levels (4, 3)",
+                                [(f"beta = {b}, theta = {t}", f"theta_43_beta{b}_theta{t}")
+                                 for b, ts in ((-3, (10, 30, 45)), (0, (10, 45)), (3, (10, 45)))
+                                 for t in ts]))
+    parts.append(sweep_table(out, "sensitivity", "Sensitivity at levels (4, 3)"))
+    parts.append(sweep_table(out, "sensitivity_fixed", "The fixed step at levels (4, 3)"))
+    parts.append(sweep_table(out, "fields", "Magnetic fields at levels (4, 3)"))
+    print("\n".join(parts))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
