@@ -35,12 +35,13 @@ sweep() {             # sweep SWEEP_FILE OUT_NAME
     capswim sweep "$1" --out "$OUT/$2" "${CLUSTER[@]}" || echo "campaign $2: exit $?"
 }
 
-shear() {             # shear LEVEL: onset (damaged) and rupture thresholds, to 0.02
-    local level=$1
-    critical "shear_onset_L$level" "$EXAMPLES/09_shear_damage.toml" 0.1 0.5 0.02 \
-        --criterion damaged --set "capsule.mesh_level=$level"
-    critical "shear_rupture_L$level" "$EXAMPLES/09_shear_damage.toml" 0.3 1.0 0.02 \
-        --criterion ruptured --set "capsule.mesh_level=$level"
+shear() {             # shear LEVEL ONSET_LOW ONSET_HIGH RUPTURE_LOW RUPTURE_HIGH [options...]
+    local level=$1 olo=$2 ohi=$3 rlo=$4 rhi=$5
+    shift 5
+    critical "shear_onset_L$level" "$EXAMPLES/09_shear_damage.toml" "$olo" "$ohi" 0.02 \
+        --criterion damaged --set "capsule.mesh_level=$level" "$@"
+    critical "shear_rupture_L$level" "$EXAMPLES/09_shear_damage.toml" "$rlo" "$rhi" 0.02 \
+        --criterion ruptured --set "capsule.mesh_level=$level" "$@"
 }
 
 ca0() {               # ca0 LEVEL_NAME TOL [capswim critical options...]
@@ -69,9 +70,11 @@ theta() {
 [ $# -ge 1 ] || { sed -n '2,17p' "$0"; exit 2; }
 for campaign in "$@"; do
     case $campaign in
-        shear3) shear 3 ;;
-        shear4) shear 4 ;;
-        shear5) shear 5 ;;
+        shear3) shear 3 0.1 0.5 0.3 1.0 ;;
+        shear4) shear 4 0.1 0.5 0.3 1.0 ;;
+        # level 5 (30 times a level-4 run): brackets around the level-3 and 4 thresholds
+        # (the search checks both ends), far-field sums in mixed precision
+        shear5) shear 5 0.3625 0.4 0.72 0.8 --set 'numerics.precision="mixed"' ;;
         ca0_32) ca0 32 0.01 ;;
         ca0_43) ca0 43 0.01 --preset paper --set capsule.mesh_level=4 ;;
         ca0_53) ca0 53 0.02 --preset paper ;;
