@@ -127,6 +127,11 @@ def test_critical_brackets_go_in_their_panel_at_their_coordinate():
     # a bracket of a parameter on neither axis is not drawn
     assert plots.critical_marks([doc(0.0, 20.0, 1.0, 2.0, param="field.amplitude")],
                                       x="capsule.Ca", y="squirmer.beta", facets={}) == []
+    # an onset-of-damage search is not Ca_0: not drawn on the phase diagram
+    onset = doc(-3.0, 30.0, 0.05, 0.06) | {"criterion": "damaged"}
+    rupture = doc(-3.0, 30.0, 0.08, 0.09) | {"criterion": "ruptured"}
+    assert plots.critical_marks([onset, rupture], x="capsule.Ca", y="squirmer.beta",
+                                facets={}) == [("x", -3.0, 0.08, pytest.approx(0.085), 0.09)]
 
 
 def test_phase_diagram_draws_a_critical_json_of_the_sweep_folder(sweep_dir, tmp_path):

@@ -214,9 +214,10 @@ def critical_marks(docs: Iterable[Mapping[str, Any]], *, x: str, y: str | None,
                    facets: Mapping[str, Any]) -> list[tuple[str, float, float, float, float]]:
     """The critical brackets that belong in one phase-diagram panel.
 
-    docs: parsed ``critical.json`` files. A document belongs when its
-    searched parameter is x or y and its configuration has the panel's
-    facet values. Returns ``(axis, at, low, mid, high)``: the bracket runs
+    docs: parsed ``critical.json`` files. A document belongs when it
+    brackets the rupture threshold (``criterion`` "ruptured", the default;
+    an onset-of-damage search is not Ca_0), its searched parameter is x or
+    y and its configuration has the panel's facet values. Returns ``(axis, at, low, mid, high)``: the bracket runs
     along ``axis`` ("x" or "y") at the other coordinate ``at`` (the
     document's configuration value; 0 on a strip).
     """
@@ -224,6 +225,8 @@ def critical_marks(docs: Iterable[Mapping[str, Any]], *, x: str, y: str | None,
     for doc in docs:
         param, cfg = doc.get("parameter"), doc.get("config", {})
         if not doc.get("bracket") or param not in (x, y):
+            continue
+        if doc.get("criterion", "ruptured") != "ruptured":
             continue
         if not all(config_value(cfg, k) == v for k, v in facets.items()):
             continue
@@ -364,7 +367,8 @@ def critical_plot(critical_dir: Path | str, *, out_dir: Path | str | None = None
         lo, hi = doc["bracket"]
         ax.axvspan(lo, hi, color="grey", alpha=0.25, lw=0)
         ax.axvline(0.5 * (lo + hi), color="black", lw=1)
-        ax.set_title(f"${symbol(param)}_0$ in ({lo:.4g}, {hi:.4g}], "
+        what = {"damaged": "onset of damage: "}.get(doc.get("criterion", "ruptured"), "")
+        ax.set_title(f"{what}${symbol(param)}_0$ in ({lo:.4g}, {hi:.4g}], "
                      f"estimate {0.5 * (lo + hi):.4g}", fontsize=10)
     from matplotlib.ticker import MaxNLocator
 
