@@ -74,7 +74,7 @@ for campaign in "$@"; do
         shear4) shear 4 0.1 0.5 0.3 1.0 ;;
         # level 5 (30 times a level-4 run): brackets around the level-3 and 4 thresholds
         # (the search checks both ends), far-field sums in mixed precision
-        shear5) shear 5 0.3625 0.4 0.72 0.8 --set 'numerics.precision="mixed"' ;;
+        shear5) shear 5 0.3625 0.4 0.68 0.74 --set 'numerics.precision="mixed"' ;;
         ca0_32) ca0 32 0.01 ;;
         ca0_43) ca0 43 0.01 --preset paper --set capsule.mesh_level=4 ;;
         ca0_53) ca0 53 0.02 --preset paper ;;
