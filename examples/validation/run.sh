@@ -44,11 +44,12 @@ shear() {             # shear LEVEL ONSET_LOW ONSET_HIGH RUPTURE_LOW RUPTURE_HIG
         --criterion ruptured --set "capsule.mesh_level=$level" "$@"
 }
 
-ca0() {               # ca0 LEVEL_NAME TOL [capswim critical options...]
-    local name=$1 tol=$2
-    shift 2
-    for beta in -3 0 3; do
-        critical "ca0_${name}_beta$beta" "$EXAMPLES/08_critical.toml" 0.05 0.3 "$tol" \
+ca0() {               # ca0 LEVEL_NAME TOL "BETA:LOW:HIGH ..." [capswim critical options...]
+    local name=$1 tol=$2 brackets=$3 item beta low high
+    shift 3
+    for item in $brackets; do
+        IFS=: read -r beta low high <<< "$item"
+        critical "ca0_${name}_beta$beta" "$EXAMPLES/08_critical.toml" "$low" "$high" "$tol" \
             --set "squirmer.beta=$beta" "$@"
     done
 }
@@ -75,9 +76,12 @@ for campaign in "$@"; do
         # level 5 (30 times a level-4 run): brackets around the level-3 and 4 thresholds
         # (the search checks both ends), far-field sums in mixed precision
         shear5) shear 5 0.3625 0.4 0.68 0.74 --set 'numerics.precision="mixed"' ;;
-        ca0_32) ca0 32 0.01 ;;
-        ca0_43) ca0 43 0.01 --preset paper --set capsule.mesh_level=4 ;;
-        ca0_53) ca0 53 0.02 --preset paper ;;
+        ca0_32) ca0 32 0.01 "-3:0.05:0.3 0:0.05:0.3 3:0.05:0.3" ;;
+        # finer levels: brackets around the level-(3, 2) values (the search checks both
+        # ends; a wrong guess stops with exit 2 and says which end to move)
+        ca0_43) ca0 43 0.01 "-3:0.13:0.21 0:0.05:0.3 3:0.05:0.3" \
+                    --preset paper --set capsule.mesh_level=4 ;;
+        ca0_53) ca0 53 0.02 "-3:0.13:0.21 0:0.05:0.3 3:0.05:0.3" --preset paper ;;
         theta_43) theta ;;
         sensitivity) sweep "$HERE/sensitivity.toml" sensitivity ;;
         sensitivity_fixed) sweep "$HERE/sensitivity_fixed.toml" sensitivity_fixed ;;
