@@ -151,6 +151,11 @@ class FakeProblem:
         scale = 0.02 * (1.2 + math.cos(20.0 * state.t))
         return FakeTrial(new, r, (dt / scale) ** 2 * 1e-3 / tolerance, 3)
 
+    def spectral_radius(self, state: State, rates: FakeRates):
+        """RKC's spectral radius estimate: ``(rho, rhs)``, a made-up ``rho(t) = 40 + 10 sin t``
+        (U0/a_s) for 4 evaluations."""
+        return 40.0 + 10.0 * math.sin(state.t), 4
+
     def d_max(self, state: State) -> float:
         if state.w_max is None:
             return math.nan

@@ -282,7 +282,8 @@ class Controller:
     most ``dt_accept`` with a finite error is accepted whatever its error, and
     the controller never proposes less (the jumps of the rates, module
     docstring, are not resolved by shorter steps); only a failed check
-    shrinks a step below it, down to ``dt_floor``.
+    shrinks a step below it, down to ``dt_floor``. ``scheme``: ``"bs32"``
+    (:func:`trial`) or ``"rkc"`` (:func:`capswim.rkc.trial`).
     """
 
     tolerance: float
@@ -294,6 +295,7 @@ class Controller:
     safety: float = 0.9
     grow: float = 5.0
     shrink: float = 0.2
+    scheme: str = "bs32"
 
     def cap(self, h: float) -> float:
         return h if self.dt_max is None else min(h, self.dt_max)
@@ -330,21 +332,29 @@ class StepRecord:
     jump: bool = False
 
 
+#: The controller's ``q`` of each ``run.integrator`` (the power of ``h`` in the
+#: error per unit step): BS 3(2) and RKC both estimate an ``O(h^3)`` local error.
+_ORDER = {"adaptive": DEFAULT_SCHEME.order_hat, "rkc": 2}
+
+
 def controller_for(run_params, *, scheme: Tableau = DEFAULT_SCHEME) -> Controller:
     """The controller of a ``[run]`` section: first and smallest error-controlled step
-    ``min(dt, dt_max)``, floor ``1e-3 dt``."""
+    ``min(dt, dt_max)``, floor ``1e-3 dt``; RKC's for ``integrator = "rkc"``."""
     first = run_params.dt if run_params.dt_max is None else min(run_params.dt, run_params.dt_max)
+    rkc = getattr(run_params, "integrator", "adaptive") == "rkc"
     return Controller(tolerance=run_params.tolerance, dt_first=first, dt_floor=1e-3 * run_params.dt,
-                      dt_max=run_params.dt_max, order=scheme.order_hat, dt_accept=first)
+                      dt_max=run_params.dt_max, order=_ORDER["rkc"] if rkc else scheme.order_hat,
+                      dt_accept=first, scheme="rkc" if rkc else "bs32")
 
 
 def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: ControllerState,
-            *, t_target: float):
+            *, t_target: float, attempt=None):
     """One accepted step, never past ``t_target`` (landing on it exactly when it is within reach).
 
     A problem with its own ``trial(state, rates, *, dt, tolerance, t_new) ->
     Trial`` method (a test double of the Problem protocol) is stepped by it,
-    a :class:`~capswim.stepper.Problem` by :func:`trial`. Returns
+    a :class:`~capswim.stepper.Problem` by :func:`trial`, unless ``attempt``
+    (a callable with that method's signature) is given. Returns
     ``(state, rates, ControllerState, StepRecord)``; raises NumericalError
     when a trial at ``dt_floor`` is rejected.
     """
@@ -355,7 +365,8 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
         h, landing = remaining, True
     elif remaining < 2.0 * proposal:
         h = 0.5 * remaining                 # two equal steps rather than a sliver
-    attempt = problem.trial if hasattr(problem, "trial") else functools.partial(trial, problem)
+    if attempt is None:
+        attempt = problem.trial if hasattr(problem, "trial") else functools.partial(trial, problem)
     rejected, rhs, jump, last = 0, 0, False, None
     while True:
         tr = attempt(state, rates, dt=h, tolerance=ctrl.tolerance,
@@ -387,15 +398,44 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
 
 def loop_controller(run_params) -> Controller | None:
     """The run loop's controller: None for ``run.integrator = "midpoint"`` (fixed steps)."""
-    if getattr(run_params, "integrator", "midpoint") != "adaptive":
+    if getattr(run_params, "integrator", "midpoint") not in _ORDER:
         return None
     return controller_for(run_params)
 
 
 def loop_work(ctrl: Controller | None) -> dict:
-    """The run loop's record at t = 0 (one evaluation: the initial rates)."""
-    return {"rhs_evaluations": 1, "steps_rejected": 0, "dt_min": None, "last_dt": None,
-            "dt_next": ctrl.dt_first if ctrl is not None else None, "err_prev": 1.0}
+    """The run loop's record at t = 0 (one evaluation: the initial rates); with RKC also
+    its spectral radius ``rho`` and the step ``rho_step`` it was estimated at."""
+    w = {"rhs_evaluations": 1, "steps_rejected": 0, "dt_min": None, "last_dt": None,
+         "dt_next": ctrl.dt_first if ctrl is not None else None, "err_prev": 1.0}
+    if ctrl is not None and ctrl.scheme == "rkc":
+        w.update(rho=None, rho_step=None)
+    return w
+
+
+def _rkc_setup(problem: Any, state: Any, rates: Any, ctrl: Controller, w: dict):
+    """RKC's trial, its controller (steps capped at what ``rkc.S_MAX`` stages keep stable)
+    and its record for this step: ``(attempt, ctrl, rho record, rhs spent)``.
+
+    The spectral radius is re-estimated when none is known, ``rkc.RHO_EVERY``
+    accepted steps after the last estimate, and after a step with rejections
+    (``rho_step`` None). A problem with its own ``spectral_radius(state, rates)
+    -> (rho, rhs)`` and ``trial`` methods (a test double) is asked through them.
+    """
+    from . import rkc
+
+    rho, at, rhs = w["rho"], w["rho_step"], 0
+    if rho is None or at is None or state.step - at >= rkc.RHO_EVERY:
+        if hasattr(problem, "spectral_radius"):
+            rho, rhs = problem.spectral_radius(state, rates)
+        else:
+            rho, rhs = rkc.spectral_radius(problem, state, rates)
+        at = state.step
+    attempt = (problem.trial if hasattr(problem, "trial")
+               else functools.partial(rkc.trial, problem, rho=rho))
+    cap = min(ctrl.dt_max if ctrl.dt_max is not None else math.inf, rkc.dt_stable(rho))
+    ctrl = dataclasses.replace(ctrl, dt_max=cap if math.isfinite(cap) else None)
+    return attempt, ctrl, {"rho": rho, "rho_step": at}, rhs
 
 
 def loop_step(problem: Any, state: Any, rates: Any, ctrl: Controller | None, work: dict, *,
@@ -405,12 +445,15 @@ def loop_step(problem: Any, state: Any, rates: Any, ctrl: Controller | None, wor
     ``ctrl`` None: ``problem.step`` with the fixed ``dt`` (2 evaluations),
     shortened only for the last step so that it lands on ``t_end``;
     else :func:`advance` to at most ``t_target`` from the controller state
-    in ``work`` (``dt_next``, ``err_prev``). ``work`` (JSON, checkpointed
-    with the loop's bookkeeping) also counts ``rhs_evaluations``,
+    in ``work`` (``dt_next``, ``err_prev``), with RKC's trial and spectral
+    radius (``rho``, ``rho_step``, :func:`_rkc_setup`) where ``ctrl.scheme``
+    is ``"rkc"``. ``work`` (JSON, checkpointed with the loop's bookkeeping)
+    also counts ``rhs_evaluations`` (the spectral radius's included),
     ``steps_rejected`` and records ``dt_min`` and ``last_dt`` (the step
     that reached the state).
     """
     w = {**loop_work(ctrl), **work}
+    extra, rhs_rho = {}, 0
     if ctrl is None:
         h = dt
         if t_end is not None and t_end - state.t < dt * (1.0 - 1e-9):
@@ -418,16 +461,22 @@ def loop_step(problem: Any, state: Any, rates: Any, ctrl: Controller | None, wor
         state, rates = problem.step(state, rates, dt=None if h == dt else h)
         rec, cstate = StepRecord(h, 0, 2), None
     else:
-        state, rates, cstate, rec = advance(problem, state, rates, ctrl,
+        attempt, step_ctrl = None, ctrl
+        if ctrl.scheme == "rkc":
+            attempt, step_ctrl, extra, rhs_rho = _rkc_setup(problem, state, rates, ctrl, w)
+        start = state.step
+        state, rates, cstate, rec = advance(problem, state, rates, step_ctrl,
                                             ControllerState(w["dt_next"], w["err_prev"]),
-                                            t_target=t_target)
+                                            t_target=t_target, attempt=attempt)
+        if extra and rec.rejected and extra["rho_step"] != start:
+            extra["rho_step"] = None       # rejected with an old estimate: renew it
     return state, rates, {
-        "rhs_evaluations": w["rhs_evaluations"] + rec.rhs,
+        "rhs_evaluations": w["rhs_evaluations"] + rec.rhs + rhs_rho,
         "steps_rejected": w["steps_rejected"] + rec.rejected,
         "dt_min": rec.dt if w["dt_min"] is None else min(w["dt_min"], rec.dt),
         "last_dt": rec.dt,
         "dt_next": cstate.dt_next if cstate is not None else None,
-        "err_prev": cstate.err_prev if cstate is not None else 1.0}
+        "err_prev": cstate.err_prev if cstate is not None else 1.0, **extra}
 
 
 def step_size(work: dict, dt: float) -> float:

@@ -415,7 +415,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "snapshot_interval": _POSITIVE,
         "checkpoint_interval": _POSITIVE,
         "stop_on_rupture": _BOOL,
-        "integrator": _choice("midpoint", "adaptive"),
+        "integrator": _choice("midpoint", "adaptive", "rkc"),
         "tolerance": _POSITIVE,
         "dt_max": _Key("float", "> 0 (or unset: no cap)", lambda v: v > 0, optional=True),
     },

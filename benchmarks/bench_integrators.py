@@ -1,0 +1,149 @@
+"""Benchmark: RKC against Bogacki-Shampine 3(2) at equal accuracy (docs/model.md section 7.8).
+
+Each integrator steps the same problem through the run loop's own step
+(``capswim.adaptive.loop_step``: the controller, the jump rule, RKC's
+spectral radius every ``rkc.RHO_EVERY`` steps, outputs landing on their
+times), in one process, and is compared at the output times with a
+reference: the squirmer path's largest deviation over ``a_c`` and
+``d_max(t)``'s largest deviation over the largest ``d_max``. Reported:
+right-hand sides (the spectral radius's included, and their share), steps
+(rejected), the mean number of RKC stages, and wall seconds as a ratio to
+the reference integrator's, each run measured in the same process
+(numba compiled in a warm-up first).
+
+Cases:
+
+- ``quick``: the quick preset's pusher (levels (3, 2), ``Ca = 0.15``,
+  ``theta = 30 deg``) from t = 0 to 5 (contact from about 2.5), output every
+  0.1; reference: the fixed midpoint rule at ``dt = 5e-4``.
+- ``contact43``: levels (4, 3), ``Ca = 0.12``, the paper preset's
+  ``run.dt = 5e-4`` (the accepted floor); the pusher is advanced from t = 0
+  to ``--t-contact`` (4.5, in sliding contact) with BS 3(2) at 1e-4, and each
+  integrator goes on from that state over ``--span`` (1.0); reference:
+  BS 3(2) at 1e-6.
+- ``contact53``: the same at the paper's levels (5, 3) (slow).
+
+Run: ``python benchmarks/bench_integrators.py [--cases quick contact43] [--tolerances ...]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+
+import numpy as np
+
+from capswim import adaptive, rkc, stepper
+from capswim.config import load_config
+
+
+def _controller(config, integrator: str, tol: float):
+    run = dataclasses.replace(config.run, integrator=integrator, tolerance=tol)
+    return adaptive.loop_controller(run)
+
+
+def integrate(problem, config, state, rates, integrator: str, tol: float, t1: float,
+              every: float) -> dict:
+    """Step from ``state`` to ``t1`` with the run loop's step; rows at multiples of ``every``."""
+    ctrl = _controller(config, integrator, tol)
+    work = adaptive.loop_work(ctrl)
+    work["rhs_evaluations"] = 0
+    dt = config.run.dt
+    if ctrl is None:
+        state = dataclasses.replace(state, step=int(round(state.t / dt)))
+    rows, stages, steps = [], [], 0
+    t0 = time.perf_counter()
+    k = int(round(state.t / every)) + 1
+    while state.t < t1 - 1e-9:
+        target = min(k * every, t1)
+        state, rates, work = adaptive.loop_step(problem, state, rates, ctrl, work, t_target=target,
+                                                dt=dt, t_end=t1)
+        steps += 1
+        if integrator == "rkc":
+            stages.append(rkc.stages_for(work["last_dt"] * work["rho"]))
+        if state.t >= target - 1e-9:
+            row = problem.observe(state, rates)
+            rows.append((row["t"], row["x"], row["y"], row["z"], row["d_max"]))
+            k += 1
+    wall = time.perf_counter() - t0
+    return {"rows": np.array(rows), "rhs": work["rhs_evaluations"],
+            "rejected": work["steps_rejected"], "steps": steps, "wall": wall, "dt_min": work["dt_min"],
+            "stages": float(np.mean(stages)) if stages else None, "state": state, "rates": rates,
+            "rho": work.get("rho")}
+
+
+def compare(res: dict, ref: dict, radius: float) -> tuple[float, float]:
+    a, b = res["rows"], ref["rows"]
+    assert a.shape == b.shape and np.allclose(a[:, 0], b[:, 0], atol=1e-9), (a.shape, b.shape)
+    path = np.linalg.norm(a[:, 1:4] - b[:, 1:4], axis=1).max() / radius
+    dmax = np.abs(a[:, 4] - b[:, 4]).max() / max(b[:, 4].max(), 1e-300)
+    return float(path), float(dmax)
+
+
+def case(name: str, args) -> list[dict]:
+    if name == "quick":
+        config = load_config(preset="quick", overrides=["run.output_interval=0.1"])
+        problem = stepper.make_problem(config)
+        s0 = problem.initial_state()
+        r0 = problem.rates(s0)
+        t1, every = 5.0, 0.1
+        ref_spec = ("midpoint", 0.0)
+        ref_problem = stepper.make_problem(load_config(
+            preset="quick", overrides=["run.output_interval=0.1", "run.dt=5e-4"]))
+        ref_config = ref_problem.config
+    else:
+        level = 4 if name == "contact43" else 5
+        config = load_config(preset="paper", overrides=[f"capsule.mesh_level={level}",
+                                                        "capsule.Ca=0.12", "run.output_interval=0.1"])
+        problem = stepper.make_problem(config)
+        s = problem.initial_state()
+        r = problem.rates(s)
+        pre = integrate(problem, config, s, r, "adaptive", 1e-4, args.t_contact, 0.5)
+        s0, r0 = pre["state"], pre["rates"]
+        row = problem.observe(s0, r0)
+        print(f"# {name}: state at t = {s0.t:g}: min_gap {row['min_gap']:.3g}, d_max {row['d_max']:.3g}"
+              f" ({pre['rhs']} rhs to get there)", flush=True)
+        t1, every = s0.t + args.span, 0.1
+        ref_spec = ("adaptive", 1e-6)
+        ref_problem, ref_config = problem, config
+    # warm-up of every code path (compilation)
+    integrate(problem, config, s0, r0, "rkc", 1e-3, s0.t + 0.02, 0.01)
+    ref = integrate(ref_problem, ref_config, s0, r0, *ref_spec, t1, every)
+    radius = config.capsule.radius
+    out = [{"case": name, "integrator": ref_spec[0], "tolerance": ref_spec[1], "rhs": ref["rhs"],
+            "rejected": ref["rejected"], "path": 0.0, "dmax": 0.0, "wall_ratio": 1.0,
+            "dmax_end": float(ref["rows"][-1, 4])}]
+    print(json.dumps(out[-1]), flush=True)
+    for integrator in ("adaptive", "rkc"):
+        for tol in args.tolerances:
+            res = integrate(problem, config, s0, r0, integrator, tol, t1, every)
+            path, dmax = compare(res, ref, radius)
+            out.append({"case": name, "integrator": integrator, "tolerance": tol, "rhs": res["rhs"],
+                        "steps": res["steps"], "rejected": res["rejected"], "path": path, "dmax": dmax,
+                        "wall_ratio": res["wall"] / ref["wall"], "wall_per_rhs_ratio":
+                        (res["wall"] / res["rhs"]) / (ref["wall"] / ref["rhs"]),
+                        "stages": res["stages"], "rho": res["rho"], "dt_min": res["dt_min"],
+                        "dmax_end": float(res["rows"][-1, 4])})
+            print(json.dumps(out[-1]), flush=True)
+    out.append({"case": name, "rho_rhs_per_estimate": rkc.spectral_radius(problem, s0, r0)[1]})
+    print(json.dumps(out[-1]), flush=True)
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", nargs="+", default=["quick", "contact43"])
+    ap.add_argument("--tolerances", nargs="+", type=float, default=[1e-3, 3e-4, 1e-4])
+    ap.add_argument("--t-contact", type=float, default=4.5)
+    ap.add_argument("--span", type=float, default=1.0)
+    args = ap.parse_args(argv)
+    for name in args.cases:
+        case(name, args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
