@@ -20,10 +20,10 @@ Cases:
   ``run.dt = 5e-4`` (the accepted floor); the pusher is advanced from t = 0
   to ``--t-contact`` (4.5, in sliding contact) with BS 3(2) at 1e-4, and each
   integrator goes on from that state over ``--span`` (1.0); reference:
-  BS 3(2) at 1e-6.
+  BS 3(2) at ``--ref-tolerance`` (1e-5, ten times below the tightest compared).
 - ``contact53``: the same at the paper's levels (5, 3) (slow).
 
-Run: ``python benchmarks/bench_integrators.py [--cases quick contact43] [--tolerances ...]``.
+Run: ``python benchmarks/bench_integrators.py [--cases quick contact43] [--bs-tolerances ...] [--rkc-tolerances ...]``.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ def integrate(problem, config, state, rates, integrator: str, tol: float, t1: fl
             stages.append(rkc.stages_for(work["last_dt"] * work["rho"]))
         if state.t >= target - 1e-9:
             row = problem.observe(state, rates)
-            rows.append((row["t"], row["x"], row["y"], row["z"], row["d_max"]))
+            rows.append((row["t"], row["x"], row["y"], row["z"], row["d_max"], row["w_max"]))
             k += 1
     wall = time.perf_counter() - t0
     return {"rows": np.array(rows), "rhs": work["rhs_evaluations"],
@@ -75,12 +75,16 @@ def integrate(problem, config, state, rates, integrator: str, tol: float, t1: fl
             "rho": work.get("rho")}
 
 
-def compare(res: dict, ref: dict, radius: float) -> tuple[float, float]:
+def compare(res: dict, ref: dict, radius: float) -> dict:
+    """Largest deviations: path / a_c, d_max / max d_max, w_max / max w_max (the strain
+    energy, for spans without damage), and the capsule nodes' RMS at the end / a_c."""
     a, b = res["rows"], ref["rows"]
     assert a.shape == b.shape and np.allclose(a[:, 0], b[:, 0], atol=1e-9), (a.shape, b.shape)
-    path = np.linalg.norm(a[:, 1:4] - b[:, 1:4], axis=1).max() / radius
-    dmax = np.abs(a[:, 4] - b[:, 4]).max() / max(b[:, 4].max(), 1e-300)
-    return float(path), float(dmax)
+    e = res["state"].capsule_nodes - ref["state"].capsule_nodes
+    return {"path": float(np.linalg.norm(a[:, 1:4] - b[:, 1:4], axis=1).max() / radius),
+            "dmax": float(np.abs(a[:, 4] - b[:, 4]).max() / b[:, 4].max()) if b[:, 4].max() > 0 else None,
+            "wmax": float(np.abs(a[:, 5] - b[:, 5]).max() / b[:, 5].max()),
+            "nodes": float(np.sqrt((e ** 2).sum(axis=1).mean()) / radius)}
 
 
 def case(name: str, args) -> list[dict]:
@@ -107,22 +111,21 @@ def case(name: str, args) -> list[dict]:
         print(f"# {name}: state at t = {s0.t:g}: min_gap {row['min_gap']:.3g}, d_max {row['d_max']:.3g}"
               f" ({pre['rhs']} rhs to get there)", flush=True)
         t1, every = s0.t + args.span, 0.1
-        ref_spec = ("adaptive", 1e-6)
+        ref_spec = ("adaptive", args.ref_tolerance)
         ref_problem, ref_config = problem, config
     # warm-up of every code path (compilation)
     integrate(problem, config, s0, r0, "rkc", 1e-3, s0.t + 0.02, 0.01)
     ref = integrate(ref_problem, ref_config, s0, r0, *ref_spec, t1, every)
     radius = config.capsule.radius
     out = [{"case": name, "integrator": ref_spec[0], "tolerance": ref_spec[1], "rhs": ref["rhs"],
-            "rejected": ref["rejected"], "path": 0.0, "dmax": 0.0, "wall_ratio": 1.0,
+            "rejected": ref["rejected"], "steps": ref["steps"], "wall_ratio": 1.0,
             "dmax_end": float(ref["rows"][-1, 4])}]
     print(json.dumps(out[-1]), flush=True)
-    for integrator in ("adaptive", "rkc"):
-        for tol in args.tolerances:
+    for integrator, tolerances in (("adaptive", args.bs_tolerances), ("rkc", args.rkc_tolerances)):
+        for tol in tolerances:
             res = integrate(problem, config, s0, r0, integrator, tol, t1, every)
-            path, dmax = compare(res, ref, radius)
             out.append({"case": name, "integrator": integrator, "tolerance": tol, "rhs": res["rhs"],
-                        "steps": res["steps"], "rejected": res["rejected"], "path": path, "dmax": dmax,
+                        "steps": res["steps"], "rejected": res["rejected"], **compare(res, ref, radius),
                         "wall_ratio": res["wall"] / ref["wall"], "wall_per_rhs_ratio":
                         (res["wall"] / res["rhs"]) / (ref["wall"] / ref["rhs"]),
                         "stages": res["stages"], "rho": res["rho"], "dt_min": res["dt_min"],
@@ -136,9 +139,12 @@ def case(name: str, args) -> list[dict]:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="+", default=["quick", "contact43"])
-    ap.add_argument("--tolerances", nargs="+", type=float, default=[1e-3, 3e-4, 1e-4])
+    ap.add_argument("--bs-tolerances", nargs="+", type=float, default=[1e-3, 3e-4, 1e-4])
+    ap.add_argument("--rkc-tolerances", nargs="+", type=float, default=[1e-2, 3e-3, 1e-3, 3e-4])
     ap.add_argument("--t-contact", type=float, default=4.5)
     ap.add_argument("--span", type=float, default=1.0)
+    ap.add_argument("--ref-tolerance", type=float, default=1e-5,
+                    help="BS 3(2)'s tolerance for the contact cases' reference")
     args = ap.parse_args(argv)
     for name in args.cases:
         case(name, args)

@@ -212,13 +212,14 @@ class FlowParams:
 class RunParams:
     """Time stepping and outputs, all in simulated time ``a_s / U0``.
 
-    ``dt`` the RK2 step (with ``integrator = "adaptive"``: the first step);
+    ``dt`` the RK2 step (with ``integrator = "adaptive"`` or ``"rkc"``: the first step);
     ``t_end`` the final time; rows of the time series every
     ``output_interval``, snapshots every ``snapshot_interval``, checkpoints
     every ``checkpoint_interval``; ``stop_on_rupture`` stops the run at the
     first step where ``d_max >= capsule.rupture_damage``. ``integrator``:
-    ``"midpoint"`` (fixed ``dt``) or ``"adaptive"`` (embedded Runge-Kutta pair
-    with error control, docs/model.md section 7); ``tolerance`` the local
+    ``"midpoint"`` (fixed ``dt``), ``"adaptive"`` (embedded Runge-Kutta pair
+    with error control, docs/model.md section 7) or ``"rkc"`` (Runge-Kutta-
+    Chebyshev with the same error control, section 7.8); ``tolerance`` the local
     error allowed per unit simulated time (a_s); ``dt_max`` the largest
     adaptive step (None: no cap).
     """
