@@ -49,6 +49,10 @@ areas, enclosed volume, penetration) apply to every trial; a trial that
 fails them counts as rejected (the step is quartered) and the run stops
 with a :class:`~capswim.stepper.NumericalError` only when even the
 smallest allowed step ``dt_floor`` fails.
+
+``run.integrator = "rkc"`` (:mod:`capswim.rkc`) steps with the same flat
+coordinates, :class:`Trial`, controller, :func:`advance` and run-loop hooks;
+only its trial and its spectral radius (:func:`_rkc_setup`) are its own.
 """
 
 from __future__ import annotations
