@@ -62,11 +62,9 @@ import functools
 import math
 from typing import Any
 
-import numpy as np
-
-from . import membrane
-from .stepper import (NumericalError, Problem, Rates, State, _check, _check_step_size, _evaluate,
-                      rotation_exponential)
+from . import rkc
+from .flat import Trial, _layout, _with_history
+from .stepper import NumericalError, Problem, Rates, State, _check, _check_step_size, _evaluate
 from .timing import Clock
 
 __all__ = ["Tableau", "BS32", "MIDPOINT_EULER", "SCHEMES", "Trial", "Controller",
@@ -133,96 +131,8 @@ JUMP_RATIO = 0.3
 
 
 # ---------------------------------------------------------------------------
-# flat coordinates of a step
-# ---------------------------------------------------------------------------
-
-def _dexpinv(phi: np.ndarray, omega: np.ndarray) -> np.ndarray:
-    """``dexp^{-1}_phi(omega)`` to third order: ``omega - phi x omega / 2 + phi x (phi x omega) / 12``."""
-    c = np.cross(phi, omega)
-    return omega - 0.5 * c + np.cross(phi, c) / 12.0
-
-
-@dataclasses.dataclass(frozen=True)
-class _Layout:
-    """Where each body's coordinates sit in the flat vector of a step."""
-
-    n_nodes: int            # capsule nodes (0 without a capsule)
-    squirmer: bool
-
-    def pack(self, state: State) -> np.ndarray:
-        parts = []
-        if self.n_nodes:
-            parts.append(state.capsule_nodes.ravel())
-        if self.squirmer:
-            parts += [state.squirmer_center, np.zeros(3)]
-        return np.concatenate(parts)
-
-    def velocity(self, r: Rates, phi: np.ndarray | None) -> np.ndarray:
-        parts = []
-        if self.n_nodes:
-            parts.append(r.capsule_velocity.ravel())
-        if self.squirmer:
-            parts += [r.U, r.Omega if phi is None else _dexpinv(phi, r.Omega)]
-        return np.concatenate(parts)
-
-    def phi(self, y: np.ndarray) -> np.ndarray | None:
-        return y[-3:] if self.squirmer else None
-
-    def state(self, start: State, y: np.ndarray, t: float, step: int) -> State:
-        nodes = y[:3 * self.n_nodes].reshape(-1, 3) if self.n_nodes else None
-        centre = rot = None
-        if self.squirmer:
-            centre = y[-6:-3].copy()
-            rot = rotation_exponential(y[-3:]) @ start.squirmer_rotation
-        return State(t, step, nodes, start.w_max, centre, rot)
-
-    def error(self, e: np.ndarray, radius: float) -> float:
-        """Displacement error (a_s): the largest of the capsule's RMS, the centre's and the surface's."""
-        worst = 0.0
-        if self.n_nodes:
-            worst = float(np.sqrt((e[:3 * self.n_nodes] ** 2).sum() / self.n_nodes))
-        if self.squirmer:
-            worst = max(worst, float(np.linalg.norm(e[-6:-3])), radius * float(np.linalg.norm(e[-3:])))
-        return worst
-
-
-def _layout(problem: Problem) -> _Layout:
-    n = problem.capsule.reference.n_nodes if problem.capsule is not None else 0
-    return _Layout(n_nodes=n, squirmer=problem.squirmer is not None)
-
-
-# ---------------------------------------------------------------------------
 # one trial
 # ---------------------------------------------------------------------------
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class Trial:
-    """One attempted step: candidate ``state`` and its ``rates`` (None if it failed),
-    ``error`` (scaled: accept if <= 1; inf on a failed check), ``rhs`` (evaluations
-    spent) and ``reason`` (the failed check's message, else None)."""
-
-    state: State | None
-    rates: Rates | None
-    error: float
-    rhs: int
-    reason: str | None = None
-
-
-def _with_history(problem: Problem, state: State, w_max: np.ndarray | None, clock: Clock) -> State:
-    """``state`` with the history ``max(w_max, w_NH(its nodes))`` (no capsule: unchanged)."""
-    cap = problem.capsule
-    if cap is None:
-        return state
-    if not np.all(np.isfinite(state.capsule_nodes)):
-        raise NumericalError(f"non-finite membrane position at t = {state.t:.6g}")
-    with clock.part("membrane"):
-        _, w_nh = membrane.membrane_forces(cap.membrane, state.capsule_nodes,
-                                           shear_modulus=cap.shear_modulus, law=cap.law,
-                                           skalak_C=cap.skalak_C)
-    if not np.all(np.isfinite(w_nh)):
-        raise NumericalError(f"non-finite membrane energy at t = {state.t:.6g}")
-    return dataclasses.replace(state, w_max=membrane.update_history(w_max, w_nh))
-
 
 def trial(problem: Problem, state: State, rates: Rates, *, dt: float, tolerance: float,
           t_new: float | None = None, scheme: Tableau = DEFAULT_SCHEME) -> Trial:
@@ -426,8 +336,6 @@ def _rkc_setup(problem: Any, state: Any, rates: Any, ctrl: Controller, w: dict):
     (``rho_step`` None). A problem with its own ``spectral_radius(state, rates)
     -> (rho, rhs)`` and ``trial`` methods (a test double) is asked through them.
     """
-    from . import rkc
-
     rho, at, rhs = w["rho"], w["rho_step"], 0
     if rho is None or at is None or state.step - at >= rkc.RHO_EVERY:
         if hasattr(problem, "spectral_radius"):

@@ -27,7 +27,7 @@ at the new state, which the step returns anyway: a step costs ``s``
 right-hand sides.
 
 Everything else is shared with :mod:`capswim.adaptive`: the flat
-coordinates of a step (capsule nodes, squirmer centre and ``phi`` with
+coordinates of a step (:mod:`capswim.flat`) (capsule nodes, squirmer centre and ``phi`` with
 ``R = exp([phi]_x) R_n``, so ``R`` stays a rotation), each stage's damage
 from its own geometry with the history committed at the accepted state
 only, the error norm per unit step, the PI controller (``q = 2``: the
@@ -50,7 +50,7 @@ import math
 
 import numpy as np
 
-from .adaptive import Trial, _layout, _with_history
+from .flat import Trial, _layout, _with_history
 from .stepper import NumericalError, Problem, Rates, State, _check, _check_step_size, _evaluate
 from .timing import Clock
 
