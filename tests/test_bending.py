@@ -421,3 +421,45 @@ def test_loop_limit_surface_of_the_icosphere_has_non_vanishing_curvature_errors(
 def test_bad_scheme(func):
     with pytest.raises(ValueError, match="scheme"):
         func(icosphere(1), bending_modulus=1.0, scheme="loop")
+
+
+def _bench_layouts():
+    """``benchmarks/bench_layouts.py`` as a module (the node layouts of docs/model.md section 11.1)."""
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_layouts.py"
+    spec = importlib.util.spec_from_file_location("bench_layouts", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scheme", ["subdivision", "cotangent"])
+def test_smooth_layout_converges_pointwise_only_away_from_the_five_valent_nodes(scheme):
+    """docs/model.md section 11.1: on the umbrella-relaxed icosphere (same topology,
+    nodes moved on the sphere) the linear response (l = 2) converges pointwise at
+    second order farther than 0.3 rad from the twelve five-valent nodes, while the
+    largest error, next to those nodes, grows like h^-2.4 for both schemes.
+    Measured (subdivision; cotangent) at L = 3, 4, 5: largest far error 0.071, 0.019,
+    0.0051; 0.013, 0.0036, 0.0011. Largest error 3.7, 19, 101; 1.1, 5.5, 29."""
+    bench = _bench_layouts()
+    h, far_err, all_err = [], [], []
+    for level in (3, 4, 5):
+        mesh, res = bench.make_layout("umbrella", level)
+        assert res < 1e-10, res                                   # relaxed to equilibrium
+        assert mesh.topology.euler_characteristic == 2
+        np.testing.assert_allclose(np.linalg.norm(mesh.nodes, axis=1), 1.0, rtol=1e-14)
+        err = np.abs(bench.response_errors(mesh, 2, 1.0, scheme))
+        far = bench.far_mask(mesh)
+        h.append(mesh.mean_edge_length)
+        far_err.append(err[far].max())
+        all_err.append(err.max())
+        assert not far[np.argmax(err)], "the largest error sits next to a five-valent node"
+    assert 1.7 < slope(h, far_err) < 2.2, far_err
+    assert far_err[-1] < 0.01, far_err
+    assert -2.6 < slope(h, all_err) < -2.1, all_err
+    # the projected midpoint icosphere converges nowhere, not even far from those nodes
+    midpoint = [np.abs(bench.response_errors(icosphere(level), 2, 1.0, scheme))[
+        bench.far_mask(icosphere(level))].max() for level in (3, 4)]
+    assert midpoint[1] > 2.5 * midpoint[0], midpoint

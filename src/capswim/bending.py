@@ -42,7 +42,11 @@ the edges of every coarser level, so any surface built from the nodes (the
 Loop limit surface has curvature errors of ~6 % that do not fall with
 refinement) carries an O(h^2) grid-scale error whose fourth derivative is
 O(h^-2). Minus the exact gradient of the cotangent ``helfrich_energy`` does
-the same (measured). docs/model.md section 11.1.
+the same (measured). Relaxing the nodes on the sphere removes the kinks and
+both forces then converge pointwise at second order away from the twelve
+five-valent nodes, but not at and next to them, where Loop's limit surface
+is only C1 and the cotangent Laplacian inconsistent
+(``benchmarks/bench_layouts.py``). docs/model.md section 11.1.
 
 Both forces are Numba kernels; ``bending_force_density_direct`` is their
 vectorised NumPy twin (``benchmarks/bench_membrane.py`` for the cost).
