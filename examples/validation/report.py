@@ -30,10 +30,13 @@ def _summary(run_dir: Path) -> dict:
 
 def damage_site(run_dir: Path) -> str:
     """Angle of the most damaged element: from the squirmer (coupled), from z (shear)."""
-    records = io.list_snapshots(run_dir)
-    if not records:
-        return "-"
-    snap = io.read_snapshot(records[-1].path)
+    try:
+        records = io.list_snapshots(run_dir)
+        if not records:
+            return "-"
+        snap = io.read_snapshot(records[-1].path)
+    except (OSError, KeyError, ValueError):          # a torn or foreign snapshot file
+        return "unreadable snapshot"
     cap = snap.get("capsule")
     if cap is None or float(np.max(cap["cell_data"]["damage"])) <= 0.0:
         return "-"
