@@ -106,7 +106,12 @@ def sweep_table(out: Path, name: str, title: str) -> str:
     for r in read_results(folder):
         run = folder / "cases" / r["name"]
         s = _summary(run)
-        rows.append([r["name"], _fmt(s.get("state")), _fmt(s.get("d_max"), ".4g"),
+        if not s:
+            rows.append([r["name"], "not run"] + ["-"] * 8)
+            continue
+        state = s.get("state") if s.get("status") == "completed" else \
+            f"{s.get('status')}, stopped at t = {_fmt(s.get('t_end'))}"
+        rows.append([r["name"], _fmt(state), _fmt(s.get("d_max"), ".4g"),
                      _fmt(s.get("t_rupture")), _fmt(s.get("t_end")), _fmt(s.get("min_gap"), ".3f"),
                      _fmt(s.get("volume_drift"), ".2e"), _fmt(s.get("rhs_evaluations")),
                      _fmt((s.get("wall_seconds") or 0) / 60, ".1f"), damage_site(run)])
