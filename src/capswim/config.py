@@ -245,7 +245,8 @@ class NumericsParams:
     target; ``singular_points``: angular Gauss points of the singular rule;
     ``max_subdivision``: depth limit of the adaptive subdivision;
     ``volume_correction``: remove the part of the membrane velocity that
-    changes the discrete volume, a numerical correction (docs/model.md section 7.5); ``precision``: ``"float64"`` or
+    changes the discrete volume, a numerical correction (docs/model.md
+    section 7.5); ``precision``: ``"float64"`` or
     ``"mixed"`` (the far-field Stokeslet sums in float32 with float64
     accumulation, everything else float64); ``backend``: where the far-field
     Stokeslet sums run (``"cpu"`` or ``"cuda"``, :mod:`capswim.kernels.far_field`);

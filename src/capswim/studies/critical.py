@@ -3,9 +3,10 @@
 The *critical search* brackets the capillary number ``Ca_0`` that separates
 membranes that do not rupture from membranes that do (docs/model.md sections
 7 and 9); with ``criterion="damaged"`` it brackets the onset of damage
-instead (undamaged below, damaged or ruptured above). :func:`critical_search` is the search alone (any ``evaluate``);
-:func:`find_critical` runs it on Dask, one run directory per value under
-``DIR/runs/``, and keeps ``DIR/critical.json`` up to date.
+instead (undamaged below, damaged or ruptured above). :func:`critical_search`
+is the search alone (any ``evaluate``); :func:`find_critical` runs it on
+Dask, one run directory per value under ``DIR/runs/``, and keeps
+``DIR/critical.json`` up to date.
 """
 
 from __future__ import annotations
