@@ -172,12 +172,8 @@ BASE = ["capsule.mesh_level=1", "squirmer.mesh_level=0", "run.dt=0.01", "run.t_e
 
 
 @pytest.fixture
-def fake(monkeypatch):
-    for var in ("FAKESIM_RATE", "FAKESIM_FAIL_AT_STEP", "FAKESIM_KILL_AT_STEP", "FAKESIM_SLEEP"):
-        monkeypatch.delenv(var, raising=False)
-    import capswim.plots
-
-    monkeypatch.setattr(capswim.plots, "plot_run", lambda run_dir: [])
+def fake(fake_knobs, no_plots):
+    """The fake problem's knobs cleared and plotting off (tests/conftest.py)."""
 
 
 def run(config, out_dir, **kw):
