@@ -28,11 +28,18 @@ critical() {          # critical OUT_NAME CONFIG LOW HIGH TOL [capswim critical 
     local name=$1 config=$2 low=$3 high=$4 tol=$5
     shift 5
     capswim critical "$config" --low "$low" --high "$high" --tol "$tol" \
-        --out "$OUT/$name" "${CLUSTER[@]}" "$@" || echo "campaign $name: exit $? (see above)"
+        --out "$OUT/$name" "${CLUSTER[@]}" "$@" || failed "$name" $?
+}
+
+STATUS=0
+failed() {            # failed NAME EXIT: report it, go on with the others, exit with it at the end
+    echo "campaign $1: exit $2 (see above)" >&2
+    [ "$2" -gt "$STATUS" ] && STATUS=$2
+    return 0
 }
 
 sweep() {             # sweep SWEEP_FILE OUT_NAME
-    capswim sweep "$1" --out "$OUT/$2" "${CLUSTER[@]}" || echo "campaign $2: exit $?"
+    capswim sweep "$1" --out "$OUT/$2" "${CLUSTER[@]}" || failed "$2" $?
 }
 
 shear() {             # shear LEVEL ONSET_LOW ONSET_HIGH RUPTURE_LOW RUPTURE_HIGH [options...]
@@ -89,3 +96,4 @@ for campaign in "$@"; do
         *) echo "unknown campaign '$campaign'; see: bash $0" >&2; exit 2 ;;
     esac
 done
+exit $STATUS
