@@ -209,6 +209,73 @@ def test_every_case_runs_once_and_results_are_recorded(tmp_path, client):
     assert studies.read_results(tmp_path) == list(rows.values())
 
 
+# A script run like the ``capswim`` console script: it imports capswim (hence numba)
+# at the top, so every spawned Dask worker, which re-imports the parent's __main__,
+# has read numba's configuration before the Nanny sets NUMBA_NUM_THREADS.
+_COMPILING_SCRIPT = """
+import json, sys, types
+from pathlib import Path
+from capswim.cli import main  # noqa: F401 - what the console script imports
+from capswim.studies import open_client, run_case
+
+def compiling_run(config, out_dir, *, resume, progress):
+    import numba
+    numba.njit(lambda x: x + 1)(1)           # a fresh compilation re-reads numba's config
+    summary = {"status": "completed", "threads": numba.get_num_threads(),
+               "pool": numba.config.NUMBA_NUM_THREADS}
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    (Path(out_dir) / "threads.json").write_text(json.dumps(summary))
+    return types.SimpleNamespace(summary=summary)
+
+if __name__ == "__main__":
+    threads = int(sys.argv[2])
+    with open_client(workers=1, threads=threads) as client:
+        rec = client.submit(run_case, None, sys.argv[1], threads=threads,
+                            runner=compiling_run, pure=False).result()
+    print(json.dumps(rec))
+"""
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_case_that_compiles_runs_with_threads_numba_threads(tmp_path, threads):
+    """A worker whose numba was imported before its NUMBA_NUM_THREADS was set
+    (the parent's value, 3, differs from --threads) compiles and runs with a
+    pool of ``threads`` threads: it used to launch the pool at the stale size,
+    and then every compilation raised RuntimeError (a non-editable install,
+    whose Numba cache is empty, failed every case)."""
+    import subprocess
+
+    script = tmp_path / "study.py"
+    script.write_text(_COMPILING_SCRIPT)
+    env = dict(os.environ, NUMBA_NUM_THREADS="3")
+    proc = subprocess.run([sys.executable, str(script), str(tmp_path / "case"), str(threads)],
+                          env=env, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    rec = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert (rec["status"], rec["reason"]) == ("completed", None), rec
+    got = json.loads((tmp_path / "case" / "threads.json").read_text())
+    assert got == {"status": "completed", "threads": threads, "pool": threads}
+
+
+def test_a_pool_launched_earlier_keeps_its_size_and_compilations_work(tmp_path):
+    """A worker whose Numba pool runs already (3 threads) when its environment
+    says 1: the task bounds the threads to 1 and later compilations agree with
+    the pool instead of raising RuntimeError."""
+    import subprocess
+
+    code = ("import os, numba\n"
+            "numba.set_num_threads(2)                      # launches the pool of 3\n"
+            "os.environ['NUMBA_NUM_THREADS'] = '1'          # as a Nanny's env does\n"
+            "from capswim.studies.execution import _limit_threads\n"
+            "_limit_threads(1)\n"
+            "numba.njit(lambda x: x + 1)(1)\n"
+            "print(numba.get_num_threads(), numba.config.NUMBA_NUM_THREADS)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=dict(os.environ, NUMBA_NUM_THREADS="3"), timeout=120, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert proc.stdout.split() == ["1", "3"]
+
+
 def test_the_problem_factory_reaches_the_workers(tmp_path, client, no_plots):
     """run_sweep(make_problem=...) runs each case on that problem (fakesim's, pickled by
     reference to the workers): the same run directory as the fake run made here."""

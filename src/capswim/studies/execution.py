@@ -10,7 +10,9 @@ from its checkpoint.
 Threads: each case runs with ``threads`` threads (1 by default), set through
 ``NUMBA_NUM_THREADS``/``OMP_NUM_THREADS``/... in the local workers'
 environment and through ``numba.set_num_threads`` inside every task (which
-also bounds the threads on an external Dask cluster).
+also bounds the threads on an external Dask cluster). The task re-reads
+Numba's configuration first: a spawned worker imports numba before its
+environment is set (:func:`_limit_threads`).
 """
 
 from __future__ import annotations
@@ -59,10 +61,27 @@ def thread_environment(threads: int) -> dict[str, str]:
 
 
 def _limit_threads(threads: int) -> None:
+    """Bound this worker process to ``threads`` threads (the first act of every task).
+
+    Numba reads ``NUMBA_NUM_THREADS`` (the size of its thread pool, fixed once
+    the pool is launched) when it is imported, and again before every
+    compilation, which raises RuntimeError if the value differs from the size
+    of a launched pool. A spawned Dask worker re-imports the parent's
+    ``__main__`` (the ``capswim`` script imports capswim.cli, hence numba)
+    before its Nanny sets ``env``: numba's configuration still holds the
+    parent's value (by default the number of cores). So it is re-read here,
+    before ``set_num_threads`` launches the pool; a pool launched earlier keeps
+    its size, and the environment is made to say that size.
+    """
     for v in _THREAD_VARIABLES[1:]:
         os.environ.setdefault(v, str(threads))
     import numba
 
+    try:
+        numba.config.reload_config()
+    except RuntimeError:                # a pool of another size runs already: it keeps
+        os.environ["NUMBA_NUM_THREADS"] = str(numba.config.NUMBA_NUM_THREADS)  # its size,
+        numba.config.reload_config()    # and later compilations read that size
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
 
 
