@@ -20,6 +20,7 @@ from capswim.bending import (
 )
 
 E_B = 0.01 / 0.15         # E_b / (G_s a_s^2) = 0.01 at Ca = 0.15 (G_s = 1/Ca)
+COT = dict(scheme="cotangent")    # this file's first part tests the cotangent scheme
 LEVELS = (2, 3, 4)
 
 
@@ -71,7 +72,7 @@ def test_helfrich_energy_of_a_sphere_is_8_pi_e_b(radius):
     h, err = [], []
     for level in LEVELS:
         mesh = icosphere(level, radius=radius)
-        energy = helfrich_energy(mesh, bending_modulus=E_B)
+        energy = helfrich_energy(mesh, bending_modulus=E_B, **COT)
         h.append(mesh.mean_edge_length)
         err.append(abs(energy / (8 * np.pi * E_B) - 1))
     # measured: 1.87e-2, 4.75e-3, 1.19e-3 for every radius (scale invariance)
@@ -81,10 +82,10 @@ def test_helfrich_energy_of_a_sphere_is_8_pi_e_b(radius):
 
 def test_helfrich_energy_is_scale_invariant_and_linear_in_modulus():
     small, big = icosphere(3, radius=1.0), icosphere(3, radius=4.0)
-    e1 = helfrich_energy(small, bending_modulus=1.0)
-    np.testing.assert_allclose(helfrich_energy(big, bending_modulus=1.0), e1, rtol=1e-12)
-    np.testing.assert_allclose(helfrich_energy(small, bending_modulus=3.5), 3.5 * e1, rtol=1e-14)
-    assert helfrich_energy(small, bending_modulus=0.0) == 0.0
+    e1 = helfrich_energy(small, bending_modulus=1.0, **COT)
+    np.testing.assert_allclose(helfrich_energy(big, bending_modulus=1.0, **COT), e1, rtol=1e-12)
+    np.testing.assert_allclose(helfrich_energy(small, bending_modulus=3.5, **COT), 3.5 * e1, rtol=1e-14)
+    assert helfrich_energy(small, bending_modulus=0.0, **COT) == 0.0
 
 
 # ---------------------------------------------------------------------------
@@ -102,7 +103,7 @@ def test_bending_force_vanishes_on_a_sphere_with_refinement():
     h, err_max, err_rms = [], [], []
     for level in LEVELS:
         mesh = icosphere(level, radius=radius)
-        q = np.linalg.norm(bending_force_density(mesh, bending_modulus=E_B), axis=1)
+        q = np.linalg.norm(bending_force_density(mesh, bending_modulus=E_B, **COT), axis=1)
         q *= radius**3 / E_B
         h.append(mesh.mean_edge_length)
         err_max.append(q.max())
@@ -113,15 +114,15 @@ def test_bending_force_vanishes_on_a_sphere_with_refinement():
 
 
 def test_force_density_scales_as_modulus_over_radius_cubed():
-    q1 = bending_force_density(icosphere(3, radius=1.0), bending_modulus=1.0)
-    q4 = bending_force_density(icosphere(3, radius=4.0), bending_modulus=2.0)
+    q1 = bending_force_density(icosphere(3, radius=1.0), bending_modulus=1.0, **COT)
+    q4 = bending_force_density(icosphere(3, radius=4.0), bending_modulus=2.0, **COT)
     np.testing.assert_allclose(q4 * 64 / 2.0, q1, rtol=0, atol=1e-10 * np.abs(q1).max())
 
 
 def test_nodal_forces_are_density_times_mixed_areas():
     mesh = bumped_sphere(3, eps=0.1, shape="bump")
-    q = bending_force_density(mesh, bending_modulus=E_B)
-    np.testing.assert_allclose(bending_forces(mesh, bending_modulus=E_B),
+    q = bending_force_density(mesh, bending_modulus=E_B, **COT)
+    np.testing.assert_allclose(bending_forces(mesh, bending_modulus=E_B, **COT),
                                q * mesh.mixed_areas[:, None], rtol=1e-15)
     # the force is along the outward vertex normal
     n = mesh.vertex_normals
@@ -142,8 +143,8 @@ def minus_fd_gradient(mesh, bending_modulus):
             xp, xm = mesh.nodes.copy(), mesh.nodes.copy()
             xp[i, c] += step
             xm[i, c] -= step
-            out[i, c] = -(helfrich_energy(mesh.with_nodes(xp), bending_modulus=bending_modulus)
-                          - helfrich_energy(mesh.with_nodes(xm), bending_modulus=bending_modulus)
+            out[i, c] = -(helfrich_energy(mesh.with_nodes(xp), bending_modulus=bending_modulus, **COT)
+                          - helfrich_energy(mesh.with_nodes(xm), bending_modulus=bending_modulus, **COT)
                           ) / (2 * step)
     return out
 
@@ -152,7 +153,7 @@ def minus_fd_gradient(mesh, bending_modulus):
 def test_force_points_down_the_energy_gradient(shape, min_corr):
     """Measured at level 2, eps = 0.1: correlation 0.983 / 0.996 / 0.990, projection 1.12 / 1.09 / 1.11."""
     mesh = bumped_sphere(2, eps=0.1, shape=shape)
-    forces = bending_forces(mesh, bending_modulus=E_B).ravel()
+    forces = bending_forces(mesh, bending_modulus=E_B, **COT).ravel()
     reference = minus_fd_gradient(mesh, E_B).ravel()
     corr = forces @ reference / (np.linalg.norm(forces) * np.linalg.norm(reference))
     projection = forces @ reference / (reference @ reference)
@@ -164,7 +165,7 @@ def test_force_restores_an_outward_bump():
     """Linear theory: q_b . n = -E_b l(l+1)(l(l+1)-2) eps Y_l / R^4; for l = 3 it is inward where Y > 0."""
     eps = 0.01
     mesh = bumped_sphere(3, eps=eps, shape="Y30")
-    qn = np.einsum("nd,nd->n", bending_force_density(mesh, bending_modulus=E_B),
+    qn = np.einsum("nd,nd->n", bending_force_density(mesh, bending_modulus=E_B, **COT),
                    mesh.vertex_normals)
     c = mesh.nodes[:, 2] / np.linalg.norm(mesh.nodes, axis=1)
     y = 0.5 * (5 * c**3 - 3 * c)
@@ -188,7 +189,7 @@ def test_net_bending_force_is_small_and_falls_with_refinement():
     """
     rel = []
     for level in (2, 3):
-        f = bending_forces(bumped_sphere(level, eps=0.1, shape="bump"), bending_modulus=E_B)
+        f = bending_forces(bumped_sphere(level, eps=0.1, shape="bump"), bending_modulus=E_B, **COT)
         rel.append(np.linalg.norm(f.sum(axis=0)) / np.linalg.norm(f, axis=1).sum())
     assert rel[0] < 5e-3, rel
     assert 3.0 < rel[0] / rel[1] < 10.0, rel
@@ -245,8 +246,8 @@ def test_fast_bending_kernel_equals_its_numpy_twin():
     m = icosphere(3, 2.0)
     x = m.nodes * (1 + 0.05 * np.random.default_rng(11).normal(size=(m.n_nodes, 1)))
     d = m.with_nodes(x)
-    a = bending_force_density(d, bending_modulus=0.3)
-    b = bending_force_density_direct(d, bending_modulus=0.3)
+    a = bending_force_density(d, bending_modulus=0.3, **COT)
+    b = bending_force_density_direct(d, bending_modulus=0.3, **COT)
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-11 * np.abs(b).max())
     assert np.abs(b).max() > 1e-3                      # a real, non-zero force was compared
 

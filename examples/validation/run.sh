@@ -13,6 +13,11 @@
 #   sensitivity            (4, 3): repulsion distance, tolerance, alpha1, volume correction
 #   sensitivity_fixed      (4, 3): the fixed reference step and half of it (the costly part)
 #   fields                 (4, 3): static field on a pusher at Ca = 0.07, rotating fields
+#   bending                (4, 3): the bending schemes (fit, cotangent) on a pusher and a
+#                          neutral case, and the bending modulus varied on the pusher
+#
+# Every campaign but "bending" uses capsule.bending_scheme = "cotangent", the default when
+# they were first run (docs/validation.md); "bending" compares it with "fit", today's default.
 #
 # Environment: OUT (default runs/validation), WORKERS (Dask workers, default 1; a critical
 # search then tries WORKERS values a round), THREADS (Numba threads per run, default 1).
@@ -28,7 +33,8 @@ critical() {          # critical OUT_NAME CONFIG LOW HIGH TOL [capswim critical 
     local name=$1 config=$2 low=$3 high=$4 tol=$5
     shift 5
     capswim critical "$config" --low "$low" --high "$high" --tol "$tol" \
-        --out "$OUT/$name" "${CLUSTER[@]}" "$@" || failed "$name" $?
+        --out "$OUT/$name" "${CLUSTER[@]}" --set capsule.bending_scheme=cotangent "$@" \
+        || failed "$name" $?
 }
 
 STATUS=0
@@ -75,7 +81,7 @@ theta() {
     done
 }
 
-[ $# -ge 1 ] || { sed -n '2,17p' "$0"; exit 2; }
+[ $# -ge 1 ] || { sed -n '2,23p' "$0"; exit 2; }
 for campaign in "$@"; do
     case $campaign in
         shear3) shear 3 0.1 0.5 0.3 1.0 ;;
@@ -93,6 +99,7 @@ for campaign in "$@"; do
         sensitivity) sweep "$HERE/sensitivity.toml" sensitivity ;;
         sensitivity_fixed) sweep "$HERE/sensitivity_fixed.toml" sensitivity_fixed ;;
         fields) sweep "$HERE/fields.toml" fields ;;
+        bending) sweep "$HERE/bending.toml" bending ;;
         *) echo "unknown campaign '$campaign'; see: bash $0" >&2; exit 2 ;;
     esac
 done

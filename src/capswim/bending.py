@@ -59,6 +59,7 @@ from numbers import Real
 import numba
 import numpy as np
 
+from .bending_fit import fit_energy, fit_forces, fit_forces_direct
 from .mesh import Mesh
 from .subdivision import LoopStencil, loop_stencil
 
@@ -74,12 +75,13 @@ __all__ = [
     "bending_forces",
 ]
 
-#: Bending discretisations: "cotangent" (the discrete-differential-geometry
-#: formula, the default) and "subdivision" (Loop thin-shell, minus the exact
-#: gradient of a convergent energy). Neither force is pointwise convergent on
-#: the projected icosphere (module docstring), so the default stays.
-SCHEMES = ("subdivision", "cotangent")
-DEFAULT_SCHEME = "cotangent"
+#: Bending discretisations: "fit" (the force density by local surface fits,
+#: :mod:`capswim.bending_fit`; pointwise convergent, the default),
+#: "subdivision" (Loop thin-shell, minus the exact gradient of a convergent
+#: energy) and "cotangent" (the discrete-differential-geometry formula, the
+#: reference work's). Only "fit" is pointwise convergent on the icosphere.
+SCHEMES = ("fit", "subdivision", "cotangent")
+DEFAULT_SCHEME = "fit"
 #: Points of the triangle rule of the subdivision energy (1, 3 or 6).
 QUADRATURE_ORDER = 3
 
@@ -220,6 +222,8 @@ def helfrich_energy(mesh: Mesh, *, bending_modulus, scheme: str = DEFAULT_SCHEME
     eb = _check_modulus(bending_modulus)
     if _check_scheme(scheme) == "subdivision":
         return _subdivision_energy(mesh, eb)
+    if scheme == "fit":
+        return fit_energy(mesh, bending_modulus=eb)
     H = mean_curvature(mesh)
     return float(0.5 * eb * np.sum(4.0 * H * H * mesh.mixed_areas))
 
@@ -446,6 +450,8 @@ def bending_force_density_direct(mesh: Mesh, *, bending_modulus,
     eb = _check_modulus(bending_modulus)
     if _check_scheme(scheme) == "subdivision":
         return _subdivision_forces_direct(mesh, eb) / mesh.mixed_areas[:, None]
+    if scheme == "fit":
+        return fit_forces_direct(mesh, bending_modulus=eb) / mesh.mixed_areas[:, None]
     edges, cot, angle = _corner_geometry(mesh)
     H = _mean_curvature(mesh, edges, cot)
     K = _gaussian_curvature(mesh, angle)
@@ -470,5 +476,7 @@ def bending_forces(mesh: Mesh, *, bending_modulus, scheme: str = DEFAULT_SCHEME)
     eb = _check_modulus(bending_modulus)
     if _check_scheme(scheme) == "subdivision":
         return _subdivision_forces(mesh, eb)
+    if scheme == "fit":
+        return fit_forces(mesh, bending_modulus=eb)
     q = _bending_kernel(mesh.nodes, mesh.faces, mesh.mixed_areas, mesh.vertex_normals, eb)
     return q * mesh.mixed_areas[:, None]

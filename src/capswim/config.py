@@ -91,7 +91,8 @@ class CapsuleParams:
 
     ``radius`` a_c of the stress-free sphere (a_s); ``mesh_level`` L of the
     icosphere; ``Ca = mu U0 / G_s``; ``bending = E_b / (G_s a_s^2)``;
-    ``bending_scheme``: "cotangent" or "subdivision" (docs/model.md section 2);
+    ``bending_scheme``: "fit" (the default), "subdivision" or "cotangent"
+    (docs/model.md section 2.5);
     ``law``: "neo-hookean" or "skalak", with the Skalak area-dilatation
     parameter ``skalak_C``;
     ``damage_threshold = Y_D / G_s``; ``damage_hardening = Y_C / G_s``;
@@ -376,7 +377,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "mesh_level": _MESH_LEVEL,
         "Ca": _POSITIVE,
         "bending": _NONNEGATIVE,
-        "bending_scheme": _choice("cotangent", "subdivision"),
+        "bending_scheme": _choice("fit", "cotangent", "subdivision"),
         "law": _choice("neo-hookean", "skalak"),
         "skalak_C": _POSITIVE,
         "damage_threshold": _NONNEGATIVE,
@@ -437,7 +438,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
 DEFAULTS: dict[str, dict[str, Any]] = {
     "capsule": {
         "enabled": True, "radius": 4.0, "Ca": 0.15, "bending": 0.01,
-        "bending_scheme": "cotangent", "law": "neo-hookean", "skalak_C": 1.0,
+        "bending_scheme": "fit", "law": "neo-hookean", "skalak_C": 1.0,
         "damage_threshold": 0.2, "damage_hardening": 2.0, "rupture_damage": 0.9,
     },
     "squirmer": {
@@ -602,16 +603,22 @@ def _build(values: Mapping[str, Mapping[str, Any]], preset: str) -> Config:
     return config
 
 
+#: The bending schemes that need a capsule mesh of level >= 1, and why.
+_LEVEL_ONE = {"subdivision": "the Loop patches need at most one five-valent corner per triangle",
+              "fit": "the quartic fits need 15 nodes within two edges of every node"}
+
+
 def _check_consistency(config: Config) -> None:
     """Conditions across keys (docs/model.md section 1)."""
     c, s, r = config.capsule, config.squirmer, config.run
     if r.output_interval < r.dt:
         raise ConfigError(f"run.output_interval = {r.output_interval!r} is not allowed: "
                           f"expected >= run.dt = {r.dt!r}")
-    if c.enabled and c.bending_scheme == "subdivision" and c.mesh_level < 1:
+    if c.enabled and c.bending_scheme in _LEVEL_ONE and c.mesh_level < 1:
         raise ConfigError(f"capsule.mesh_level = {c.mesh_level!r} is not allowed with "
-                          f"capsule.bending_scheme = 'subdivision': expected >= 1 (the Loop "
-                          f"patches need at most one five-valent corner per triangle)")
+                          f"capsule.bending_scheme = {c.bending_scheme!r}: expected >= 1 "
+                          f"({_LEVEL_ONE[c.bending_scheme]}), or capsule.bending_scheme = "
+                          f"'cotangent'")
     if not (c.enabled or s.enabled):
         raise ConfigError("capsule.enabled = false and squirmer.enabled = false: "
                           "at least one of the capsule and the squirmer must be enabled")

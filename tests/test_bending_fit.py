@@ -1,0 +1,200 @@
+"""Bending by local surface fits, ``scheme="fit"`` (docs/model.md sections 2.5 and 10.4).
+
+The linear response of a perturbed sphere converges pointwise (the test a
+bending discretisation must pass), the energy of a sphere is ``8 pi E_b``,
+momentum balance holds to rounding, the forces rotate with the mesh, the
+Numba kernel equals its NumPy twin, and a folded two-ring is reported.
+"""
+
+import numpy as np
+import pytest
+from scipy.special import eval_legendre
+from scipy.spatial.transform import Rotation
+
+from capswim import icosphere
+from capswim.bending import (bending_force_density, bending_force_density_direct,
+                             bending_forces, helfrich_energy)
+from capswim.bending_fit import MIN_NEIGHBOURS, fit_curvatures, two_ring
+
+FIT = dict(scheme="fit")
+E_B = 0.01 / 0.15
+
+
+def slope(h, err):
+    return np.polyfit(np.log(h), np.log(err), 1)[0]
+
+
+def y_l0(u, l):
+    return np.sqrt((2 * l + 1) / (4 * np.pi)) * eval_legendre(l, u[:, 2])
+
+
+def response_error(level, radius, l, scheme="fit"):
+    """Nodal error of the normal linear response over the exact response's largest value.
+
+    Nodes at ``r = R (1 + eps Y_l0)``, central difference in ``eps``; exact
+    ``q_b . n = -E_b l(l+1)(l(l+1)-2) eps Y_l0 / R^3`` (docs/model.md 2.5).
+    """
+    mesh = icosphere(level, radius=radius)
+    u = mesh.nodes / radius
+    y = y_l0(u, l)
+    eps = 1e-4
+
+    def normal_load(e):
+        f = bending_forces(mesh.with_nodes(mesh.nodes * (1 + e * y)[:, None]),
+                           bending_modulus=1.0, scheme=scheme)
+        return np.einsum("nd,nd->n", f, u)
+
+    resp = (normal_load(eps) - normal_load(-eps)) / (2 * eps) / mesh.mixed_areas
+    exact = -l * (l + 1) * (l * (l + 1) - 2) * y / radius**3
+    err = (resp - exact) / np.abs(exact).max()
+    return float(np.sqrt(np.mean(err**2))), float(np.abs(err).max()), mesh.mean_edge_length
+
+
+#: Measured RMS / largest nodal errors at level 5 (R = 1 and R = 4 alike),
+#: and the orders fitted over levels 3-6 (RMS, largest).
+LEVEL5 = {2: (5.5e-4, 2.9e-3), 3: (7.4e-4, 2.0e-3), 4: (1.46e-3, 4.5e-3), 6: (3.13e-3, 1.14e-2)}
+ORDERS = {2: (1.54, 1.21), 3: (1.96, 1.85), 4: (1.98, 1.95), 6: (1.96, 1.94)}
+
+
+@pytest.mark.parametrize("l", [2, 3, 4, 6])
+@pytest.mark.parametrize("radius", [1.0, 4.0])
+def test_linear_response_converges_pointwise(l, radius):
+    """Issue targets: at level 5 RMS <= 3 % and largest <= 10 % of the exact
+    response's largest value, both falling over levels 3-6 with a fitted
+    order >= 1. Measured: second order except the largest error for l = 2,
+    which is small (0.3 % at level 5) and falls at first order from level 4
+    on (the O(h) error of the fits on unsymmetric two-rings)."""
+    rms, big, h = np.array([response_error(level, radius, l) for level in (3, 4, 5, 6)]).T
+    assert rms[2] <= 0.03 and big[2] <= 0.10, (rms, big)
+    np.testing.assert_allclose([rms[2], big[2]], LEVEL5[l], rtol=0.05)
+    assert np.all(np.diff(rms) < 0) and np.all(np.diff(big) < 0), (rms, big)
+    orders = slope(h, rms), slope(h, big)
+    assert min(orders) >= 1.0, orders
+    np.testing.assert_allclose(orders, ORDERS[l], atol=0.1)
+
+
+def test_energy_of_a_sphere_is_8_pi_e_b_and_curvatures_converge():
+    """Measured ``E / 8 pi E_b - 1`` = -1.26e-3 at level 4 (any radius); H and K of the fits."""
+    for radius in (1.0, 4.0):
+        mesh = icosphere(4, radius=radius)
+        rel = helfrich_energy(mesh, bending_modulus=E_B, **FIT) / (8 * np.pi * E_B) - 1
+        assert -1.4e-3 < rel < -1.1e-3, rel
+    h, err = [], []
+    for level in (2, 3, 4):
+        mesh = icosphere(level, radius=2.0)
+        H, K, n = fit_curvatures(mesh)
+        h.append(mesh.mean_edge_length)
+        err.append(max(np.abs(H * 2.0 + 1).max(), np.abs(K * 4.0 - 1).max()))
+        np.testing.assert_allclose(np.einsum("nd,nd->n", n, mesh.nodes / 2.0), 1.0, atol=1e-3)
+    assert err[-1] < 1e-3 and slope(h, err) > 2.5, (err, slope(h, err))
+
+
+def deformed(level=3, radius=4.0, seed=12):
+    mesh = icosphere(level, radius=radius)
+    rng = np.random.default_rng(seed)
+    x = mesh.nodes * [1.2, 0.9, 1.05] + 0.1 * mesh.mean_edge_length * rng.standard_normal(
+        mesh.nodes.shape)
+    return mesh.with_nodes(x)
+
+
+def test_net_force_and_torque_vanish_and_forces_rotate():
+    mesh = deformed()
+    x = mesh.nodes
+    f = bending_forces(mesh, bending_modulus=E_B, **FIT)
+    scale_f = np.abs(f).sum()
+    scale_t = (np.linalg.norm(x, axis=1) * np.linalg.norm(f, axis=1)).sum()
+    assert np.abs(f.sum(axis=0)).max() < 1e-13 * scale_f
+    assert np.abs(np.cross(x, f).sum(axis=0)).max() < 1e-13 * scale_t
+    rot = Rotation.random(random_state=13).as_matrix()
+    moved = mesh.with_nodes(x @ rot.T + [1.0, 2.0, -3.0])
+    np.testing.assert_allclose(bending_forces(moved, bending_modulus=E_B, **FIT), f @ rot.T,
+                               rtol=0, atol=1e-10 * np.abs(f).max())
+
+
+def test_rigid_correction_is_small():
+    """The net force and torque removed are discretisation errors: on the
+    deformed mesh the correction is a small part of the load."""
+    from capswim.bending_fit import _fit_kernel
+    mesh = deformed()
+    ptr, idx = two_ring(mesh.topology)
+    raw = _fit_kernel(mesh.nodes, ptr, idx, mesh.vertex_normals, mesh.mixed_areas, E_B)
+    f = bending_forces(mesh, bending_modulus=E_B, **FIT)
+    rel = np.linalg.norm(raw - f) / np.linalg.norm(f)
+    assert 1e-4 < rel < 0.05, rel
+
+
+def linearised_density(mesh, scheme="fit"):
+    """``d(F / A)/dx`` at ``mesh``, ``(3N, 3N)``, by central differences (mixed areas of ``mesh``)."""
+    x0 = mesh.nodes.ravel()
+    jac = np.empty((x0.size, x0.size))
+    step = 1e-6 * mesh.mean_edge_length
+    for k in range(x0.size):
+        xp, xm = x0.copy(), x0.copy()
+        xp[k] += step
+        xm[k] -= step
+        fp, fm = (bending_forces(mesh.with_nodes(x.reshape(-1, 3)), bending_modulus=1.0,
+                                 scheme=scheme).ravel() for x in (xp, xm))
+        jac[:, k] = (fp - fm) / (2 * step)
+    return jac / np.repeat(mesh.mixed_areas, 3)[:, None]
+
+
+def test_no_mode_grows_on_a_sphere():
+    """The linearised bending force of a sphere has no eigenvalue with a positive
+    real part beyond the noise of the near-zero (tangential and rigid) modes:
+    measured largest real part 1e-4 of the spectral radius at level 2 (the
+    cotangent scheme: 1.5e-5). A fit of ``H`` with a free constant instead of
+    through the node's value had 57 / 72 at level 3: grid modes that grow
+    whatever the time step."""
+    ev = np.linalg.eigvals(linearised_density(icosphere(2, radius=4.0)))
+    radius = np.abs(ev).max()
+    assert 4.5 < radius < 6.5, radius        # measured 5.35 (cotangent 20.7): the fits smooth
+                                             # the grid scale, hence no smaller stable step
+    assert ev.real.max() < 1e-3 * radius, (ev.real.max(), radius)
+    assert ev.real.min() < -0.99 * radius                                # restoring
+
+
+def test_kernel_equals_its_numpy_twin():
+    mesh = deformed(level=3, radius=2.0, seed=14)
+    a = bending_force_density(mesh, bending_modulus=0.3, **FIT)
+    b = bending_force_density_direct(mesh, bending_modulus=0.3, **FIT)
+    assert np.abs(b).max() > 1e-2
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-11 * np.abs(b).max())
+    np.testing.assert_allclose(bending_forces(mesh, bending_modulus=0.3, **FIT),
+                               a * mesh.mixed_areas[:, None], rtol=1e-14)
+
+
+def test_force_restores_a_bump_and_vanishes_on_a_sphere():
+    """On a sphere the force is zero up to a discretisation error: measured
+    2.7e-3, 4.3e-4, 9.1e-5 of the l = 2 response scale ``24 E_b / R^3`` at
+    levels 2-4, order 2.5."""
+    h, err = [], []
+    for level in (2, 3, 4):
+        mesh = icosphere(level, radius=4.0)
+        q = bending_force_density(mesh, bending_modulus=1.0, **FIT)
+        h.append(mesh.mean_edge_length)
+        err.append(np.abs(q).max() / (24 / 4**3))
+    assert 7e-5 < err[-1] < 1.2e-4 and 2.2 < slope(h, err) < 2.7, (err, slope(h, err))
+    u = mesh.nodes / 4.0
+    y = y_l0(u, 2)
+    bumped = mesh.with_nodes(mesh.nodes * (1 + 0.01 * y)[:, None])
+    qn = np.einsum("nd,nd->n", bending_force_density(bumped, bending_modulus=1.0, **FIT), u)
+    assert np.corrcoef(qn, -y)[0, 1] > 0.999            # restoring: opposite to the bump
+
+
+def test_two_ring_sizes_and_a_too_coarse_mesh():
+    ptr, _ = two_ring(icosphere(3).topology)
+    sizes = np.diff(ptr)
+    assert set(np.unique(sizes)) == {15, 17, 18}      # five-valent nodes, their neighbours, the rest
+    with pytest.raises(ValueError, match=f"at least {MIN_NEIGHBOURS} nodes"):
+        two_ring(icosphere(0).topology)
+
+
+def test_a_folded_two_ring_gives_non_finite_forces():
+    """All of a node's two-ring on one line: the fit is singular, NaN rows, no exception."""
+    mesh = icosphere(2)
+    ptr, idx = two_ring(mesh.topology)
+    x = mesh.nodes.copy()
+    ring = idx[ptr[0]:ptr[1]]
+    x[ring] = x[0] + np.linspace(0.1, 0.5, len(ring))[:, None] * [1.0, 0.0, 0.0]
+    f = bending_forces(mesh.with_nodes(x), bending_modulus=1.0, **FIT)
+    assert not np.isfinite(f).all()
