@@ -4,7 +4,7 @@ Times, in the same run and on the same deformed state:
 
 - ``membrane_forces`` (Numba, parallel) against its NumPy twin
   ``membrane_forces_direct`` (the reference);
-- ``bending_forces`` of each scheme (``subdivision``, ``cotangent``) on a
+- ``bending_forces`` of each scheme (``fit``, ``subdivision``, ``cotangent``) on a
   fresh mesh (what a time step pays: the mesh's mixed areas and vertex
   normals included) and with that geometry cached, against the cost of the
   mesh geometry alone and, as a ratio, against ``membrane_forces`` (the

@@ -15,7 +15,9 @@ explicit-midpoint steps and prints, per step:
 - the ratio of the whole step to its far-field sums alone (the reference
   measured in the same run), and the share of everything else.
 
-Run: ``python benchmarks/bench_step.py [--pairs 3,2 4,3 5,3] [--steps 3]``.
+Run: ``python benchmarks/bench_step.py [--pairs 3,2 4,3 5,3] [--steps 3]
+[--bending-schemes fit,cotangent]`` (each scheme in the same run: the
+membrane part includes the bending force).
 """
 
 from __future__ import annotations
@@ -36,16 +38,17 @@ PARTS = ["far_field", "corrections", "membrane", "squirmer_solve", "repulsion", 
 PAPER = {"dt": 5e-4, "output_interval": 0.1, "snapshot_interval": 5.0, "checkpoint_interval": 5.0}
 
 
-def config(levels, **run_over):
+def config(levels, scheme=None, **run_over):
     c, s = levels
+    capsule = {"mesh_level": c, **({"bending_scheme": scheme} if scheme else {})}
     return config_from_dict({
-        "capsule": {"mesh_level": c}, "squirmer": {"mesh_level": s, "position": [0.0, 2.8, 0.0]},
+        "capsule": capsule, "squirmer": {"mesh_level": s, "position": [0.0, 2.8, 0.0]},
         "run": {"dt": 5e-4, "t_end": 1.0, **run_over}})
 
 
-def time_steps(levels, steps):
+def time_steps(levels, steps, scheme=None):
     """Wall seconds per step and per part (the steps' ``Rates.timing``, summed)."""
-    problem = make_problem(config(levels))
+    problem = make_problem(config(levels, scheme))
     state = problem.initial_state()
     state, r = step(problem, state, rates(problem, state))     # warm-up (compilation, caches)
     parts = {}
@@ -77,19 +80,24 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pairs", nargs="+", default=["3,2", "4,3", "5,3"])
     ap.add_argument("--steps", type=int, default=3)
+    ap.add_argument("--bending-schemes", default="",
+                    help="comma-separated bending schemes to compare (default: the config default)")
     args = ap.parse_args(argv)
+    schemes = [s for s in args.bending_schemes.split(",") if s] or [None]
     print(f"numba threads: {numba.get_num_threads()}")
     head = " ".join(f"{p[:11]:>11}" for p in PARTS)
-    print(f"{'levels':>7} {'step s':>9} {head} {'io/step':>9} {'step/far':>9} {'other %':>8} {'io %':>6}")
+    print(f"{'levels':>7} {'bending':>11} {'step s':>9} {head} {'io/step':>9} {'step/far':>9} "
+          f"{'other %':>8} {'io %':>6}")
     for text in args.pairs:
         levels = tuple(int(x) for x in text.split(","))
-        wall, parts = time_steps(levels, args.steps)
         io = io_per_step(levels)
-        far = parts.get("far_field", float("nan"))
-        cols = " ".join(f"{parts.get(p, 0.0):11.4f}" for p in PARTS)
-        total = wall + io
-        print(f"{text:>7} {wall:9.4f} {cols} {io:9.5f} {total / far:9.3f} "
-              f"{100 * (total - far) / total:8.1f} {100 * io / total:6.2f}")
+        for scheme in schemes:
+            wall, parts = time_steps(levels, args.steps, scheme)
+            far = parts.get("far_field", float("nan"))
+            cols = " ".join(f"{parts.get(p, 0.0):11.4f}" for p in PARTS)
+            total = wall + io
+            print(f"{text:>7} {scheme or 'default':>11} {wall:9.4f} {cols} {io:9.5f} "
+                  f"{total / far:9.3f} {100 * (total - far) / total:8.1f} {100 * io / total:6.2f}")
 
 
 if __name__ == "__main__":

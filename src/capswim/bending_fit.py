@@ -217,11 +217,15 @@ _FP = np.array(FIELD_POWERS, dtype=np.int64)
 _MOMENT_DEGREE = 8
 
 
+#: Nodes per chunk of the parallel loops (each chunk allocates its scratch once).
+_CHUNK = 64
+
+
 @numba.njit(cache=True)
-def _moments(u, v, out):
-    """``out[a, b] = sum_j u_j^a v_j^b`` for ``a + b <= 8`` (``out (9, 9)``, the rest zero)."""
+def _moments(u, v, out, pv):
+    """``out[a, b] = sum_j u_j^a v_j^b`` for ``a + b <= 8`` (``out (9, 9)``, the rest zero);
+    ``pv (9,)`` scratch."""
     out[:, :] = 0.0
-    pv = np.empty(_MOMENT_DEGREE + 1)
     for j in range(u.shape[0]):
         pv[0] = 1.0
         for p in range(1, _MOMENT_DEGREE + 1):
@@ -234,19 +238,17 @@ def _moments(u, v, out):
 
 
 @numba.njit(cache=True)
-def _fit_moments(u, v, values, moments, powers, out):
+def _fit_moments(u, v, values, moments, powers, out, g, r, pu, pv):
     """Least-squares coefficients ``out (k,)`` of the monomials ``u^p v^q``, ``(p, q)`` the
     rows of ``powers (k, 2)`` (no constant), through the points ``(u_j, v_j, values_j)``;
-    the normal matrix from the ``moments`` of :func:`_moments`. False where it is singular."""
+    the normal matrix from the ``moments`` of :func:`_moments`. ``g (>= k, >= k)``,
+    ``r (>= k)``, ``pu``, ``pv`` (``>= degree + 1``) scratch. False where it is singular."""
     k = powers.shape[0]
-    g = np.empty((k, k))
-    r = np.zeros(k)
     for p in range(k):
+        r[p] = 0.0
         for q in range(p + 1):
             g[p, q] = moments[powers[p, 0] + powers[q, 0], powers[p, 1] + powers[q, 1]]
     top = powers[k - 1, 1] + 1                # the highest degree + 1
-    pu = np.empty(top)
-    pv = np.empty(top)
     for j in range(u.shape[0]):
         pu[0], pv[0] = values[j], 1.0
         for p in range(1, top):
@@ -286,80 +288,94 @@ def _solve_normal(g, r, k, out):
     return True
 
 
+@numba.njit(cache=True)
+def _local_coordinates(x, i, ptr, idx, n0, uu, vv, ww, frame):
+    """Node i's frame ``frame[i] = (t1, t2)`` and the scaled ``u, v, w`` of its ring; the scale."""
+    k = 0
+    for d in range(1, 3):
+        if abs(n0[i, d]) < abs(n0[i, k]):
+            k = d
+    nx, ny, nz = n0[i, 0], n0[i, 1], n0[i, 2]
+    ax, ay, az = (1.0 if k == 0 else 0.0), (1.0 if k == 1 else 0.0), (1.0 if k == 2 else 0.0)
+    t1x, t1y, t1z = ny * az - nz * ay, nz * ax - nx * az, nx * ay - ny * ax   # n0 x axis
+    norm = np.sqrt(t1x * t1x + t1y * t1y + t1z * t1z)
+    t1x, t1y, t1z = t1x / norm, t1y / norm, t1z / norm
+    t2x, t2y, t2z = ny * t1z - nz * t1y, nz * t1x - nx * t1z, nx * t1y - ny * t1x
+    frame[i, 0, 0], frame[i, 0, 1], frame[i, 0, 2] = t1x, t1y, t1z
+    frame[i, 1, 0], frame[i, 1, 1], frame[i, 1, 2] = t2x, t2y, t2z
+    ss = 0.0
+    for j in range(ptr[i], ptr[i + 1]):
+        d0, d1, d2 = x[idx[j], 0] - x[i, 0], x[idx[j], 1] - x[i, 1], x[idx[j], 2] - x[i, 2]
+        uu[j] = d0 * t1x + d1 * t1y + d2 * t1z
+        vv[j] = d0 * t2x + d1 * t2y + d2 * t2z
+        ww[j] = d0 * nx + d1 * ny + d2 * nz
+        ss += d0 * d0 + d1 * d1 + d2 * d2
+    s = np.sqrt(ss / (ptr[i + 1] - ptr[i]))
+    for j in range(ptr[i], ptr[i + 1]):
+        uu[j] /= s
+        vv[j] /= s
+        ww[j] /= s
+    return s
+
+
 @numba.njit(cache=True, parallel=True)
 def _fit_kernel(x, ptr, idx, n0, areas, eb):
     """Nodal ``q_b A_i n_i`` before the rigid correction, ``(N, 3)``; NaN rows where a fit is singular."""
     n = x.shape[0]
-    uu = np.empty(idx.shape[0])
-    vv = np.empty(idx.shape[0])
-    ww = np.empty(idx.shape[0])
+    nh, nf = _HP.shape[0], _FP.shape[0]
+    uu, vv, ww = np.empty(idx.shape[0]), np.empty(idx.shape[0]), np.empty(idx.shape[0])
     scale = np.empty(n)
     frame = np.empty((n, 2, 3))
-    for i in numba.prange(n):                                   # local coordinates
-        k = 0
-        for d in range(1, 3):
-            if abs(n0[i, d]) < abs(n0[i, k]):
-                k = d
-        a = np.zeros(3)
-        a[k] = 1.0
-        t1 = np.cross(n0[i], a)
-        t1 /= np.sqrt(t1[0] ** 2 + t1[1] ** 2 + t1[2] ** 2)
-        t2 = np.cross(n0[i], t1)
-        frame[i, 0], frame[i, 1] = t1, t2
-        ss = 0.0
-        for j in range(ptr[i], ptr[i + 1]):
-            d0, d1, d2 = x[idx[j], 0] - x[i, 0], x[idx[j], 1] - x[i, 1], x[idx[j], 2] - x[i, 2]
-            uu[j] = d0 * t1[0] + d1 * t1[1] + d2 * t1[2]
-            vv[j] = d0 * t2[0] + d1 * t2[1] + d2 * t2[2]
-            ww[j] = d0 * n0[i, 0] + d1 * n0[i, 1] + d2 * n0[i, 2]
-            ss += d0 * d0 + d1 * d1 + d2 * d2
-        s = np.sqrt(ss / (ptr[i + 1] - ptr[i]))
-        scale[i] = s
-        for j in range(ptr[i], ptr[i + 1]):
-            uu[j] /= s
-            vv[j] /= s
-            ww[j] /= s
     geo = np.empty((n, 5))
-    H = np.empty(n)
-    K = np.empty(n)
+    H, K = np.empty(n), np.empty(n)
     nrm = np.empty((n, 3))
     ok = np.ones(n, dtype=np.bool_)
     moments = np.empty((n, _MOMENT_DEGREE + 1, _MOMENT_DEGREE + 1))
-    for i in numba.prange(n):                                   # step 1: height fits
-        c = np.empty(_HP.shape[0])
-        lo, hi = ptr[i], ptr[i + 1]
-        _moments(uu[lo:hi], vv[lo:hi], moments[i])
-        ok[i] = _fit_moments(uu[lo:hi], vv[lo:hi], ww[lo:hi], moments[i], _HP, c)
-        s = scale[i]
-        hu, hv, huu, huv, hvv = c[0], c[1], 2.0 * c[2] / s, c[3] / s, 2.0 * c[4] / s
-        geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = hu, hv, huu, huv, hvv
-        gg = 1.0 + hu * hu + hv * hv
-        H[i] = ((1.0 + hv * hv) * huu - 2.0 * hu * hv * huv + (1.0 + hu * hu) * hvv) / (
-            2.0 * gg ** 1.5)
-        K[i] = (huu * hvv - huv * huv) / (gg * gg)
-        sg = np.sqrt(gg)
-        for d in range(3):
-            nrm[i, d] = (n0[i, d] - hu * frame[i, 0, d] - hv * frame[i, 1, d]) / sg
+    chunks = (n + _CHUNK - 1) // _CHUNK
+    for ch in numba.prange(chunks):                             # step 1: height fits
+        c, g, r = np.empty(nh), np.empty((nh, nh)), np.empty(nh)
+        pu, pv = np.empty(_MOMENT_DEGREE + 1), np.empty(_MOMENT_DEGREE + 1)
+        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
+            s = _local_coordinates(x, i, ptr, idx, n0, uu, vv, ww, frame)
+            scale[i] = s
+            lo, hi = ptr[i], ptr[i + 1]
+            _moments(uu[lo:hi], vv[lo:hi], moments[i], pv)
+            ok[i] = _fit_moments(uu[lo:hi], vv[lo:hi], ww[lo:hi], moments[i], _HP, c, g, r,
+                                 pu, pv)
+            hu, hv, huu, huv, hvv = c[0], c[1], 2.0 * c[2] / s, c[3] / s, 2.0 * c[4] / s
+            geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = hu, hv, huu, huv, hvv
+            gg = 1.0 + hu * hu + hv * hv
+            H[i] = ((1.0 + hv * hv) * huu - 2.0 * hu * hv * huv + (1.0 + hu * hu) * hvv) / (
+                2.0 * gg ** 1.5)
+            K[i] = (huu * hvv - huv * huv) / (gg * gg)
+            sg = np.sqrt(gg)
+            for d in range(3):
+                nrm[i, d] = (n0[i, d] - hu * frame[i, 0, d] - hv * frame[i, 1, d]) / sg
     out = np.empty((n, 3))
-    for i in numba.prange(n):                                   # step 2: Laplace-Beltrami of H
-        f = np.empty(_FP.shape[0])
-        lo, hi = ptr[i], ptr[i + 1]
-        hring = np.empty(hi - lo)
-        for j in range(lo, hi):
-            hring[j - lo] = H[idx[j]] - H[i]
-        good = ok[i] and _fit_moments(uu[lo:hi], vv[lo:hi], hring, moments[i], _FP, f)
-        s = scale[i]
-        hu, hv, huu, huv, hvv = geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4]
-        fu, fv = f[0] / s, f[1] / s
-        fuu, fuv, fvv = 2.0 * f[2] / (s * s), f[3] / (s * s), 2.0 * f[4] / (s * s)
-        det = 1.0 + hu * hu + hv * hv
-        g11, g12, g22 = (1.0 + hv * hv) / det, -hu * hv / det, (1.0 + hu * hu) / det
-        lb = (g11 * fuu + 2.0 * g12 * fuv + g22 * fvv) - (
-            (g11 * hu + g12 * hv) * fu + (g12 * hu + g22 * hv) * fv) * (
-            g11 * huu + 2.0 * g12 * huv + g22 * hvv)
-        q = -2.0 * eb * (lb + 2.0 * H[i] * (H[i] * H[i] - K[i])) * areas[i]
-        for d in range(3):
-            out[i, d] = q * nrm[i, d] if good else np.nan
+    width = 0
+    for i in range(n):
+        width = max(width, ptr[i + 1] - ptr[i])
+    for ch in numba.prange(chunks):                             # step 2: Laplace-Beltrami of H
+        f, g, r = np.empty(nf), np.empty((nf, nf)), np.empty(nf)
+        pu, pv, hring = np.empty(_MOMENT_DEGREE + 1), np.empty(_MOMENT_DEGREE + 1), np.empty(width)
+        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
+            lo, hi = ptr[i], ptr[i + 1]
+            for j in range(lo, hi):
+                hring[j - lo] = H[idx[j]] - H[i]
+            good = ok[i] and _fit_moments(uu[lo:hi], vv[lo:hi], hring[:hi - lo], moments[i],
+                                          _FP, f, g, r, pu, pv)
+            s = scale[i]
+            hu, hv, huu, huv, hvv = geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4]
+            fu, fv = f[0] / s, f[1] / s
+            fuu, fuv, fvv = 2.0 * f[2] / (s * s), f[3] / (s * s), 2.0 * f[4] / (s * s)
+            det = 1.0 + hu * hu + hv * hv
+            g11, g12, g22 = (1.0 + hv * hv) / det, -hu * hv / det, (1.0 + hu * hu) / det
+            lb = (g11 * fuu + 2.0 * g12 * fuv + g22 * fvv) - (
+                (g11 * hu + g12 * hv) * fu + (g12 * hu + g22 * hv) * fv) * (
+                g11 * huu + 2.0 * g12 * huv + g22 * hvv)
+            q = -2.0 * eb * (lb + 2.0 * H[i] * (H[i] * H[i] - K[i])) * areas[i]
+            for d in range(3):
+                out[i, d] = q * nrm[i, d] if good else np.nan
     return out
 
 
