@@ -639,14 +639,20 @@ def test_validation_campaign_files_plan_and_the_script_names_them():
     folder = EXAMPLES / "validation"
     script = (folder / "run.sh").read_text()
     files = sorted(folder.glob("*.toml"))
-    assert {p.name for p in files} == {"sensitivity.toml", "sensitivity_fixed.toml", "fields.toml"}
+    assert {p.name for p in files} == {"sensitivity.toml", "sensitivity_fixed.toml", "fields.toml",
+                                       "bending.toml"}
     for path in files:
         assert f'"$HERE/{path.name}"' in script, path.name
         plan = studies.load_sweep(path)
         levels = {(c.config.capsule.mesh_level, c.config.squirmer.mesh_level) for c in plan.cases}
         assert levels == {(4, 3)}, path.name
         assert {c.config.repulsion.distance for c in plan.cases} >= {"nodes"}
+        schemes = {c.config.capsule.bending_scheme for c in plan.cases}
+        # the campaigns measured with the cotangent scheme keep it; "bending" compares
+        assert schemes == ({"fit", "cotangent"} if path.name == "bending.toml" else {"cotangent"})
+    assert "--set capsule.bending_scheme=cotangent" in script      # every critical search
     assert len(studies.load_sweep(folder / "sensitivity.toml").cases) == 12
+    assert len(studies.load_sweep(folder / "bending.toml").cases) == 6
     # no campaign: the usage and exit 2; an unknown one: its name and exit 2
     none = subprocess.run(["bash", str(folder / "run.sh")], capture_output=True, text=True)
     assert none.returncode == 2 and "Campaigns:" in none.stdout
@@ -656,4 +662,4 @@ def test_validation_campaign_files_plan_and_the_script_names_them():
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 8 and report.stdout.count("| not run |") == 22
+    assert report.stdout.count("### ") == 9 and report.stdout.count("| not run |") == 22

@@ -5,7 +5,7 @@
 Prints Markdown: the shear benchmark's thresholds per level, Ca_0 per level and
 mode with the rupture time, smallest gap and rupture site of the lowest
 rupture, the theta dependence, and the rows of the sweeps (sensitivity,
-fields). A campaign not run yet is listed as missing; one still running shows
+fields, bending). A campaign not run yet is listed as missing; one still running shows
 what has finished. Where the rupture starts: the centroid of the most damaged
 element of the last snapshot, as an angle seen from the capsule's centroid,
 from the squirmer's centre (coupled runs) or from the vorticity axis z (shear).
@@ -135,6 +135,7 @@ def main(argv: list[str]) -> int:
     parts.append(sweep_table(out, "sensitivity", "Sensitivity at levels (4, 3)"))
     parts.append(sweep_table(out, "sensitivity_fixed", "The fixed step at levels (4, 3)"))
     parts.append(sweep_table(out, "fields", "Magnetic fields at levels (4, 3)"))
+    parts.append(sweep_table(out, "bending", "Bending schemes and modulus at levels (4, 3)"))
     print("\n".join(parts))
     return 0
 

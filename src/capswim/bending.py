@@ -1,4 +1,4 @@
-"""Helfrich bending of the membrane: two discretisations.
+"""Helfrich bending of the membrane: three discretisations.
 
 docs/model.md section 2.5. Energy ``(E_b/2) integral (2H - c0)^2 dS`` with
 ``c0 = 0`` and ``E_b`` the bending modulus (units ``mu U0 a_s^2``); its first
@@ -6,8 +6,14 @@ variation gives the force density on the fluid
 
     q_b = -2 E_b [ Laplace_Beltrami(H) + 2 H (H^2 - K) ] n.
 
-``scheme="cotangent"`` (the default, the reference work's choice): that
-formula by discrete differential geometry,
+``scheme="fit"`` (the default): that formula with ``H``, ``K``, ``n`` and
+``Laplace_Beltrami(H)`` from local least-squares surface fits on every
+node's two-ring, :mod:`capswim.bending_fit`; the only scheme whose nodal
+force converges pointwise on the icosphere (second order), not the gradient
+of an energy (net force and torque removed exactly).
+
+``scheme="cotangent"`` (the reference work's choice): that formula by
+discrete differential geometry,
 
 - ``n`` the outward vertex normal (area-weighted face normals,
   :attr:`capswim.mesh.Mesh.vertex_normals`);
@@ -30,7 +36,8 @@ nodes, i.e. the P1 nodes that the membrane and the single layer use. Net
 force and torque vanish to rounding and the energy decreases along the
 forces. ``bending_force_density`` divides by the mixed Voronoi areas.
 
-Accuracy (measured; icosphere, ``tests/test_bending.py``): the energy of a
+Accuracy of the cotangent and subdivision schemes (measured; icosphere,
+``tests/test_bending.py``; the fit scheme: :mod:`capswim.bending_fit`): the energy of a
 sphere is ``8 pi E_b`` to 1.2e-3 (cotangent, second order) and 4.1e-4
 (subdivision, first order) at level 4; the linear response to a small
 ``Y_l0`` perturbation converges at second order in the weak sense (summed
@@ -48,8 +55,8 @@ five-valent nodes, but not at and next to them, where Loop's limit surface
 is only C1 and the cotangent Laplacian inconsistent
 (``benchmarks/bench_layouts.py``). docs/model.md section 11.1.
 
-Both forces are Numba kernels; ``bending_force_density_direct`` is their
-vectorised NumPy twin (``benchmarks/bench_membrane.py`` for the cost).
+All three forces are Numba kernels; ``bending_force_density_direct`` is
+their NumPy twin (``benchmarks/bench_membrane.py`` for the cost).
 """
 
 from __future__ import annotations
@@ -210,6 +217,8 @@ def gaussian_curvature(mesh: Mesh) -> np.ndarray:
 def helfrich_energy(mesh: Mesh, *, bending_modulus, scheme: str = DEFAULT_SCHEME) -> float:
     """Discrete Helfrich energy ``(E_b/2) integral (2H)^2 dA`` (units of ``E_b``).
 
+    ``scheme="fit"``: ``(E_b/2) sum_i (2 H_i)^2 A_i`` with the fitted ``H_i``
+    (:func:`capswim.bending_fit.fit_energy`; the fit forces are not its gradient).
     ``scheme="subdivision"``: the integral over the Loop limit surface of the
     mesh (control net), by the triangle rule of :data:`QUADRATURE_ORDER`
     points on every patch; its exact gradient is the subdivision force.
@@ -462,7 +471,10 @@ def bending_force_density_direct(mesh: Mesh, *, bending_modulus,
 def bending_forces(mesh: Mesh, *, bending_modulus, scheme: str = DEFAULT_SCHEME) -> np.ndarray:
     """Nodal bending forces on the fluid, ``(N, 3)`` (units ``E_b`` / length).
 
-    ``scheme="subdivision"`` (default): ``-dE/dx_i`` of the subdivision
+    ``scheme="fit"`` (default): ``q_b * A_i`` with ``q_b`` from local surface
+    fits and mixed Voronoi areas ``A_i``, minus the least area-weighted rigid
+    field, so net force and torque vanish (:func:`capswim.bending_fit.fit_forces`).
+    ``scheme="subdivision"``: ``-dE/dx_i`` of the subdivision
     :func:`helfrich_energy`, exactly; the mesh nodes are the control net of
     the Loop limit surface (:mod:`capswim.subdivision`), so the forces act on
     the P1 nodes. Net force and torque vanish to rounding; restoring.
