@@ -38,7 +38,7 @@ def test_defaults_are_the_reference_setting():
     assert (c.capsule.radius, c.capsule.Ca, c.capsule.bending) == (4.0, 0.15, 0.01)
     assert (c.capsule.damage_threshold, c.capsule.damage_hardening, c.capsule.rupture_damage) == (0.2, 2.0, 0.9)
     assert (c.capsule.bending_scheme, c.capsule.law, c.capsule.skalak_C) == (
-        "fit", "neo-hookean", 1.0)
+        "cotangent", "neo-hookean", 1.0)
     assert (c.squirmer.radius, c.squirmer.B1, c.squirmer.beta, c.squirmer.theta_deg) == (1.0, 1.5, -3.0, 30.0)
     assert c.squirmer.position is None and c.squirmer.orientation == (1.0, 0.0, 0.0)
     assert (c.repulsion.alpha1, c.repulsion.alpha2, c.repulsion.cutoff, c.repulsion.distance) == (
@@ -182,7 +182,7 @@ def test_toml_is_fully_resolved():
     ("squirmer.orientation=1", r"squirmer\.orientation = 1 is not allowed"),
     ("field.kind=magnetic", r"field\.kind = 'magnetic' is not allowed: expected one of 'none', 'static', 'rotating'"),
     ("repulsion.distance=3", r"repulsion\.distance = 3 is not allowed: expected one of 'surface', 'nodes'"),
-    ("capsule.bending_scheme=loop", r"capsule\.bending_scheme = 'loop' is not allowed: expected one of 'fit', 'cotangent', 'subdivision'"),
+    ("capsule.bending_scheme=loop", r"capsule\.bending_scheme = 'loop' is not allowed: expected one of 'cotangent', 'fit', 'subdivision'"),
     ("capsule.law=mooney-rivlin", r"capsule\.law = 'mooney-rivlin' is not allowed: expected one of 'neo-hookean', 'skalak'"),
     ("capsule.skalak_C=0", r"capsule\.skalak_C = 0 is not allowed: expected > 0"),
     ("capsule.skalak_C=nan", r"capsule\.skalak_C = nan is not allowed"),
@@ -243,7 +243,7 @@ def test_bad_input_is_named(override, message):
 
 @pytest.mark.parametrize("override", [
     "capsule.bending=0", "capsule.damage_threshold=0", "capsule.rupture_damage=1",
-    "capsule.mesh_level=7", "squirmer.theta_deg=46",
+    "capsule.mesh_level=0", "capsule.mesh_level=7", "squirmer.theta_deg=46",
     "squirmer.theta_deg=-46", "squirmer.beta=-5", "repulsion.alpha1=0", "field.amplitude=0",
     "numerics.singular_points=2", "numerics.singular_points=32", "numerics.max_subdivision=0",
     "numerics.max_subdivision=12", "run.output_interval=5e-3", "flow.shear_rate=0",

@@ -16,8 +16,8 @@
 #   bending                (4, 3): the bending schemes (fit, cotangent) on a pusher and a
 #                          neutral case, and the bending modulus varied on the pusher
 #
-# Every campaign but "bending" uses capsule.bending_scheme = "cotangent", the default when
-# they were first run (docs/validation.md); "bending" compares it with "fit", today's default.
+# Every campaign but "bending" sets capsule.bending_scheme = "cotangent" (the default, with
+# which they were measured); "bending" compares it with "fit" (docs/validation.md).
 #
 # Environment: OUT (default runs/validation), WORKERS (Dask workers, default 1; a critical
 # search then tries WORKERS values a round), THREADS (Numba threads per run, default 1).

@@ -6,14 +6,16 @@ variation gives the force density on the fluid
 
     q_b = -2 E_b [ Laplace_Beltrami(H) + 2 H (H^2 - K) ] n.
 
-``scheme="fit"`` (the default): that formula with ``H``, ``K``, ``n`` and
+``scheme="fit"``: that formula with ``H``, ``K``, ``n`` and
 ``Laplace_Beltrami(H)`` from local least-squares surface fits on every
 node's two-ring, :mod:`capswim.bending_fit`; the only scheme whose nodal
 force converges pointwise on the icosphere (second order), not the gradient
-of an energy (net force and torque removed exactly).
+of an energy (net force and torque removed exactly). The fits smooth the
+grid scale, so grid-scale kinks of a compressed membrane meet little
+bending resistance and can grow (docs/model.md section 11.1).
 
-``scheme="cotangent"`` (the reference work's choice): that formula by
-discrete differential geometry,
+``scheme="cotangent"`` (the default, the reference work's choice): that
+formula by discrete differential geometry,
 
 - ``n`` the outward vertex normal (area-weighted face normals,
   :attr:`capswim.mesh.Mesh.vertex_normals`);
@@ -82,13 +84,14 @@ __all__ = [
     "bending_forces",
 ]
 
-#: Bending discretisations: "fit" (the force density by local surface fits,
-#: :mod:`capswim.bending_fit`; pointwise convergent, the default),
-#: "subdivision" (Loop thin-shell, minus the exact gradient of a convergent
-#: energy) and "cotangent" (the discrete-differential-geometry formula, the
-#: reference work's). Only "fit" is pointwise convergent on the icosphere.
-SCHEMES = ("fit", "subdivision", "cotangent")
-DEFAULT_SCHEME = "fit"
+#: Bending discretisations: "cotangent" (the discrete-differential-geometry
+#: formula, the reference work's; the default), "fit" (the force density by
+#: local surface fits, :mod:`capswim.bending_fit`; the only one pointwise
+#: convergent on the icosphere, but it lets grid-scale kinks grow in a
+#: compressed membrane, docs/model.md section 11.1) and "subdivision" (Loop
+#: thin-shell, minus the exact gradient of a convergent energy).
+SCHEMES = ("cotangent", "fit", "subdivision")
+DEFAULT_SCHEME = "cotangent"
 #: Points of the triangle rule of the subdivision energy (1, 3 or 6).
 QUADRATURE_ORDER = 3
 
@@ -471,14 +474,14 @@ def bending_force_density_direct(mesh: Mesh, *, bending_modulus,
 def bending_forces(mesh: Mesh, *, bending_modulus, scheme: str = DEFAULT_SCHEME) -> np.ndarray:
     """Nodal bending forces on the fluid, ``(N, 3)`` (units ``E_b`` / length).
 
-    ``scheme="fit"`` (default): ``q_b * A_i`` with ``q_b`` from local surface
+    ``scheme="fit"``: ``q_b * A_i`` with ``q_b`` from local surface
     fits and mixed Voronoi areas ``A_i``, minus the least area-weighted rigid
     field, so net force and torque vanish (:func:`capswim.bending_fit.fit_forces`).
     ``scheme="subdivision"``: ``-dE/dx_i`` of the subdivision
     :func:`helfrich_energy`, exactly; the mesh nodes are the control net of
     the Loop limit surface (:mod:`capswim.subdivision`), so the forces act on
     the P1 nodes. Net force and torque vanish to rounding; restoring.
-    ``scheme="cotangent"``: ``q_b * A_i`` with the cotangent ``q_b`` of
+    ``scheme="cotangent"`` (default): ``q_b * A_i`` with the cotangent ``q_b`` of
     :func:`bending_force_density` and mixed Voronoi areas ``A_i`` (not a
     gradient; not pointwise convergent, kept for comparison).
     What the time loop adds to the elastic nodal forces of

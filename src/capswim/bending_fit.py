@@ -36,11 +36,16 @@ the nodes sample whatever their spacing, and the two-ring of a five-valent
 node is as good a stencil as any other. The linear response of section 10.4
 converges pointwise, at second order except the largest error for l = 2
 (first order; 0.2-1.1 % of the exact response's largest value at level 5 for
-l = 2-6), and the linearised force on a sphere has no growing mode. The forces are not the gradient of an
-energy: the energy of :func:`fit_energy` is ``8 pi E_b`` to 1.3e-3 at level 4
+l = 2-6), and the linearised force on a sphere has no growing mode. The
+forces are not the gradient of an energy: the energy of :func:`fit_energy` is ``8 pi E_b`` to 1.3e-3 at level 4
 and its second variation converges, but its exact gradient does not converge
 pointwise (section 11.1), so this scheme gives up the exact energy identity
-for pointwise accuracy.
+for pointwise accuracy. It also gives up grid-scale stiffness: the fits are
+smooth over a two-ring, so a kink one edge wide meets little bending
+resistance, and in a strongly compressed membrane kinks can grow until a
+two-ring is no longer a graph over its tangent plane; the force is then
+NaN (:data:`MAX_CHORD_SLOPE`) and the run stops with a numerical error
+(docs/model.md sections 2.5 and 11.1). Not the default for that reason.
 
 :func:`fit_forces` is a Numba kernel (normal equations with a Cholesky
 factorisation per node); :func:`fit_forces_direct` its NumPy twin
@@ -149,6 +154,9 @@ def fit_curvatures(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     H, K, n = np.empty(mesh.n_nodes), np.empty(mesh.n_nodes), np.empty((mesh.n_nodes, 3))
     for i in range(mesh.n_nodes):
         u, v, w, s, t1, t2 = _local(x, i, idx[ptr[i]:ptr[i + 1]], n0[i])
+        if np.any(w * w > MAX_CHORD_SLOPE**2 * (u * u + v * v)):
+            H[i], K[i], n[i] = np.nan, np.nan, np.nan           # not a graph: the fit breaks
+            continue
         c = np.linalg.lstsq(_monomials(u, v, HEIGHT_POWERS), w, rcond=None)[0]
         hu, hv, huu, huv, hvv = _height_geometry(c, s)
         H[i], K[i] = _curvatures(hu, hv, huu, huv, hvv)
@@ -204,7 +212,8 @@ def fit_forces_direct(mesh: Mesh, *, bending_modulus: float) -> np.ndarray:
         lb = _laplace_beltrami(hu, hv, huu, huv, hvv, f[0] / s, f[1] / s,
                                2.0 * f[2] / s**2, f[3] / s**2, 2.0 * f[4] / s**2)
         q[i] = -2.0 * bending_modulus * (lb + 2.0 * H[i] * (H[i] * H[i] - K[i]))
-    return _remove_rigid(x, areas, (q * areas)[:, None] * n)
+    raw = (q * areas)[:, None] * n
+    return _remove_rigid(x, areas, raw) if np.isfinite(raw).all() else raw
 
 
 # ---------------------------------------------------------------------------
@@ -217,6 +226,9 @@ _FP = np.array(FIELD_POWERS, dtype=np.int64)
 _MOMENT_DEGREE = 8
 
 
+#: The fits hold where the two-ring is a graph over the tangent plane: a ring node whose
+#: chord from the node is steeper than this (tan 45 deg) marks the fit as broken (NaN).
+MAX_CHORD_SLOPE = 1.0
 #: Nodes per chunk of the parallel loops (each chunk allocates its scratch once).
 _CHUNK = 64
 
@@ -290,7 +302,8 @@ def _solve_normal(g, r, k, out):
 
 @numba.njit(cache=True)
 def _local_coordinates(x, i, ptr, idx, n0, uu, vv, ww, frame):
-    """Node i's frame ``frame[i] = (t1, t2)`` and the scaled ``u, v, w`` of its ring; the scale."""
+    """Node i's frame ``frame[i] = (t1, t2)`` and the scaled ``u, v, w`` of its ring; the scale,
+    negative where a ring node's chord is steeper than :data:`MAX_CHORD_SLOPE`."""
     k = 0
     for d in range(1, 3):
         if abs(n0[i, d]) < abs(n0[i, k]):
@@ -304,18 +317,20 @@ def _local_coordinates(x, i, ptr, idx, n0, uu, vv, ww, frame):
     frame[i, 0, 0], frame[i, 0, 1], frame[i, 0, 2] = t1x, t1y, t1z
     frame[i, 1, 0], frame[i, 1, 1], frame[i, 1, 2] = t2x, t2y, t2z
     ss = 0.0
+    steep = False
     for j in range(ptr[i], ptr[i + 1]):
         d0, d1, d2 = x[idx[j], 0] - x[i, 0], x[idx[j], 1] - x[i, 1], x[idx[j], 2] - x[i, 2]
         uu[j] = d0 * t1x + d1 * t1y + d2 * t1z
         vv[j] = d0 * t2x + d1 * t2y + d2 * t2z
         ww[j] = d0 * nx + d1 * ny + d2 * nz
         ss += d0 * d0 + d1 * d1 + d2 * d2
+        steep = steep or ww[j] * ww[j] > MAX_CHORD_SLOPE ** 2 * (uu[j] * uu[j] + vv[j] * vv[j])
     s = np.sqrt(ss / (ptr[i + 1] - ptr[i]))
     for j in range(ptr[i], ptr[i + 1]):
         uu[j] /= s
         vv[j] /= s
         ww[j] /= s
-    return s
+    return -s if steep else s
 
 
 @numba.njit(cache=True, parallel=True)
@@ -337,11 +352,13 @@ def _fit_kernel(x, ptr, idx, n0, areas, eb):
         pu, pv = np.empty(_MOMENT_DEGREE + 1), np.empty(_MOMENT_DEGREE + 1)
         for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
             s = _local_coordinates(x, i, ptr, idx, n0, uu, vv, ww, frame)
+            steep = s < 0.0
+            s = abs(s)
             scale[i] = s
             lo, hi = ptr[i], ptr[i + 1]
             _moments(uu[lo:hi], vv[lo:hi], moments[i], pv)
             ok[i] = _fit_moments(uu[lo:hi], vv[lo:hi], ww[lo:hi], moments[i], _HP, c, g, r,
-                                 pu, pv)
+                                 pu, pv) and not steep
             hu, hv, huu, huv, hvv = c[0], c[1], 2.0 * c[2] / s, c[3] / s, 2.0 * c[4] / s
             geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = hu, hv, huu, huv, hvv
             gg = 1.0 + hu * hu + hv * hv
@@ -383,9 +400,11 @@ def fit_forces(mesh: Mesh, *, bending_modulus: float) -> np.ndarray:
     """Nodal bending forces on the fluid, ``(N, 3)`` (units ``E_b`` / length; Numba).
 
     ``q_b A_i`` at every node by the two fits of the module docstring, with
-    zero net force and torque. A singular fit (a two-ring that is not a
-    graph over its tangent plane: a folded membrane) gives NaN rows, which
-    the time loop reports as a non-finite membrane load.
+    zero net force and torque. Where a two-ring is not a graph over its
+    tangent plane (a chord steeper than :data:`MAX_CHORD_SLOPE`: a kinked
+    or folded membrane) or a fit is singular, the fits do not hold: NaN rows,
+    which the time loop reports as a non-finite membrane load (a numerical
+    failure, never a rupture).
     """
     ptr, idx = two_ring(mesh.topology)
     raw = _fit_kernel(mesh.nodes, ptr, idx, mesh.vertex_normals, mesh.mixed_areas,

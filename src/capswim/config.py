@@ -91,7 +91,7 @@ class CapsuleParams:
 
     ``radius`` a_c of the stress-free sphere (a_s); ``mesh_level`` L of the
     icosphere; ``Ca = mu U0 / G_s``; ``bending = E_b / (G_s a_s^2)``;
-    ``bending_scheme``: "fit" (the default), "subdivision" or "cotangent"
+    ``bending_scheme``: "cotangent" (the default), "fit" or "subdivision"
     (docs/model.md section 2.5);
     ``law``: "neo-hookean" or "skalak", with the Skalak area-dilatation
     parameter ``skalak_C``;
@@ -377,7 +377,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "mesh_level": _MESH_LEVEL,
         "Ca": _POSITIVE,
         "bending": _NONNEGATIVE,
-        "bending_scheme": _choice("fit", "cotangent", "subdivision"),
+        "bending_scheme": _choice("cotangent", "fit", "subdivision"),
         "law": _choice("neo-hookean", "skalak"),
         "skalak_C": _POSITIVE,
         "damage_threshold": _NONNEGATIVE,
@@ -438,7 +438,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
 DEFAULTS: dict[str, dict[str, Any]] = {
     "capsule": {
         "enabled": True, "radius": 4.0, "Ca": 0.15, "bending": 0.01,
-        "bending_scheme": "fit", "law": "neo-hookean", "skalak_C": 1.0,
+        "bending_scheme": "cotangent", "law": "neo-hookean", "skalak_C": 1.0,
         "damage_threshold": 0.2, "damage_hardening": 2.0, "rupture_damage": 0.9,
     },
     "squirmer": {

@@ -402,7 +402,9 @@ def _load_density(forces: np.ndarray, mesh: Mesh, t: float) -> np.ndarray:
     """``f_c = F_i / A_i`` with the mixed Voronoi areas (docs/model.md section 2)."""
     f_c = forces / mesh.mixed_areas[:, None]
     if not np.all(np.isfinite(f_c)):
-        raise NumericalError(f"non-finite membrane load at t = {t:.6g} (a degenerate element)")
+        raise NumericalError(f"non-finite membrane load at t = {t:.6g} (a degenerate element, or "
+                             f"a kinked membrane where capsule.bending_scheme = 'fit' cannot fit "
+                             f"its surface)")
     return f_c
 
 
