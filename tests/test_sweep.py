@@ -648,7 +648,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them():
         assert levels == {(4, 3)}, path.name
         assert {c.config.repulsion.distance for c in plan.cases} >= {"nodes"}
         schemes = {c.config.capsule.bending_scheme for c in plan.cases}
-        # the campaigns measured with the cotangent scheme keep it; "bending" compares
+        # the campaigns measured with the cotangent scheme (the default) keep it; "bending" compares
         assert schemes == ({"fit", "cotangent"} if path.name == "bending.toml" else {"cotangent"})
     assert "--set capsule.bending_scheme=cotangent" in script      # every critical search
     assert len(studies.load_sweep(folder / "sensitivity.toml").cases) == 12

@@ -16,8 +16,9 @@
 #   bending                (4, 3): the bending schemes (fit, cotangent) on a pusher and a
 #                          neutral case, and the bending modulus varied on the pusher
 #
-# Every campaign but "bending" sets capsule.bending_scheme = "cotangent" (the default, with
-# which they were measured); "bending" compares it with "fit" (docs/validation.md).
+# Every campaign but "bending" uses capsule.bending_scheme = "cotangent" (the default, with
+# which they were measured; the critical searches set it explicitly); "bending" compares it
+# with "fit" (docs/validation.md).
 #
 # Environment: OUT (default runs/validation), WORKERS (Dask workers, default 1; a critical
 # search then tries WORKERS values a round), THREADS (Numba threads per run, default 1).
