@@ -321,23 +321,25 @@ def test_subdivision_forces_are_minus_the_exact_energy_gradient():
                                rtol=1e-6)
 
 
-def test_subdivision_net_force_and_torque_vanish_and_forces_rotate():
+@pytest.mark.parametrize("scheme", ["subdivision", "fit"])
+def test_net_force_and_torque_vanish_and_forces_rotate(scheme):
+    """Subdivision by construction (an energy gradient), fit by its rigid correction."""
     from scipy.spatial.transform import Rotation
     mesh = icosphere(3, radius=4.0)
     rng = np.random.default_rng(12)
     x = mesh.nodes * [1.2, 0.9, 1.05] + 0.1 * mesh.mean_edge_length * rng.standard_normal(
         mesh.nodes.shape)
-    f = bending_forces(mesh.with_nodes(x), bending_modulus=E_B, **SUB)
+    f = bending_forces(mesh.with_nodes(x), bending_modulus=E_B, scheme=scheme)
     scale_f = np.abs(f).sum()
     scale_t = (np.linalg.norm(x, axis=1) * np.linalg.norm(f, axis=1)).sum()
     assert np.abs(f.sum(axis=0)).max() < 1e-13 * scale_f
     assert np.abs(np.cross(x, f).sum(axis=0)).max() < 1e-13 * scale_t
     rot = Rotation.random(random_state=13).as_matrix()
     moved = mesh.with_nodes(x @ rot.T + [1.0, 2.0, -3.0])
-    np.testing.assert_allclose(bending_forces(moved, bending_modulus=E_B, **SUB), f @ rot.T,
-                               rtol=0, atol=1e-11 * np.abs(f).max())
-    np.testing.assert_allclose(helfrich_energy(moved, bending_modulus=E_B, **SUB),
-                               helfrich_energy(mesh.with_nodes(x), bending_modulus=E_B, **SUB),
+    np.testing.assert_allclose(bending_forces(moved, bending_modulus=E_B, scheme=scheme), f @ rot.T,
+                               rtol=0, atol=1e-10 * np.abs(f).max())
+    np.testing.assert_allclose(helfrich_energy(moved, bending_modulus=E_B, scheme=scheme),
+                               helfrich_energy(mesh.with_nodes(x), bending_modulus=E_B, scheme=scheme),
                                rtol=1e-12)
 
 

@@ -2,19 +2,19 @@
 
 The linear response of a perturbed sphere converges pointwise (the test a
 bending discretisation must pass), the energy of a sphere is ``8 pi E_b``,
-momentum balance holds to rounding, the forces rotate with the mesh, the
-Numba kernel equals its NumPy twin, and a folded two-ring is reported.
+momentum balance holds to rounding and the forces rotate with the mesh
+(``test_bending.py``, with the subdivision scheme), the Numba kernel equals
+its NumPy twin, no mode grows, and a folded two-ring is reported.
 """
 
 import numpy as np
 import pytest
-from scipy.special import eval_legendre
-from scipy.spatial.transform import Rotation
 
 from capswim import icosphere
 from capswim.bending import (bending_force_density, bending_force_density_direct,
                              bending_forces, helfrich_energy)
 from capswim.bending_fit import MIN_NEIGHBOURS, fit_curvatures, two_ring
+from test_bending import normal_response, y_l0
 
 FIT = dict(scheme="fit")
 E_B = 0.01 / 0.15
@@ -24,29 +24,16 @@ def slope(h, err):
     return np.polyfit(np.log(h), np.log(err), 1)[0]
 
 
-def y_l0(u, l):
-    return np.sqrt((2 * l + 1) / (4 * np.pi)) * eval_legendre(l, u[:, 2])
-
-
 def response_error(level, radius, l, scheme="fit"):
     """Nodal error of the normal linear response over the exact response's largest value.
 
-    Nodes at ``r = R (1 + eps Y_l0)``, central difference in ``eps``; exact
+    Nodes at ``r = R (1 + eps Y_l0)``, central difference in ``eps``
+    (``test_bending.normal_response``); exact
     ``q_b . n = -E_b l(l+1)(l(l+1)-2) eps Y_l0 / R^3`` (docs/model.md 2.5).
     """
-    mesh = icosphere(level, radius=radius)
-    u = mesh.nodes / radius
-    y = y_l0(u, l)
-    eps = 1e-4
-
-    def normal_load(e):
-        f = bending_forces(mesh.with_nodes(mesh.nodes * (1 + e * y)[:, None]),
-                           bending_modulus=1.0, scheme=scheme)
-        return np.einsum("nd,nd->n", f, u)
-
-    resp = (normal_load(eps) - normal_load(-eps)) / (2 * eps) / mesh.mixed_areas
+    resp, y, mesh = normal_response(level, radius, l, scheme)
     exact = -l * (l + 1) * (l * (l + 1) - 2) * y / radius**3
-    err = (resp - exact) / np.abs(exact).max()
+    err = (resp / mesh.mixed_areas - exact) / np.abs(exact).max()
     return float(np.sqrt(np.mean(err**2))), float(np.abs(err).max()), mesh.mean_edge_length
 
 
@@ -97,20 +84,6 @@ def deformed(level=3, radius=4.0, seed=12):
     return mesh.with_nodes(x)
 
 
-def test_net_force_and_torque_vanish_and_forces_rotate():
-    mesh = deformed()
-    x = mesh.nodes
-    f = bending_forces(mesh, bending_modulus=E_B, **FIT)
-    scale_f = np.abs(f).sum()
-    scale_t = (np.linalg.norm(x, axis=1) * np.linalg.norm(f, axis=1)).sum()
-    assert np.abs(f.sum(axis=0)).max() < 1e-13 * scale_f
-    assert np.abs(np.cross(x, f).sum(axis=0)).max() < 1e-13 * scale_t
-    rot = Rotation.random(random_state=13).as_matrix()
-    moved = mesh.with_nodes(x @ rot.T + [1.0, 2.0, -3.0])
-    np.testing.assert_allclose(bending_forces(moved, bending_modulus=E_B, **FIT), f @ rot.T,
-                               rtol=0, atol=1e-10 * np.abs(f).max())
-
-
 def test_rigid_correction_is_small():
     """The net force and torque removed are discretisation errors: on the
     deformed mesh the correction is a small part of the load."""
@@ -124,7 +97,7 @@ def test_rigid_correction_is_small():
 
 
 def linearised_density(mesh, scheme="fit"):
-    """``d(F / A)/dx`` at ``mesh``, ``(3N, 3N)``, by central differences (mixed areas of ``mesh``)."""
+    """``d(F / A)/dx`` at ``mesh``, ``(3N, 3N)``, central differences (``mesh``'s mixed areas)."""
     x0 = mesh.nodes.ravel()
     jac = np.empty((x0.size, x0.size))
     step = 1e-6 * mesh.mean_edge_length
@@ -184,7 +157,7 @@ def test_force_restores_a_bump_and_vanishes_on_a_sphere():
 def test_two_ring_sizes_and_a_too_coarse_mesh():
     ptr, _ = two_ring(icosphere(3).topology)
     sizes = np.diff(ptr)
-    assert set(np.unique(sizes)) == {15, 17, 18}      # five-valent nodes, their neighbours, the rest
+    assert set(np.unique(sizes)) == {15, 17, 18}   # five-valent nodes, their neighbours, the rest
     with pytest.raises(ValueError, match=f"at least {MIN_NEIGHBOURS} nodes"):
         two_ring(icosphere(0).topology)
 

@@ -28,23 +28,23 @@ Misbah (2014):
    discretisation errors of order ``h^2``, are removed by the least
    area-weighted rigid correction ``F_i -= A_i (a + omega x (x_i - x_A))``.
 
-Both fits are invariant under rotations of the tangent frame (the monomials
-of each degree span a rotation-invariant space), so the forces rotate with
-the mesh. Unlike the cotangent and subdivision schemes the nodal values are
-consistent on any node layout: the fits reproduce the smooth surface that
-the nodes sample whatever their spacing, and the two-ring of a five-valent
-node is as good a stencil as any other. The linear response of section 10.4
-converges pointwise, at second order except the largest error for l = 2
-(first order; 0.2-1.1 % of the exact response's largest value at level 5 for
-l = 2-6), and the linearised force on a sphere has no growing mode. The
-forces are not the gradient of an energy: the energy of :func:`fit_energy` is ``8 pi E_b`` to 1.3e-3 at level 4
-and its second variation converges, but its exact gradient does not converge
-pointwise (section 11.1), so this scheme gives up the exact energy identity
-for pointwise accuracy. It also gives up grid-scale stiffness: the fits are
-smooth over a two-ring, so a kink one edge wide meets little bending
-resistance, and in a strongly compressed membrane kinks can grow until a
-two-ring is no longer a graph over its tangent plane; the force is then
-NaN (:data:`MAX_CHORD_SLOPE`) and the run stops with a numerical error
+Both fits are invariant under rotations of the tangent frame (the monomials of
+each degree span a rotation-invariant space), so the forces rotate with the
+mesh. Unlike the cotangent and subdivision schemes the nodal values are
+consistent on any node layout: the fits reproduce the smooth surface that the
+nodes sample whatever their spacing, and the two-ring of a five-valent node is
+as good a stencil as any other. The linear response of section 10.4 converges
+pointwise, at second order except the largest error for l = 2 (first order;
+0.2-1.1 % of the exact response's largest value at level 5 for l = 2-6), and
+the linearised force on a sphere has no growing mode. The forces are not the
+gradient of an energy: the energy of :func:`fit_energy` is ``8 pi E_b`` to
+1.3e-3 at level 4 and its second variation converges, but its exact gradient
+does not converge pointwise (section 11.1), so this scheme gives up the exact
+energy identity for pointwise accuracy. It also gives up grid-scale stiffness:
+the fits are smooth over a two-ring, so a kink one edge wide meets little
+bending resistance, and in a strongly compressed membrane kinks can grow until
+a two-ring is no longer a graph over its tangent plane; the force is then NaN
+(:data:`MAX_CHORD_SLOPE`) and the run stops with a numerical error
 (docs/model.md sections 2.5 and 11.1). Not the default for that reason.
 
 :func:`fit_forces` is a Numba kernel (normal equations with a Cholesky
@@ -137,7 +137,7 @@ def _height_geometry(c: np.ndarray, s: float):
 
 
 def _curvatures(hu, hv, huu, huv, hvv):
-    """``H, K`` of the graph ``w = h(u, v)`` at a point (outward ``w``: ``H = -1/R`` on a sphere)."""
+    """``H, K`` of the graph ``w = h(u, v)`` at a point (``w`` outward: ``H = -1/R`` on spheres)."""
     g = 1.0 + hu * hu + hv * hv
     H = ((1.0 + hv * hv) * huu - 2.0 * hu * hv * huv + (1.0 + hu * hu) * hvv) / (2.0 * g**1.5)
     K = (huu * hvv - huv * huv) / (g * g)
@@ -335,7 +335,7 @@ def _local_coordinates(x, i, ptr, idx, n0, uu, vv, ww, frame):
 
 @numba.njit(cache=True, parallel=True)
 def _fit_kernel(x, ptr, idx, n0, areas, eb):
-    """Nodal ``q_b A_i n_i`` before the rigid correction, ``(N, 3)``; NaN rows where a fit is singular."""
+    """Nodal ``q_b A_i n_i`` before the rigid correction, ``(N, 3)``; NaN rows where a fit fails."""
     n = x.shape[0]
     nh, nf = _HP.shape[0], _FP.shape[0]
     uu, vv, ww = np.empty(idx.shape[0]), np.empty(idx.shape[0]), np.empty(idx.shape[0])
