@@ -162,6 +162,7 @@ def test_two_ring_sizes_and_a_too_coarse_mesh():
         two_ring(icosphere(0).topology)
 
 
+@pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")   # its normals
 def test_a_folded_two_ring_gives_non_finite_forces():
     """All of a node's two-ring on one line: the fit is singular, NaN rows, no exception."""
     mesh = icosphere(2)
