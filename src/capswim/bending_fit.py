@@ -227,8 +227,12 @@ _MOMENT_DEGREE = 8
 
 
 #: The fits hold where the two-ring is a graph over the tangent plane: a ring node whose
-#: chord from the node is steeper than this (tan 45 deg) marks the fit as broken (NaN).
-MAX_CHORD_SLOPE = 1.0
+#: chord from the node is steeper than this (tan 60 deg) marks the fit as broken (NaN).
+#: Measured: the cotangent runs of docs/validation.md reach 38 deg at levels (4, 3)
+#: and 46 deg on the quick preset's capsule; the kink of the fit scheme's pusher at (4, 3)
+#: passes 60 deg at t = 8.04, before the fits break (a spurious rupture at t = 8.06 without
+#: this check).
+MAX_CHORD_SLOPE = 3.0 ** 0.5
 #: Nodes per chunk of the parallel loops (each chunk allocates its scratch once).
 _CHUNK = 64
 
