@@ -13,7 +13,7 @@ import pytest
 from capswim import icosphere
 from capswim.bending import (bending_force_density, bending_force_density_direct,
                              bending_forces, helfrich_energy)
-from capswim.bending_fit import MIN_NEIGHBOURS, fit_curvatures, two_ring
+from capswim.bending_fit import MIN_NEIGHBOURS, fit_curvatures, ring_weights, two_ring
 from test_bending import normal_response, y_l0
 
 FIT = dict(scheme="fit")
@@ -39,8 +39,8 @@ def response_error(level, radius, l, scheme="fit"):
 
 #: Measured RMS / largest nodal errors at level 5 (R = 1 and R = 4 alike),
 #: and the orders fitted over levels 3-6 (RMS, largest).
-LEVEL5 = {2: (5.5e-4, 2.9e-3), 3: (7.4e-4, 2.0e-3), 4: (1.46e-3, 4.5e-3), 6: (3.13e-3, 1.14e-2)}
-ORDERS = {2: (1.54, 1.21), 3: (1.96, 1.85), 4: (1.98, 1.95), 6: (1.96, 1.94)}
+LEVEL5 = {2: (6.9e-4, 3.63e-3), 3: (4.0e-4, 1.76e-3), 4: (6.3e-4, 1.94e-3), 6: (1.35e-3, 4.97e-3)}
+ORDERS = {2: (1.56, 1.06), 3: (1.83, 1.34), 4: (1.98, 1.95), 6: (1.97, 1.95)}
 
 
 @pytest.mark.parametrize("l", [2, 3, 4, 6])
@@ -49,8 +49,9 @@ def test_linear_response_converges_pointwise(l, radius):
     """Issue targets: at level 5 RMS <= 3 % and largest <= 10 % of the exact
     response's largest value, both falling over levels 3-6 with a fitted
     order >= 1. Measured: second order except the largest error for l = 2,
-    which is small (0.3 % at level 5) and falls at first order from level 4
-    on (the O(h) error of the fits on unsymmetric two-rings)."""
+    which is small (0.36 % at level 5) and falls at first order from level 4
+    on (the O(h) error of the fits on unsymmetric two-rings), and l = 3's
+    (order 1.3)."""
     rms, big, h = np.array([response_error(level, radius, l) for level in (3, 4, 5, 6)]).T
     assert rms[2] <= 0.03 and big[2] <= 0.10, (rms, big)
     np.testing.assert_allclose([rms[2], big[2]], LEVEL5[l], rtol=0.05)
@@ -61,7 +62,7 @@ def test_linear_response_converges_pointwise(l, radius):
 
 
 def test_energy_of_a_sphere_is_8_pi_e_b_and_curvatures_converge():
-    """Measured ``E / 8 pi E_b - 1`` = -1.26e-3 at level 4 (any radius); H and K of the fits."""
+    """Measured ``E / 8 pi E_b - 1`` = -1.23e-3 at level 4 (any radius); H and K of the fits."""
     for radius in (1.0, 4.0):
         mesh = icosphere(4, radius=radius)
         rel = helfrich_energy(mesh, bending_modulus=E_B, **FIT) / (8 * np.pi * E_B) - 1
@@ -86,14 +87,16 @@ def deformed(level=3, radius=4.0, seed=12):
 
 def test_rigid_correction_is_small():
     """The net force and torque removed are discretisation errors: on the
-    deformed mesh the correction is a small part of the load."""
+    deformed mesh the correction is a small part of the load (measured 0.32 %
+    at level 3, 0.17 % at 4, 0.086 % at 5)."""
     from capswim.bending_fit import _fit_kernel
     mesh = deformed()
     ptr, idx = two_ring(mesh.topology)
-    raw = _fit_kernel(mesh.nodes, ptr, idx, mesh.vertex_normals, mesh.mixed_areas, E_B)
+    raw = _fit_kernel(mesh.nodes, ptr, idx, ring_weights(mesh.topology), mesh.vertex_normals,
+                      mesh.mixed_areas, E_B)
     f = bending_forces(mesh, bending_modulus=E_B, **FIT)
     rel = np.linalg.norm(raw - f) / np.linalg.norm(f)
-    assert 1e-4 < rel < 0.05, rel
+    assert 2e-3 < rel < 5e-3, rel
 
 
 def linearised_density(mesh, scheme="fit"):
@@ -111,17 +114,18 @@ def linearised_density(mesh, scheme="fit"):
     return jac / np.repeat(mesh.mixed_areas, 3)[:, None]
 
 
-def test_no_mode_grows_on_a_sphere():
+def test_no_mode_grows_on_a_sphere_and_the_grid_scale_is_stiff():
     """The linearised bending force of a sphere has no eigenvalue with a positive
     real part beyond the noise of the near-zero (tangential and rigid) modes:
-    measured largest real part 1e-4 of the spectral radius at level 2 (the
-    cotangent scheme: 1.5e-5). A fit of ``H`` with a free constant instead of
-    through the node's value had 57 / 72 at level 3: grid modes that grow
-    whatever the time step."""
+    measured largest real part 1.5e-5 of the spectral radius at level 2. A fit
+    of ``H`` with a free constant instead of through the node's value had 57 /
+    72 at level 3: grid modes that grow whatever the time step. The spectral
+    radius, the stiffness of the stiffest grid mode, is 23.3 (the cotangent
+    scheme's: 20.7); with equal weights on both rings it was 5.35, and grid-scale
+    kinks then grew in a compressed membrane (docs/model.md section 2.5)."""
     ev = np.linalg.eigvals(linearised_density(icosphere(2, radius=4.0)))
     radius = np.abs(ev).max()
-    assert 4.5 < radius < 6.5, radius        # measured 5.35 (cotangent 20.7): the fits smooth
-                                             # the grid scale, hence no smaller stable step
+    assert 21.0 < radius < 26.0, radius
     assert ev.real.max() < 1e-3 * radius, (ev.real.max(), radius)
     assert ev.real.min() < -0.99 * radius                                # restoring
 
@@ -138,7 +142,7 @@ def test_kernel_equals_its_numpy_twin():
 
 def test_force_restores_a_bump_and_vanishes_on_a_sphere():
     """On a sphere the force is zero up to a discretisation error: measured
-    2.7e-3, 4.3e-4, 9.1e-5 of the l = 2 response scale ``24 E_b / R^3`` at
+    3.0e-3, 4.4e-4, 9.5e-5 of the l = 2 response scale ``24 E_b / R^3`` at
     levels 2-4, order 2.5."""
     h, err = [], []
     for level in (2, 3, 4):

@@ -61,8 +61,8 @@ import numpy as np
 
 from .mesh import Mesh, Topology
 
-__all__ = ["MIN_NEIGHBOURS", "two_ring", "fit_curvatures", "fit_energy", "fit_forces",
-           "fit_forces_direct"]
+__all__ = ["MIN_NEIGHBOURS", "SECOND_RING_WEIGHT", "two_ring", "ring_weights", "fit_curvatures",
+           "fit_energy", "fit_forces", "fit_forces_direct"]
 
 #: Monomials ``u^p v^q`` of the height fit (degrees 1-4) and of the
 #: curvature fit (degrees 1-3; both through the node), in this order.
@@ -72,7 +72,15 @@ FIELD_POWERS = tuple((s - q, q) for s in range(1, 4) for q in range(s + 1))
 #: coefficients of the height fit).
 MIN_NEIGHBOURS = len(HEIGHT_POWERS) + 1
 
+#: Least-squares weight of the second ring's nodes (the first ring's: 1). Small, so that the
+#: fits follow the one-ring and resist a kink one edge wide as the cotangent scheme does
+#: (spectral radius of the linearised force of a sphere at level 2: 23.3, cotangent 20.7; with
+#: equal weights 5.35, too soft for a compressed membrane, docs/model.md section 2.5); the
+#: second ring still fixes what the one-ring alone leaves free. Any positive weight keeps the
+#: fits exact on polynomials, so the convergence of section 10.4 stays.
+SECOND_RING_WEIGHT = 0.01
 _CACHE: "weakref.WeakKeyDictionary[Topology, tuple]" = weakref.WeakKeyDictionary()
+_WEIGHTS: "weakref.WeakKeyDictionary[Topology, np.ndarray]" = weakref.WeakKeyDictionary()
 
 
 # ---------------------------------------------------------------------------
@@ -88,6 +96,20 @@ def two_ring(topology: Topology) -> tuple[np.ndarray, np.ndarray]:
     if topology not in _CACHE:
         _CACHE[topology] = _build_two_ring(topology)
     return _CACHE[topology]
+
+
+def ring_weights(topology: Topology) -> np.ndarray:
+    """Least-squares weights aligned with :func:`two_ring`'s ``idx``: 1 on the one-ring,
+    :data:`SECOND_RING_WEIGHT` on the second ring (cached per topology)."""
+    if topology not in _WEIGHTS:
+        ptr, idx = two_ring(topology)
+        p1, nb1 = topology.neighbors_ptr, topology.neighbors
+        wts = np.full(len(idx), SECOND_RING_WEIGHT)
+        for i in range(topology.n_nodes):
+            ring = idx[ptr[i]:ptr[i + 1]]
+            wts[ptr[i]:ptr[i + 1]][np.isin(ring, nb1[p1[i]:p1[i + 1]])] = 1.0
+        _WEIGHTS[topology] = wts
+    return _WEIGHTS[topology]
 
 
 def _build_two_ring(topology: Topology) -> tuple[np.ndarray, np.ndarray]:
@@ -150,6 +172,7 @@ def fit_curvatures(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ``H = -1/R``, ``K = 1/R^2`` on a sphere of radius R, to ``O(h^3)``.
     """
     ptr, idx = two_ring(mesh.topology)
+    sw = np.sqrt(ring_weights(mesh.topology))
     x, n0 = mesh.nodes, mesh.vertex_normals
     H, K, n = np.empty(mesh.n_nodes), np.empty(mesh.n_nodes), np.empty((mesh.n_nodes, 3))
     for i in range(mesh.n_nodes):
@@ -157,7 +180,8 @@ def fit_curvatures(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if np.any(w * w > MAX_CHORD_SLOPE**2 * (u * u + v * v)):
             H[i], K[i], n[i] = np.nan, np.nan, np.nan           # not a graph: the fit breaks
             continue
-        c = np.linalg.lstsq(_monomials(u, v, HEIGHT_POWERS), w, rcond=None)[0]
+        wi = sw[ptr[i]:ptr[i + 1]]
+        c = np.linalg.lstsq(_monomials(u, v, HEIGHT_POWERS) * wi[:, None], w * wi, rcond=None)[0]
         hu, hv, huu, huv, hvv = _height_geometry(c, s)
         H[i], K[i] = _curvatures(hu, hv, huu, huv, hvv)
         n[i] = (n0[i] - hu * t1 - hv * t2) / np.sqrt(1.0 + hu * hu + hv * hv)
@@ -200,15 +224,18 @@ def _remove_rigid(nodes: np.ndarray, areas: np.ndarray, forces: np.ndarray) -> n
 def fit_forces_direct(mesh: Mesh, *, bending_modulus: float) -> np.ndarray:
     """NumPy twin of :func:`fit_forces`: nodal bending forces on the fluid, ``(N, 3)``."""
     ptr, idx = two_ring(mesh.topology)
+    sw = np.sqrt(ring_weights(mesh.topology))
     x, n0, areas = mesh.nodes, mesh.vertex_normals, mesh.mixed_areas
     H, K, n = fit_curvatures(mesh)
     q = np.empty(mesh.n_nodes)
     for i in range(mesh.n_nodes):
         ring = idx[ptr[i]:ptr[i + 1]]
+        wi = sw[ptr[i]:ptr[i + 1]]
         u, v, w, s, _, _ = _local(x, i, ring, n0[i])
-        hu, hv, huu, huv, hvv = _height_geometry(
-            np.linalg.lstsq(_monomials(u, v, HEIGHT_POWERS), w, rcond=None)[0], s)
-        f = np.linalg.lstsq(_monomials(u, v, FIELD_POWERS), H[ring] - H[i], rcond=None)[0]
+        hu, hv, huu, huv, hvv = _height_geometry(np.linalg.lstsq(
+            _monomials(u, v, HEIGHT_POWERS) * wi[:, None], w * wi, rcond=None)[0], s)
+        f = np.linalg.lstsq(_monomials(u, v, FIELD_POWERS) * wi[:, None], (H[ring] - H[i]) * wi,
+                            rcond=None)[0]
         lb = _laplace_beltrami(hu, hv, huu, huv, hvv, f[0] / s, f[1] / s,
                                2.0 * f[2] / s**2, f[3] / s**2, 2.0 * f[4] / s**2)
         q[i] = -2.0 * bending_modulus * (lb + 2.0 * H[i] * (H[i] * H[i] - K[i]))
@@ -238,12 +265,12 @@ _CHUNK = 64
 
 
 @numba.njit(cache=True)
-def _moments(u, v, out, pv):
-    """``out[a, b] = sum_j u_j^a v_j^b`` for ``a + b <= 8`` (``out (9, 9)``, the rest zero);
-    ``pv (9,)`` scratch."""
+def _moments(u, v, wt, out, pv):
+    """``out[a, b] = sum_j wt_j u_j^a v_j^b`` for ``a + b <= 8`` (``out (9, 9)``, the rest
+    zero); ``pv (9,)`` scratch."""
     out[:, :] = 0.0
     for j in range(u.shape[0]):
-        pv[0] = 1.0
+        pv[0] = wt[j]
         for p in range(1, _MOMENT_DEGREE + 1):
             pv[p] = pv[p - 1] * v[j]
         pa = 1.0                                # u_j^a
@@ -254,9 +281,9 @@ def _moments(u, v, out, pv):
 
 
 @numba.njit(cache=True)
-def _fit_moments(u, v, values, moments, powers, out, g, r, pu, pv):
-    """Least-squares coefficients ``out (k,)`` of the monomials ``u^p v^q``, ``(p, q)`` the
-    rows of ``powers (k, 2)`` (no constant), through the points ``(u_j, v_j, values_j)``;
+def _fit_moments(u, v, wt, values, moments, powers, out, g, r, pu, pv):
+    """Weighted least-squares coefficients ``out (k,)`` of the monomials ``u^p v^q``, ``(p, q)``
+    the rows of ``powers (k, 2)`` (no constant), through ``(u_j, v_j, values_j)`` (weights ``wt``);
     the normal matrix from the ``moments`` of :func:`_moments`. ``g (>= k, >= k)``,
     ``r (>= k)``, ``pu``, ``pv`` (``>= degree + 1``) scratch. False where it is singular."""
     k = powers.shape[0]
@@ -266,7 +293,7 @@ def _fit_moments(u, v, values, moments, powers, out, g, r, pu, pv):
             g[p, q] = moments[powers[p, 0] + powers[q, 0], powers[p, 1] + powers[q, 1]]
     top = powers[k - 1, 1] + 1                # the highest degree + 1
     for j in range(u.shape[0]):
-        pu[0], pv[0] = values[j], 1.0
+        pu[0], pv[0] = values[j] * wt[j], 1.0
         for p in range(1, top):
             pu[p], pv[p] = pu[p - 1] * u[j], pv[p - 1] * v[j]
         for p in range(k):
@@ -338,7 +365,7 @@ def _local_coordinates(x, i, ptr, idx, n0, uu, vv, ww, frame):
 
 
 @numba.njit(cache=True, parallel=True)
-def _fit_kernel(x, ptr, idx, n0, areas, eb):
+def _fit_kernel(x, ptr, idx, wts, n0, areas, eb):
     """Nodal ``q_b A_i n_i`` before the rigid correction, ``(N, 3)``; NaN rows where a fit fails."""
     n = x.shape[0]
     nh, nf = _HP.shape[0], _FP.shape[0]
@@ -360,9 +387,9 @@ def _fit_kernel(x, ptr, idx, n0, areas, eb):
             s = abs(s)
             scale[i] = s
             lo, hi = ptr[i], ptr[i + 1]
-            _moments(uu[lo:hi], vv[lo:hi], moments[i], pv)
-            ok[i] = _fit_moments(uu[lo:hi], vv[lo:hi], ww[lo:hi], moments[i], _HP, c, g, r,
-                                 pu, pv) and not steep
+            _moments(uu[lo:hi], vv[lo:hi], wts[lo:hi], moments[i], pv)
+            ok[i] = _fit_moments(uu[lo:hi], vv[lo:hi], wts[lo:hi], ww[lo:hi], moments[i], _HP,
+                                 c, g, r, pu, pv) and not steep
             hu, hv, huu, huv, hvv = c[0], c[1], 2.0 * c[2] / s, c[3] / s, 2.0 * c[4] / s
             geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = hu, hv, huu, huv, hvv
             gg = 1.0 + hu * hu + hv * hv
@@ -383,8 +410,8 @@ def _fit_kernel(x, ptr, idx, n0, areas, eb):
             lo, hi = ptr[i], ptr[i + 1]
             for j in range(lo, hi):
                 hring[j - lo] = H[idx[j]] - H[i]
-            good = ok[i] and _fit_moments(uu[lo:hi], vv[lo:hi], hring[:hi - lo], moments[i],
-                                          _FP, f, g, r, pu, pv)
+            good = ok[i] and _fit_moments(uu[lo:hi], vv[lo:hi], wts[lo:hi], hring[:hi - lo],
+                                          moments[i], _FP, f, g, r, pu, pv)
             s = scale[i]
             hu, hv, huu, huv, hvv = geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4]
             fu, fv = f[0] / s, f[1] / s
@@ -411,8 +438,8 @@ def fit_forces(mesh: Mesh, *, bending_modulus: float) -> np.ndarray:
     failure, never a rupture).
     """
     ptr, idx = two_ring(mesh.topology)
-    raw = _fit_kernel(mesh.nodes, ptr, idx, mesh.vertex_normals, mesh.mixed_areas,
-                      float(bending_modulus))
+    raw = _fit_kernel(mesh.nodes, ptr, idx, ring_weights(mesh.topology), mesh.vertex_normals,
+                      mesh.mixed_areas, float(bending_modulus))
     if not np.isfinite(raw).all():
         return raw
     return _remove_rigid(mesh.nodes, mesh.mixed_areas, raw)
