@@ -10,9 +10,8 @@ variation gives the force density on the fluid
 ``Laplace_Beltrami(H)`` from local least-squares surface fits on every
 node's two-ring, :mod:`capswim.bending_fit`; the only scheme whose nodal
 force converges pointwise on the icosphere (second order), not the gradient
-of an energy (net force and torque removed exactly). The fits smooth the
-grid scale, so grid-scale kinks of a compressed membrane meet little
-bending resistance and can grow (docs/model.md section 11.1).
+of an energy (net force and torque removed exactly); about 30 times the
+elastic kernel's cost (docs/model.md sections 2.5, 10.4).
 
 ``scheme="cotangent"`` (the default, the reference work's choice): that
 formula by discrete differential geometry,
@@ -87,9 +86,8 @@ __all__ = [
 #: Bending discretisations: "cotangent" (the discrete-differential-geometry
 #: formula, the reference work's; the default), "fit" (the force density by
 #: local surface fits, :mod:`capswim.bending_fit`; the only one pointwise
-#: convergent on the icosphere, but it lets grid-scale kinks grow in a
-#: compressed membrane, docs/model.md section 11.1) and "subdivision" (Loop
-#: thin-shell, minus the exact gradient of a convergent energy).
+#: convergent on the icosphere, not an energy gradient) and "subdivision"
+#: (Loop thin-shell, minus the exact gradient of a convergent energy).
 SCHEMES = ("cotangent", "fit", "subdivision")
 DEFAULT_SCHEME = "cotangent"
 #: Points of the triangle rule of the subdivision energy (1, 3 or 6).

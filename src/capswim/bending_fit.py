@@ -34,18 +34,20 @@ mesh. Unlike the cotangent and subdivision schemes the nodal values are
 consistent on any node layout: the fits reproduce the smooth surface that the
 nodes sample whatever their spacing, and the two-ring of a five-valent node is
 as good a stencil as any other. The linear response of section 10.4 converges
-pointwise, at second order except the largest error for l = 2 (first order;
-0.2-1.1 % of the exact response's largest value at level 5 for l = 2-6), and
+pointwise, at second order except the largest error for l = 2 and 3 (orders
+1.1 and 1.3; 0.18-0.50 % of the exact response's largest value at level 5 for
+l = 2-6), and
 the linearised force on a sphere has no growing mode. The forces are not the
 gradient of an energy: the energy of :func:`fit_energy` is ``8 pi E_b`` to
-1.3e-3 at level 4 and its second variation converges, but its exact gradient
+1.2e-3 at level 4 and its second variation converges, but its exact gradient
 does not converge pointwise (section 11.1), so this scheme gives up the exact
-energy identity for pointwise accuracy. It also gives up grid-scale stiffness:
-the fits are smooth over a two-ring, so a kink one edge wide meets little
-bending resistance, and in a strongly compressed membrane kinks can grow until
-a two-ring is no longer a graph over its tangent plane; the force is then NaN
-(:data:`MAX_CHORD_SLOPE`) and the run stops with a numerical error
-(docs/model.md sections 2.5 and 11.1). Not the default for that reason.
+energy identity for pointwise accuracy. The fits weigh the second ring by
+:data:`SECOND_RING_WEIGHT` (0.01): with equal weights they were smooth over
+the whole two-ring, resisted a kink one edge wide four times less than the
+cotangent scheme, and let kinks grow in a compressed membrane
+(docs/model.md section 2.5). Where a two-ring is no longer a graph over its
+tangent plane the force is NaN (:data:`MAX_CHORD_SLOPE`) and the run stops
+with a numerical error.
 
 :func:`fit_forces` is a Numba kernel (normal equations with a Cholesky
 factorisation per node); :func:`fit_forces_direct` its NumPy twin
