@@ -15,6 +15,7 @@
 #   fields                 (4, 3): static field on a pusher at Ca = 0.07, rotating fields
 #   bending                (4, 3): the bending schemes (fit, cotangent) on a pusher and a
 #                          neutral case, and the bending modulus varied on the pusher
+#   ca0_32_fit             Ca_0 of the pusher at (3, 2) with capsule.bending_scheme = "fit"
 #
 # Every campaign but "bending" uses capsule.bending_scheme = "cotangent" (the default, with
 # which they were measured; the critical searches set it explicitly); "bending" compares it
@@ -82,7 +83,7 @@ theta() {
     done
 }
 
-[ $# -ge 1 ] || { sed -n '2,23p' "$0"; exit 2; }
+[ $# -ge 1 ] || { sed -n '2,24p' "$0"; exit 2; }
 for campaign in "$@"; do
     case $campaign in
         shear3) shear 3 0.1 0.5 0.3 1.0 ;;
@@ -101,6 +102,9 @@ for campaign in "$@"; do
         sensitivity_fixed) sweep "$HERE/sensitivity_fixed.toml" sensitivity_fixed ;;
         fields) sweep "$HERE/fields.toml" fields ;;
         bending) sweep "$HERE/bending.toml" bending ;;
+        # a later --set wins: the fit scheme instead of the campaigns' cotangent
+        ca0_32_fit) critical ca0_32_fit_beta-3 "$EXAMPLES/08_critical.toml" 0.13 0.21 0.01 \
+                        --set squirmer.beta=-3 --set capsule.bending_scheme=fit ;;
         *) echo "unknown campaign '$campaign'; see: bash $0" >&2; exit 2 ;;
     esac
 done
