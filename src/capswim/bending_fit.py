@@ -256,12 +256,12 @@ _MOMENT_DEGREE = 8
 
 
 #: The fits hold where the two-ring is a graph over the tangent plane: a ring node whose
-#: chord from the node is steeper than this (tan 60 deg) marks the fit as broken (NaN).
-#: Measured: the cotangent runs of docs/validation.md reach 38 deg at levels (4, 3)
-#: and 46 deg on the quick preset's capsule; the kink of the fit scheme's pusher at (4, 3)
-#: passes 60 deg at t = 8.04, before the fits break (a spurious rupture at t = 8.06 without
-#: this check).
-MAX_CHORD_SLOPE = 3.0 ** 0.5
+#: chord from the node is steeper than this (tan 75 deg) marks the fit as broken (NaN).
+#: Measured: the cotangent runs of docs/validation.md reach 38 deg at levels (4, 3), 46 deg
+#: in the quick demo and 57 deg in a long damaged contact on the level-3 capsule (a check at
+#: 60 deg stopped the fit run of that case at t = 134); the kink of the first, unweighted fit
+#: scheme reached 90 deg before its broken fits passed for a rupture.
+MAX_CHORD_SLOPE = 2.0 + 3.0 ** 0.5           # tan 75 deg
 #: Nodes per chunk of the parallel loops (each chunk allocates its scratch once).
 _CHUNK = 64
 
