@@ -76,6 +76,9 @@ def main(argv=None) -> None:
     parser.add_argument("--schemes", default=",".join(SCHEMES), help="comma-separated schemes")
     parser.add_argument("--rounds", type=int, default=4, help="bisections of the bracket")
     args = parser.parse_args(argv)
+    unknown = sorted(set(args.schemes.split(",")) - set(SCHEMES))
+    if unknown:
+        parser.error(f"--schemes: unknown {', '.join(unknown)}; allowed: {', '.join(SCHEMES)}")
     lo, hi = {3: (0.06, 0.2), 4: (0.03, 0.1), 5: (0.015, 0.05)}.get(args.level, (0.01, 0.2))
     results = {}
     for scheme in args.schemes.split(","):

@@ -355,3 +355,11 @@ def test_docs_name_every_key_with_its_default():
                 shown = shown or (f'`"{default}"`' if isinstance(default, str) else None)
                 shown = shown or (f"`{default}`".replace("'", "") if isinstance(default, list) else repr(default))
                 assert f"| {shown} " in row[0], (section, key, shown, row[0])
+
+
+def test_a_huge_bad_value_is_quoted_cut():
+    with pytest.raises(ConfigError) as err:
+        load_config(overrides=['capsule.bending_scheme="' + "x" * 100_000 + '"'])
+    message = str(err.value)
+    assert len(message) < 300 and "(100002 characters)" in message, message[:400]
+    assert "expected one of 'cotangent', 'fit', 'subdivision'" in message

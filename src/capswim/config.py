@@ -487,13 +487,18 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
 # validation of single values
 # ---------------------------------------------------------------------------
 
+#: Longest value a message quotes in full; a longer one is cut (its length stated).
+_DESCRIBE_MAX = 80
+
+
 def _describe(value: Any) -> str:
-    """The value as the user would write it in TOML (for messages)."""
+    """The value as the user would write it in TOML (for messages), cut if very long."""
     if isinstance(value, bool):
         return "true" if value else "false"
-    if isinstance(value, str):
-        return repr(value)
-    return repr(value)
+    text = repr(value)
+    if len(text) > _DESCRIBE_MAX:
+        return f"{text[:_DESCRIBE_MAX - 20]}... ({len(text)} characters)"
+    return text
 
 
 def _fail(name: str, value: Any, expected: str) -> ConfigError:
