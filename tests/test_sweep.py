@@ -209,6 +209,25 @@ def test_every_case_runs_once_and_results_are_recorded(tmp_path, client):
     assert studies.read_results(tmp_path) == list(rows.values())
 
 
+def test_the_progress_bar_counts_running_cases_not_those_queued_on_a_worker(client):
+    # the scheduler hands each one-thread worker two tasks (worker saturation 1.1): the
+    # bar said running=2 with --workers 1; it must count one per worker thread
+    from capswim.studies.execution import _count_running
+
+    futures = [client.submit(time.sleep, 4.0, pure=False) for _ in range(6)]
+    try:
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline:
+            if sum(len(ks) for ks in client.processing().values()) >= 4:
+                break
+            time.sleep(0.05)
+        assert sum(len(ks) for ks in client.processing().values()) >= 3   # queued ones exist
+        assert _count_running(client, {f.key for f in futures}) == 2
+        assert _count_running(client, set()) == 0
+    finally:
+        client.cancel(futures)
+
+
 # A script run like the ``capswim`` console script: it imports capswim (hence numba)
 # at the top, so every spawned Dask worker, which re-imports the parent's __main__,
 # has read numba's configuration before the Nanny sets NUMBA_NUM_THREADS.

@@ -300,7 +300,7 @@ def open_client(scheduler: str | None = None, *, workers: int | None = None,
 
 def n_workers(client) -> int:
     """Number of workers (each one runs one case at a time) the client sees."""
-    return max(1, len(client.scheduler_info().get("workers", {})))
+    return max(1, len(client.nthreads()))
 
 
 def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict], None],
@@ -350,11 +350,15 @@ def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict
 
 
 def _count_running(client, keys: set) -> int:
+    """How many of ``keys`` are running now: per worker, its tasks among ``keys``, at most its
+    thread count (the scheduler hands a worker a little more than it can run, queued there)."""
     try:
         processing = client.processing()
+        nthreads = client.nthreads()
     except Exception:  # noqa: BLE001 - only a progress figure
         return 0
-    return sum(1 for ks in processing.values() for k in ks if k in keys)
+    return sum(min(sum(1 for k in ks if k in keys), nthreads.get(addr, 1))
+               for addr, ks in processing.items())
 
 
 @dataclasses.dataclass(frozen=True)
