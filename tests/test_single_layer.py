@@ -66,6 +66,37 @@ def test_quadrature_beyond_the_one_ring_matters():
     assert full < 0.6 * bare, (full, bare)
 
 
+def volume_flux_error(level, near_field_radius=2.0):
+    """The discrete volume rate ``sum_i g_i . u_i`` of the single layer of a smooth density on
+    an ellipsoid (zero for the exact operator: the Stokeslet is divergence-free), relative to
+    ``sum_i |g_i| . |u_i|`` (``g_i`` the exact gradient of the mesh's volume)."""
+    from capswim.mesh import volume_gradient
+
+    base = icosphere(level, 4.0)
+    mesh = base.with_nodes(base.nodes * [1.2, 0.9, 1.0])
+    x = base.nodes / 4.0
+    monomials = np.stack([np.ones(len(x)), x[:, 0], x[:, 1], x[:, 2], x[:, 0] ** 2, x[:, 1] ** 2,
+                          x[:, 0] * x[:, 1], x[:, 1] * x[:, 2], x[:, 0] * x[:, 2] ** 2], axis=1)
+    f = monomials @ np.random.default_rng(0).standard_normal((3, monomials.shape[1])).T
+    u = single_layer(mesh, f, mu=MU, weights="mixed",
+                     settings=QuadratureSettings(near_field_radius=near_field_radius))
+    g = volume_gradient(mesh.nodes, mesh.faces)
+    return np.einsum("nd,nd->", g, u) / np.einsum("nd,nd->", np.abs(g), np.abs(u))
+
+
+def test_volume_flux_of_the_single_layer_is_a_first_order_error():
+    """docs/model.md sections 7.5 and 10.1: the flux through the closed surface, hence a
+    capsule's volume drift, is the point-force rule's error beyond the near field, O(h / c)
+    for a near field of c mean edges: first order in h, falling as c grows."""
+    e = np.array([volume_flux_error(L) for L in (2, 3, 4)])
+    h = np.array([icosphere(L, 4.0).mean_edge_length for L in (2, 3, 4)])
+    slope = np.polyfit(np.log(h), np.log(np.abs(e)), 1)[0]
+    assert 0.85 < slope < 1.2, (slope, e)
+    assert 2.4e-4 < abs(e[-1]) < 3.8e-4, e    # level 4: 3.0e-4 (4.6e-4 with bare point forces)
+    wider = volume_flux_error(4, near_field_radius=4.0)
+    assert 0.35 < wider / e[-1] < 0.65, (wider, e[-1])    # 3.3e-4: about 1 / c
+
+
 @pytest.mark.parametrize("level,tol", [(2, 3e-2), (3, 1e-2)])
 def test_off_surface_translating_sphere_inside_and_outside(level, tol):
     m = icosphere(level)
