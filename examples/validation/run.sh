@@ -70,14 +70,17 @@ ca0() {               # ca0 LEVEL_NAME TOL "BETA:LOW:HIGH ..." [capswim critical
 }
 
 theta() {
+    # brackets around the theta = 30 deg values at (4, 3) and (3, 2) (pusher 0.18-0.185,
+    # neutral and puller 0.097-0.105), wide enough for theta to move them by a half; the
+    # search checks both ends, and a wrong guess stops with exit 2 saying which end to move
     local level=(--preset paper --set capsule.mesh_level=4)
     for th in 10 30 45; do
-        critical "theta_43_beta-3_theta$th" "$EXAMPLES/08_critical.toml" 0.05 0.3 0.01 \
+        critical "theta_43_beta-3_theta$th" "$EXAMPLES/08_critical.toml" 0.1 0.34 0.01 \
             --set squirmer.beta=-3 --set "squirmer.theta_deg=$th" "${level[@]}"
     done
     for beta in 0 3; do
         for th in 10 45; do
-            critical "theta_43_beta${beta}_theta$th" "$EXAMPLES/08_critical.toml" 0.05 0.3 0.01 \
+            critical "theta_43_beta${beta}_theta$th" "$EXAMPLES/08_critical.toml" 0.07 0.23 0.01 \
                 --set "squirmer.beta=$beta" --set "squirmer.theta_deg=$th" "${level[@]}"
         done
     done
@@ -94,9 +97,11 @@ for campaign in "$@"; do
         ca0_32) ca0 32 0.01 "-3:0.05:0.3 0:0.05:0.3 3:0.05:0.3" ;;
         # finer levels: brackets around the level-(3, 2) values (the search checks both
         # ends; a wrong guess stops with exit 2 and says which end to move)
-        ca0_43) ca0 43 0.01 "-3:0.13:0.21 0:0.05:0.3 3:0.05:0.3" \
+        # (a low end of 0.05 cost hours a run at (4, 3): a steady head-on contact, where the
+        # repulsion's stiffness holds the adaptive step at 1e-3 to 5e-3 for 150 time units)
+        ca0_43) ca0 43 0.01 "-3:0.13:0.21 0:0.08:0.16 3:0.08:0.16" \
                     --preset paper --set capsule.mesh_level=4 ;;
-        ca0_53) ca0 53 0.02 "-3:0.13:0.21 0:0.05:0.3 3:0.05:0.3" --preset paper ;;
+        ca0_53) ca0 53 0.02 "-3:0.13:0.21 0:0.08:0.16 3:0.08:0.16" --preset paper ;;
         theta_43) theta ;;
         sensitivity) sweep "$HERE/sensitivity.toml" sensitivity ;;
         sensitivity_fixed) sweep "$HERE/sensitivity_fixed.toml" sensitivity_fixed ;;
