@@ -129,9 +129,9 @@ def main(argv: list[str]) -> int:
         parts.append(critical_table(out, f"Ca_0 at levels ({level[0]}, {level[1]}), theta = 30 deg",
                                     [(f"beta = {b}", f"ca0_{level}_beta{b}") for b in (-3, 0, 3)]))
     parts.append(critical_table(out, "Ca_0 against theta at levels (4, 3)",
-                                [(f"beta = {b}, theta = {t}", f"theta_43_beta{b}_theta{t}")
-                                 for b, ts in ((-3, (10, 30, 45)), (0, (10, 45)), (3, (10, 45)))
-                                 for t in ts]))
+                                [(f"beta = {b}, theta = {t}",
+                                  f"ca0_43_beta{b}" if t == 30 else f"theta_43_beta{b}_theta{t}")
+                                 for b in (-3, 0, 3) for t in (10, 30, 45)]))
     parts.append(sweep_table(out, "sensitivity", "Sensitivity at levels (4, 3)"))
     parts.append(sweep_table(out, "sensitivity_fixed", "The fixed step at levels (4, 3)"))
     parts.append(sweep_table(out, "fields", "Magnetic fields at levels (4, 3)"))

@@ -8,8 +8,8 @@
 #   shear3 shear4 shear5   capsule-in-shear damage benchmark: onset and rupture Ca_shear
 #   ca0_32 ca0_43 ca0_53   Ca_0 of pusher, neutral, puller (beta = -3, 0, 3), theta = 30 deg,
 #                          at levels (3, 2), (4, 3), (5, 3)
-#   theta_43               Ca_0 at (4, 3): pusher at theta = 10, 30, 45 deg; neutral and
-#                          puller at theta = 10 and 45 deg
+#   theta_43               Ca_0 at (4, 3) at theta = 10 and 45 deg, pusher, neutral and
+#                          puller (theta = 30 deg is ca0_43)
 #   sensitivity            (4, 3): repulsion distance, tolerance, alpha1, volume correction
 #   sensitivity_fixed      (4, 3): the fixed reference step and half of it (the costly part)
 #   fields                 (4, 3): static field on a pusher at Ca = 0.07, rotating fields
@@ -73,8 +73,9 @@ theta() {
     # brackets around the theta = 30 deg values at (4, 3) and (3, 2) (pusher 0.18-0.185,
     # neutral and puller 0.097-0.105), wide enough for theta to move them by a half; the
     # search checks both ends, and a wrong guess stops with exit 2 saying which end to move
+    # (theta = 30 deg is campaign ca0_43: the same searches)
     local level=(--preset paper --set capsule.mesh_level=4)
-    for th in 10 30 45; do
+    for th in 10 45; do
         critical "theta_43_beta-3_theta$th" "$EXAMPLES/08_critical.toml" 0.1 0.34 0.01 \
             --set squirmer.beta=-3 --set "squirmer.theta_deg=$th" "${level[@]}"
     done
