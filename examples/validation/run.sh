@@ -98,8 +98,8 @@ for campaign in "$@"; do
         ca0_32) ca0 32 0.01 "-3:0.05:0.3 0:0.05:0.3 3:0.05:0.3" ;;
         # finer levels: brackets around the level-(3, 2) values (the search checks both
         # ends; a wrong guess stops with exit 2 and says which end to move)
-        # (a low end of 0.05 cost hours a run at (4, 3): a steady head-on contact, where the
-        # repulsion's stiffness holds the adaptive step at 1e-3 to 5e-3 for 150 time units)
+        # (a low end of 0.05 cost hours a run at (4, 3): a steady head-on contact from t = 5,
+        # where the adaptive step stays at 1e-3 to 5e-3, for 150 time units)
         ca0_43) ca0 43 0.01 "-3:0.13:0.21 0:0.08:0.16 3:0.08:0.16" \
                     --preset paper --set capsule.mesh_level=4 ;;
         ca0_53) ca0 53 0.02 "-3:0.13:0.21 0:0.08:0.16 3:0.08:0.16" --preset paper ;;
