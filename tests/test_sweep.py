@@ -659,7 +659,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them():
     script = (folder / "run.sh").read_text()
     files = sorted(folder.glob("*.toml"))
     assert {p.name for p in files} == {"sensitivity.toml", "sensitivity_fixed.toml", "fields.toml",
-                                       "bending.toml"}
+                                       "bending.toml", "tolerance.toml"}
     for path in files:
         assert f'"$HERE/{path.name}"' in script, path.name
         plan = studies.load_sweep(path)

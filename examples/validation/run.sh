@@ -16,6 +16,7 @@
 #   bending                (4, 3): the bending schemes (fit, cotangent) on a pusher and a
 #                          neutral case, and the bending modulus varied on the pusher
 #   ca0_32_fit             Ca_0 of the pusher at (3, 2) with capsule.bending_scheme = "fit"
+#   tolerance              (4, 3): the adaptive tolerance 1e-2 against the default 1e-3
 #
 # Every campaign but "bending" uses capsule.bending_scheme = "cotangent" (the default, with
 # which they were measured; the critical searches set it explicitly); "bending" compares it
@@ -87,7 +88,7 @@ theta() {
     done
 }
 
-[ $# -ge 1 ] || { sed -n '2,24p' "$0"; exit 2; }
+[ $# -ge 1 ] || { sed -n '2,26p' "$0"; exit 2; }
 for campaign in "$@"; do
     case $campaign in
         shear3) shear 3 0.1 0.5 0.3 1.0 ;;
@@ -108,6 +109,7 @@ for campaign in "$@"; do
         sensitivity_fixed) sweep "$HERE/sensitivity_fixed.toml" sensitivity_fixed ;;
         fields) sweep "$HERE/fields.toml" fields ;;
         bending) sweep "$HERE/bending.toml" bending ;;
+        tolerance) sweep "$HERE/tolerance.toml" tolerance ;;
         # a later --set wins: the fit scheme instead of the campaigns' cotangent
         ca0_32_fit) critical ca0_32_fit_beta-3 "$EXAMPLES/08_critical.toml" 0.13 0.21 0.01 \
                         --set squirmer.beta=-3 --set capsule.bending_scheme=fit ;;
