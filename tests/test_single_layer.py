@@ -94,7 +94,7 @@ def test_volume_flux_of_the_single_layer_is_a_first_order_error():
     assert 0.85 < slope < 1.2, (slope, e)
     assert 2.4e-4 < abs(e[-1]) < 3.8e-4, e    # level 4: 3.0e-4 (4.6e-4 with bare point forces)
     wider = volume_flux_error(4, near_field_radius=4.0)
-    assert 0.35 < wider / e[-1] < 0.65, (wider, e[-1])    # 3.3e-4: about 1 / c
+    assert 0.35 < wider / e[-1] < 0.65, (wider, e[-1])    # 1.4e-4, 0.47 of it: about 1 / c
 
 
 @pytest.mark.parametrize("level,tol", [(2, 3e-2), (3, 1e-2)])
