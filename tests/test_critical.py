@@ -170,6 +170,15 @@ def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client):
                                 out_dir=tmp_path, client=client, runner=fake_run, progress=False)
     assert (again.low, again.high) == (res.low, res.high)
     assert n_calls(tmp_path) == calls
+    # a finished search of the same request is not searched again, whatever the candidates
+    # per round (one candidate a round would try midpoints: new values, new runs)
+    record = (tmp_path / "critical.json").read_text()
+    one = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
+                                out_dir=tmp_path, client=client, runner=fake_run, progress=False,
+                                parallel=1)
+    assert (one.low, one.high, one.rounds) == (res.low, res.high, res.rounds)
+    assert one.evaluations == res.evaluations
+    assert n_calls(tmp_path) == calls and (tmp_path / "critical.json").read_text() == record
     # a finer tolerance goes on from the same runs
     finer = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.001,
                                 out_dir=tmp_path, client=client, runner=fake_run, progress=False)

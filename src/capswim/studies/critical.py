@@ -178,6 +178,33 @@ def _critical_json(result: CriticalResult | None, *, param: str, low: float, hig
     return json.dumps(doc, indent=2, default=str) + "\n"
 
 
+def _finished_search(path: Path, *, param: str, criterion: str, low: float, high: float,
+                     tol: float, base: Mapping) -> CriticalResult | None:
+    """The result in ``path`` (a ``critical.json``) when it holds a completed search of this
+    very request (parameter, criterion, ends, tolerance and base configuration), else None.
+
+    A finished search is then not searched again: with another number of candidates per
+    round (``--workers``) the search would try other values and run them anew.
+    """
+    doc = io.read_json_if_present(path)
+    if not isinstance(doc, dict) or doc.get("status") != "completed":
+        return None
+    request = {"low": low, "high": high, "tol": tol}
+    same_base = json.loads(json.dumps(base, default=str)) == doc.get("config")
+    if (doc.get("parameter"), doc.get("criterion"), doc.get("requested")) != (
+            param, criterion, request) or not same_base:
+        return None
+    try:
+        lo, hi = (float(v) for v in doc["bracket"])
+        evaluations = tuple((float(r[param]), str(r["state"]), int(r["round"]))
+                            for r in doc["runs"])
+        return CriticalResult(low=lo, high=hi, evaluations=evaluations, rounds=int(doc["rounds"]),
+                              non_monotone=tuple(doc.get("non_monotone") or ()),
+                              criterion=criterion)
+    except (KeyError, TypeError, ValueError):
+        return None                               # an unreadable record: search again
+
+
 def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, high: float,
                   out_dir: Path | str, tol: float = 0.01, parallel: int | None = None,
                   param: str = "capsule.Ca", client=None, scheduler: str | None = None,
@@ -195,7 +222,9 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     base: the configuration as a nested dict (without ``param``'s value, which
     each run sets); preset: passed to ``config_from_dict``. Runs live in
     ``out_dir/runs/<label>=<value>`` and are reused when finished, so a
-    re-run resumes; ``out_dir/critical.json`` is rewritten after every round
+    re-run resumes, and a completed search of the same request (ends, tol,
+    criterion, base configuration) is returned as it stands, whatever
+    ``parallel``; ``out_dir/critical.json`` is rewritten after every round
     (bracket, estimate = midpoint, every run used with its state and round,
     the base configuration); a request that fails (bad end points, a failed
     run) writes it with ``status = "failed"`` and the reason, unless it holds
@@ -219,6 +248,10 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
 
     base_dict = config_to_dict(make(low))
     make(high)                                    # validate both ends before running
+    done = _finished_search(out_dir / io.CRITICAL_FILE, param=param, criterion=criterion,
+                            low=low, high=high, tol=tol, base=base_dict)
+    if done is not None:
+        return done
     runs: dict[str, dict] = {}
     state = {"result": None}
 
