@@ -99,11 +99,12 @@ for campaign in "$@"; do
         ca0_32) ca0 32 0.01 "-3:0.05:0.3 0:0.05:0.3 3:0.05:0.3" ;;
         # finer levels: brackets around the level-(3, 2) values (the search checks both
         # ends; a wrong guess stops with exit 2 and says which end to move)
-        # (a low end of 0.05 cost hours a run at (4, 3): a steady head-on contact from t = 5,
-        # where the adaptive step stays at 1e-3 to 5e-3, for 150 time units)
-        ca0_43) ca0 43 0.01 "-3:0.13:0.21 0:0.08:0.16 3:0.08:0.16" \
+        # (neutral and puller: 0.08 already ruptures at (4, 3), at t = 4.8 and 2.7, far below
+        # (3, 2)'s 0.10; the low end 0.05 is a steady head-on contact from t = 5 where the
+        # adaptive step stays at 1e-3 to 5e-3: about 7 hours to t = 150, docs/model.md 7.8)
+        ca0_43) ca0 43 0.01 "-3:0.13:0.21 0:0.05:0.08 3:0.05:0.08" \
                     --preset paper --set capsule.mesh_level=4 ;;
-        ca0_53) ca0 53 0.02 "-3:0.13:0.21 0:0.08:0.16 3:0.08:0.16" --preset paper ;;
+        ca0_53) ca0 53 0.02 "-3:0.13:0.21 0:0.04:0.1 3:0.04:0.1" --preset paper ;;
         theta_43) theta ;;
         sensitivity) sweep "$HERE/sensitivity.toml" sensitivity ;;
         sensitivity_fixed) sweep "$HERE/sensitivity_fixed.toml" sensitivity_fixed ;;
