@@ -60,7 +60,9 @@ def write_run(config, out_dir, *, resume=False, progress=False):
 def client():
     from distributed import Client
 
-    with Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=None) as c:
+    # ":0": the scheduler's HTTP routes on a free port (None still takes 8787, which the
+    # session's cluster holds, and warns)
+    with Client(processes=False, n_workers=1, threads_per_worker=2, dashboard_address=":0") as c:
         yield c
 
 
