@@ -49,7 +49,8 @@ TINY_RUN = ("capsule.mesh_level=1", "squirmer.mesh_level=0", "run.dt=0.01", "run
             "run.output_interval=0.05", "run.snapshot_interval=0.25",
             "run.checkpoint_interval=0.5")
 
-FAKESIM_KNOBS = ("FAKESIM_RATE", "FAKESIM_FAIL_AT_STEP", "FAKESIM_KILL_AT_STEP", "FAKESIM_SLEEP")
+FAKESIM_KNOBS = ("FAKESIM_RATE", "FAKESIM_FAIL_AT_STEP", "FAKESIM_KILL_AT_STEP", "FAKESIM_SLEEP",
+                 "FAKESIM_BREATHE")
 
 
 @pytest.fixture

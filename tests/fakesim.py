@@ -14,7 +14,8 @@ Environment knobs (read when the simulation is made):
 NumericalError at that step), ``FAKESIM_KILL_AT_STEP`` (raise
 :class:`SimulatedKill`, a BaseException the loop does not handle: the
 process "dies" there, as under SIGKILL), ``FAKESIM_SLEEP`` (seconds per step,
-for the real kill test). Used as ``run(..., make_problem=fakesim.make_problem)``,
+for the real kill test), ``FAKESIM_BREATHE`` (the relative amplitude of the
+capsule's breathing, default 0.01: the radius is about ``1 + A sin t``). Used as ``run(..., make_problem=fakesim.make_problem)``,
 ``capswim.cli.main(argv, make_problem=fakesim.make_problem)``, in a sweep's
 Dask workers (``run_sweep(..., make_problem=fakesim.make_problem)``: a
 module-level function, pickled by reference), and as ``python -m fakesim
@@ -85,6 +86,7 @@ class FakeProblem:
         kill = os.environ.get("FAKESIM_KILL_AT_STEP")
         self.kill_at = int(kill) if kill else None
         self.sleep = float(os.environ.get("FAKESIM_SLEEP", "0"))
+        self.breathe = float(os.environ.get("FAKESIM_BREATHE", "0.01"))
         c, s = config.capsule, config.squirmer
         self.capsule = icosphere(c.mesh_level, c.radius) if c.enabled else None
         self.squirmer = icosphere(s.mesh_level, s.radius) if s.enabled else None
@@ -135,7 +137,7 @@ class FakeProblem:
             changes["squirmer_rotation"] = _rot_z(_SPIN * dt) @ state.squirmer_rotation
         if state.capsule_nodes is not None:
             x = state.capsule_nodes
-            changes["capsule_nodes"] = x + dt * 0.01 * math.cos(t) * x / np.linalg.norm(x, axis=1)[:, None]
+            changes["capsule_nodes"] = x + dt * self.breathe * math.cos(t) * x / np.linalg.norm(x, axis=1)[:, None]
             changes["w_max"] = np.maximum(state.w_max, self._energy(t))
         new = dataclasses.replace(state, **changes)
         return new, FakeRates(t=new.t, timing={"step": time.perf_counter() - t0})

@@ -132,7 +132,8 @@ def fake_run(config, out_dir, *, resume, progress):
     rup = ca >= 0.1234 + config.squirmer.beta / 100
     summary = {"state": "ruptured" if rup else "damaged", "d_max": 0.9 if rup else 0.5,
                "t_rupture": 1.0 if rup else None, "t_end": 2.0, "steps": 3, "min_gap": 0.2,
-               "wall_seconds": 0.1, "status": "completed", "failure_reason": None}
+               "wall_seconds": 0.1, "status": "completed", "failure_reason": None,
+               "volume_drift": 0.08 if ca == 0.15 else -0.01}
     (out / "summary.json").write_text(json.dumps(summary))
     return types.SimpleNamespace(summary=summary)
 
@@ -146,7 +147,7 @@ def n_calls(out: Path) -> int:
     return sum(len(p.read_text().splitlines()) for p in out.glob("runs/*/calls.log"))
 
 
-def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client):
+def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client, capsys):
     base = {"squirmer": {"beta": 0.0}, "run": {"t_end": 2.0}}
     res = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
                               out_dir=tmp_path, client=client, runner=fake_run, progress=False)
@@ -165,6 +166,16 @@ def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client):
         assert r["state"] == ("ruptured" if r["capsule.Ca"] >= 0.1234 else "damaged")
     calls = n_calls(tmp_path)
     assert calls == len(doc["runs"])
+    # each run's volume drift is recorded, and the command flags the one past 5 %
+    assert {r["name"]: r["volume_drift"] for r in doc["runs"]}["Ca=0.15"] == 0.08
+    assert {r["volume_drift"] for r in doc["runs"]} == {0.08, -0.01}
+    from capswim.cli import _critical_records, _print_drift_warnings
+    _print_drift_warnings(_critical_records(tmp_path))
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["capswim: warning: Ca=0.15: the enclosed volume has changed by +8.0 % at "
+                   "t = 2; the flow conserves it, so this is quadrature error (docs/model.md "
+                   "section 7.5) and it biases the deformation and the damage; "
+                   "numerics.volume_correction = true removes it"]
     # re-running reuses every finished run
     again = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
                                 out_dir=tmp_path, client=client, runner=fake_run, progress=False)
@@ -262,6 +273,10 @@ def test_critical_command_brackets_what_a_scan_confirms(tmp_path, capsys, cheap_
             assert not ruptured, r
         if ca >= hi:
             assert ruptured, r
+    # the volume drift of each case is in results.csv; none is large enough to be flagged
+    assert all(isinstance(r["volume_drift"], float) and 0 < abs(r["volume_drift"]) < 0.05
+               for r in scan), [r["volume_drift"] for r in scan]
+    assert "enclosed volume" not in capsys.readouterr().err
     scan_lo = max(r["capsule.Ca"] for r in scan if r["state"] != "ruptured")
     scan_hi = min(r["capsule.Ca"] for r in scan if r["state"] == "ruptured")
     assert scan_lo < scan_hi and max(lo, scan_lo) < min(hi, scan_hi)

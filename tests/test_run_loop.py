@@ -180,6 +180,25 @@ def test_numerical_failure_keeps_the_files_and_raises(tmp_path, monkeypatch):
     assert "numerical failure" in (out / "run.log").read_text()
 
 
+def test_a_volume_drift_past_five_percent_is_logged_where_it_passes(tmp_path, monkeypatch):
+    """The fake capsule's radius is ``4 + 0.12 sin t``, so its volume changes by
+    ``(1 + 0.03 sin t)^3 - 1``: it passes +5 % at t = 0.581 and -5 % at t = 3.742,
+    first seen by the rows (every 0.05) at t = 0.6 and 3.75; the default
+    breathing (+-0.75 %) is never flagged."""
+    monkeypatch.setenv("FAKESIM_BREATHE", "0.12")
+    out = tmp_path / "drift"
+    s = go(config("run.t_end=5"), out).summary
+    warned = [line for line in (out / "run.log").read_text().splitlines()
+              if "WARNING the enclosed volume has changed" in line]
+    assert len(warned) == 2, warned
+    assert "by +5.2 % at t = 0.6;" in warned[0] and "by -5.1 % at t = 3.75;" in warned[1]
+    assert "numerics.volume_correction = true" in warned[0]
+    assert s["volume_drift"] == pytest.approx((1 + 0.03 * math.sin(5.0)) ** 3 - 1, abs=2e-3)
+    monkeypatch.delenv("FAKESIM_BREATHE")
+    go(config("run.t_end=5"), tmp_path / "small")
+    assert "enclosed volume" not in (tmp_path / "small" / "run.log").read_text()
+
+
 def test_a_plot_failure_is_a_warning_not_a_failed_run(tmp_path, monkeypatch):
     import capswim.plots
 

@@ -97,6 +97,46 @@ def test_volume_flux_of_the_single_layer_is_a_first_order_error():
     assert 0.35 < wider / e[-1] < 0.65, (wider, e[-1])    # 1.4e-4, 0.47 of it: about 1 / c
 
 
+def normal_load_fluxes(level, n_nodes=8):
+    """The discrete volume rate per unit force of outward normal loads on a sphere of radius
+    4, zero for the exact operator: a unit force on one node (a contact's concentrated
+    repulsion), averaged over ``n_nodes`` seeded nodes of valence 6, and a uniform pressure of
+    total force 1 (an inflated membrane's tension). Returns ``(node_mean, uniform)``."""
+    from capswim.mesh import volume_gradient
+
+    mesh = icosphere(level, 4.0)
+    g = volume_gradient(mesh.nodes, mesh.faces)
+    normal = mesh.nodes / 4.0
+    valence6 = np.flatnonzero(np.bincount(mesh.faces.ravel()) == 6)
+    chosen = np.random.default_rng(1).choice(valence6, n_nodes, replace=False)
+
+    def flux(f):
+        return float(np.einsum("nd,nd->", g, single_layer(mesh, f, mu=1.0, weights="mixed")))
+
+    node = []
+    for j in chosen:
+        f = np.zeros_like(mesh.nodes)
+        f[j] = normal[j] / mesh.mixed_areas[j]
+        node.append(flux(f))
+    return float(np.mean(node)), flux(normal / mesh.mixed_areas.sum())
+
+
+def test_a_concentrated_and_a_uniform_load_drift_the_volume_alike_at_first_order():
+    """docs/model.md section 7.5: a head-on stall inflates the capsule until the spurious
+    flux of its tension balances that of the contact force; both are first order in h, in a
+    ratio that does not change with h, so the inflation it reaches does not fall with the
+    mesh (only the time to reach it grows)."""
+    levels = (2, 3, 4)
+    node, uniform = np.array([normal_load_fluxes(L) for L in levels]).T
+    h = np.array([icosphere(L, 4.0).mean_edge_length for L in levels])
+    slopes = [np.polyfit(np.log(h), np.log(flux), 1)[0] for flux in (node, uniform)]
+    assert np.all(node > 0) and np.all(uniform > 0), (node, uniform)
+    assert 1.1 < slopes[0] < 1.5 and 0.9 < slopes[1] < 1.2, slopes   # 1.30, 1.04
+    assert 2.2e-3 < uniform[-1] < 2.8e-3, uniform          # 2.51e-3 per unit force at level 4
+    ratio = node / uniform            # 1.43, 1.16, 0.99 (1.02 at level 5: the slopes meet)
+    assert 1.25 < ratio[0] < 1.6 and 0.85 < ratio[-1] < 1.15, ratio
+
+
 @pytest.mark.parametrize("level,tol", [(2, 3e-2), (3, 1e-2)])
 def test_off_surface_translating_sphere_inside_and_outside(level, tol):
     m = icosphere(level)

@@ -35,7 +35,7 @@ import logging
 import sys
 import warnings
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from .errors import BracketError, CliError, CriticalRunFailed, SweepError
 
@@ -338,6 +338,7 @@ def cmd_sweep(args: argparse.Namespace, *, make_problem: Callable | None = None)
     except KeyboardInterrupt:
         print(_INTERRUPTED, file=sys.stderr)
         return EXIT_INTERRUPTED
+    _print_drift_warnings(result.records)
     n = len(plan.cases)
     print(f"sweep: {n} cases, {result.n_completed} completed, {result.n_failed} failed, "
           f"{result.reused} reused; results in {out / 'results.csv'}")
@@ -404,12 +405,29 @@ def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = No
         return EXIT_INTERRUPTED
     for note in res.non_monotone:
         print(f"capswim: warning: non-monotone states: {note}", file=sys.stderr)
+    _print_drift_warnings(_critical_records(Path(args.out)))
     print(f"critical {args.param} ({res.criterion}): "
           f"{res.low!r} < {args.param.rsplit('.', 1)[-1]}_0 <= "
           f"{res.high!r}, estimate {res.estimate:.6g} (width {res.width:.3g}, "
           f"{len(res.evaluations)} runs, {res.rounds} rounds); "
           f"{Path(args.out) / 'critical.json'}")
     return EXIT_OK
+
+
+def _critical_records(out: Path) -> dict:
+    """The runs of ``OUT/critical.json`` by name (empty when it cannot be read)."""
+    from . import io
+
+    doc = io.read_json_if_present(out / io.CRITICAL_FILE) or {}
+    return {r["name"]: r for r in doc.get("runs", []) if isinstance(r, dict) and "name" in r}
+
+
+def _print_drift_warnings(records: Mapping) -> None:
+    """A warning on stderr for each run whose volume drift biases its result."""
+    from .studies.results import drift_warnings
+
+    for line in drift_warnings(records):
+        print(f"capswim: warning: {line}", file=sys.stderr)
 
 
 #: The subcommands' register functions, in the order ``--help`` lists them.

@@ -38,6 +38,8 @@ __all__ = [
     "taylor_deformation",
     "max_damage",
     "volume_drift",
+    "VOLUME_DRIFT_WARNING",
+    "drift_warning",
     "area_drift",
     "sphere_gap",
 ]
@@ -137,6 +139,21 @@ def max_damage(d) -> float:
     if not np.all(np.isfinite(d)) or d.min() < 0.0 or d.max() > 1.0:
         raise ValueError("d must hold finite values in [0, 1]")
     return float(d.max())
+
+
+#: ``|V / V_0 - 1|`` from which a run says that its volume drift biases it
+#: (docs/model.md section 7.5): the flow conserves the volume, so the change is
+#: quadrature error, and in a long head-on stall it inflates the capsule by tens
+#: of per cent and raises the membrane's strains.
+VOLUME_DRIFT_WARNING = 0.05
+
+
+def drift_warning(change: float, t: float | None = None) -> str:
+    """The sentence that flags a relative volume change ``change`` (at time ``t``)."""
+    when = "" if t is None else f" at t = {t:.6g}"
+    return (f"the enclosed volume has changed by {100 * change:+.1f} %{when}; the flow conserves "
+            f"it, so this is quadrature error (docs/model.md section 7.5) and it biases the "
+            f"deformation and the damage; numerics.volume_correction = true removes it")
 
 
 def volume_drift(mesh: Mesh, v0: float) -> float:

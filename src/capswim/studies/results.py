@@ -28,11 +28,12 @@ import tomli_w
 from .. import io
 from .plan import SweepPlan, format_value
 
-__all__ = ["RESULT_COLUMNS", "read_summary", "read_results", "write_plan", "write_results"]
+__all__ = ["RESULT_COLUMNS", "read_summary", "read_results", "write_plan", "write_results",
+           "drift_warnings"]
 
 #: Columns of results.csv after the name and the varied parameters.
 RESULT_COLUMNS = ("state", "d_max", "t_rupture", "t_end", "steps", "min_gap",
-                  "wall_seconds", "status", "reason")
+                  "wall_seconds", "status", "reason", "volume_drift")
 
 
 def read_summary(run_dir: Path | str) -> dict | None:
@@ -49,6 +50,19 @@ def record(summary: Mapping[str, Any] | None, *, status: str | None = None,
     if status is not None:
         rec["status"] = status
     return rec
+
+
+def drift_warnings(records: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """``"NAME: sentence"`` for each run (records by name) whose ``volume_drift``
+    reaches :data:`capswim.diagnostics.VOLUME_DRIFT_WARNING`."""
+    from ..diagnostics import VOLUME_DRIFT_WARNING, drift_warning
+
+    out = []
+    for name, rec in records.items():
+        change = rec.get("volume_drift")
+        if isinstance(change, (int, float)) and abs(change) >= VOLUME_DRIFT_WARNING:
+            out.append(f"{name}: {drift_warning(float(change), rec.get('t_end'))}")
+    return out
 
 
 def _csv_text(columns: Sequence[str], rows: Iterable[Mapping[str, Any]]) -> str:
