@@ -180,7 +180,7 @@ def test_numerical_failure_keeps_the_files_and_raises(tmp_path, monkeypatch):
     assert "numerical failure" in (out / "run.log").read_text()
 
 
-def test_a_volume_drift_past_five_percent_is_logged_where_it_passes(tmp_path, monkeypatch):
+def test_a_volume_drift_past_five_percent_is_logged_where_it_passes(tmp_path, monkeypatch, capsys):
     """The fake capsule's radius is ``4 + 0.12 sin t``, so its volume changes by
     ``(1 + 0.03 sin t)^3 - 1``: it passes +5 % at t = 0.581 and -5 % at t = 3.742,
     first seen by the rows (every 0.05) at t = 0.6 and 3.75; the default
@@ -194,6 +194,13 @@ def test_a_volume_drift_past_five_percent_is_logged_where_it_passes(tmp_path, mo
     assert "by +5.2 % at t = 0.6;" in warned[0] and "by -5.1 % at t = 3.75;" in warned[1]
     assert "numerics.volume_correction = true" in warned[0]
     assert s["volume_drift"] == pytest.approx((1 + 0.03 * math.sin(5.0)) ** 3 - 1, abs=2e-3)
+    # the command line also says it on stderr
+    from capswim.cli import main
+    args = ["run", *[a for item in BASE for a in ("--set", item)], "--set", "run.t_end=1",
+            "--out", str(tmp_path / "cli"), "--quiet"]
+    assert main(args, make_problem=fakesim.make_problem) == 0
+    err = capsys.readouterr().err
+    assert err.count("capswim: WARNING: the enclosed volume has changed by +5.2 % at t = 0.6;") == 1
     monkeypatch.delenv("FAKESIM_BREATHE")
     go(config("run.t_end=5"), tmp_path / "small")
     assert "enclosed volume" not in (tmp_path / "small" / "run.log").read_text()

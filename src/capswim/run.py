@@ -394,7 +394,7 @@ class _Session:
         self.io_seconds += time.perf_counter() - t0
 
     def _warn_drift(self, b: _Bookkeeping, vol: float | None, t: float) -> None:
-        """Log once (when it first passes ``VOLUME_DRIFT_WARNING``) that the volume drift biases the run."""
+        """Log, each time the drift passes ``VOLUME_DRIFT_WARNING``, that it biases the run."""
         if vol is None or b.n_rows == 0 or not b.volume_first or b.volume_last is None:
             return
         before, now = (b.volume_last / b.volume_first - 1.0), (vol / b.volume_first - 1.0)
