@@ -140,7 +140,7 @@ def main(argv: list[str]) -> int:
     parts.append(critical_table(out, "Ca_0 of the pusher at levels (3, 2) with the fit bending scheme",
                                 [("beta = -3, fit", "ca0_32_fit_beta-3")]))
     parts.append(critical_table(out, "Ca_0 at levels (3, 2) with the volume correction",
-                                [(f"beta = {b}, corrected", f"ca0_32_vc_beta{b}") for b in (0, 3)]))
+                                [(f"beta = {b}, corrected", f"ca0_32_vc_beta{b}") for b in (-3, 0, 3)]))
     print("\n".join(parts))
     return 0
 

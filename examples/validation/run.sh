@@ -17,8 +17,8 @@
 #                          neutral case, and the bending modulus varied on the pusher
 #   ca0_32_fit             Ca_0 of the pusher at (3, 2) with capsule.bending_scheme = "fit"
 #   tolerance              (4, 3): the adaptive tolerance 1e-2 against the default 1e-3
-#   ca0_32_vc              Ca_0 of the neutral squirmer and the puller at (3, 2) with the
-#                          volume correction on (numerics.volume_correction = true)
+#   ca0_32_vc              Ca_0 of the three modes at (3, 2) with the volume correction on
+#                          (numerics.volume_correction = true)
 #
 # Every campaign but "bending" uses capsule.bending_scheme = "cotangent" (the default, with
 # which they were measured; the critical searches set it explicitly); "bending" compares it
@@ -118,7 +118,7 @@ for campaign in "$@"; do
                         --set squirmer.beta=-3 --set capsule.bending_scheme=fit ;;
         # a head-on stall inflates the capsule without the correction (+35 % by t = 70 for
         # the puller at Ca = 0.105): how much of Ca_0 is the volume drift's (validation.md 2)
-        ca0_32_vc) ca0 32_vc 0.01 "0:0.09:0.21 3:0.09:0.21" \
+        ca0_32_vc) ca0 32_vc 0.01 "-3:0.13:0.21 0:0.09:0.21 3:0.09:0.21" \
                        --set numerics.volume_correction=true ;;
         *) echo "unknown campaign '$campaign'; see: bash $0" >&2; exit 2 ;;
     esac
