@@ -73,18 +73,20 @@ ca0() {               # ca0 LEVEL_NAME TOL "BETA:LOW:HIGH ..." [capswim critical
 }
 
 theta() {
-    # brackets around the theta = 30 deg values at (4, 3) and (3, 2) (pusher 0.18-0.185,
-    # neutral and puller 0.097-0.105), wide enough for theta to move them by a half; the
-    # search checks both ends, and a wrong guess stops with exit 2 saying which end to move
+    # brackets around the theta = 30 deg values at (4, 3) (pusher 0.18-0.185, neutral and
+    # puller <= 0.08), wide enough for theta to move them by a half or more; the search
+    # checks both ends, and a wrong guess stops with exit 2 saying which end to move. The
+    # pusher at theta = 10 deg already ruptures at 0.1 (t = 6.4): from 0.04-0.1.
     # (theta = 30 deg is campaign ca0_43: the same searches)
-    local level=(--preset paper --set capsule.mesh_level=4)
-    for th in 10 45; do
-        critical "theta_43_beta-3_theta$th" "$EXAMPLES/08_critical.toml" 0.1 0.34 0.01 \
+    local level=(--preset paper --set capsule.mesh_level=4) item th low high beta
+    for item in 10:0.04:0.1 45:0.1:0.34; do
+        IFS=: read -r th low high <<< "$item"
+        critical "theta_43_beta-3_theta$th" "$EXAMPLES/08_critical.toml" "$low" "$high" 0.01 \
             --set squirmer.beta=-3 --set "squirmer.theta_deg=$th" "${level[@]}"
     done
     for beta in 0 3; do
         for th in 10 45; do
-            critical "theta_43_beta${beta}_theta$th" "$EXAMPLES/08_critical.toml" 0.07 0.23 0.01 \
+            critical "theta_43_beta${beta}_theta$th" "$EXAMPLES/08_critical.toml" 0.03 0.23 0.01 \
                 --set "squirmer.beta=$beta" --set "squirmer.theta_deg=$th" "${level[@]}"
         done
     done
