@@ -40,6 +40,7 @@ __all__ = [
     "volume_drift",
     "VOLUME_DRIFT_WARNING",
     "drift_warning",
+    "drift_passed",
     "area_drift",
     "sphere_gap",
 ]
@@ -154,6 +155,16 @@ def drift_warning(change: float, t: float | None = None) -> str:
     return (f"the enclosed volume has changed by {100 * change:+.1f} %{when}; the flow conserves "
             f"it, so this is quadrature error (docs/model.md section 7.5) and it biases the "
             f"deformation and the damage; numerics.volume_correction = true removes it")
+
+
+def drift_passed(v0: float | None, before: float | None, now: float | None) -> float | None:
+    """``now / v0 - 1`` when the volume's relative change reaches
+    :data:`VOLUME_DRIFT_WARNING` between the volumes ``before`` and ``now``
+    (from below), else None (also when a volume is missing)."""
+    if not v0 or before is None or now is None:
+        return None
+    change = now / v0 - 1.0
+    return change if abs(before / v0 - 1.0) < VOLUME_DRIFT_WARNING <= abs(change) else None
 
 
 def volume_drift(mesh: Mesh, v0: float) -> float:

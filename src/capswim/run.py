@@ -384,7 +384,9 @@ class _Session:
         b, t = self.book, float(self.state.t)
         gap = _finite_or_none(row.get("min_gap"))
         vol = _finite_or_none(row.get("volume"))
-        self._warn_drift(b, vol, t)
+        change = diagnostics.drift_passed(b.volume_first, b.volume_last, vol) if b.n_rows else None
+        if change is not None:
+            self.log.warning(diagnostics.drift_warning(change, t))
         self.book = dataclasses.replace(
             b, n_rows=b.n_rows + 1, last_row_t=t,
             next_output=max(b.next_output, _next_index(t, self.config.run.output_interval, self.tol)),
@@ -392,15 +394,6 @@ class _Session:
             volume_first=vol if b.n_rows == 0 else b.volume_first,
             volume_last=vol)
         self.io_seconds += time.perf_counter() - t0
-
-    def _warn_drift(self, b: _Bookkeeping, vol: float | None, t: float) -> None:
-        """Log, each time the drift passes ``VOLUME_DRIFT_WARNING``, that it biases the run."""
-        if vol is None or b.n_rows == 0 or not b.volume_first or b.volume_last is None:
-            return
-        before, now = (b.volume_last / b.volume_first - 1.0), (vol / b.volume_first - 1.0)
-        limit = diagnostics.VOLUME_DRIFT_WARNING
-        if abs(before) < limit <= abs(now):
-            self.log.warning(diagnostics.drift_warning(now, t))
 
     def _snapshot(self) -> None:
         t0 = time.perf_counter()
