@@ -384,7 +384,7 @@ class _Session:
         b, t = self.book, float(self.state.t)
         gap = _finite_or_none(row.get("min_gap"))
         vol = _finite_or_none(row.get("volume"))
-        change = diagnostics.drift_passed(b.volume_first, b.volume_last, vol) if b.n_rows else None
+        change = diagnostics.drift_passed(b.volume_first, b.volume_last, vol)
         if change is not None:
             self.log.warning(diagnostics.drift_warning(change, t))
         self.book = dataclasses.replace(
