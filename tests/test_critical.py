@@ -197,6 +197,18 @@ def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client, ca
     assert n_calls(tmp_path) == len(finer.evaluations) == calls + 2 * (finer.rounds - res.rounds)
 
 
+@pytest.mark.parametrize("content", ["[1, 2]", '{"runs": null}', '{"runs": "x"}', "not json", "",
+                                     '{"runs": [5, {"name": ["l"]}, {"name": "a", "volume_drift": true},'
+                                     ' {"name": "b", "volume_drift": "x"}, {"name": "c"}]}'])
+def test_drift_warnings_of_a_damaged_critical_json_are_none(tmp_path, capsys, content):
+    """What is not a run record with a numeric drift is skipped, never a traceback."""
+    from capswim.cli import _critical_records, _print_drift_warnings
+
+    (tmp_path / "critical.json").write_text(content)
+    _print_drift_warnings(_critical_records(tmp_path))
+    assert capsys.readouterr().err == ""
+
+
 def fake_run_with_onset(config, out_dir, *, resume, progress):
     """fake_run, undamaged below Ca = 0.0712."""
     rec = fake_run(config, out_dir, resume=resume, progress=progress)

@@ -418,8 +418,10 @@ def _critical_records(out: Path) -> dict:
     """The runs of ``OUT/critical.json`` by name (empty when it cannot be read)."""
     from . import io
 
-    doc = io.read_json_if_present(out / io.CRITICAL_FILE) or {}
-    return {r["name"]: r for r in doc.get("runs", []) if isinstance(r, dict) and "name" in r}
+    doc = io.read_json_if_present(out / io.CRITICAL_FILE)
+    runs = doc.get("runs") if isinstance(doc, dict) else None
+    return {r["name"]: r for r in runs if isinstance(r, dict) and isinstance(r.get("name"), str)} \
+        if isinstance(runs, list) else {}
 
 
 def _print_drift_warnings(records: Mapping) -> None:

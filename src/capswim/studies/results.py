@@ -57,11 +57,14 @@ def drift_warnings(records: Mapping[str, Mapping[str, Any]]) -> list[str]:
     reaches :data:`capswim.diagnostics.VOLUME_DRIFT_WARNING`."""
     from ..diagnostics import VOLUME_DRIFT_WARNING, drift_warning
 
+    def number(v):
+        return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
+
     out = []
     for name, rec in records.items():
-        change = rec.get("volume_drift")
-        if isinstance(change, (int, float)) and abs(change) >= VOLUME_DRIFT_WARNING:
-            out.append(f"{name}: {drift_warning(float(change), rec.get('t_end'))}")
+        change = number(rec.get("volume_drift"))
+        if change is not None and abs(change) >= VOLUME_DRIFT_WARNING:
+            out.append(f"{name}: {drift_warning(change, number(rec.get('t_end')))}")
     return out
 
 
