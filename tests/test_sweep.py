@@ -681,4 +681,4 @@ def test_validation_campaign_files_plan_and_the_script_names_them():
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 12 and report.stdout.count("| not run |") == 28
+    assert report.stdout.count("### ") == 13 and report.stdout.count("| not run |") == 30

@@ -141,6 +141,8 @@ def main(argv: list[str]) -> int:
                                 [("beta = -3, fit", "ca0_32_fit_beta-3")]))
     parts.append(critical_table(out, "Ca_0 at levels (3, 2) with the volume correction",
                                 [(f"beta = {b}, corrected", f"ca0_32_vc_beta{b}") for b in (-3, 0, 3)]))
+    parts.append(critical_table(out, "Ca_0 at levels (4, 3) with the volume correction",
+                                [(f"beta = {b}, corrected", f"ca0_43_vc_beta{b}") for b in (0, 3)]))
     print("\n".join(parts))
     return 0
 

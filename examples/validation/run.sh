@@ -19,6 +19,7 @@
 #   tolerance              (4, 3): the adaptive tolerance 1e-2 against the default 1e-3
 #   ca0_32_vc              Ca_0 of the three modes at (3, 2) with the volume correction on
 #                          (numerics.volume_correction = true)
+#   ca0_43_vc              the neutral squirmer's and the puller's at (4, 3), corrected
 #
 # Every campaign but "bending" uses capsule.bending_scheme = "cotangent" (the default, with
 # which they were measured; the critical searches set it explicitly); "bending" compares it
@@ -92,7 +93,7 @@ theta() {
     done
 }
 
-[ $# -ge 1 ] || { sed -n '2,28p' "$0"; exit 2; }
+[ $# -ge 1 ] || { sed -n '2,29p' "$0"; exit 2; }
 for campaign in "$@"; do
     case $campaign in
         shear3) shear 3 0.1 0.5 0.3 1.0 ;;
@@ -122,6 +123,8 @@ for campaign in "$@"; do
         # the puller at Ca = 0.105): how much of Ca_0 is the volume drift's (validation.md 2)
         ca0_32_vc) ca0 32_vc 0.01 "-3:0.13:0.21 0:0.09:0.21 3:0.09:0.21" \
                        --set numerics.volume_correction=true ;;
+        ca0_43_vc) ca0 43_vc 0.01 "0:0.05:0.08 3:0.05:0.08" --preset paper \
+                       --set capsule.mesh_level=4 --set numerics.volume_correction=true ;;
         *) echo "unknown campaign '$campaign'; see: bash $0" >&2; exit 2 ;;
     esac
 done
