@@ -106,8 +106,9 @@ for campaign in "$@"; do
         # ends; a wrong guess stops with exit 2 and says which end to move)
         # (neutral and puller: 0.08 already ruptures at (4, 3), at t = 4.8 and 2.7, far below
         # (3, 2)'s 0.10; the low end 0.05 is a steady head-on contact from t = 5 where the
-        # adaptive step stays at 1e-3 to 5e-3: about 7 hours to t = 150, docs/model.md 7.8)
-        ca0_43) ca0 43 0.01 "-3:0.13:0.21 0:0.05:0.08 3:0.05:0.08" \
+        # adaptive step stays at 1e-3 to 5e-3: about 7 hours to t = 150, docs/model.md 7.8;
+        # the puller ruptures at 0.05 too, at t = 3.03 with the volume correction: from 0.02)
+        ca0_43) ca0 43 0.01 "-3:0.13:0.21 0:0.05:0.08 3:0.02:0.08" \
                     --preset paper --set capsule.mesh_level=4 ;;
         ca0_53) ca0 53 0.02 "-3:0.13:0.21 0:0.04:0.1 3:0.04:0.1" --preset paper ;;
         theta_43) theta ;;
@@ -123,7 +124,9 @@ for campaign in "$@"; do
         # the puller at Ca = 0.105): how much of Ca_0 is the volume drift's (validation.md 2)
         ca0_32_vc) ca0 32_vc 0.01 "-3:0.13:0.21 0:0.09:0.21 3:0.09:0.21" \
                        --set numerics.volume_correction=true ;;
-        ca0_43_vc) ca0 43_vc 0.01 "0:0.05:0.08 3:0.05:0.08" --preset paper \
+        # (the corrected puller ruptures at 0.05 already, at t = 3.03: from 0.02, whose
+        # midpoint with 0.08 is that run)
+        ca0_43_vc) ca0 43_vc 0.01 "0:0.05:0.08 3:0.02:0.08" --preset paper \
                        --set capsule.mesh_level=4 --set numerics.volume_correction=true ;;
         *) echo "unknown campaign '$campaign'; see: bash $0" >&2; exit 2 ;;
     esac
