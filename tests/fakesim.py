@@ -14,8 +14,9 @@ Environment knobs (read when the simulation is made):
 NumericalError at that step), ``FAKESIM_KILL_AT_STEP`` (raise
 :class:`SimulatedKill`, a BaseException the loop does not handle: the
 process "dies" there, as under SIGKILL), ``FAKESIM_SLEEP`` (seconds per step,
-for the real kill test), ``FAKESIM_BREATHE`` (the relative amplitude of the
-capsule's breathing, default 0.01: its radius is about ``R + A sin t``). Used as ``run(..., make_problem=fakesim.make_problem)``,
+for the real kill test), ``FAKESIM_BREATHE`` (the amplitude ``A`` of the
+capsule's breathing, default 0.01: its radius is about ``R + A sin t``).
+Used as ``run(..., make_problem=fakesim.make_problem)``,
 ``capswim.cli.main(argv, make_problem=fakesim.make_problem)``, in a sweep's
 Dask workers (``run_sweep(..., make_problem=fakesim.make_problem)``: a
 module-level function, pickled by reference), and as ``python -m fakesim

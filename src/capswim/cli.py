@@ -420,8 +420,9 @@ def _critical_records(out: Path) -> dict:
 
     doc = io.read_json_if_present(out / io.CRITICAL_FILE)
     runs = doc.get("runs") if isinstance(doc, dict) else None
-    return {r["name"]: r for r in runs if isinstance(r, dict) and isinstance(r.get("name"), str)} \
-        if isinstance(runs, list) else {}
+    if not isinstance(runs, list):
+        return {}
+    return {r["name"]: r for r in runs if isinstance(r, dict) and isinstance(r.get("name"), str)}
 
 
 def _print_drift_warnings(records: Mapping) -> None:
