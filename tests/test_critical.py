@@ -209,6 +209,24 @@ def test_drift_warnings_of_a_damaged_critical_json_are_none(tmp_path, capsys, co
     assert capsys.readouterr().err == ""
 
 
+def test_drift_warnings_of_an_older_search_come_from_its_run_summaries(tmp_path, capsys):
+    """A record written before records held the drift takes it from its run's summary.json;
+    a name that is not a run folder's is never followed."""
+    from capswim.cli import _critical_records, _print_drift_warnings
+
+    for name, drift in (("Ca=0.1", 0.35), ("Ca=0.2", 0.01), ("x", 0.4)):
+        (tmp_path / "runs" / name).mkdir(parents=True)
+        (tmp_path / "runs" / name / "summary.json").write_text(
+            json.dumps({"volume_drift": drift, "t_end": 70.0}))
+    runs = [{"name": "Ca=0.1", "t_end": 71.5}, {"name": "Ca=0.2"}, {"name": "../runs/x"},
+            {"name": "Ca=0.3"}]
+    (tmp_path / "critical.json").write_text(json.dumps({"runs": runs}))
+    _print_drift_warnings(_critical_records(tmp_path))
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(
+        "capswim: warning: Ca=0.1: the enclosed volume has changed by +35.0 % at t = 71.5;"), err
+
+
 def fake_run_with_onset(config, out_dir, *, resume, progress):
     """fake_run, undamaged below Ca = 0.0712."""
     rec = fake_run(config, out_dir, resume=resume, progress=progress)

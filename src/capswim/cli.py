@@ -415,14 +415,24 @@ def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = No
 
 
 def _critical_records(out: Path) -> dict:
-    """The runs of ``OUT/critical.json`` by name (empty when it cannot be read)."""
+    """The runs of ``OUT/critical.json`` by name (empty when it cannot be read), each
+    completed by its run's ``summary.json`` where the record lacks the volume drift
+    (a search finished before records held it)."""
     from . import io
+    from .studies.results import read_summary
 
     doc = io.read_json_if_present(out / io.CRITICAL_FILE)
     runs = doc.get("runs") if isinstance(doc, dict) else None
     if not isinstance(runs, list):
         return {}
-    return {r["name"]: r for r in runs if isinstance(r, dict) and isinstance(r.get("name"), str)}
+    records = {}
+    for r in runs:
+        name = r.get("name") if isinstance(r, dict) else None
+        if not isinstance(name, str) or name in ("", ".", "..") or any(c in name for c in "/\\\0"):
+            continue                     # not a run folder's name: skipped, never followed
+        summary = read_summary(out / io.RUNS_DIR / name) if "volume_drift" not in r else None
+        records[name] = {**(summary if isinstance(summary, dict) else {}), **r}
+    return records
 
 
 def _print_drift_warnings(records: Mapping) -> None:
