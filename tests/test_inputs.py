@@ -333,6 +333,9 @@ def test_time_beyond_a_core_year_is_refused_and_a_core_day_warned():
     paper = cfgmod.load_config(preset="paper")
     note = work.check_work(paper)
     assert note is not None and "core-days" in note and "300000 steps" in note
+    assert "upper bound" not in note
+    adaptive = work.check_work(cfgmod.load_config(preset="paper", overrides=["run.integrator=adaptive"]))
+    assert adaptive.startswith(note) and "an upper bound for run.integrator = 'adaptive'" in adaptive
     with pytest.raises(cfgmod.ConfigError, match=r"about 1\.\d+ core-years .*capsule\.mesh_level = 7"):
         work.check_work(cfgmod.load_config(preset="paper", overrides=["capsule.mesh_level=7"]))
     quick = work.estimate_work(cfgmod.load_config(preset="quick"))

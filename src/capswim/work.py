@@ -11,7 +11,9 @@ The estimates are deliberately rough (within a factor of a few on the
 2-core x86 machine of docs/studies.md: a paper step 0.42 s on one core, a
 quick step about 8 times less):
 
-- steps ``ceil(t_end / dt)`` (the remaining ones on resume);
+- steps ``ceil(t_end / dt)`` (the remaining ones on resume): with the
+  adaptive integrators an upper bound, since they step by at least ``dt``
+  unless a check fails (docs/model.md section 7.8);
 - memory: the dense squirmer matrix ``(3 N_s + 7)^2`` float64, twice (the
   assembled matrix and its LU factors while they are formed);
 - time on one core: the LU factorisation ``2/3 (3 N_s + 7)^3`` flops at
@@ -116,8 +118,13 @@ def check_work(config: Config, *, t_start: float = 0.0) -> str | None:
             f"core-year: lower the mesh levels or run.t_end, or raise run.dt")
     notes = []
     if w.core_seconds > WARN_CORE_SECONDS:
-        notes.append(f"this run is estimated at {_duration(w.core_seconds)} ({w.steps} steps "
-                     f"of about {w.step_seconds:.3g} s on one core)")
+        note = (f"this run is estimated at {_duration(w.core_seconds)} ({w.steps} steps "
+                f"of about {w.step_seconds:.3g} s on one core)")
+        if r.integrator != "midpoint":
+            note += (f", an upper bound for run.integrator = {r.integrator!r}, whose steps are "
+                     f"not shorter than run.dt = {r.dt!r} and were 3 (a long head-on contact) to "
+                     f"40 times (sliding contact, free swimming) longer in docs/validation.md's runs")
+        notes.append(note)
     if w.memory_bytes > 0.5 * ram:
         notes.append(f"the squirmer's dense matrix needs about {gb:.3g} GB of this machine's "
                      f"{ram / 1e9:.3g} GB")
