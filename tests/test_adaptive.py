@@ -161,6 +161,27 @@ def test_adaptive_resume_after_a_kill_is_bit_identical(tmp_path, fake, monkeypat
         assert resumed.summary[key] == whole.summary[key], key
 
 
+@pytest.mark.parametrize("integrator", ["adaptive", "midpoint"])
+def test_a_checkpoint_by_wall_clock_time_resumes_bit_identical(tmp_path, fake, monkeypatch,
+                                                                 integrator):
+    """run.checkpoint_wall_interval: checkpoints at any step (here after every one), off the
+    simulated-time grid, change no output, and a kill loses only the steps since the last."""
+    over = [*BASE, f"run.integrator={integrator}", "run.checkpoint_interval=10.0"]
+    whole = run(load_config(overrides=over), tmp_path / "whole", progress=False)
+    kill_at = whole.summary["steps"] * 3 // 4
+    monkeypatch.setenv("FAKESIM_KILL_AT_STEP", str(kill_at))
+    every_step = load_config(overrides=[*over, "run.checkpoint_wall_interval=1e-9"])
+    with pytest.raises(fakesim.SimulatedKill):
+        run(every_step, tmp_path / "cut", progress=False)
+    fields, book = io.load_checkpoint(tmp_path / "cut" / "checkpoint.npz")
+    assert fields["step"] == kill_at - 1 and 0.5 < fields["t"] < 1.0      # the step before the kill
+    assert book["next_checkpoint"] == 1                                   # the grid's, unchanged
+    monkeypatch.delenv("FAKESIM_KILL_AT_STEP")
+    resumed = run(None, tmp_path / "cut", resume=True, progress=False)
+    assert_same_run(tmp_path / "whole", tmp_path / "cut")
+    assert resumed.summary["steps"] == whole.summary["steps"]
+
+
 def test_midpoint_rule_counts_and_fixed_dt(tmp_path, fake):
     cfg = load_config(overrides=[o for o in BASE if not o.startswith("run.integrator")])
     s = run(cfg, tmp_path / "m", progress=False).summary

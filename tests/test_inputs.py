@@ -300,6 +300,21 @@ def test_resume_may_extend_the_run_and_change_intervals(capsys, tmp_path, finish
                  "only run.t_end")
 
 
+def test_a_checkpoint_without_a_key_added_since_counts_it_as_its_default(tmp_path):
+    """A checkpoint of an earlier capswim lacks the keys added since; they default to what
+    that version did (run.checkpoint_wall_interval: 600 s; capsule.law: neo-Hookean)."""
+    from capswim.resume import config_fingerprint, fingerprint_changes
+    cfg = cfgmod.load_config()
+    old = {k: v for k, v in config_fingerprint(cfg).items()
+           if k not in ("run.checkpoint_wall_interval", "capsule.law")}
+    assert fingerprint_changes(old, cfg, tmp_path) == []
+    faster = cfgmod.load_config(overrides=["run.checkpoint_wall_interval=60"])
+    assert fingerprint_changes(old, faster, tmp_path) == ["run.checkpoint_wall_interval: 600.0 -> 60.0"]
+    skalak = cfgmod.load_config(overrides=["capsule.law=skalak"])
+    with pytest.raises(io.RunDirectoryError, match=r"capsule\.law \('neo-hookean' at the checkpoint"):
+        fingerprint_changes(old, skalak, tmp_path)
+
+
 def test_a_directory_left_by_a_kill_in_its_first_write_is_reused(capsys, tmp_path):
     out = tmp_path / "r"
     out.mkdir()

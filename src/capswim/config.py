@@ -216,7 +216,9 @@ class RunParams:
     ``dt`` the RK2 step (with ``integrator = "adaptive"`` or ``"rkc"``: the first step);
     ``t_end`` the final time; rows of the time series every
     ``output_interval``, snapshots every ``snapshot_interval``, checkpoints
-    every ``checkpoint_interval``; ``stop_on_rupture`` stops the run at the
+    every ``checkpoint_interval`` and also after every
+    ``checkpoint_wall_interval`` seconds of wall-clock time (a long contact
+    can take hours per unit of simulated time); ``stop_on_rupture`` stops the run at the
     first step where ``d_max >= capsule.rupture_damage``. ``integrator``:
     ``"midpoint"`` (fixed ``dt``), ``"adaptive"`` (embedded Runge-Kutta pair
     with error control, docs/model.md section 7) or ``"rkc"`` (Runge-Kutta-
@@ -234,6 +236,7 @@ class RunParams:
     integrator: str = "midpoint"
     tolerance: float = 1e-3
     dt_max: float | None = None
+    checkpoint_wall_interval: float = 600.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -421,6 +424,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "integrator": _choice("midpoint", "adaptive", "rkc"),
         "tolerance": _POSITIVE,
         "dt_max": _Key("float", "> 0 (or unset: no cap)", lambda v: v > 0, optional=True),
+        "checkpoint_wall_interval": _POSITIVE,
     },
     "numerics": {
         "backend": _choice("cpu", "cuda"),
@@ -452,7 +456,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
     "flow": {"kind": "none", "shear_rate": 1.0},
     "run": {"stop_on_rupture": True, "integrator": "midpoint", "tolerance": 1e-3,
-            "dt_max": None},
+            "dt_max": None, "checkpoint_wall_interval": 600.0},
     "numerics": {
         "backend": "cpu", "precision": "float64", "device": 0,
         "near_field_radius": 2.0, "near_singular_radius": 3.0, "singular_points": 8,

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from . import io
-from .config import Config, ConfigError, config_to_dict, config_to_toml, load_config
+from .config import DEFAULTS, Config, ConfigError, config_to_dict, config_to_toml, load_config
 
 __all__ = ["RESUMABLE_KEYS", "config_fingerprint", "fingerprint_changes", "resume_config"]
 
@@ -34,7 +34,7 @@ def _config_differences(a: Config, b: Config) -> list[tuple[str, str]]:
 #: The keys a resume may change (in ``DIR/config.toml``): they decide when the
 #: run stops and what it writes, not the states its steps go through.
 RESUMABLE_KEYS = ("run.t_end", "run.output_interval", "run.snapshot_interval",
-                  "run.checkpoint_interval", "run.stop_on_rupture")
+                  "run.checkpoint_interval", "run.checkpoint_wall_interval", "run.stop_on_rupture")
 
 
 def config_fingerprint(config: Config) -> dict[str, Any]:
@@ -45,7 +45,15 @@ def config_fingerprint(config: Config) -> dict[str, Any]:
 
 
 def fingerprint_changes(stored: Mapping[str, Any], config: Config, out: Path) -> list[str]:
-    """The resumable changes ("key: old -> new"); RunDirectoryError naming any other change."""
+    """The resumable changes ("key: old -> new"); RunDirectoryError naming any other change.
+
+    A key that the stored fingerprint lacks (a checkpoint of an earlier
+    capswim, before the key existed) counts as its default, which is what
+    that version ran with.
+    """
+    defaults = {f"{section}.{key}": value for section, body in DEFAULTS.items()
+                for key, value in body.items()}
+    stored = {**{k: v for k, v in defaults.items() if k not in stored}, **stored}
     now = config_fingerprint(config)
     changed = sorted(k for k in set(stored) | set(now) if stored.get(k) != now.get(k))
     refused = [k for k in changed if k not in RESUMABLE_KEYS]

@@ -6,7 +6,8 @@ directory described in :mod:`capswim.io`: a time-series row every
 ``run.output_interval``, a snapshot every ``run.snapshot_interval``, a
 checkpoint (and a refreshed ``summary.json``) every
 ``run.checkpoint_interval``, all in simulated time, the first of each at
-t = 0. The outer Python loop exists only for these outputs, the progress bar
+t = 0, and a checkpoint also after every ``run.checkpoint_wall_interval``
+seconds of wall-clock time (at any step: it changes no output). The outer Python loop exists only for these outputs, the progress bar
 and the checkpoints; the physics is the stepper's.
 
 Output times are ``k * interval``; an output is due at the first step whose
@@ -82,9 +83,7 @@ class RunFailed(RuntimeError):
 
     def __init__(self, reason: str, out_dir: Path, summary: dict):
         super().__init__(reason)
-        self.reason = reason
-        self.out_dir = out_dir
-        self.summary = summary
+        self.reason, self.out_dir, self.summary = reason, out_dir, summary
 
 
 def membrane_state(d_max: float, rupture_damage: float = 0.9) -> str:
@@ -263,6 +262,7 @@ class _Session:
         self.book = _Bookkeeping()
         self.wall_before = 0.0          # wall time of the earlier sessions (resume)
         self.controller = loop_controller(config.run)     # None: fixed midpoint steps
+        self.checkpoint_wall = wall_start                 # perf_counter() at the last checkpoint
 
     # -- start -------------------------------------------------------------
     def _set(self, state: Any, rates: Any) -> None:
@@ -366,8 +366,9 @@ class _Session:
             self._write_row(dict(self.problem.observe(self.state, self.rates)))
         if self._due(self.book.next_snapshot, r.snapshot_interval):
             self._snapshot()
-        if self._due(self.book.next_checkpoint, r.checkpoint_interval):
-            self._checkpoint()
+        if self._due(self.book.next_checkpoint, r.checkpoint_interval) or \
+                time.perf_counter() - self.checkpoint_wall >= r.checkpoint_wall_interval:
+            self._checkpoint()              # on its grid, or after that much wall-clock time
 
     def final_outputs(self) -> None:
         """A row and a snapshot of the last state (unless already written), and a checkpoint."""
@@ -416,6 +417,7 @@ class _Session:
                                 _next_index(float(self.state.t), self.config.run.checkpoint_interval,
                                             self.tol)))
         self.writer.sync()
+        self.checkpoint_wall = time.perf_counter()
         io.save_checkpoint(self.out / io.CHECKPOINT_FILE, self.state, dataclasses.asdict(self.book),
                            fingerprint=config_fingerprint(self.config))
         self.write_summary("running")
