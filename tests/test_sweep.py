@@ -659,7 +659,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them():
     script = (folder / "run.sh").read_text()
     files = sorted(folder.glob("*.toml"))
     assert {p.name for p in files} == {"sensitivity.toml", "sensitivity_fixed.toml", "fields.toml",
-                                       "bending.toml", "tolerance.toml"}
+                                       "bending.toml", "tolerance.toml", "stall_fixed.toml"}
     for path in files:
         assert f'"$HERE/{path.name}"' in script, path.name
         plan = studies.load_sweep(path)
@@ -672,6 +672,9 @@ def test_validation_campaign_files_plan_and_the_script_names_them():
     assert "--set capsule.bending_scheme=cotangent" in script      # every critical search
     assert len(studies.load_sweep(folder / "sensitivity.toml").cases) == 12
     assert len(studies.load_sweep(folder / "bending.toml").cases) == 6
+    stall = studies.load_sweep(folder / "stall_fixed.toml").cases      # campaign ca0_43's 0.05 run
+    assert {c.config.run.integrator for c in stall} == {"adaptive", "midpoint"}
+    assert {(c.config.capsule.Ca, c.config.squirmer.beta, c.config.run.dt) for c in stall} == {(0.05, 0.0, 5e-4)}
     # no campaign: the usage and exit 2; an unknown one: its name and exit 2
     none = subprocess.run(["bash", str(folder / "run.sh")], capture_output=True, text=True)
     assert none.returncode == 2 and "Campaigns:" in none.stdout
@@ -681,4 +684,4 @@ def test_validation_campaign_files_plan_and_the_script_names_them():
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 13 and report.stdout.count("| not run |") == 30
+    assert report.stdout.count("### ") == 14 and report.stdout.count("| not run |") == 30

@@ -20,6 +20,8 @@
 #   ca0_32_vc              Ca_0 of the three modes at (3, 2) with the volume correction on
 #                          (numerics.volume_correction = true)
 #   ca0_43_vc              the neutral squirmer's and the puller's at (4, 3), corrected
+#   stall_fixed            (4, 3): a head-on stall (neutral, Ca = 0.05) to t = 8, adaptive
+#                          against the fixed reference step
 #
 # Every campaign but "bending" uses capsule.bending_scheme = "cotangent" (the default, with
 # which they were measured; the critical searches set it explicitly); "bending" compares it
@@ -93,7 +95,7 @@ theta() {
     done
 }
 
-[ $# -ge 1 ] || { sed -n '2,29p' "$0"; exit 2; }
+[ $# -ge 1 ] || { sed -n '2,31p' "$0"; exit 2; }
 for campaign in "$@"; do
     case $campaign in
         shear3) shear 3 0.1 0.5 0.3 1.0 ;;
@@ -117,6 +119,7 @@ for campaign in "$@"; do
         fields) sweep "$HERE/fields.toml" fields ;;
         bending) sweep "$HERE/bending.toml" bending ;;
         tolerance) sweep "$HERE/tolerance.toml" tolerance ;;
+        stall_fixed) sweep "$HERE/stall_fixed.toml" stall_fixed ;;
         # a later --set wins: the fit scheme instead of the campaigns' cotangent
         ca0_32_fit) critical ca0_32_fit_beta-3 "$EXAMPLES/08_critical.toml" 0.13 0.21 0.01 \
                         --set squirmer.beta=-3 --set capsule.bending_scheme=fit ;;
