@@ -228,6 +228,29 @@ def test_the_progress_bar_counts_running_cases_not_those_queued_on_a_worker(clie
         client.cancel(futures)
 
 
+def test_the_progress_bar_shows_where_the_pending_runs_are_in_simulated_time(tmp_path):
+    """A lone long run shows its time (hours per unit of time in a head-on stall);
+    several, their share of their spans. Read from the rows' tail, a partial row skipped."""
+    from capswim.studies.execution import simulated_progress
+    from capswim.studies.results import simulated_time
+
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    for d in (a, b):
+        d.mkdir()
+    assert simulated_time(a) is None                                 # no time series yet
+    (a / io.TIMESERIES_FILE).write_text("t,x\n")
+    assert simulated_time(a) is None                                 # the header only
+    rows = "t,x\n" + "".join(f"{0.2 * k:.1f},{k}\n" for k in range(2000)) + "400.2,3"
+    (a / io.TIMESERIES_FILE).write_text(rows)                        # 30 kB, a row being written
+    assert simulated_time(a) == pytest.approx(399.8)
+    (b / io.TIMESERIES_FILE).write_text("t,x\n0.0,1\n25.0,2\n")
+    span = lambda t_end: load_config(overrides=[f"run.t_end={t_end}"])
+    assert simulated_progress({"b": (span(150.0), b)}) == {"t": "25/150"}
+    assert simulated_progress({"b": (span(150.0), b), "c": (span(50.0), c)}) == {"simulated": "12%"}
+    assert simulated_progress({"a": (span(150.0), a)}) == {"t": "150/150"}   # capped at t_end
+    assert simulated_progress({"c": (span(150.0), c)}) == {}
+
+
 # A script run like the ``capswim`` console script: it imports capswim (hence numba)
 # at the top, so every spawned Dask worker, which re-imports the parent's __main__,
 # has read numba's configuration before the Nanny sets NUMBA_NUM_THREADS.

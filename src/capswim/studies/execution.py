@@ -25,9 +25,11 @@ import json
 import os
 import re
 import logging
+import math
 import socket
 import sys
 import threading
+import time
 import uuid
 import warnings
 from collections.abc import Callable, Mapping
@@ -39,7 +41,7 @@ import tomli_w
 from .. import io
 from ..errors import SweepError
 from .plan import Case, SweepPlan
-from .results import read_summary, record, write_plan, write_results
+from .results import read_summary, record, simulated_time, write_plan, write_results
 
 __all__ = ["SweepResult", "thread_environment", "run_case", "open_client", "cuda_gpus",
            "n_workers", "run_cases", "check_reusable", "run_sweep"]
@@ -325,6 +327,7 @@ def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict
     records: dict[str, dict] = {}
     failed = 0
     total = total if total is not None else len(jobs)
+    simulated, read_at = {}, -math.inf
     with tqdm(total=total, initial=initial, desc=desc, unit="run", disable=not progress,
               dynamic_ncols=True, file=sys.stderr) as bar:
         pending = set(futures)
@@ -345,8 +348,36 @@ def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict
                 on_done(name, rec)
                 bar.update(1)
             running = _count_running(client, {f.key for f in pending})
-            bar.set_postfix(running=running, failed=failed, refresh=True)
+            if done:
+                read_at = -math.inf             # the pending runs changed: read them again
+            if progress and time.monotonic() - read_at >= PROGRESS_READ_EVERY:
+                simulated = simulated_progress({futures[f]: jobs[futures[f]] for f in pending})
+                read_at = time.monotonic()
+            bar.set_postfix(running=running, failed=failed, **simulated, refresh=True)
     return records
+
+
+#: Seconds between two readings of the pending runs' simulated time by the progress bar.
+PROGRESS_READ_EVERY = 20.0
+
+
+def simulated_progress(jobs: Mapping[str, tuple]) -> dict[str, str]:
+    """The progress bar's simulated time of pending ``jobs`` (name -> (config, case_dir)):
+    ``{"t": "34.2/150"}`` for one run (the time of its last row against ``run.t_end``),
+    ``{"simulated": "23%"}`` for several (their rows' times over their ``t_end``), ``{}``
+    before any has a row. A long run (hours per unit of time in a head-on contact) shows
+    where it is."""
+    done = span = 0.0
+    seen = False
+    for config, case_dir in jobs.values():
+        t, t_end = simulated_time(case_dir), float(config.run.t_end)
+        seen |= t is not None
+        done, span = done + min(t or 0.0, t_end), span + t_end
+    if not seen or span <= 0:
+        return {}
+    if len(jobs) == 1:
+        return {"t": f"{done:.4g}/{span:.4g}"}
+    return {"simulated": f"{100.0 * done / span:.0f}%"}
 
 
 def _count_running(client, keys: set) -> int:

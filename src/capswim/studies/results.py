@@ -29,7 +29,7 @@ from .. import io
 from .plan import SweepPlan, format_value
 
 __all__ = ["RESULT_COLUMNS", "read_summary", "read_results", "write_plan", "write_results",
-           "drift_warnings"]
+           "drift_warnings", "simulated_time"]
 
 #: Columns of results.csv after the name and the varied parameters.
 RESULT_COLUMNS = ("state", "d_max", "t_rupture", "t_end", "steps", "min_gap",
@@ -39,6 +39,26 @@ RESULT_COLUMNS = ("state", "d_max", "t_rupture", "t_end", "steps", "min_gap",
 def read_summary(run_dir: Path | str) -> dict | None:
     """The ``summary.json`` of a run directory, or None when there is none (yet)."""
     return io.read_json_if_present(Path(run_dir) / io.SUMMARY_FILE)
+
+
+def simulated_time(run_dir: Path | str) -> float | None:
+    """The time ``t`` (a_s/U0) of the last complete row of a run's ``timeseries.csv``, or None
+    where it has no row yet; reads only the file's last kilobytes, so it is cheap for any run
+    length and safe while the run appends (a line without its newline is not complete)."""
+    path = Path(run_dir) / io.TIMESERIES_FILE
+    try:
+        with open(path, "rb") as fh:
+            size = fh.seek(0, 2)
+            fh.seek(max(0, size - 4096))
+            lines = fh.read().split(b"\n")[:-1]        # the part after the last newline: partial
+    except OSError:
+        return None
+    for line in reversed(lines[1:] if size > 4096 else lines):     # the first may be cut
+        try:
+            return float(line.split(b",", 1)[0])
+        except ValueError:                             # the header
+            continue
+    return None
 
 
 def record(summary: Mapping[str, Any] | None, *, status: str | None = None,
