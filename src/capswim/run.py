@@ -4,11 +4,11 @@
 ``make_problem=`` argument), steps it to ``run.t_end`` (or to rupture) and, as it goes, writes the run
 directory described in :mod:`capswim.io`: a time-series row every
 ``run.output_interval``, a snapshot every ``run.snapshot_interval``, a
-checkpoint (and a refreshed ``summary.json``) every
-``run.checkpoint_interval``, all in simulated time, the first of each at
-t = 0, and a checkpoint also after every ``run.checkpoint_wall_interval``
-seconds of wall-clock time (at any step: it changes no output). The outer Python loop exists only for these outputs, the progress bar
-and the checkpoints; the physics is the stepper's.
+checkpoint (and a refreshed ``summary.json``) every ``run.checkpoint_interval``,
+all in simulated time, the first of each at t = 0, and a checkpoint also after
+every ``run.checkpoint_wall_interval`` seconds of wall-clock time (at any step:
+it changes no output). The outer Python loop exists only for these outputs,
+the progress bar and the checkpoints; the physics is the stepper's.
 
 Output times are ``k * interval``; an output is due at the first step whose
 time reaches ``k * interval`` (to within ``1e-6 dt``), so with intervals that

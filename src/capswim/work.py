@@ -123,7 +123,8 @@ def check_work(config: Config, *, t_start: float = 0.0) -> str | None:
         if r.integrator != "midpoint":
             note += (f", an upper bound for run.integrator = {r.integrator!r}, whose steps are "
                      f"not shorter than run.dt = {r.dt!r} and were 3 (a long head-on contact) to "
-                     f"40 times (sliding contact, free swimming) longer in docs/validation.md's runs")
+                     f"40 times (sliding contact) longer in docs/validation.md's runs, longer still "
+                     f"away from contact")
         notes.append(note)
     if w.memory_bytes > 0.5 * ram:
         notes.append(f"the squirmer's dense matrix needs about {gb:.3g} GB of this machine's "
