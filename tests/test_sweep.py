@@ -675,7 +675,7 @@ def test_every_study_example_runs_long_enough_for_its_question():
     assert load_config().run.t_end == 10.0                          # the quick demo run
 
 
-def test_validation_campaign_files_plan_and_the_script_names_them():
+def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     import subprocess
 
     folder = EXAMPLES / "validation"
@@ -707,4 +707,15 @@ def test_validation_campaign_files_plan_and_the_script_names_them():
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 14 and report.stdout.count("| not run |") == 30
+    assert report.stdout.count("### ") == 15 and report.stdout.count("| not run |") == 30
+    assert report.stdout.endswith("### Runs in progress\n\nnone\n\n")
+    # a started, unfinished run is listed with where its rows and its checkpoint are
+    started, idle = tmp_path / "ca0_x" / "runs" / "Ca=0.1", tmp_path / "ca0_x" / "runs" / "Ca=0.2"
+    for run in (started, idle):
+        run.mkdir(parents=True)
+        (run / io.CONFIG_FILE).write_text("")
+    (started / io.TIMESERIES_FILE).write_text("t,x\n0.0,1\n2.5,2\n")
+    report = subprocess.run([sys.executable, str(folder / "report.py"), str(tmp_path)],
+                            capture_output=True, text=True)
+    assert "| ca0_x/runs/Ca=0.1 | 2.5 | none | - | - |" in report.stdout
+    assert "Ca=0.2" not in report.stdout                           # never started

@@ -6,7 +6,8 @@ Prints Markdown: the shear benchmark's thresholds per level, Ca_0 per level and
 mode with the rupture time, smallest gap and rupture site of the lowest
 rupture, the theta dependence, and the rows of the sweeps (sensitivity,
 fields, bending). A campaign not run yet is listed as missing; one still running shows
-what has finished. Where the rupture starts: the centroid of the most damaged
+what has finished, and the last table lists the runs in progress with the times of their
+last row and of their checkpoint. Where the rupture starts: the centroid of the most damaged
 element of the last snapshot, as an angle seen from the capsule's centroid,
 from the squirmer's centre (coupled runs) or from the vorticity axis z (shear).
 """
@@ -22,6 +23,7 @@ import numpy as np
 
 from capswim import io
 from capswim.studies import read_results
+from capswim.studies.results import simulated_time
 
 
 def _summary(run_dir: Path) -> dict:
@@ -120,6 +122,27 @@ def sweep_table(out: Path, name: str, title: str) -> str:
                  rows)
 
 
+def in_progress_table(out: Path) -> str:
+    """Every started run of every campaign under ``out`` that has not finished: where its rows
+    and its checkpoint are in simulated time (what the next session continues from)."""
+    rows = []
+    for run in sorted(p.parent for p in out.glob("*/*/*/" + io.CONFIG_FILE)):
+        s = _summary(run)
+        if s.get("status") in ("completed", "failed") or simulated_time(run) is None:
+            continue                        # finished, or never started
+        try:
+            fields, _ = io.load_checkpoint(run / io.CHECKPOINT_FILE)
+            saved = _fmt(float(fields["t"]), ".4g")
+        except Exception:  # noqa: BLE001 - a missing or torn checkpoint: none to resume from
+            saved = "none"
+        rows.append([str(run.relative_to(out)), _fmt(simulated_time(run), ".4g"), saved,
+                     _fmt(s.get("d_max"), ".3g"), _fmt(s.get("volume_drift"), ".2e")])
+    if not rows:
+        return "### Runs in progress\n\nnone\n"
+    return table("Runs in progress", ["run", "last row at t", "checkpoint at t", "d_max",
+                                      "volume drift"], rows)
+
+
 def main(argv: list[str]) -> int:
     out = Path(argv[0] if argv else "runs/validation")
     parts = [critical_table(out, "Capsule in shear: onset of damage and rupture (Ca_shear)",
@@ -144,6 +167,7 @@ def main(argv: list[str]) -> int:
                                 [(f"beta = {b}, corrected", f"ca0_32_vc_beta{b}") for b in (-3, 0, 3)]))
     parts.append(critical_table(out, "Ca_0 at levels (4, 3) with the volume correction",
                                 [(f"beta = {b}, corrected", f"ca0_43_vc_beta{b}") for b in (0, 3)]))
+    parts.append(in_progress_table(out))
     print("\n".join(parts))
     return 0
 
