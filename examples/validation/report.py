@@ -27,7 +27,8 @@ from capswim.studies.results import simulated_time
 
 
 def _summary(run_dir: Path) -> dict:
-    return io.read_json_if_present(run_dir / io.SUMMARY_FILE) or {}
+    s = io.read_json_if_present(run_dir / io.SUMMARY_FILE)
+    return s if isinstance(s, dict) else {}          # missing, torn or not a table: none
 
 
 def damage_site(run_dir: Path) -> str:
@@ -127,15 +128,15 @@ def in_progress_table(out: Path) -> str:
     and its checkpoint are in simulated time (what the next session continues from)."""
     rows = []
     for run in sorted(p.parent for p in out.glob("*/*/*/" + io.CONFIG_FILE)):
-        s = _summary(run)
-        if s.get("status") in ("completed", "failed") or simulated_time(run) is None:
+        s, t = _summary(run), simulated_time(run)
+        if s.get("status") in ("completed", "failed") or t is None:
             continue                        # finished, or never started
         try:
             fields, _ = io.load_checkpoint(run / io.CHECKPOINT_FILE)
             saved = _fmt(float(fields["t"]), ".4g")
         except Exception:  # noqa: BLE001 - a missing or torn checkpoint: none to resume from
             saved = "none"
-        rows.append([str(run.relative_to(out)), _fmt(simulated_time(run), ".4g"), saved,
+        rows.append([str(run.relative_to(out)), _fmt(t, ".4g"), saved,
                      _fmt(s.get("d_max"), ".3g"), _fmt(s.get("volume_drift"), ".2e")])
     if not rows:
         return "### Runs in progress\n\nnone\n"

@@ -372,7 +372,7 @@ def simulated_progress(jobs: Mapping[str, tuple]) -> dict[str, str]:
     for config, case_dir in jobs.values():
         t, t_end = simulated_time(case_dir), float(config.run.t_end)
         seen |= t is not None
-        done, span = done + min(t or 0.0, t_end), span + t_end
+        done, span = done + min(max(t or 0.0, 0.0), t_end), span + t_end
     if not seen or span <= 0:
         return {}
     if len(jobs) == 1:

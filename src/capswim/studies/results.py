@@ -17,8 +17,9 @@ table. The file names are :mod:`capswim.io`'s.
 from __future__ import annotations
 
 import csv
-import json
 import io as _text_io
+import json
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -55,9 +56,11 @@ def simulated_time(run_dir: Path | str) -> float | None:
         return None
     for line in reversed(lines[1:] if size > 4096 else lines):     # the first may be cut
         try:
-            return float(line.split(b",", 1)[0])
-        except ValueError:                             # the header
+            t = float(line.split(b",", 1)[0])
+        except ValueError:                             # the header, or not a row
             continue
+        if math.isfinite(t):
+            return t
     return None
 
 
