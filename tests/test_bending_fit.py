@@ -89,11 +89,9 @@ def test_rigid_correction_is_small():
     """The net force and torque removed are discretisation errors: on the
     deformed mesh the correction is a small part of the load (measured 0.32 %
     at level 3, 0.17 % at 4, 0.086 % at 5)."""
-    from capswim.bending_fit import _fit_kernel
+    from capswim.bending_fit import raw_fit_forces
     mesh = deformed()
-    ptr, idx = two_ring(mesh.topology)
-    raw = _fit_kernel(mesh.nodes, ptr, idx, ring_weights(mesh.topology), mesh.vertex_normals,
-                      mesh.mixed_areas, E_B)
+    raw = raw_fit_forces(mesh, bending_modulus=E_B)
     f = bending_forces(mesh, bending_modulus=E_B, **FIT)
     rel = np.linalg.norm(raw - f) / np.linalg.norm(f)
     assert 2e-3 < rel < 5e-3, rel
@@ -176,3 +174,26 @@ def test_a_folded_two_ring_gives_non_finite_forces():
     x[ring] = x[0] + np.linspace(0.1, 0.5, len(ring))[:, None] * [1.0, 0.0, 0.0]
     f = bending_forces(mesh.with_nodes(x), bending_modulus=1.0, **FIT)
     assert not np.isfinite(f).all()
+
+
+@pytest.mark.parametrize("slope, finite", [(3.0, True), (4.5, False)])
+def test_a_chord_steeper_than_the_limit_gives_non_finite_forces(slope, finite):
+    """A second-ring node of node 0 lifted along node 0's normal until its
+    chord rises at ``slope`` (tan 71.6 and 77.5 deg, about the limit
+    ``MAX_CHORD_SLOPE`` = tan 75 deg): node 0's fits hold below it and give a
+    NaN row above (nearer nodes see steeper chords to the lifted node and fail
+    in both; any NaN row makes the forces non-finite, which stops a run)."""
+    from capswim.bending_fit import MAX_CHORD_SLOPE, raw_fit_forces
+    assert 3.0 < MAX_CHORD_SLOPE < 4.5
+    mesh = icosphere(3, radius=4.0)
+    ptr, idx = two_ring(mesh.topology)
+    first = mesh.topology.neighbors[mesh.topology.neighbors_ptr[0]:mesh.topology.neighbors_ptr[1]]
+    q = np.setdiff1d(idx[ptr[0]:ptr[1]], first)[0]
+    n0 = mesh.vertex_normals[0]
+    d = mesh.nodes[q] - mesh.nodes[0]
+    tangential = np.linalg.norm(d - (d @ n0) * n0)
+    x = mesh.nodes.copy()
+    x[q] += (slope * tangential - d @ n0) * n0
+    raw = raw_fit_forces(mesh.with_nodes(x), bending_modulus=1.0)
+    assert np.isfinite(raw[0]).all() == finite
+    assert not np.isfinite(bending_forces(mesh.with_nodes(x), bending_modulus=1.0, **FIT)).all()

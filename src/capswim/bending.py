@@ -10,8 +10,9 @@ variation gives the force density on the fluid
 ``Laplace_Beltrami(H)`` from local least-squares surface fits on every
 node's two-ring, :mod:`capswim.bending_fit`; the only scheme whose nodal
 force converges pointwise on the icosphere (second order), not the gradient
-of an energy (net force and torque removed exactly); 30-40 times the
-elastic kernel's cost (docs/model.md sections 2.5, 10.4).
+of an energy (net force and torque removed exactly); about 8 times the
+elastic kernel's cost at level 5, 2-4 % of a coupled step (docs/model.md
+sections 2.5, 10.4).
 
 ``scheme="cotangent"`` (the default, the reference work's choice): that
 formula by discrete differential geometry,

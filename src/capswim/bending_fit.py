@@ -49,9 +49,15 @@ cotangent scheme, and let kinks grow in a compressed membrane
 tangent plane the force is NaN (:data:`MAX_CHORD_SLOPE`) and the run stops
 with a numerical error.
 
-:func:`fit_forces` is a Numba kernel (normal equations with a Cholesky
-factorisation per node); :func:`fit_forces_direct` its NumPy twin
-(``numpy.linalg.lstsq`` per node).
+:func:`fit_forces` is a Numba kernel: normal equations from shared moment sums
+and a Cholesky factorisation, for :data:`LANES` nodes at a time (the nodes of
+a batch are the innermost, vectorised index of every loop; two-rings padded
+to one width with zero weights), and the curvature fit folded into one row of
+weights per node, so that ``Laplace_Beltrami(H)`` is a sparse product once
+every ``H`` is known. :func:`fit_forces_direct` is its NumPy twin
+(``numpy.linalg.lstsq`` per node). Cost at level 5: about 8 times the elastic
+kernel (2.2 times less than fitting one node at a time), 2-4 % of a coupled
+step at levels (4, 3) and (5, 3) (docs/model.md section 10.4).
 """
 
 from __future__ import annotations
@@ -63,8 +69,8 @@ import numpy as np
 
 from .mesh import Mesh, Topology
 
-__all__ = ["MIN_NEIGHBOURS", "SECOND_RING_WEIGHT", "two_ring", "ring_weights", "fit_curvatures",
-           "fit_energy", "fit_forces", "fit_forces_direct"]
+__all__ = ["MIN_NEIGHBOURS", "SECOND_RING_WEIGHT", "two_ring", "ring_weights", "padded_two_ring",
+           "fit_curvatures", "fit_energy", "fit_forces", "raw_fit_forces", "fit_forces_direct"]
 
 #: Monomials ``u^p v^q`` of the height fit (degrees 1-4) and of the
 #: curvature fit (degrees 1-3; both through the node), in this order.
@@ -252,9 +258,7 @@ def fit_forces_direct(mesh: Mesh, *, bending_modulus: float) -> np.ndarray:
 _HP = np.array(HEIGHT_POWERS, dtype=np.int64)
 _FP = np.array(FIELD_POWERS, dtype=np.int64)
 #: Highest degree of a moment ``sum_j u^a v^b`` the two fits need (twice the height fit's).
-_MOMENT_DEGREE = 8
-
-
+_DEGREE = 8
 #: The fits hold where the two-ring is a graph over the tangent plane: a ring node whose
 #: chord from the node is steeper than this (tan 75 deg) marks the fit as broken (NaN).
 #: Measured: the cotangent runs of docs/validation.md reach 38 deg at levels (4, 3), 46 deg
@@ -262,171 +266,278 @@ _MOMENT_DEGREE = 8
 #: 60 deg stopped the fit run of that case at t = 134); the kink of the first, unweighted fit
 #: scheme reached 90 deg before its broken fits passed for a rupture.
 MAX_CHORD_SLOPE = 2.0 + 3.0 ** 0.5           # tan 75 deg
-#: Nodes per chunk of the parallel loops (each chunk allocates its scratch once).
-_CHUNK = 64
+#: Nodes fitted together. Every loop of the kernel runs over such a batch innermost, so that
+#: the small dense algebra of many nodes shares vector instructions and its dependency chains
+#: interleave. The batch size reaches the kernel as an argument: with a trip count known at
+#: compile time LLVM unrolls the loops and, unable to prove that the scratch arrays do not
+#: alias, leaves them scalar. Measured at level 5 on one thread: 26, 13, 10, 8.9 and 9.0 ms
+#: for 4, 8, 16, 32 and 64 nodes a batch (one node at a time: 23 ms).
+LANES = 32
+_PADDED: "weakref.WeakKeyDictionary[Topology, tuple]" = weakref.WeakKeyDictionary()
 
 
-@numba.njit(cache=True)
-def _moments(u, v, wt, out, pv):
-    """``out[a, b] = sum_j wt_j u_j^a v_j^b`` for ``a + b <= 8`` (``out (9, 9)``, the rest
-    zero); ``pv (9,)`` scratch."""
-    out[:, :] = 0.0
-    for j in range(u.shape[0]):
-        pv[0] = wt[j]
-        for p in range(1, _MOMENT_DEGREE + 1):
-            pv[p] = pv[p - 1] * v[j]
-        pa = 1.0                                # u_j^a
-        for a in range(_MOMENT_DEGREE + 1):
-            for b in range(_MOMENT_DEGREE + 1 - a):
-                out[a, b] += pa * pv[b]
-            pa *= u[j]
+def padded_two_ring(topology: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`two_ring` as rows of one width (cached per topology).
+
+    Returns ``ring (N, w)`` (node indices; a shorter ring is padded with the
+    node itself), ``weights (N, w)`` (:func:`ring_weights`; zero on the
+    padding, which then adds nothing to a fit) and ``counts (N,)`` (the true
+    ring sizes, as floats).
+    """
+    if topology not in _PADDED:
+        ptr, idx = two_ring(topology)
+        wts = ring_weights(topology)
+        sizes = np.diff(ptr)
+        ring = np.repeat(np.arange(topology.n_nodes), sizes.max()).reshape(topology.n_nodes, -1)
+        weights = np.zeros(ring.shape)
+        for i in range(topology.n_nodes):
+            ring[i, :sizes[i]] = idx[ptr[i]:ptr[i + 1]]
+            weights[i, :sizes[i]] = wts[ptr[i]:ptr[i + 1]]
+        _PADDED[topology] = (ring.astype(np.int64), weights, sizes.astype(np.float64))
+    return _PADDED[topology]
 
 
-@numba.njit(cache=True)
-def _fit_moments(u, v, wt, values, moments, powers, out, g, r, pu, pv):
-    """Weighted least-squares coefficients ``out (k,)`` of the monomials ``u^p v^q``, ``(p, q)``
-    the rows of ``powers (k, 2)`` (no constant), through ``(u_j, v_j, values_j)`` (weights ``wt``);
-    the normal matrix from the ``moments`` of :func:`_moments`. ``g (>= k, >= k)``,
-    ``r (>= k)``, ``pu``, ``pv`` (``>= degree + 1``) scratch. False where it is singular."""
-    k = powers.shape[0]
-    for p in range(k):
-        r[p] = 0.0
+_JIT = dict(cache=True, fastmath={"contract"})
+
+
+@numba.njit(**_JIT)
+def _local_coordinates(x, n0, ring, counts, node, frame, U, V, W, inv_s, bad, nl):
+    """For each lane ``b``: node ``node[b]``'s tangent frame ``frame[:, b] = (t1, t2, n0)``
+    (9 values), its ring's coordinates ``U[j, 1, b], V[j, 1, b], W[j, b]`` (``u, v, w``, not yet
+    scaled), the inverse scale ``inv_s[b]`` (1 / the RMS chord) and ``bad[b]`` where a chord is
+    steeper than :data:`MAX_CHORD_SLOPE`."""
+    slope2 = MAX_CHORD_SLOPE ** 2
+    for b in range(nl):
+        i = node[b]
+        nx, ny, nz = n0[i, 0], n0[i, 1], n0[i, 2]
+        k = 0
+        if abs(ny) < abs(nx):
+            k = 1
+        if abs(nz) < abs(n0[i, k]):
+            k = 2
+        ax, ay, az = (1.0 if k == 0 else 0.0), (1.0 if k == 1 else 0.0), (1.0 if k == 2 else 0.0)
+        t1x, t1y, t1z = ny * az - nz * ay, nz * ax - nx * az, nx * ay - ny * ax   # n0 x axis
+        norm = np.sqrt(t1x * t1x + t1y * t1y + t1z * t1z)
+        t1x, t1y, t1z = t1x / norm, t1y / norm, t1z / norm
+        t2x, t2y, t2z = ny * t1z - nz * t1y, nz * t1x - nx * t1z, nx * t1y - ny * t1x
+        frame[0, b], frame[1, b], frame[2, b] = t1x, t1y, t1z
+        frame[3, b], frame[4, b], frame[5, b] = t2x, t2y, t2z
+        frame[6, b], frame[7, b], frame[8, b] = nx, ny, nz
+        ss = 0.0
+        steep = False
+        for j in range(ring.shape[1]):
+            q = ring[i, j]
+            d0, d1, d2 = x[q, 0] - x[i, 0], x[q, 1] - x[i, 1], x[q, 2] - x[i, 2]
+            u = d0 * t1x + d1 * t1y + d2 * t1z
+            v = d0 * t2x + d1 * t2y + d2 * t2z
+            w = d0 * nx + d1 * ny + d2 * nz
+            U[j, 1, b], V[j, 1, b], W[j, b] = u, v, w
+            ss += d0 * d0 + d1 * d1 + d2 * d2
+            steep = steep or w * w > slope2 * (u * u + v * v)
+        inv_s[b] = 1.0 / np.sqrt(ss / counts[i])
+        bad[b] = steep
+
+
+@numba.njit(**_JIT)
+def _moments(U, V, W, WT, inv_s, mom, r, nl):
+    """Scale the coordinates by ``inv_s``, fill the powers ``U[j, p, b] = u_j^p`` (``V``: of
+    ``v``), and accumulate the weighted moments ``mom[a, e, b] = sum_j wt_j u_j^a v_j^e``
+    (``a + e <= 8``) and the height fit's right-hand side ``r[p, b]``."""
+    mom[:, :, :] = 0.0
+    r[:, :] = 0.0
+    for j in range(U.shape[0]):
+        for b in range(nl):
+            U[j, 1, b] *= inv_s[b]
+            V[j, 1, b] *= inv_s[b]
+            W[j, b] *= inv_s[b]
+            U[j, 0, b] = 1.0
+            V[j, 0, b] = 1.0
+        for p in range(2, _DEGREE + 1):
+            for b in range(nl):
+                U[j, p, b] = U[j, p - 1, b] * U[j, 1, b]
+                V[j, p, b] = V[j, p - 1, b] * V[j, 1, b]
+        for a in range(_DEGREE + 1):
+            for e in range(_DEGREE + 1 - a):
+                for b in range(nl):
+                    mom[a, e, b] += WT[j, b] * U[j, a, b] * V[j, e, b]
+        for p in range(_HP.shape[0]):
+            pa, pe = _HP[p, 0], _HP[p, 1]
+            for b in range(nl):
+                r[p, b] += WT[j, b] * W[j, b] * U[j, pa, b] * V[j, pe, b]
+
+
+@numba.njit(**_JIT)
+def _normal_matrix(mom, powers, g, nl):
+    """Lower triangle of the normal matrix of the monomials ``powers (k, 2)`` from the moments."""
+    for p in range(powers.shape[0]):
         for q in range(p + 1):
-            g[p, q] = moments[powers[p, 0] + powers[q, 0], powers[p, 1] + powers[q, 1]]
-    top = powers[k - 1, 1] + 1                # the highest degree + 1
-    for j in range(u.shape[0]):
-        pu[0], pv[0] = values[j] * wt[j], 1.0
-        for p in range(1, top):
-            pu[p], pv[p] = pu[p - 1] * u[j], pv[p - 1] * v[j]
-        for p in range(k):
-            r[p] += pu[powers[p, 0]] * pv[powers[p, 1]]
-    return _solve_normal(g, r, k, out)
+            a, e = powers[p, 0] + powers[q, 0], powers[p, 1] + powers[q, 1]
+            for b in range(nl):
+                g[p, q, b] = mom[a, e, b]
 
 
-@numba.njit(cache=True)
-def _solve_normal(g, r, k, out):
-    """Solve ``g c = r`` (``g`` symmetric positive definite, lower triangle used, ``k x k``)
-    by Cholesky in place; False where a pivot is not positive (a singular fit)."""
+@numba.njit(**_JIT)
+def _cholesky_solve(g, r, k, out, bad, nl):
+    """Solve ``g[:k, :k, b] out[:k, b] = r[:k, b]`` in every lane (``g`` symmetric positive
+    definite, lower triangle used and overwritten by the factor); ``bad[b]`` set where a
+    pivot is not positive (a singular fit)."""
+    d = np.empty(nl)
     for p in range(k):
-        d = g[p, p]
+        for b in range(nl):
+            d[b] = g[p, p, b]
         for q in range(p):
-            d -= g[p, q] * g[p, q]
-        if not d > 1e-12 * g[p, p]:
-            return False
-        d = np.sqrt(d)
-        g[p, p] = d
+            for b in range(nl):
+                d[b] -= g[p, q, b] * g[p, q, b]
+        for b in range(nl):
+            bad[b] = bad[b] or not d[b] > 1e-12 * g[p, p, b]
+            d[b] = 1.0 / np.sqrt(abs(d[b]) + 1e-300)
+            g[p, p, b] = d[b]                               # the inverse pivot
         for t in range(p + 1, k):
-            acc = g[t, p]
             for q in range(p):
-                acc -= g[t, q] * g[p, q]
-            g[t, p] = acc / d
+                for b in range(nl):
+                    g[t, p, b] -= g[t, q, b] * g[p, q, b]
+            for b in range(nl):
+                g[t, p, b] *= d[b]
     for p in range(k):
-        acc = r[p]
+        for b in range(nl):
+            out[p, b] = r[p, b]
         for q in range(p):
-            acc -= g[p, q] * out[q]
-        out[p] = acc / g[p, p]
+            for b in range(nl):
+                out[p, b] -= g[p, q, b] * out[q, b]
+        for b in range(nl):
+            out[p, b] *= g[p, p, b]
     for p in range(k - 1, -1, -1):
-        acc = out[p]
         for q in range(p + 1, k):
-            acc -= g[q, p] * out[q]
-        out[p] = acc / g[p, p]
-    return True
+            for b in range(nl):
+                out[p, b] -= g[q, p, b] * out[q, b]
+        for b in range(nl):
+            out[p, b] *= g[p, p, b]
+
+
+@numba.njit(**_JIT)
+def _geometry(c, frame, inv_s, node, H, rest, nrm, lb, nl):
+    """From the height coefficients ``c (14, nl)``: ``H``, ``rest = 2 H (H^2 - K)`` and the
+    fitted normal of each lane's node, and ``lb (9, nl)``, the functional that maps the
+    curvature fit's coefficients to ``Laplace_Beltrami(H)`` (step 2 of the module docstring)."""
+    for b in range(nl):
+        i, s1 = node[b], inv_s[b]
+        hu, hv, huu, huv, hvv = c[0, b], c[1, b], 2.0 * c[2, b] * s1, c[3, b] * s1, 2.0 * c[4, b] * s1
+        gg = 1.0 + hu * hu + hv * hv
+        h = ((1.0 + hv * hv) * huu - 2.0 * hu * hv * huv + (1.0 + hu * hu) * hvv) / (
+            2.0 * gg ** 1.5)
+        H[i] = h
+        rest[i] = 2.0 * h * (h * h - (huu * hvv - huv * huv) / (gg * gg))
+        sg = 1.0 / np.sqrt(gg)
+        for d in range(3):
+            nrm[i, d] = (frame[6 + d, b] - hu * frame[d, b] - hv * frame[3 + d, b]) * sg
+        g11, g12, g22 = (1.0 + hv * hv) / gg, -hu * hv / gg, (1.0 + hu * hu) / gg   # g^ab
+        trace = g11 * huu + 2.0 * g12 * huv + g22 * hvv
+        # g^ab (f_ab - Gamma^c_ab f_c), f_u = f0 s1, f_uu = 2 f2 s1^2, f_uv = f3 s1^2, ...
+        lb[0, b] = -(g11 * hu + g12 * hv) * trace * s1
+        lb[1, b] = -(g12 * hu + g22 * hv) * trace * s1
+        lb[2, b], lb[3, b], lb[4, b] = 2.0 * g11 * s1 * s1, 2.0 * g12 * s1 * s1, 2.0 * g22 * s1 * s1
+        for p in range(5, lb.shape[0]):
+            lb[p, b] = 0.0
+
+
+@numba.njit(**_JIT)
+def _laplacian_rows(y, U, V, WT, node, L, acc, nl):
+    """``L[i, j] = wt_j sum_p y_p u_j^a v_j^e``: ``Laplace_Beltrami(H)_i = sum_j L_ij (H_j - H_i)``
+    with ``y (9, nl)`` the solution of the curvature fit's normal equations for ``lb``."""
+    for j in range(U.shape[0]):
+        for b in range(nl):
+            acc[b] = 0.0
+        for p in range(_FP.shape[0]):
+            pa, pe = _FP[p, 0], _FP[p, 1]
+            for b in range(nl):
+                acc[b] += y[p, b] * U[j, pa, b] * V[j, pe, b]
+        for b in range(nl):
+            L[node[b], j] = WT[j, b] * acc[b]
+
+
+@numba.njit(cache=True, fastmath={"contract"}, parallel=True)
+def _fit_kernel(x, ring, weights, counts, n0, areas, eb, nl):
+    """Nodal ``q_b A_i n_i`` before the rigid correction, ``(N, 3)``; NaN rows where a fit
+    fails. ``ring, weights, counts`` from :func:`padded_two_ring`; ``nl`` nodes per batch."""
+    n, width = ring.shape
+    nh, nf = _HP.shape[0], _FP.shape[0]
+    H, rest = np.empty(n), np.empty(n)
+    nrm = np.empty((n, 3))
+    ok = np.empty(n, dtype=np.bool_)
+    L = np.empty((n, width))
+    for batch in numba.prange((n + nl - 1) // nl):
+        node = np.empty(nl, dtype=np.int64)
+        for b in range(nl):
+            node[b] = min(batch * nl + b, n - 1)            # the last batch repeats node n - 1
+        frame, inv_s, bad = np.empty((9, nl)), np.empty(nl), np.zeros(nl, dtype=np.bool_)
+        U, V = np.empty((width, _DEGREE + 1, nl)), np.empty((width, _DEGREE + 1, nl))
+        W, WT = np.empty((width, nl)), np.empty((width, nl))
+        for j in range(width):
+            for b in range(nl):
+                WT[j, b] = weights[node[b], j]
+        mom, g = np.empty((_DEGREE + 1, _DEGREE + 1, nl)), np.empty((nh, nh, nl))
+        r, c, lb, y = np.empty((nh, nl)), np.empty((nh, nl)), np.empty((nf, nl)), np.empty((nf, nl))
+        _local_coordinates(x, n0, ring, counts, node, frame, U, V, W, inv_s, bad, nl)
+        _moments(U, V, W, WT, inv_s, mom, r, nl)
+        _normal_matrix(mom, _HP, g, nl)                     # step 1: the height fit
+        _cholesky_solve(g, r, nh, c, bad, nl)
+        _geometry(c, frame, inv_s, node, H, rest, nrm, lb, nl)
+        _normal_matrix(mom, _FP, g, nl)                     # step 2: the curvature fit's rows
+        _cholesky_solve(g, lb, nf, y, bad, nl)
+        _laplacian_rows(y, U, V, WT, node, L, np.empty(nl), nl)
+        for b in range(nl):
+            ok[node[b]] = not bad[b]
+    out = np.empty((n, 3))
+    for i in numba.prange(n):
+        acc = 0.0
+        for j in range(width):
+            acc += L[i, j] * (H[ring[i, j]] - H[i])
+        q = -2.0 * eb * (acc + rest[i]) * areas[i] if ok[i] else np.nan
+        out[i, 0], out[i, 1], out[i, 2] = q * nrm[i, 0], q * nrm[i, 1], q * nrm[i, 2]
+    return out
 
 
 @numba.njit(cache=True)
-def _local_coordinates(x, i, ptr, idx, n0, uu, vv, ww, frame):
-    """Node i's frame ``frame[i] = (t1, t2)`` and the scaled ``u, v, w`` of its ring; the scale,
-    negative where a ring node's chord is steeper than :data:`MAX_CHORD_SLOPE`."""
-    k = 0
-    for d in range(1, 3):
-        if abs(n0[i, d]) < abs(n0[i, k]):
-            k = d
-    nx, ny, nz = n0[i, 0], n0[i, 1], n0[i, 2]
-    ax, ay, az = (1.0 if k == 0 else 0.0), (1.0 if k == 1 else 0.0), (1.0 if k == 2 else 0.0)
-    t1x, t1y, t1z = ny * az - nz * ay, nz * ax - nx * az, nx * ay - ny * ax   # n0 x axis
-    norm = np.sqrt(t1x * t1x + t1y * t1y + t1z * t1z)
-    t1x, t1y, t1z = t1x / norm, t1y / norm, t1z / norm
-    t2x, t2y, t2z = ny * t1z - nz * t1y, nz * t1x - nx * t1z, nx * t1y - ny * t1x
-    frame[i, 0, 0], frame[i, 0, 1], frame[i, 0, 2] = t1x, t1y, t1z
-    frame[i, 1, 0], frame[i, 1, 1], frame[i, 1, 2] = t2x, t2y, t2z
-    ss = 0.0
-    steep = False
-    for j in range(ptr[i], ptr[i + 1]):
-        d0, d1, d2 = x[idx[j], 0] - x[i, 0], x[idx[j], 1] - x[i, 1], x[idx[j], 2] - x[i, 2]
-        uu[j] = d0 * t1x + d1 * t1y + d2 * t1z
-        vv[j] = d0 * t2x + d1 * t2y + d2 * t2z
-        ww[j] = d0 * nx + d1 * ny + d2 * nz
-        ss += d0 * d0 + d1 * d1 + d2 * d2
-        steep = steep or ww[j] * ww[j] > MAX_CHORD_SLOPE ** 2 * (uu[j] * uu[j] + vv[j] * vv[j])
-    s = np.sqrt(ss / (ptr[i + 1] - ptr[i]))
-    for j in range(ptr[i], ptr[i + 1]):
-        uu[j] /= s
-        vv[j] /= s
-        ww[j] /= s
-    return -s if steep else s
-
-
-@numba.njit(cache=True, parallel=True)
-def _fit_kernel(x, ptr, idx, wts, n0, areas, eb):
-    """Nodal ``q_b A_i n_i`` before the rigid correction, ``(N, 3)``; NaN rows where a fit fails."""
-    n = x.shape[0]
-    nh, nf = _HP.shape[0], _FP.shape[0]
-    uu, vv, ww = np.empty(idx.shape[0]), np.empty(idx.shape[0]), np.empty(idx.shape[0])
-    scale = np.empty(n)
-    frame = np.empty((n, 2, 3))
-    geo = np.empty((n, 5))
-    H, K = np.empty(n), np.empty(n)
-    nrm = np.empty((n, 3))
-    ok = np.ones(n, dtype=np.bool_)
-    moments = np.empty((n, _MOMENT_DEGREE + 1, _MOMENT_DEGREE + 1))
-    chunks = (n + _CHUNK - 1) // _CHUNK
-    for ch in numba.prange(chunks):                             # step 1: height fits
-        c, g, r = np.empty(nh), np.empty((nh, nh)), np.empty(nh)
-        pu, pv = np.empty(_MOMENT_DEGREE + 1), np.empty(_MOMENT_DEGREE + 1)
-        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
-            s = _local_coordinates(x, i, ptr, idx, n0, uu, vv, ww, frame)
-            steep = s < 0.0
-            s = abs(s)
-            scale[i] = s
-            lo, hi = ptr[i], ptr[i + 1]
-            _moments(uu[lo:hi], vv[lo:hi], wts[lo:hi], moments[i], pv)
-            ok[i] = _fit_moments(uu[lo:hi], vv[lo:hi], wts[lo:hi], ww[lo:hi], moments[i], _HP,
-                                 c, g, r, pu, pv) and not steep
-            hu, hv, huu, huv, hvv = c[0], c[1], 2.0 * c[2] / s, c[3] / s, 2.0 * c[4] / s
-            geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4] = hu, hv, huu, huv, hvv
-            gg = 1.0 + hu * hu + hv * hv
-            H[i] = ((1.0 + hv * hv) * huu - 2.0 * hu * hv * huv + (1.0 + hu * hu) * hvv) / (
-                2.0 * gg ** 1.5)
-            K[i] = (huu * hvv - huv * huv) / (gg * gg)
-            sg = np.sqrt(gg)
-            for d in range(3):
-                nrm[i, d] = (n0[i, d] - hu * frame[i, 0, d] - hv * frame[i, 1, d]) / sg
-    out = np.empty((n, 3))
-    width = 0
+def _rigid_correction(nodes, areas, forces):
+    """Numba twin of :func:`_remove_rigid`: ``forces - A_i (a + omega x (x_i - x_A))``."""
+    n = nodes.shape[0]
+    total = areas.sum()
+    xa = np.zeros(3)
+    f = np.zeros(3)
     for i in range(n):
-        width = max(width, ptr[i + 1] - ptr[i])
-    for ch in numba.prange(chunks):                             # step 2: Laplace-Beltrami of H
-        f, g, r = np.empty(nf), np.empty((nf, nf)), np.empty(nf)
-        pu, pv, hring = np.empty(_MOMENT_DEGREE + 1), np.empty(_MOMENT_DEGREE + 1), np.empty(width)
-        for i in range(ch * _CHUNK, min(n, (ch + 1) * _CHUNK)):
-            lo, hi = ptr[i], ptr[i + 1]
-            for j in range(lo, hi):
-                hring[j - lo] = H[idx[j]] - H[i]
-            good = ok[i] and _fit_moments(uu[lo:hi], vv[lo:hi], wts[lo:hi], hring[:hi - lo],
-                                          moments[i], _FP, f, g, r, pu, pv)
-            s = scale[i]
-            hu, hv, huu, huv, hvv = geo[i, 0], geo[i, 1], geo[i, 2], geo[i, 3], geo[i, 4]
-            fu, fv = f[0] / s, f[1] / s
-            fuu, fuv, fvv = 2.0 * f[2] / (s * s), f[3] / (s * s), 2.0 * f[4] / (s * s)
-            det = 1.0 + hu * hu + hv * hv
-            g11, g12, g22 = (1.0 + hv * hv) / det, -hu * hv / det, (1.0 + hu * hu) / det
-            lb = (g11 * fuu + 2.0 * g12 * fuv + g22 * fvv) - (
-                (g11 * hu + g12 * hv) * fu + (g12 * hu + g22 * hv) * fv) * (
-                g11 * huu + 2.0 * g12 * huv + g22 * hvv)
-            q = -2.0 * eb * (lb + 2.0 * H[i] * (H[i] * H[i] - K[i])) * areas[i]
-            for d in range(3):
-                out[i, d] = q * nrm[i, d] if good else np.nan
+        for d in range(3):
+            xa[d] += areas[i] * nodes[i, d]
+            f[d] += forces[i, d]
+    xa /= total
+    a = f / total
+    torque = np.zeros(3)
+    inertia = np.zeros((3, 3))
+    for i in range(n):
+        r0, r1, r2 = nodes[i, 0] - xa[0], nodes[i, 1] - xa[1], nodes[i, 2] - xa[2]
+        torque[0] += r1 * forces[i, 2] - r2 * forces[i, 1]
+        torque[1] += r2 * forces[i, 0] - r0 * forces[i, 2]
+        torque[2] += r0 * forces[i, 1] - r1 * forces[i, 0]
+        rr = r0 * r0 + r1 * r1 + r2 * r2
+        r = (r0, r1, r2)
+        for d in range(3):
+            inertia[d, d] += areas[i] * rr
+            for e in range(3):
+                inertia[d, e] -= areas[i] * r[d] * r[e]
+    omega = np.linalg.solve(inertia, torque)
+    out = np.empty_like(forces)
+    for i in range(n):
+        r0, r1, r2 = nodes[i, 0] - xa[0], nodes[i, 1] - xa[1], nodes[i, 2] - xa[2]
+        out[i, 0] = forces[i, 0] - areas[i] * (a[0] + omega[1] * r2 - omega[2] * r1)
+        out[i, 1] = forces[i, 1] - areas[i] * (a[1] + omega[2] * r0 - omega[0] * r2)
+        out[i, 2] = forces[i, 2] - areas[i] * (a[2] + omega[0] * r1 - omega[1] * r0)
     return out
+
+
+def raw_fit_forces(mesh: Mesh, *, bending_modulus: float) -> np.ndarray:
+    """:func:`fit_forces` before the rigid correction, ``(N, 3)`` (Numba)."""
+    ring, weights, counts = padded_two_ring(mesh.topology)
+    return _fit_kernel(mesh.nodes, ring, weights, counts, mesh.vertex_normals, mesh.mixed_areas,
+                       float(bending_modulus), LANES)
 
 
 def fit_forces(mesh: Mesh, *, bending_modulus: float) -> np.ndarray:
@@ -439,9 +550,7 @@ def fit_forces(mesh: Mesh, *, bending_modulus: float) -> np.ndarray:
     which the time loop reports as a non-finite membrane load (a numerical
     failure, never a rupture).
     """
-    ptr, idx = two_ring(mesh.topology)
-    raw = _fit_kernel(mesh.nodes, ptr, idx, ring_weights(mesh.topology), mesh.vertex_normals,
-                      mesh.mixed_areas, float(bending_modulus))
+    raw = raw_fit_forces(mesh, bending_modulus=bending_modulus)
     if not np.isfinite(raw).all():
         return raw
-    return _remove_rigid(mesh.nodes, mesh.mixed_areas, raw)
+    return _rigid_correction(mesh.nodes, mesh.mixed_areas, raw)
