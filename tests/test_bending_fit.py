@@ -197,3 +197,25 @@ def test_a_chord_steeper_than_the_limit_gives_non_finite_forces(slope, finite):
     raw = raw_fit_forces(mesh.with_nodes(x), bending_modulus=1.0)
     assert np.isfinite(raw[0]).all() == finite
     assert not np.isfinite(bending_forces(mesh.with_nodes(x), bending_modulus=1.0, **FIT)).all()
+
+
+def test_curvature_ignores_a_kinked_tangential_motion():
+    """Nodes of a sphere twisted about z by ``0.3 max(0, z/R - 0.1)``: the
+    surface is unchanged but the map from the reference has a derivative jump
+    (like the strain jump at a damaged element's edge). The fits see only the
+    surface: ``H`` stays at the untwisted error (2.18e-5 of ``1/R`` at level 4,
+    measured 2.23e-5) and the force at the sphere's discretisation error
+    (9.5e-5, measured 1.04e-4, of ``24 E_b / R^3``). A fit of the positions over
+    the reference tangent coordinates errs by 1.05e-2 here
+    (``benchmarks/bench_fit_chart.py``)."""
+    mesh = icosphere(4, radius=4.0)
+    phi = 0.3 * np.maximum(0.0, mesh.nodes[:, 2] / 4.0 - 0.1)
+    c, s = np.cos(phi), np.sin(phi)
+    x0, y0 = mesh.nodes[:, 0], mesh.nodes[:, 1]
+    x = np.column_stack([c * x0 - s * y0, s * x0 + c * y0, mesh.nodes[:, 2]])
+    assert np.abs(x - mesh.nodes).max() > 0.1 * mesh.mean_edge_length
+    twisted = mesh.with_nodes(x)
+    H, _, _ = fit_curvatures(twisted)
+    assert 1.5e-5 < np.abs(4.0 * H + 1.0).max() < 3e-5
+    q = bending_force_density(twisted, bending_modulus=1.0, **FIT)
+    assert 7e-5 < np.abs(q).max() / (24 / 4**3) < 1.3e-4

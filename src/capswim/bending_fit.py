@@ -421,7 +421,8 @@ def _geometry(c, frame, inv_s, node, H, rest, nrm, lb, nl):
     curvature fit's coefficients to ``Laplace_Beltrami(H)`` (step 2 of the module docstring)."""
     for b in range(nl):
         i, s1 = node[b], inv_s[b]
-        hu, hv, huu, huv, hvv = c[0, b], c[1, b], 2.0 * c[2, b] * s1, c[3, b] * s1, 2.0 * c[4, b] * s1
+        hu, hv = c[0, b], c[1, b]
+        huu, huv, hvv = 2.0 * c[2, b] * s1, c[3, b] * s1, 2.0 * c[4, b] * s1
         gg = 1.0 + hu * hu + hv * hv
         h = ((1.0 + hv * hv) * huu - 2.0 * hu * hv * huv + (1.0 + hu * hu) * hvv) / (
             2.0 * gg ** 1.5)
