@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import sys
 import time
@@ -249,6 +250,20 @@ def test_the_progress_bar_shows_where_the_pending_runs_are_in_simulated_time(tmp
     assert simulated_progress({"b": (span(150.0), b), "c": (span(50.0), c)}) == {"simulated": "12%"}
     assert simulated_progress({"a": (span(150.0), a)}) == {"t": "150/150"}   # capped at t_end
     assert simulated_progress({"c": (span(150.0), c)}) == {}
+
+
+def test_into_a_log_file_the_progress_bar_redraws_every_30_s_or_when_a_run_ends():
+    """On a terminal the bar redraws at every poll (2 s); into a batch job's log each
+    redraw is a line, so there it waits 30 s unless a run has just finished (a 7-hour
+    run wrote 12 600 lines)."""
+    from capswim.studies.execution import LOG_REDRAW_EVERY, redraw_due
+
+    assert LOG_REDRAW_EVERY == 30.0
+    assert redraw_due(True, False, 2.0)                          # terminal: every poll
+    assert not redraw_due(False, False, 29.9)                    # log: not yet
+    assert redraw_due(False, False, 30.0)
+    assert redraw_due(False, True, 2.0)                          # a run has finished
+    assert redraw_due(False, False, math.inf)                    # the first draw
 
 
 # A script run like the ``capswim`` console script: it imports capswim (hence numba)

@@ -327,9 +327,11 @@ def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict
     records: dict[str, dict] = {}
     failed = 0
     total = total if total is not None else len(jobs)
-    simulated, read_at = {}, -math.inf
+    simulated, read_at, drawn_at = {}, -math.inf, -math.inf
+    interactive = bool(getattr(sys.stderr, "isatty", lambda: False)())
     with tqdm(total=total, initial=initial, desc=desc, unit="run", disable=not progress,
-              dynamic_ncols=True, file=sys.stderr) as bar:
+              dynamic_ncols=True, file=sys.stderr,
+              mininterval=0.1 if interactive else LOG_REDRAW_EVERY) as bar:
         pending = set(futures)
         while pending:
             try:
@@ -353,8 +355,23 @@ def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict
             if progress and time.monotonic() - read_at >= PROGRESS_READ_EVERY:
                 simulated = simulated_progress({futures[f]: jobs[futures[f]] for f in pending})
                 read_at = time.monotonic()
-            bar.set_postfix(running=running, failed=failed, **simulated, refresh=True)
+            now = time.monotonic()
+            if redraw_due(interactive, bool(done), now - drawn_at):
+                bar.set_postfix(running=running, failed=failed, **simulated, refresh=True)
+                drawn_at = now
     return records
+
+
+#: Seconds between two redraws of the progress bar when stderr is not a terminal (a batch
+#: job's log file): each redraw there is a new line of the log.
+LOG_REDRAW_EVERY = 30.0
+
+
+def redraw_due(interactive: bool, finished: bool, since: float) -> bool:
+    """Whether the progress bar redraws now: always on a terminal; into a log file when a
+    run has just finished or :data:`LOG_REDRAW_EVERY` seconds after the last redraw
+    (``since``, seconds)."""
+    return interactive or finished or since >= LOG_REDRAW_EVERY
 
 
 #: Seconds between two readings of the pending runs' simulated time by the progress bar.
