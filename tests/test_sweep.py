@@ -17,6 +17,7 @@ import types
 from pathlib import Path
 
 import cloudpickle
+import numpy as np
 import pytest
 
 from capswim import io, studies
@@ -722,7 +723,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 15 and report.stdout.count("| not run |") == 30
+    assert report.stdout.count("### ") == 16 and report.stdout.count("| not run |") == 30
     assert report.stdout.endswith("### Runs in progress\n\nnone\n\n")
     # a started, unfinished run is listed with where its rows and its checkpoint are
     started, idle = tmp_path / "ca0_x" / "runs" / "Ca=0.1", tmp_path / "ca0_x" / "runs" / "Ca=0.2"
@@ -734,3 +735,15 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
                             capture_output=True, text=True)
     assert "| ca0_x/runs/Ca=0.1 | 2.5 | none | - | - |" in report.stdout
     assert "Ca=0.2" not in report.stdout                           # never started
+    # the longest flat stretch of a damage history that grew again after it
+    sys.path.insert(0, str(folder))
+    try:
+        from report import longest_plateau
+    finally:
+        sys.path.remove(str(folder))
+    t = np.linspace(0.0, 100.0, 501)
+    w = np.interp(t, [0, 5, 10, 12, 40, 60, 100], [0, 2, 3, 3.002, 3.002, 6, 6])
+    start, end, growth = longest_plateau(t, w)                     # 10-40, then 3 -> 6
+    assert (start, end) == pytest.approx((10.0, 40.0), abs=1e-9)
+    assert growth == pytest.approx(2.0, rel=1e-3)
+    assert np.isnan(longest_plateau(t, np.minimum(t, 20.0))[0])    # flat only at the end

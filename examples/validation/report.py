@@ -7,7 +7,8 @@ mode with the rupture time, smallest gap and rupture site of the lowest
 rupture, the theta dependence, and the rows of the sweeps (sensitivity,
 fields, bending). A campaign not run yet is listed as missing; one still running shows
 what has finished, and the last table lists the runs in progress with the times of their
-last row and of their checkpoint. Where the rupture starts: the centroid of the most damaged
+last row and of their checkpoint; the one before lists the finished runs whose damage grew
+again after staying flat for 10 time units or more. Where the rupture starts: the centroid of the most damaged
 element of the last snapshot, as an angle seen from the capsule's centroid,
 from the squirmer's centre (coupled runs) or from the vorticity axis z (shear).
 """
@@ -123,6 +124,53 @@ def sweep_table(out: Path, name: str, title: str) -> str:
                  rows)
 
 
+#: Time units the damage history must stay flat for :func:`late_damage_table` to list a run.
+PLATEAU = 10.0
+
+
+def longest_plateau(t: np.ndarray, w: np.ndarray, *, rel: float = 1e-3) -> tuple[float, float, float]:
+    """The longest stretch ``(start, end)`` over which the damage history ``w`` (``w_max``,
+    non-decreasing, at the times ``t``) stayed within ``rel`` of its value at the start and
+    after which it grew again, with the factor ``w[-1] / w(end)`` it grew by after it;
+    ``(nan, nan, 1.0)`` where it never grew after a flat stretch."""
+    best = (math.nan, math.nan, 1.0)
+    start = 0
+    for k in range(1, len(t)):
+        if w[k] > w[start] * (1.0 + rel) + 1e-12:
+            if k - 1 > start and t[k - 1] - t[start] > (0.0 if math.isnan(best[0]) else
+                                                       best[1] - best[0]):
+                best = (float(t[start]), float(t[k - 1]), float(w[-1] / max(w[k - 1], 1e-300)))
+            start = k
+    return best
+
+
+def late_damage_table(out: Path) -> str:
+    """Every finished run whose damage history stayed flat for at least :data:`PLATEAU` time
+    units and then grew again by 1 % or more: why a flat damage history is no reason to stop a
+    run early."""
+    rows = []
+    for run in sorted(p.parent for p in out.glob("*/*/*/" + io.SUMMARY_FILE)):
+        s = _summary(run)
+        if s.get("status") != "completed":
+            continue
+        try:
+            d = np.genfromtxt(run / io.TIMESERIES_FILE, delimiter=",", names=True)
+            t, w = np.atleast_1d(d["t"]), np.atleast_1d(d["w_max"])
+        except Exception:  # noqa: BLE001 - no rows or no damage column: nothing to show
+            continue
+        start, end, growth = longest_plateau(t, w)
+        if not (end - start >= PLATEAU and growth >= 1.01):
+            continue
+        rows.append([str(run.relative_to(out)), str(s.get("state", "-")),
+                     f"{start:.1f}-{end:.1f}", _fmt(growth, ".3g"), _fmt(float(t[-1]), ".4g"),
+                     _fmt(s.get("volume_drift"), ".2e")])
+    title = f"Damage that grew again after staying flat for {PLATEAU:g} time units or more"
+    if not rows:
+        return f"### {title}\n\nnone\n"
+    return table(title, ["run", "state", "w_max flat from t to t", "w_max grew after by",
+                         "t_end", "volume drift"], rows)
+
+
 def in_progress_table(out: Path) -> str:
     """Every started run of every campaign under ``out`` that has not finished: where its rows
     and its checkpoint are in simulated time (what the next session continues from)."""
@@ -168,6 +216,7 @@ def main(argv: list[str]) -> int:
                                 [(f"beta = {b}, corrected", f"ca0_32_vc_beta{b}") for b in (-3, 0, 3)]))
     parts.append(critical_table(out, "Ca_0 at levels (4, 3) with the volume correction",
                                 [(f"beta = {b}, corrected", f"ca0_43_vc_beta{b}") for b in (0, 3)]))
+    parts.append(late_damage_table(out))
     parts.append(in_progress_table(out))
     print("\n".join(parts))
     return 0
