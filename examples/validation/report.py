@@ -7,10 +7,11 @@ mode with the rupture time, smallest gap and rupture site of the lowest
 rupture, the theta dependence, and the rows of the sweeps (sensitivity,
 fields, bending). A campaign not run yet is listed as missing; one still running shows
 what has finished, and the last table lists the runs in progress with the times of their
-last row and of their checkpoint; the one before lists the finished runs whose damage grew
-again after staying flat for 10 time units or more. Where the rupture starts: the centroid of the most damaged
-element of the last snapshot, as an angle seen from the capsule's centroid,
-from the squirmer's centre (coupled runs) or from the vorticity axis z (shear).
+last row and of their checkpoint; the one before lists the finished runs whose damage
+grew again after staying flat for 10 time units or more. Where the rupture starts: the
+centroid of the most damaged element of the last snapshot, as an angle seen from the
+capsule's centroid, from the squirmer's centre (coupled runs) or from the vorticity axis z
+(shear).
 """
 
 from __future__ import annotations
@@ -133,12 +134,11 @@ def longest_plateau(t: np.ndarray, w: np.ndarray, *, rel: float = 1e-3) -> tuple
     non-decreasing, at the times ``t``) stayed within ``rel`` of its value at the start and
     after which it grew again, with the factor ``w[-1] / w(end)`` it grew by after it;
     ``(nan, nan, 1.0)`` where it never grew after a flat stretch."""
-    best = (math.nan, math.nan, 1.0)
-    start = 0
+    best, length, start = (math.nan, math.nan, 1.0), 0.0, 0
     for k in range(1, len(t)):
-        if w[k] > w[start] * (1.0 + rel) + 1e-12:
-            if k - 1 > start and t[k - 1] - t[start] > (0.0 if math.isnan(best[0]) else
-                                                       best[1] - best[0]):
+        if w[k] > w[start] * (1.0 + rel) + 1e-12:          # it grows again at t[k]
+            if t[k - 1] - t[start] > length:
+                length = t[k - 1] - t[start]
                 best = (float(t[start]), float(t[k - 1]), float(w[-1] / max(w[k - 1], 1e-300)))
             start = k
     return best
