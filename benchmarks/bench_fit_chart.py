@@ -78,6 +78,9 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--levels", type=int, nargs="+", default=[3, 4, 5])
     args = parser.parse_args(argv)
+    if not all(1 <= level <= 6 for level in args.levels):
+        parser.error(f"--levels: each level must be 1-6 (a two-ring needs level >= 1), "
+                     f"got {args.levels}")
     print("twist                  level  height fit max|H+1|  reference-chart fit max|H+1|   ratio")
     for level in args.levels:
         table(level)
