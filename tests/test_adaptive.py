@@ -215,36 +215,6 @@ def test_a_jump_of_the_rates_is_accepted_not_chased(smooth):
     assert not rec.jump and rec.rejected == 1 and smooth_error.steps[-1] <= 0.005
 
 
-def test_with_jump_growth_a_jump_doubles_the_rejected_step(smooth):
-    """``run.jump_growth``: after a jump the next step is twice the rejected one, and a halved
-    retry within the tolerance whose error did not fall (the head-on stall's errors of
-    0.8-1.15 at every step) counts as a jump; a truncation error is chased as without it."""
-    _, s0, r0 = smooth
-    ctrl = adaptive.Controller(tolerance=1e-3, dt_first=0.01, dt_floor=1e-6, jump_growth=True)
-    start = adaptive.ControllerState(0.01)
-    jumpy = _Jumpy(lambda h: 3.0 + 1e4 * h ** 2)           # a floor above the tolerance
-    _, _, cs, rec = adaptive.advance(jumpy, s0, r0, ctrl, start, t_target=1.0)
-    assert rec.jump and rec.rejected == 1 and cs.dt_next == 0.02
-    flat = _Jumpy(lambda h: 1.1 if h > 0.006 else 0.9)      # within the tolerance once halved
-    _, _, cs, rec = adaptive.advance(flat, s0, r0, ctrl, start, t_target=1.0)
-    assert rec.jump and rec.rejected == 1 and flat.steps == [0.01, 0.005] and cs.dt_next == 0.02
-    without = dataclasses.replace(ctrl, jump_growth=False)  # the default: the retry's own size
-    _, _, cs, rec = adaptive.advance(_Jumpy(flat.error), s0, r0, without, start, t_target=1.0)
-    assert not rec.jump and cs.dt_next <= 0.005
-    capped = dataclasses.replace(ctrl, dt_max=0.015)
-    _, _, cs, _ = adaptive.advance(_Jumpy(jumpy.error), s0, r0, capped, start, t_target=1.0)
-    assert cs.dt_next == 0.015
-    smooth_error = _Jumpy(lambda h: 3e4 * h ** 2)           # a truncation error: chased
-    _, _, cs, rec = adaptive.advance(smooth_error, s0, r0, ctrl, start, t_target=1.0)
-    assert not rec.jump and rec.rejected == 1 and cs.dt_next < 0.01
-
-
-def test_jump_growth_reaches_the_controller_from_the_config():
-    on = load_config(overrides=["run.integrator='adaptive'", "run.jump_growth=true"])
-    assert adaptive.controller_for(on.run).jump_growth
-    assert not adaptive.controller_for(load_config().run).jump_growth
-
-
 def test_at_most_run_dt_a_step_is_accepted_whatever_its_error(smooth):
     _, s0, r0 = smooth
     noisy = _Jumpy(lambda h: 5.0 if h > 0.004 else 0.3 + 1e3 * h)   # noise can mimic truncation

@@ -197,11 +197,7 @@ class Controller:
     the controller never proposes less (the jumps of the rates, module
     docstring, are not resolved by shorter steps); only a failed check
     shrinks a step below it, down to ``dt_floor``. ``scheme``: ``"bs32"``
-    (:func:`trial`) or ``"rkc"`` (:func:`capswim.rkc.trial`). ``jump_growth``
-    (``run.jump_growth``): a halved retry whose error did not fall below
-    ``JUMP_RATIO`` of the rejected one marks a jump even when it is within the
-    tolerance, and after a jump the next step is twice the rejected one
-    (without it: the rejected one).
+    (:func:`trial`) or ``"rkc"`` (:func:`capswim.rkc.trial`).
     """
 
     tolerance: float
@@ -214,7 +210,6 @@ class Controller:
     grow: float = 5.0
     shrink: float = 0.2
     scheme: str = "bs32"
-    jump_growth: bool = False
 
     def cap(self, h: float) -> float:
         return h if self.dt_max is None else min(h, self.dt_max)
@@ -263,8 +258,7 @@ def controller_for(run_params, *, scheme: Tableau = DEFAULT_SCHEME) -> Controlle
     rkc = getattr(run_params, "integrator", "adaptive") == "rkc"
     return Controller(tolerance=run_params.tolerance, dt_first=first, dt_floor=1e-3 * run_params.dt,
                       dt_max=run_params.dt_max, order=_ORDER["rkc"] if rkc else scheme.order_hat,
-                      dt_accept=first, scheme="rkc" if rkc else "bs32",
-                      jump_growth=bool(getattr(run_params, "jump_growth", False)))
+                      dt_accept=first, scheme="rkc" if rkc else "bs32")
 
 
 def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: ControllerState,
@@ -292,12 +286,10 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
         tr = attempt(state, rates, dt=h, tolerance=ctrl.tolerance,
                      t_new=t_target if landing else None)
         rhs += tr.rhs
-        flat = last is not None and math.isfinite(tr.error) and math.isfinite(last[1]) \
-            and h <= 0.5 * last[0] and tr.error > JUMP_RATIO * last[1]
         if tr.error <= 1.0 or (math.isfinite(tr.error) and h <= ctrl.dt_accept):
-            jump = flat and ctrl.jump_growth
             break
-        if flat:
+        if last is not None and math.isfinite(tr.error) and math.isfinite(last[1]) \
+                and h <= 0.5 * last[0] and tr.error > JUMP_RATIO * last[1]:
             jump = True                     # not a truncation error: a jump of the rates
             break
         rejected += 1
@@ -311,8 +303,8 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
     h_next = ctrl.after_accept(h, tr.error, cstate.err_prev, rejected > 0)
     if landing and h < proposal:
         h_next = max(h_next, proposal)      # a step shortened to land says little about the next
-    if jump:                                # the error does not depend on the step: keep it
-        h_next = ctrl.cap(2.0 * last[0]) if ctrl.jump_growth else last[0]
+    if jump:
+        h_next = last[0]                    # the error does not depend on the step: keep it
     h_next = max(h_next, ctrl.cap(ctrl.dt_accept))
     return (tr.state, tr.rates, ControllerState(h_next, min(tr.error, 1.0)),
             StepRecord(h, rejected, rhs, jump))

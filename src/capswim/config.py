@@ -224,10 +224,7 @@ class RunParams:
     with error control, docs/model.md section 7) or ``"rkc"`` (Runge-Kutta-
     Chebyshev with the same error control, section 7.8); ``tolerance`` the local
     error allowed per unit simulated time (a_s); ``dt_max`` the largest
-    adaptive step (None: no cap); ``jump_growth``: after a step whose error did
-    not fall when the step was halved (a jump of the rates, not a truncation
-    error), the next step is twice the rejected one instead of the rejected one
-    (docs/model.md section 7.8).
+    adaptive step (None: no cap).
     """
 
     dt: float
@@ -240,7 +237,6 @@ class RunParams:
     tolerance: float = 1e-3
     dt_max: float | None = None
     checkpoint_wall_interval: float = 600.0
-    jump_growth: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -429,7 +425,6 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "tolerance": _POSITIVE,
         "dt_max": _Key("float", "> 0 (or unset: no cap)", lambda v: v > 0, optional=True),
         "checkpoint_wall_interval": _POSITIVE,
-        "jump_growth": _BOOL,
     },
     "numerics": {
         "backend": _choice("cpu", "cuda"),
@@ -461,7 +456,7 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     },
     "flow": {"kind": "none", "shear_rate": 1.0},
     "run": {"stop_on_rupture": True, "integrator": "midpoint", "tolerance": 1e-3,
-            "dt_max": None, "checkpoint_wall_interval": 600.0, "jump_growth": False},
+            "dt_max": None, "checkpoint_wall_interval": 600.0},
     "numerics": {
         "backend": "cpu", "precision": "float64", "device": 0,
         "near_field_radius": 2.0, "near_singular_radius": 3.0, "singular_points": 8,
