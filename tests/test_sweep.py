@@ -255,8 +255,8 @@ def test_the_progress_bar_shows_where_the_pending_runs_are_in_simulated_time(tmp
 
 def test_into_a_log_file_the_progress_bar_redraws_every_30_s_or_when_a_run_ends():
     """On a terminal the bar redraws at every poll (2 s); into a batch job's log each
-    redraw is a line, so there it waits 30 s unless a run has just finished (a 7-hour
-    run wrote 12 600 lines)."""
+    redraw is a line, so there it waits 30 s unless a run has just finished (at one
+    line every 2 s, a 7-hour stall would write 12 600)."""
     from capswim.studies.execution import LOG_REDRAW_EVERY, redraw_due
 
     assert LOG_REDRAW_EVERY == 30.0
