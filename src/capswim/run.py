@@ -44,7 +44,6 @@ import logging
 import math
 import os
 import platform
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -58,7 +57,7 @@ from .adaptive import loop_controller, loop_step, loop_summary, loop_work, step_
 from .kernels import check_backend
 from .config import Config, config_from_dict, config_to_toml, load_config
 from .resume import RESUMABLE_KEYS, config_fingerprint, fingerprint_changes, resume_config
-from .timing import add_timings
+from .timing import LOG_REDRAW_EVERY, add_timings, stderr_is_terminal
 
 __all__ = ["run", "RunResult", "RunFailed", "membrane_state", "RESUMABLE_KEYS", "config_fingerprint"]
 
@@ -462,10 +461,10 @@ class _Session:
     def _progress(self):
         t_end = self.config.run.t_end
         # on a terminal the bar redraws often; into a log file (a batch job) every 30 s
-        interactive = bool(getattr(sys.stderr, "isatty", lambda: False)())
+        interactive = stderr_is_terminal()
         bar = tqdm(total=t_end, initial=min(float(self.state.t), t_end), unit="t",
                    disable=not self.show_progress, dynamic_ncols=True, leave=True,
-                   mininterval=0.5 if interactive else 30.0,
+                   mininterval=0.5 if interactive else LOG_REDRAW_EVERY,
                    bar_format="{l_bar}{bar}| t={n:.3f}/{total:.3f} [{elapsed}<{remaining}{postfix}]")
         self._bar_t = float(self.state.t)
         try:

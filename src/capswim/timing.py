@@ -8,12 +8,13 @@ nothing lives at module level. The run loop sums the mappings.
 
 from __future__ import annotations
 
+import sys
 import time
 from contextlib import contextmanager
 from types import MappingProxyType
 from typing import Iterator, Mapping
 
-__all__ = ["Clock", "add_timings"]
+__all__ = ["Clock", "add_timings", "LOG_REDRAW_EVERY", "stderr_is_terminal"]
 
 
 class Clock:
@@ -42,3 +43,13 @@ def add_timings(total: Mapping[str, float], more: Mapping[str, float]) -> dict[s
     for k, v in more.items():
         out[k] = out.get(k, 0.0) + float(v)
     return out
+
+
+#: Seconds between two redraws of a progress bar when stderr is not a terminal (a batch
+#: job's log file, where every redraw is a new line): the run's bar and the sweep's.
+LOG_REDRAW_EVERY = 30.0
+
+
+def stderr_is_terminal() -> bool:
+    """Whether stderr, where the progress bars draw, is a terminal (not a log file)."""
+    return bool(getattr(sys.stderr, "isatty", lambda: False)())

@@ -40,6 +40,7 @@ import tomli_w
 
 from .. import io
 from ..errors import SweepError
+from ..timing import LOG_REDRAW_EVERY, stderr_is_terminal
 from .plan import Case, SweepPlan
 from .results import read_summary, record, simulated_time, write_plan, write_results
 
@@ -328,7 +329,7 @@ def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict
     failed = 0
     total = total if total is not None else len(jobs)
     simulated, read_at, drawn_at = {}, -math.inf, -math.inf
-    interactive = bool(getattr(sys.stderr, "isatty", lambda: False)())
+    interactive = stderr_is_terminal()
     with tqdm(total=total, initial=initial, desc=desc, unit="run", disable=not progress,
               dynamic_ncols=True, file=sys.stderr,
               mininterval=0.1 if interactive else LOG_REDRAW_EVERY) as bar:
@@ -360,11 +361,6 @@ def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict
                 bar.set_postfix(running=running, failed=failed, **simulated, refresh=True)
                 drawn_at = now
     return records
-
-
-#: Seconds between two redraws of the progress bar when stderr is not a terminal (a batch
-#: job's log file): each redraw there is a new line of the log.
-LOG_REDRAW_EVERY = 30.0
 
 
 def redraw_due(interactive: bool, finished: bool, since: float) -> bool:
