@@ -698,12 +698,13 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     script = (folder / "run.sh").read_text()
     files = sorted(folder.glob("*.toml"))
     assert {p.name for p in files} == {"sensitivity.toml", "sensitivity_fixed.toml", "fields.toml",
-                                       "bending.toml", "tolerance.toml", "stall_fixed.toml"}
+                                       "bending.toml", "tolerance.toml", "stall_fixed.toml",
+                                       "step_53.toml"}
     for path in files:
         assert f'"$HERE/{path.name}"' in script, path.name
         plan = studies.load_sweep(path)
         levels = {(c.config.capsule.mesh_level, c.config.squirmer.mesh_level) for c in plan.cases}
-        assert levels == {(4, 3)}, path.name
+        assert levels == ({(5, 3)} if path.name == "step_53.toml" else {(4, 3)}), path.name
         assert {c.config.repulsion.distance for c in plan.cases} >= {"nodes"}
         schemes = {c.config.capsule.bending_scheme for c in plan.cases}
         # the campaigns measured with the cotangent scheme (the default) keep it; "bending" compares
@@ -714,6 +715,11 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     stall = studies.load_sweep(folder / "stall_fixed.toml").cases      # campaign ca0_43's 0.05 run
     assert {c.config.run.integrator for c in stall} == {"adaptive", "midpoint"}
     assert {(c.config.capsule.Ca, c.config.squirmer.beta, c.config.run.dt) for c in stall} == {(0.05, 0.0, 5e-4)}
+    paper = studies.load_sweep(folder / "step_53.toml").cases         # as campaign ca0_53: mixed
+    assert {c.config.run.integrator for c in paper} == {"adaptive", "midpoint"}
+    assert {(c.config.capsule.Ca, c.config.squirmer.beta, c.config.run.dt,
+             c.config.numerics.precision) for c in paper} == {(0.15, -3.0, 5e-4, "mixed")}
+    assert """--set 'numerics.precision="mixed"'""" in script                # ca0_53 and shear5
     # no campaign: the usage and exit 2; an unknown one: its name and exit 2
     none = subprocess.run(["bash", str(folder / "run.sh")], capture_output=True, text=True)
     assert none.returncode == 2 and "Campaigns:" in none.stdout

@@ -22,6 +22,8 @@
 #   ca0_43_vc              the neutral squirmer's and the puller's at (4, 3), corrected
 #   stall_fixed            (4, 3): a head-on stall (neutral, Ca = 0.05) to t = 8, adaptive
 #                          against the fixed reference step
+#   step_53                (5, 3): a pusher's first sliding contact (Ca = 0.15) to t = 6,
+#                          adaptive against the fixed reference step
 #
 # Every campaign but "bending" uses capsule.bending_scheme = "cotangent" (the default, with
 # which they were measured; the critical searches set it explicitly); "bending" compares it
@@ -95,7 +97,7 @@ theta() {
     done
 }
 
-[ $# -ge 1 ] || { sed -n '2,31p' "$0"; exit 2; }
+[ $# -ge 1 ] || { sed -n '2,33p' "$0"; exit 2; }
 for campaign in "$@"; do
     case $campaign in
         shear3) shear 3 0.1 0.5 0.3 1.0 ;;
@@ -112,7 +114,10 @@ for campaign in "$@"; do
         # the puller ruptures at 0.05 too, at t = 3.03 with the volume correction: from 0.02)
         ca0_43) ca0 43 0.01 "-3:0.13:0.21 0:0.05:0.08 3:0.02:0.08" \
                     --preset paper --set capsule.mesh_level=4 ;;
-        ca0_53) ca0 53 0.02 "-3:0.13:0.21 0:0.04:0.1 3:0.04:0.1" --preset paper ;;
+        # (5, 3): far-field sums in mixed precision (as shear5; 0.6-0.7 of the float64 cost,
+        # d_max within 1e-4 relative, docs/performance.md)
+        ca0_53) ca0 53 0.02 "-3:0.13:0.21 0:0.04:0.1 3:0.04:0.1" --preset paper \
+                    --set 'numerics.precision="mixed"' ;;
         theta_43) theta ;;
         sensitivity) sweep "$HERE/sensitivity.toml" sensitivity ;;
         sensitivity_fixed) sweep "$HERE/sensitivity_fixed.toml" sensitivity_fixed ;;
@@ -120,6 +125,7 @@ for campaign in "$@"; do
         bending) sweep "$HERE/bending.toml" bending ;;
         tolerance) sweep "$HERE/tolerance.toml" tolerance ;;
         stall_fixed) sweep "$HERE/stall_fixed.toml" stall_fixed ;;
+        step_53) sweep "$HERE/step_53.toml" step_53 ;;
         # a later --set wins: the fit scheme instead of the campaigns' cotangent
         ca0_32_fit) critical ca0_32_fit_beta-3 "$EXAMPLES/08_critical.toml" 0.13 0.21 0.01 \
                         --set squirmer.beta=-3 --set capsule.bending_scheme=fit ;;
