@@ -16,6 +16,7 @@ import types
 from pathlib import Path
 
 import cloudpickle
+import numpy as np
 import pytest
 
 from capswim import studies
@@ -115,6 +116,147 @@ def test_evaluate_must_answer_every_value():
 
 
 # ---------------------------------------------------------------------------
+# the eager schedule, on a simulated cluster
+# ---------------------------------------------------------------------------
+
+class SimulatedCluster:
+    """``workers`` workers that run the started values first come, first served; a value
+    below ``threshold`` takes ``slow`` time units (a run to t_end), one above ``fast`` (a
+    rupture). ``clock`` is the makespan so far."""
+
+    def __init__(self, threshold, workers, slow=10.0, fast=1.0, states=None):
+        self.threshold, self.workers, self.slow, self.fast = threshold, workers, slow, fast
+        self.states = states or (lambda v: "ruptured" if v >= threshold else "damaged")
+        self.clock, self.queue, self.running, self.started = 0.0, [], {}, []
+
+    def _fill(self):
+        while self.queue and len(self.running) < self.workers:
+            v = self.queue.pop(0)
+            up = self.states(v) == "ruptured"
+            self.running[v] = self.clock + (self.fast if up else self.slow)
+
+    def start(self, value, rnd):
+        self.started.append(value)
+        self.queue.append(value)
+        self._fill()
+
+    def finished(self):
+        t = min(self.running.values())
+        self.clock = t
+        done = sorted(v for v, end in self.running.items() if end == t)
+        for v in done:
+            del self.running[v]
+        self._fill()
+        return [(v, self.states(v)) for v in done]
+
+    def evaluate(self, values):
+        """The rounds schedule on the same cluster: a round ends with its slowest run."""
+        for v in values:
+            self.start(v, None)
+        states = {}
+        while len(states) < len(values):
+            states.update(self.finished())
+        return [states[v] for v in values]
+
+
+def eager(cluster, low=0.05, high=0.15, **kwargs):
+    return studies.eager_search(cluster.start, cluster.finished, low, high,
+                                parallel=cluster.workers, **kwargs)
+
+
+def test_eager_candidates_split_the_widest_gap_the_runs_in_progress_leave():
+    from capswim.studies.critical import eager_candidates
+
+    # of equal gaps the upper one first: there a value not needed in the end is a rupture,
+    # which stops early
+    assert eager_candidates(0.05, 0.15, [], 0.01, 3) == [0.1, 0.125, 0.075]
+    # a run in progress at 0.1 cuts the bracket: the next values halve the two halves
+    assert eager_candidates(0.05, 0.15, [0.1, 0.3], 0.01, 2) == [0.125, 0.075]
+    assert eager_candidates(0.05, 0.15, [0.1, 0.075, 0.125], 0.02, 9) == [
+        0.1375, 0.1125, 0.0875, 0.0625]            # gaps of 0.025, then 0.0125 <= 0.02
+    assert eager_candidates(0.05, 0.15, [], 0.1, 3) == []          # already narrow enough
+    assert eager_candidates(0.05, 0.15, [], 0.01, 0) == []
+    # a run already begun in the gap's middle half is taken instead of the midpoint
+    assert eager_candidates(0.05, 0.15, [], 0.01, 2, preferred=[0.06, 0.09]) == [0.09, 0.12]
+    assert eager_candidates(0.05, 0.15, [], 0.01, 1, preferred=[0.06, 0.13]) == [0.1]
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3, 5])
+@pytest.mark.parametrize("threshold", [0.0513, 0.0937, 0.1, 0.1499])
+def test_eager_search_brackets_the_threshold(workers, threshold):
+    cluster = SimulatedCluster(threshold, workers)
+    res = eager(cluster, tol=0.01)
+    assert res.low < threshold <= res.high and 0 < res.width <= 0.01
+    assert res.non_monotone == () and not cluster.running and not cluster.queue
+    assert cluster.started[:2] == [0.05, 0.15]
+    assert sorted(v for v, _, _ in res.evaluations) == sorted(cluster.started)
+    assert len(set(cluster.started)) == len(cluster.started)              # no value twice
+    if workers == 1:            # one worker: the values of bisection, the rounds schedule's
+        log = []
+        rounds = studies.critical_search(threshold_states(threshold, log), 0.05, 0.15,
+                                         tol=0.01, parallel=1)
+        assert cluster.started == [v for batch in log for v in batch]
+        assert (res.low, res.high) == (rounds.low, rounds.high)
+
+
+@pytest.mark.parametrize("workers, band", [(2, (0.6, 0.75)), (4, (0.55, 0.7)),
+                                           (8, (0.35, 0.5))])
+def test_eager_search_finishes_sooner_than_rounds_when_run_times_differ(workers, band):
+    # runs that do not rupture take 10 times as long as ruptures (they go on to t_end); over
+    # 25 thresholds, eager never takes longer than rounds, 0.70, 0.63 and 0.43 of its time on
+    # average with 2, 4 and 8 workers (measured), and needs fewer runs
+    ratios, runs = [], []
+    for threshold in np.linspace(0.052, 0.148, 25):
+        fast, slow = SimulatedCluster(threshold, workers), SimulatedCluster(threshold, workers)
+        res = eager(fast, tol=0.01)
+        ref = studies.critical_search(slow.evaluate, 0.05, 0.15, tol=0.01, parallel=workers)
+        assert res.low < threshold <= res.high and res.width <= 0.01 and ref.width <= 0.01
+        ratios.append(fast.clock / slow.clock)
+        runs.append((len(fast.started), len(slow.started)))
+    assert max(ratios) <= 1.0 + 1e-12
+    assert band[0] < np.mean(ratios) < band[1], np.mean(ratios)
+    assert sum(a for a, _ in runs) < sum(b for _, b in runs)
+
+
+def test_eager_search_from_a_stall_bracket_waits_for_one_stall_on_three_workers():
+    # docs/validation.md 9: from 0.05-0.08 at (4, 3) the runs that do not rupture stall for
+    # about 7 hours, ruptures take minutes (100 : 1 here); with three workers the eager search
+    # ends after one stall whatever the threshold, k-section rounds after two for some
+    eager_ends, round_ends = [], []
+    for threshold in np.linspace(0.051, 0.079, 29):
+        fast = SimulatedCluster(threshold, 3, slow=100.0)
+        res = eager(fast, 0.05, 0.08, tol=0.01)
+        slow = SimulatedCluster(threshold, 3, slow=100.0)
+        studies.critical_search(slow.evaluate, 0.05, 0.08, tol=0.01, parallel=3)
+        assert res.low < threshold <= res.high and res.width <= 0.0075 + 1e-12
+        eager_ends.append(fast.clock / 100.0)
+        round_ends.append(slow.clock / 100.0)
+    assert 1.0 <= min(eager_ends) and max(eager_ends) <= 1.05
+    assert 1.9 <= max(round_ends) <= 2.1
+
+
+def test_eager_search_end_points_and_contradictions():
+    with pytest.raises(studies.BracketError, match="low end 0.05 already ruptures"):
+        eager(SimulatedCluster(0.04, 2))
+    with pytest.raises(studies.BracketError, match="high end 0.15 does not rupture"):
+        eager(SimulatedCluster(0.2, 3))
+    # ruptures in [0.07, 0.08) and above 0.12 only: the lowest rupture is kept, and the
+    # values that did not rupture above it are noted
+    holes = SimulatedCluster(0.12, 4, states=lambda v: "ruptured" if (
+        0.07 <= v < 0.08 or v >= 0.12) else "damaged")
+    res = eager(holes, tol=0.01)
+    assert res.low < res.high <= 0.08 and 0.07 <= res.high and res.width <= 0.01
+    assert res.non_monotone and all("did not rupture above the rupture at" in n
+                                    for n in res.non_monotone)
+    with pytest.raises(RuntimeError, match="not in progress"):
+        studies.eager_search(lambda v, r: None, lambda: [(0.3, "damaged")], 0.05, 0.15)
+    for kwargs, match in [(dict(parallel=0), "parallel"), (dict(tol=0.0), "tol"),
+                          (dict(criterion="torn"), "criterion")]:
+        with pytest.raises(ValueError, match=match):
+            studies.eager_search(lambda v, r: None, lambda: [], 0.05, 0.15, **kwargs)
+
+
+# ---------------------------------------------------------------------------
 # find_critical on Dask, with a stand-in runner
 # ---------------------------------------------------------------------------
 
@@ -149,12 +291,14 @@ def n_calls(out: Path) -> int:
 
 def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client, capsys):
     base = {"squirmer": {"beta": 0.0}, "run": {"t_end": 2.0}}
+    rounds = dict(schedule="rounds")
     res = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
-                              out_dir=tmp_path, client=client, runner=fake_run, progress=False)
+                                out_dir=tmp_path, client=client, runner=fake_run,
+                                progress=False, **rounds)
     assert res.low < 0.1234 <= res.high and res.width <= 0.005
     doc = json.loads((tmp_path / "critical.json").read_text())
     assert doc["status"] == "completed" and doc["parameter"] == "capsule.Ca"
-    assert doc["criterion"] == "ruptured"
+    assert doc["criterion"] == "ruptured" and doc["schedule"] == "rounds"
     assert doc["bracket"] == [res.low, res.high] and doc["estimate"] == res.estimate
     assert doc["config"]["squirmer"]["beta"] == 0.0
     # two workers: two candidates per round
@@ -178,7 +322,8 @@ def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client, ca
                    "numerics.volume_correction = true removes it"]
     # re-running reuses every finished run
     again = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
-                                out_dir=tmp_path, client=client, runner=fake_run, progress=False)
+                                  out_dir=tmp_path, client=client, runner=fake_run,
+                                  progress=False, **rounds)
     assert (again.low, again.high) == (res.low, res.high)
     assert n_calls(tmp_path) == calls
     # a finished search of the same request is not searched again, whatever the candidates
@@ -186,15 +331,67 @@ def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client, ca
     record = (tmp_path / "critical.json").read_text()
     one = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
                                 out_dir=tmp_path, client=client, runner=fake_run, progress=False,
-                                parallel=1)
+                                parallel=1, **rounds)
     assert (one.low, one.high, one.rounds) == (res.low, res.high, res.rounds)
     assert one.evaluations == res.evaluations
     assert n_calls(tmp_path) == calls and (tmp_path / "critical.json").read_text() == record
     # a finer tolerance goes on from the same runs
     finer = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.001,
-                                out_dir=tmp_path, client=client, runner=fake_run, progress=False)
+                                  out_dir=tmp_path, client=client, runner=fake_run,
+                                  progress=False, **rounds)
     assert finer.low < 0.1234 <= finer.high and finer.width <= 0.001
     assert n_calls(tmp_path) == len(finer.evaluations) == calls + 2 * (finer.rounds - res.rounds)
+
+
+def test_find_critical_eager_resumes_begun_runs_and_reuses_finished_ones(tmp_path, client):
+    from capswim.config import config_from_dict
+
+    base = {"squirmer": {"beta": 0.0}, "run": {"t_end": 2.0}}
+    # a run begun earlier (its config, no summary: stopped part-way) inside the bracket,
+    # and one of another configuration, which the search must leave alone
+    begun = tmp_path / "runs" / "Ca=0.09"
+    begun.mkdir(parents=True)
+    (begun / "config.toml").write_text(config_to_toml(config_from_dict(
+        base | {"capsule": {"Ca": 0.09}})))
+    other = tmp_path / "runs" / "Ca=0.11"
+    other.mkdir()
+    (other / "config.toml").write_text(config_to_toml(config_from_dict(
+        {"squirmer": {"beta": 1.0}, "capsule": {"Ca": 0.11}})))
+    res = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
+                                out_dir=tmp_path, client=client, runner=fake_run,
+                                progress=False)
+    assert res.low < 0.1234 <= res.high and res.width <= 0.005
+    doc = json.loads((tmp_path / "critical.json").read_text())
+    assert doc["status"] == "completed" and doc["schedule"] == "eager"
+    values = [r["capsule.Ca"] for r in doc["runs"]]
+    assert len(values) == len(set(values)) == len(res.evaluations)
+    assert 0.09 in values and 0.11 not in values
+    assert (begun / "calls.log").read_text() == "resume=True\n"          # its checkpoint resumed
+    assert not (other / "calls.log").exists()
+    rounds = {r["capsule.Ca"]: r["round"] for r in doc["runs"]}           # (in order finished)
+    assert rounds[0.05] == rounds[0.15] == 0 < rounds[0.09]
+    for r in doc["runs"]:
+        assert r["state"] == ("ruptured" if r["capsule.Ca"] >= 0.1234 else "damaged")
+    calls = n_calls(tmp_path)
+    assert calls == len(values)
+    # re-running reuses every finished run, with either schedule
+    for schedule in ("eager", "rounds"):
+        again = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
+                                      out_dir=tmp_path, client=client, runner=fake_run,
+                                      progress=False, schedule=schedule)
+        assert (again.low, again.high) == (res.low, res.high) and n_calls(tmp_path) == calls
+    # a finer tolerance goes on from the same runs, one value at a time on one worker
+    finer = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.001,
+                                  out_dir=tmp_path, client=client, runner=fake_run,
+                                  progress=False, parallel=1)
+    assert finer.low < 0.1234 <= finer.high and finer.width <= 0.001
+    fresh = {v for v, _, _ in finer.evaluations} - set(values)
+    assert fresh and n_calls(tmp_path) == calls + len(fresh)              # nothing run twice
+    with pytest.raises(ValueError, match="schedule: 'lazy' is not allowed: expected one of "
+                                         "'eager', 'rounds'"):
+        studies.find_critical(base=base, preset=None, low=0.05, high=0.15, out_dir=tmp_path / "x",
+                              client=client, runner=fake_run, progress=False, schedule="lazy")
+    assert not (tmp_path / "x").exists()
 
 
 @pytest.mark.parametrize("content", ["[1, 2]", '{"runs": null}', '{"runs": "x"}', "not json", "",
@@ -284,8 +481,10 @@ def test_critical_command_brackets_what_a_scan_confirms(tmp_path, capsys, cheap_
     lo, hi = doc["bracket"]
     assert doc["status"] == "completed" and hi - lo <= 0.05
     assert f"{lo!r} < Ca_0 <= {hi!r}" in printed
-    # 2 ends + 2 rounds of 2 candidates: width 0.25 -> 0.083 -> 0.028
-    assert doc["rounds"] == 2 and len(doc["runs"]) == 6
+    # the eager schedule on two workers: the ends, then bisection (0.25 -> 0.125 -> 0.0625
+    # -> 0.03125: 3 values) with a second value in the widest gap a run in progress leaves
+    # (which values depends on which run ends first; at most the 7 of a full bisection tree)
+    assert doc["schedule"] == "eager" and 5 <= len(doc["runs"]) <= 9
     for r in doc["runs"]:
         assert (r["state"] == "ruptured") == (r["capsule.Ca"] >= hi), r
         assert (out / "runs" / r["name"] / "summary.json").exists()
@@ -327,4 +526,5 @@ def test_critical_command_brackets_what_a_scan_confirms(tmp_path, capsys, cheap_
     assert f"capswim: error: low end {upper!r} already ruptures" in capsys.readouterr().err
     assert {p: p.stat().st_mtime_ns for p in out.glob("runs/*/summary.json")} == stamps
     assert json.loads((out / "critical.json").read_text()) == doc
-    assert [r["round"] for r in doc["runs"]] == [0, 0, 1, 1, 2, 2]
+    rounds = {r["capsule.Ca"]: r["round"] for r in doc["runs"]}
+    assert rounds[0.05] == rounds[0.3] == 0 and sorted(rounds.values())[2] == 1

@@ -214,7 +214,7 @@ def test_every_case_runs_once_and_results_are_recorded(tmp_path, client):
 def test_the_progress_bar_counts_running_cases_not_those_queued_on_a_worker(client):
     # the scheduler hands each one-thread worker two tasks (worker saturation 1.1): the
     # bar said running=2 with --workers 1; it must count one per worker thread
-    from capswim.studies.execution import _count_running
+    from capswim.studies.progress import count_running
 
     futures = [client.submit(time.sleep, 4.0, pure=False) for _ in range(6)]
     try:
@@ -224,8 +224,8 @@ def test_the_progress_bar_counts_running_cases_not_those_queued_on_a_worker(clie
                 break
             time.sleep(0.05)
         assert sum(len(ks) for ks in client.processing().values()) >= 3   # queued ones exist
-        assert _count_running(client, {f.key for f in futures}) == 2
-        assert _count_running(client, set()) == 0
+        assert count_running(client, {f.key for f in futures}) == 2
+        assert count_running(client, set()) == 0
     finally:
         client.cancel(futures)
 
@@ -233,7 +233,7 @@ def test_the_progress_bar_counts_running_cases_not_those_queued_on_a_worker(clie
 def test_the_progress_bar_shows_where_the_pending_runs_are_in_simulated_time(tmp_path):
     """A lone long run shows its time (hours per unit of time in a head-on stall);
     several, their share of their spans. Read from the rows' tail, a partial row skipped."""
-    from capswim.studies.execution import simulated_progress
+    from capswim.studies.progress import simulated_progress
     from capswim.studies.results import simulated_time
 
     a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
@@ -257,7 +257,7 @@ def test_into_a_log_file_the_progress_bar_redraws_every_30_s_or_when_a_run_ends(
     """On a terminal the bar redraws at every poll (2 s); into a batch job's log each
     redraw is a line, so there it waits 30 s unless a run has just finished (at one
     line every 2 s, a 7-hour stall would write 12 600)."""
-    from capswim.studies.execution import LOG_REDRAW_EVERY, redraw_due
+    from capswim.studies.progress import LOG_REDRAW_EVERY, redraw_due
 
     assert LOG_REDRAW_EVERY == 30.0
     assert redraw_due(True, False, 2.0)                          # terminal: every poll

@@ -30,7 +30,7 @@
 # with "fit" (docs/validation.md).
 #
 # Environment: OUT (default runs/validation), WORKERS (Dask workers, default 1; a critical
-# search then tries WORKERS values a round), THREADS (Numba threads per run, default 1).
+# search then runs WORKERS values at a time), THREADS (Numba threads per run, default 1).
 set -euo pipefail
 OUT=${OUT:-runs/validation}
 WORKERS=${WORKERS:-1}

@@ -350,7 +350,9 @@ def add_critical_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "critical", help="bracket the critical capillary number Ca_0",
         description="Bracket the critical capillary number Ca_0 (not ruptured below, "
-                    "ruptured above) by k-section on a Dask cluster. Rupture is assumed "
+                    "ruptured above) by bisection on a Dask cluster, a new value "
+                    "whenever a worker is free (--schedule rounds: k-section, K values a "
+                    "round). Rupture is assumed "
                     "monotone in Ca. Writes DIR/critical.json and DIR/runs/Ca=<value>; "
                     "re-running reuses finished runs. With --criterion damaged, brackets the "
                     "onset of damage instead. Exit 2 when --low reaches the criterion or "
@@ -365,7 +367,13 @@ def add_critical_parser(subparsers) -> argparse.ArgumentParser:
                    help="a value that ruptures")
     p.add_argument("--tol", type=float, default=0.01, help="bracket width to reach (0.01)")
     p.add_argument("--parallel", type=_positive_int, metavar="K",
-                   help="candidates per round (default: the number of workers)")
+                   help="runs at a time (eager) or candidates per round (rounds); default: "
+                        "the number of workers")
+    p.add_argument("--schedule", choices=("eager", "rounds"), default="eager",
+                   help="eager (default): start a value whenever a worker is free, in the "
+                        "widest part of the bracket that the runs in progress leave open; "
+                        "rounds: K equally spaced values a round, each round waiting for "
+                        "its slowest run (the values of earlier capswim versions)")
     p.add_argument("--param", default="capsule.Ca",
                    help="the parameter searched (default capsule.Ca)")
     p.add_argument("--criterion", choices=("ruptured", "damaged"), default="ruptured",
@@ -396,7 +404,7 @@ def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = No
                             param=args.param, scheduler=args.scheduler, workers=args.workers,
                             threads=args.threads, progress=not args.quiet,
                             make_problem=make_problem, scheduler_timeout=args.scheduler_timeout,
-                            criterion=args.criterion)
+                            criterion=args.criterion, schedule=args.schedule)
     except CriticalRunFailed as exc:
         print(f"capswim: error: {exc}", file=sys.stderr)
         return EXIT_NUMERICAL
@@ -406,10 +414,11 @@ def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = No
     for note in res.non_monotone:
         print(f"capswim: warning: non-monotone states: {note}", file=sys.stderr)
     _print_drift_warnings(_critical_records(Path(args.out)))
+    steps = "rounds" if args.schedule == "rounds" else "batches"
     print(f"critical {args.param} ({res.criterion}): "
           f"{res.low!r} < {args.param.rsplit('.', 1)[-1]}_0 <= "
           f"{res.high!r}, estimate {res.estimate:.6g} (width {res.width:.3g}, "
-          f"{len(res.evaluations)} runs, {res.rounds} rounds); "
+          f"{len(res.evaluations)} runs, {res.rounds} {steps}); "
           f"{Path(args.out) / 'critical.json'}")
     return EXIT_OK
 

@@ -4,8 +4,10 @@
   names, every case's configuration built before any run);
 - :mod:`~capswim.studies.execution`: one run per case on Dask, each in its own
   run directory, resumable (:func:`run_sweep`, :func:`open_client`);
-- :mod:`~capswim.studies.critical`: the k-section search for the critical
-  value (:func:`critical_search`, :func:`find_critical`);
+- :mod:`~capswim.studies.progress`: the progress bar's figures and cadence;
+- :mod:`~capswim.studies.critical`: the search for the critical value,
+  eager bisection or k-section (:func:`eager_search`, :func:`critical_search`,
+  :func:`find_critical`);
 - :mod:`~capswim.studies.gpus`: one GPU per local worker for cases on the
   CUDA backend;
 - :mod:`~capswim.studies.results`: the sweep directory's tables
@@ -15,7 +17,7 @@ The command line (``capswim sweep``, ``capswim critical``) is in :mod:`capswim.c
 """
 
 from ..errors import BracketError, CriticalRunFailed, SweepError
-from .critical import CriticalResult, critical_search, find_critical
+from .critical import CriticalResult, critical_search, eager_search, find_critical
 from .execution import SweepResult, n_workers, open_client, run_case, run_sweep, thread_environment
 from .plan import (Case, SweepPlan, case_names, expand_values, format_value, load_sweep,
                    parse_set, parse_sweep)
@@ -27,5 +29,5 @@ __all__ = [
     "expand_values", "format_value", "case_names", "parse_set", "parse_sweep", "load_sweep",
     "read_summary", "read_results", "write_plan",
     "run_case", "open_client", "n_workers", "thread_environment", "run_sweep",
-    "critical_search", "find_critical",
+    "critical_search", "eager_search", "find_critical",
 ]

@@ -1,10 +1,11 @@
-"""The critical capillary number: the k-section search and its runs on Dask.
+"""The critical capillary number: eager bisection or k-section, and its runs on Dask.
 
 The *critical search* brackets the capillary number ``Ca_0`` that separates
 membranes that do not rupture from membranes that do (docs/model.md sections
 7 and 9); with ``criterion="damaged"`` it brackets the onset of damage
-instead (undamaged below, damaged or ruptured above). :func:`critical_search`
-is the search alone (any ``evaluate``); :func:`find_critical` runs it on
+instead (undamaged below, damaged or ruptured above). :func:`eager_search`
+(a new value whenever a worker is free) and :func:`critical_search` (k-section
+by rounds) are the searches alone; :func:`find_critical` runs one on
 Dask, one run directory per value under ``DIR/runs/``, and keeps
 ``DIR/critical.json`` up to date.
 """
@@ -23,10 +24,12 @@ from typing import Any
 
 from .. import io
 from ..errors import BracketError, CriticalRunFailed, SweepError
-from .execution import check_reusable, cuda_gpus, run_cases, n_workers, open_client
+from .execution import (RunPool, check_reusable, cuda_gpus, run_cases, n_workers,
+                        open_client)
 from .plan import Case, round_value, sanitise_name, set_dotted, format_value
 
-__all__ = ["CRITERIA", "CriticalResult", "critical_search", "find_critical"]
+__all__ = ["CRITERIA", "SCHEDULES", "CriticalResult", "critical_search", "eager_search",
+           "eager_candidates", "find_critical"]
 
 #: The membrane states that count as "above the threshold", per criterion.
 CRITERIA: dict[str, frozenset[str]] = {
@@ -46,7 +49,9 @@ class CriticalResult:
     low: largest value seen below the threshold under the lowest value above
     it; high: lowest value seen above it ("above": the state is in
     ``CRITERIA[criterion]``); estimate: the midpoint; evaluations:
-    ``(value, state, round)`` of every run used (round 0: the end points);
+    ``(value, state, round)`` of every run used (round 0: the end points; with
+    the eager schedule the batch a run was started in, in the order they finished);
+    rounds: the rounds (eager: batches started after the first);
     non_monotone: human-readable notes of states that contradict a monotone
     threshold (a value above the lowest one above it that is below it);
     criterion: "ruptured" or "damaged".
@@ -158,12 +163,141 @@ def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float
     return result
 
 
+#: How a search chooses its runs: "eager" (default) starts a candidate whenever a worker is
+#: free; "rounds" runs K candidates a round and waits for the round's slowest run.
+SCHEDULES = ("eager", "rounds")
+
+
+def check_schedule(schedule: Any) -> str:
+    """The schedule itself, or SweepError naming the allowed ones."""
+    if not isinstance(schedule, str) or schedule not in SCHEDULES:
+        raise SweepError(f"schedule: {schedule!r} is not allowed: expected one of "
+                         + ", ".join(repr(s) for s in SCHEDULES))
+    return schedule
+
+
+def eager_candidates(low: float, high: float, pending: Sequence[float], tol: float, slots: int,
+                     preferred: Sequence[float] = ()) -> list[float]:
+    """The values to start now, at most ``slots``, in the bracket ``low < Ca_0 <= high``.
+
+    The runs in progress (``pending``, those inside the bracket) cut it into
+    gaps, one of which is the bracket once they have finished. Each new value
+    splits the widest gap wider than ``tol`` at its midpoint, or at the value
+    of ``preferred`` (runs already begun: their checkpoints resume) nearest to
+    it in the gap's middle half. Of equal gaps the upper one goes first: a
+    value that turns out not to be needed is then above the threshold, where
+    a run stops at its rupture, rather than below it, where it runs to
+    ``t_end``. One worker gives the values of bisection. Values are rounded to
+    12 significant digits.
+    """
+    cuts = sorted({v for v in pending if low < v < high})
+    taken = set(pending)
+    out: list[float] = []
+    for _ in range(max(0, slots)):
+        points = [low] + cuts + [high]
+        # widths to 9 digits: gaps equal but for rounding count as equal
+        width, a, b = max(((y - x, x, y) for x, y in zip(points, points[1:])),
+                          key=lambda g: (float(f"{g[0]:.9g}"), g[1]))
+        if width <= tol:
+            break
+        mid = 0.5 * (a + b)
+        near = [v for v in preferred if a + 0.25 * width <= v <= b - 0.25 * width
+                and v not in taken]
+        v = min(near, key=lambda p: (abs(p - mid), p)) if near else round_value(mid)
+        if not a < v < b:
+            break                                   # the gap is below the values' resolution
+        out.append(v)
+        taken.add(v)
+        cuts = sorted(cuts + [v])
+    return out
+
+
+def _bracket(known: Mapping[float, bool], low: float, high: float, criterion: str):
+    """``(lo, hi, notes)``: the bracket of the results ``known`` (value -> above the
+    threshold), the ends assumed until known, and the values that contradict a monotone
+    threshold (below it, yet above the lowest value above it: the lowest is kept)."""
+    hi = min((v for v, up in known.items() if up), default=high)
+    lo = max((v for v, up in known.items() if not up and v < hi), default=low)
+    what = "rupture" if criterion == "ruptured" else "damage"
+    notes = tuple(f"{v!r} did not {what} above the {what} at {hi!r}; kept the lowest {what}"
+                  for v in sorted(v for v, up in known.items() if not up and v > hi))
+    return lo, hi, notes
+
+
+def eager_search(start: Callable[[float, int], None],
+                 finished: Callable[[], Sequence[tuple[float, str]]], low: float, high: float,
+                 *, tol: float = 0.01, parallel: int = 2,
+                 on_round: Callable[[CriticalResult], None] | None = None,
+                 criterion: str = "ruptured", preferred: Sequence[float] = ()) -> CriticalResult:
+    """Bracket the threshold as :func:`critical_search` does, without rounds.
+
+    ``start(value, round)`` begins a run; ``finished()`` blocks until at least one
+    run has ended and returns ``(value, state)`` of each that has. Both ends
+    start first (``low`` must not reach the criterion's states and ``high``
+    must, else :class:`BracketError` at once); then, whenever fewer than
+    ``parallel`` runs are in progress, :func:`eager_candidates` fills the free
+    workers, assuming the ends bracket the threshold until they are known.
+    So a fast run (a rupture, minutes) never waits for a slow one (a run that
+    does not rupture goes to ``t_end``, hours), as a round of k-section
+    does. The search ends once the ends are known, ``high - low <= tol`` and
+    no run is in progress: a run started before the bracket narrowed past its
+    value is waited for (its state counts, a contradiction is noted as in
+    ``non_monotone``, and no run is left going in a directory that a later
+    search could start again), but no new one starts meanwhile. A run's
+    ``round`` is the batch it was started in (0: the ends and, with more than
+    two workers, the first interior values); ``rounds`` counts the batches.
+    ``on_round`` gets the bracket after every result.
+    """
+    check_bracket(low, high, tol)
+    above_states = CRITERIA[check_criterion(criterion)]
+    reaches, misses = _WORDS[criterion]
+    if not (isinstance(parallel, int) and parallel >= 1):
+        raise SweepError(f"parallel: must be an integer >= 1, got {parallel!r}")
+    low, high = round_value(low), round_value(high)
+    known: dict[float, bool] = {}
+    started: dict[float, int] = {}
+    evaluations: list[tuple[float, str, int]] = []
+    batch = 0
+
+    def begin(values, rnd):
+        for v in values:
+            started[v] = rnd
+            start(v, rnd)
+
+    begin([low, high], 0)
+    begin(eager_candidates(low, high, [low, high], tol, parallel - 2, preferred), 0)
+    while True:
+        for v, state in finished():
+            if v not in started or v in known:
+                raise RuntimeError(f"finished() returned {v!r}, which is not in progress")
+            known[v] = state in above_states
+            evaluations.append((v, state, started[v]))
+            if v == low and known[v]:
+                raise BracketError(f"low end {low!r} {reaches}: lower --low")
+            if v == high and not known[v]:
+                raise BracketError(f"high end {high!r} {misses}: raise --high")
+        lo, hi, notes = _bracket(known, low, high, criterion)
+        result = CriticalResult(lo, hi, tuple(evaluations), batch, notes, criterion)
+        if on_round is not None:
+            on_round(result)
+        pending = [v for v in started if v not in known]
+        if not pending and low in known and high in known and hi - lo <= tol:
+            return result
+        new = eager_candidates(lo, hi, pending, tol, parallel - len(pending), preferred)
+        if new:
+            batch += 1
+            begin(new, batch)
+        elif not pending:
+            return result                           # the gap is below the values' resolution
+
+
 def _critical_json(result: CriticalResult | None, *, param: str, low: float, high: float,
                    tol: float, status: str, base: Mapping, runs: Mapping[str, Mapping],
-                   criterion: str, message: str | None = None) -> str:
+                   criterion: str, schedule: str, message: str | None = None) -> str:
     doc = {
         "parameter": param,
         "criterion": criterion,
+        "schedule": schedule,
         "status": status,
         "requested": {"low": low, "high": high, "tol": tol},
         "message": message,
@@ -205,6 +339,21 @@ def _finished_search(path: Path, *, param: str, criterion: str, low: float, high
         return None                               # an unreadable record: search again
 
 
+def _begun_values(out_dir: Path, label: str, job: Callable) -> list[float]:
+    """Values of the runs already begun under ``out_dir/runs`` (a name ``<label>=<value>``
+    this search would give the value, and the configuration this search would run: ``job``
+    raises SweepError otherwise), finished or not."""
+    found = []
+    for path in sorted((out_dir / io.RUNS_DIR).glob(f"{label}=*")):
+        try:
+            v = round_value(float(path.name.split("=", 1)[1]))
+            if job(v)[0] == path.name and (path / io.CONFIG_FILE).is_file():
+                found.append(v)
+        except (ValueError, SweepError):
+            continue                      # another value's spelling or configuration
+    return found
+
+
 def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, high: float,
                   out_dir: Path | str, tol: float = 0.01, parallel: int | None = None,
                   param: str = "capsule.Ca", client=None, scheduler: str | None = None,
@@ -212,7 +361,7 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
                   runner: Callable | None = None,
                   make_problem: Callable | None = None,
                   scheduler_timeout: float = 10.0,
-                  criterion: str = "ruptured") -> CriticalResult:
+                  criterion: str = "ruptured", schedule: str = "eager") -> CriticalResult:
     """The critical value of ``param`` (Ca_0 by default) for a configuration.
 
     criterion: the state that defines the threshold, "ruptured" (default:
@@ -228,8 +377,17 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     (bracket, estimate = midpoint, every run used with its state and round,
     the base configuration); a request that fails (bad end points, a failed
     run) writes it with ``status = "failed"`` and the reason, unless it holds
-    a completed search, which is kept. parallel: candidates per round
-    (default: the number of Dask workers). runner, make_problem: as for
+    a completed search, which is kept. parallel: runs at a time (eager) or
+    candidates per round (rounds); default: the number of Dask workers.
+    schedule: "eager" (default,
+    :func:`eager_search`: a candidate starts whenever a worker is free, and
+    runs already begun in ``out_dir/runs`` are preferred as candidates, so
+    that their checkpoints resume) or "rounds" (:func:`critical_search`:
+    ``parallel`` candidates a round). With one worker both try the same
+    values. A run that fails, or an end that does not bracket, stops an eager
+    search at once: the runs still going stop with a local cluster (on an
+    external one they run on) and resume from their checkpoints next time.
+    runner, make_problem: as for
     :func:`capswim.studies.run_sweep`. Raises ConfigError for a bad configuration,
     :class:`BracketError` when the ends do not bracket the threshold and
     :class:`CriticalRunFailed` when a run fails (its state is unknown).
@@ -238,6 +396,7 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
 
     check_bracket(low, high, tol)                 # before any directory or cluster exists
     check_criterion(criterion)
+    check_schedule(schedule)
     out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
     label = param.rsplit(".", 1)[-1]
 
@@ -261,23 +420,34 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
             return                  # a failed request never hides a finished search
         io.atomic_write_text(path, _critical_json(
             state["result"], param=param, low=low, high=high, tol=tol, status=status,
-            base=base_dict, runs=runs, criterion=criterion, message=message))
+            base=base_dict, runs=runs, criterion=criterion, schedule=schedule,
+            message=message))
 
     def on_round(result):
         state["result"] = result
         save("running")
 
-    def evaluate_on(client, k):
+    def job(v):
+        name = sanitise_name(f"{label}={format_value(v)}")
+        cfg = make(v)
+        case_dir = out_dir / io.RUNS_DIR / name
+        check_reusable(Case(name, {param: v}, cfg), case_dir)
+        return name, cfg, case_dir
+
+    def failed_runs(names, recs):
+        bad = [n for n in names if recs[n].get("status") != "completed"]
+        if bad:
+            reasons = "; ".join(f"{n}: {recs[n].get('reason')}" for n in bad)
+            raise CriticalRunFailed(f"run(s) failed, state unknown: {reasons}")
+
+    def evaluate_on(client):
         calls = itertools.count()
 
         def evaluate(values):
             rnd = next(calls)
             jobs, names = {}, []
             for v in values:
-                name = sanitise_name(f"{label}={format_value(v)}")
-                cfg = make(v)
-                case_dir = out_dir / io.RUNS_DIR / name
-                check_reusable(Case(name, {param: v}, cfg), case_dir)
+                name, cfg, case_dir = job(v)
                 jobs[name] = (cfg, case_dir)
                 names.append(name)
             recs = run_cases(client, jobs, on_done=lambda n, r: None, progress=progress,
@@ -285,12 +455,25 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
                              make_problem=make_problem)
             for name, v in zip(names, values):
                 runs[name] = {"name": name, param: v, "round": rnd, **recs[name]}
-            bad = [n for n in names if recs[n].get("status") != "completed"]
-            if bad:
-                reasons = "; ".join(f"{n}: {recs[n].get('reason')}" for n in bad)
-                raise CriticalRunFailed(f"run(s) failed, state unknown: {reasons}")
+            failed_runs(names, recs)
             return [recs[n]["state"] for n in names]
         return evaluate
+
+    def eager_on(pool):
+        values, rounds = {}, {}
+
+        def start(v, rnd):
+            name, cfg, case_dir = job(v)
+            values[name], rounds[name] = v, rnd
+            pool.submit(name, cfg, case_dir)
+
+        def finished():
+            done = dict(pool.next_done())
+            for name, rec in done.items():
+                runs[name] = {"name": name, param: values[name], "round": rounds[name], **rec}
+            failed_runs(list(done), done)
+            return [(values[n], rec["state"]) for n, rec in done.items()]
+        return start, finished
 
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / io.RUNS_DIR).mkdir(exist_ok=True)
@@ -301,8 +484,16 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
                                                      gpus=gpus, timeout=scheduler_timeout))
         k = parallel if parallel is not None else n_workers(client)
         try:
-            result = critical_search(evaluate_on(client, k), low, high, tol=tol, parallel=k,
-                                     on_round=on_round, criterion=criterion)
+            if schedule == "rounds":
+                result = critical_search(evaluate_on(client), low, high, tol=tol, parallel=k,
+                                         on_round=on_round, criterion=criterion)
+            else:
+                pool = stack.enter_context(RunPool(
+                    client, progress=progress, desc=f"critical {label}", threads=threads,
+                    runner=runner, make_problem=make_problem))
+                result = eager_search(*eager_on(pool), low, high, tol=tol, parallel=k,
+                                      on_round=on_round, criterion=criterion,
+                                      preferred=_begun_values(out_dir, label, job))
         except (BracketError, CriticalRunFailed) as exc:
             save("failed", str(exc))
             raise

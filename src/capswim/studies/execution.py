@@ -42,10 +42,11 @@ from .. import io
 from ..errors import SweepError
 from ..timing import LOG_REDRAW_EVERY, stderr_is_terminal
 from .plan import Case, SweepPlan
-from .results import read_summary, record, simulated_time, write_plan, write_results
+from .progress import PROGRESS_READ_EVERY, count_running, redraw_due, simulated_progress
+from .results import read_summary, record, write_plan, write_results
 
-__all__ = ["SweepResult", "thread_environment", "run_case", "open_client", "cuda_gpus",
-           "n_workers", "run_cases", "check_reusable", "run_sweep"]
+__all__ = ["SweepResult", "RunPool", "thread_environment", "run_case", "open_client",
+           "cuda_gpus", "n_workers", "run_cases", "check_reusable", "run_sweep"]
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -306,103 +307,135 @@ def n_workers(client) -> int:
     return max(1, len(client.nthreads()))
 
 
+class RunPool:
+    """Runs handed to a Dask client one at a time and collected as each finishes.
+
+    :func:`run_cases` submits a whole batch; the eager critical search
+    (:func:`capswim.studies.critical.eager_search`) submits a run whenever a
+    worker is free. A run whose directory holds a finished run is not sent to
+    the cluster: its record is ready at once, so runs reused together are
+    collected together. The progress bar counts finished runs against ``total``
+    (default: the runs submitted so far) and shows how many run and how far
+    in simulated time. A task whose worker died (``KilledWorker`` after the
+    scheduler's retries) or that fails to deserialise becomes a failed record.
+    Use as a context manager (it closes the bar).
+    """
+
+    def __init__(self, client, *, progress: bool, desc: str, initial: int = 0,
+                 total: int | None = None, threads: int = 1, runner=None,
+                 retry_failed: bool = False, make_problem: Callable | None = None):
+        from tqdm.auto import tqdm
+
+        self._client = client
+        self._options = dict(threads=threads, runner=runner, retry_failed=retry_failed,
+                             make_problem=make_problem)
+        self._futures: dict[Any, str] = {}
+        self._ready: list[tuple[str, dict]] = []
+        self._jobs: dict[str, tuple] = {}
+        self._grow = total is None
+        self._progress = progress
+        self._interactive = stderr_is_terminal()
+        self._simulated: dict[str, str] = {}
+        self._read_at = self._drawn_at = -math.inf
+        self.failed = 0
+        self._bar = tqdm(total=initial if total is None else total, initial=initial, desc=desc,
+                         unit="run", disable=not progress, dynamic_ncols=True, file=sys.stderr,
+                         mininterval=0.1 if self._interactive else LOG_REDRAW_EVERY)
+
+    def __enter__(self) -> "RunPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._bar.close()
+
+    @property
+    def pending(self) -> int:
+        """Runs submitted and not yet collected."""
+        return len(self._futures) + len(self._ready)
+
+    def submit(self, name: str, config: Any, case_dir: Path) -> None:
+        """Start (or resume) the run of ``config`` in ``case_dir`` on the cluster."""
+        self._jobs[name] = (config, case_dir)
+        if self._grow:
+            self._bar.total += 1
+            self._bar.refresh()
+        done = _finished(read_summary(case_dir), self._options["retry_failed"])
+        if done is not None:
+            self._ready.append((name, record(done)))
+            return
+        fut = self._client.submit(run_case, config, str(case_dir), **self._options, pure=False,
+                                  key=("capswim", name, uuid.uuid4().hex))
+        self._futures[fut] = name
+
+    def next_done(self) -> list[tuple[str, dict]]:
+        """Block until a submitted run finishes; ``(name, record)`` of every run that has
+        (ValueError when none is pending)."""
+        from distributed import TimeoutError as DaskTimeoutError, wait
+
+        if self._ready:
+            finished, self._ready = self._ready, []
+            self.failed += sum(rec.get("status") != "completed" for _, rec in finished)
+            self._bar.update(len(finished))
+            self._redraw(True)
+            return finished
+        if not self._futures:
+            raise ValueError("no run is pending")
+        while True:
+            try:
+                done, _ = wait(list(self._futures), timeout=2.0, return_when="FIRST_COMPLETED")
+            except DaskTimeoutError:
+                done = set()
+            finished = []
+            for fut in done:
+                name = self._futures.pop(fut)
+                try:
+                    rec = fut.result()
+                except Exception as exc:  # noqa: BLE001 - a dead worker is a result
+                    rec = record(read_summary(self._jobs[name][1]), status="failed",
+                                 reason=f"{type(exc).__name__}: {exc}")
+                self.failed += rec.get("status") != "completed"
+                self._bar.update(1)
+                finished.append((name, rec))
+            self._redraw(bool(done))
+            if finished:
+                return finished
+
+    def _redraw(self, finished: bool) -> None:
+        running = count_running(self._client, {f.key for f in self._futures})
+        if finished:
+            self._read_at = -math.inf             # the pending runs changed: read them again
+        if self._progress and time.monotonic() - self._read_at >= PROGRESS_READ_EVERY:
+            self._simulated = simulated_progress(
+                {name: self._jobs[name] for name in self._futures.values()})
+            self._read_at = time.monotonic()
+        now = time.monotonic()
+        if redraw_due(self._interactive, finished, now - self._drawn_at):
+            self._bar.set_postfix(running=running, failed=self.failed, **self._simulated,
+                                  refresh=True)
+            self._drawn_at = now
+
+
 def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict], None],
               progress: bool, desc: str, initial: int = 0, total: int | None = None,
               threads: int = 1, runner=None, retry_failed: bool = False,
               make_problem: Callable | None = None) -> dict[str, dict]:
     """Submit ``jobs`` (name -> (config, case_dir)) and collect their records.
 
-    A task whose worker died (``KilledWorker`` after the scheduler's retries)
-    or that fails to deserialise becomes a failed record; ``on_done`` is
-    called on the client as each job finishes.
+    A task whose worker died or that fails to deserialise becomes a failed
+    record (:class:`RunPool`); ``on_done`` is called on the client as each
+    job finishes.
     """
-    from distributed import TimeoutError as DaskTimeoutError, wait
-    from tqdm.auto import tqdm
-
-    futures = {}
-    for name, (config, case_dir) in jobs.items():
-        fut = client.submit(run_case, config, str(case_dir), threads=threads, runner=runner,
-                            retry_failed=retry_failed, make_problem=make_problem, pure=False,
-                            key=("capswim", name, uuid.uuid4().hex))
-        futures[fut] = name
     records: dict[str, dict] = {}
-    failed = 0
-    total = total if total is not None else len(jobs)
-    simulated, read_at, drawn_at = {}, -math.inf, -math.inf
-    interactive = stderr_is_terminal()
-    with tqdm(total=total, initial=initial, desc=desc, unit="run", disable=not progress,
-              dynamic_ncols=True, file=sys.stderr,
-              mininterval=0.1 if interactive else LOG_REDRAW_EVERY) as bar:
-        pending = set(futures)
-        while pending:
-            try:
-                done, pending = wait(pending, timeout=2.0, return_when="FIRST_COMPLETED")
-            except DaskTimeoutError:
-                done = set()
-            for fut in done:
-                name = futures[fut]
-                try:
-                    rec = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a dead worker is a result
-                    rec = record(read_summary(jobs[name][1]), status="failed",
-                                  reason=f"{type(exc).__name__}: {exc}")
+    with RunPool(client, progress=progress, desc=desc, initial=initial,
+                 total=total if total is not None else len(jobs), threads=threads,
+                 runner=runner, retry_failed=retry_failed, make_problem=make_problem) as pool:
+        for name, (config, case_dir) in jobs.items():
+            pool.submit(name, config, case_dir)
+        while pool.pending:
+            for name, rec in pool.next_done():
                 records[name] = rec
-                failed += rec.get("status") != "completed"
                 on_done(name, rec)
-                bar.update(1)
-            running = _count_running(client, {f.key for f in pending})
-            if done:
-                read_at = -math.inf             # the pending runs changed: read them again
-            if progress and time.monotonic() - read_at >= PROGRESS_READ_EVERY:
-                simulated = simulated_progress({futures[f]: jobs[futures[f]] for f in pending})
-                read_at = time.monotonic()
-            now = time.monotonic()
-            if redraw_due(interactive, bool(done), now - drawn_at):
-                bar.set_postfix(running=running, failed=failed, **simulated, refresh=True)
-                drawn_at = now
     return records
-
-
-def redraw_due(interactive: bool, finished: bool, since: float) -> bool:
-    """Whether the progress bar redraws now: always on a terminal; into a log file when a
-    run has just finished or :data:`LOG_REDRAW_EVERY` seconds after the last redraw
-    (``since``, seconds)."""
-    return interactive or finished or since >= LOG_REDRAW_EVERY
-
-
-#: Seconds between two readings of the pending runs' simulated time by the progress bar.
-PROGRESS_READ_EVERY = 20.0
-
-
-def simulated_progress(jobs: Mapping[str, tuple]) -> dict[str, str]:
-    """The progress bar's simulated time of pending ``jobs`` (name -> (config, case_dir)):
-    ``{"t": "34.2/150"}`` for one run (the time of its last row against ``run.t_end``),
-    ``{"simulated": "23%"}`` for several (their rows' times over their ``t_end``), ``{}``
-    before any has a row. A long run (hours per unit of time in a head-on contact) shows
-    where it is."""
-    done = span = 0.0
-    seen = False
-    for config, case_dir in jobs.values():
-        t, t_end = simulated_time(case_dir), float(config.run.t_end)
-        seen |= t is not None
-        done, span = done + min(max(t or 0.0, 0.0), t_end), span + t_end
-    if not seen or span <= 0:
-        return {}
-    if len(jobs) == 1:
-        return {"t": f"{done:.4g}/{span:.4g}"}
-    return {"simulated": f"{100.0 * done / span:.0f}%"}
-
-
-def _count_running(client, keys: set) -> int:
-    """How many of ``keys`` are running now: per worker, its tasks among ``keys``, at most its
-    thread count (the scheduler hands a worker a little more than it can run, queued there)."""
-    try:
-        processing = client.processing()
-        nthreads = client.nthreads()
-    except Exception:  # noqa: BLE001 - only a progress figure
-        return 0
-    return sum(min(sum(1 for k in ks if k in keys), nthreads.get(addr, 1))
-               for addr, ks in processing.items())
 
 
 @dataclasses.dataclass(frozen=True)
