@@ -344,7 +344,8 @@ def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None
 def critical_plot(critical_dir: Path | str, *, out_dir: Path | str | None = None,
                   formats: Sequence[str] = FORMATS) -> list[Path]:
     """The runs of a critical search: state against the searched value, by round
-    (top: the end points, then each round of K candidates).
+    (top: the end points, then each round of K candidates; with the eager
+    schedule each batch of values started together).
 
     The shaded band is the final bracket, the vertical line its midpoint.
     """
@@ -373,9 +374,11 @@ def critical_plot(critical_dir: Path | str, *, out_dir: Path | str | None = None
     from matplotlib.ticker import MaxNLocator
 
     ax.set_xlabel(axis_label(param))
-    ax.set_ylabel("round of the search (0: end points)")
+    ax.set_ylabel("batch started in (0: end points)" if doc.get("schedule") == "eager"
+                  else "round of the search (0: end points)")
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.invert_yaxis()
+    last = max((r.get("round", k) for k, r in enumerate(runs)), default=0)
+    ax.set_ylim(last + 0.5, -0.5)                   # top down, whole rounds only
     ax.grid(True, alpha=0.3)
     fig.legend(handles=state_handles([s for s in STATE_STYLE if s in seen]), fontsize=8,
                frameon=False, loc="outside right upper")
