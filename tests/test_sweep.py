@@ -729,7 +729,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 16 and report.stdout.count("| not run |") == 30
+    assert report.stdout.count("### ") == 17 and report.stdout.count("| not run |") == 30
     assert report.stdout.endswith("### Runs in progress\n\nnone\n\n")
     # a started, unfinished run is listed with where its rows and its checkpoint are
     started, idle = tmp_path / "ca0_x" / "runs" / "Ca=0.1", tmp_path / "ca0_x" / "runs" / "Ca=0.2"

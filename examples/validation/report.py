@@ -208,6 +208,7 @@ def main(argv: list[str]) -> int:
     parts.append(sweep_table(out, "sensitivity_fixed", "The fixed step at levels (4, 3)"))
     parts.append(sweep_table(out, "tolerance", "The adaptive tolerance 1e-2 at levels (4, 3)"))
     parts.append(sweep_table(out, "stall_fixed", "A head-on stall at levels (4, 3): adaptive and fixed step"))
+    parts.append(sweep_table(out, "step_53", "A first contact at levels (5, 3): adaptive and fixed step"))
     parts.append(sweep_table(out, "fields", "Magnetic fields at levels (4, 3)"))
     parts.append(sweep_table(out, "bending", "Bending schemes and modulus at levels (4, 3)"))
     parts.append(critical_table(out, "Ca_0 of the pusher at levels (3, 2) with the fit bending scheme",
