@@ -380,9 +380,11 @@ class RunPool:
             return finished
         if not self._futures:
             raise ValueError("no run is pending")
+        # a finished run ends the wait at once; the timeout only paces the bar's redraws
+        timeout = 2.0 if self._interactive else LOG_REDRAW_EVERY / 3
         while True:
             try:
-                done, _ = wait(list(self._futures), timeout=2.0, return_when="FIRST_COMPLETED")
+                done, _ = wait(list(self._futures), timeout=timeout, return_when="FIRST_COMPLETED")
             except DaskTimeoutError:
                 done = set()
             finished = []
@@ -401,18 +403,21 @@ class RunPool:
                 return finished
 
     def _redraw(self, finished: bool) -> None:
+        """Redraw the bar when it is due (its figures cost the scheduler two requests and a
+        read of every pending run's time series, so only then)."""
+        now = time.monotonic()
+        if not (self._progress and redraw_due(self._interactive, finished, now - self._drawn_at)):
+            return
         running = count_running(self._client, {f.key for f in self._futures})
         if finished:
             self._read_at = -math.inf             # the pending runs changed: read them again
-        if self._progress and time.monotonic() - self._read_at >= PROGRESS_READ_EVERY:
+        if now - self._read_at >= PROGRESS_READ_EVERY:
             self._simulated = simulated_progress(
                 {name: self._jobs[name] for name in self._futures.values()})
-            self._read_at = time.monotonic()
-        now = time.monotonic()
-        if redraw_due(self._interactive, finished, now - self._drawn_at):
-            self._bar.set_postfix(running=running, failed=self.failed, **self._simulated,
-                                  refresh=True)
-            self._drawn_at = now
+            self._read_at = now
+        self._bar.set_postfix(running=running, failed=self.failed, **self._simulated,
+                              refresh=True)
+        self._drawn_at = now
 
 
 def run_cases(client, jobs: Mapping[str, tuple], *, on_done: Callable[[str, dict], None],
