@@ -357,6 +357,14 @@ def test_find_critical_eager_resumes_begun_runs_and_reuses_finished_ones(tmp_pat
     other.mkdir()
     (other / "config.toml").write_text(config_to_toml(config_from_dict(
         {"squirmer": {"beta": 1.0}, "capsule": {"Ca": 0.11}})))
+    # and one that failed numerically, nearer the midpoint 0.1: not preferred (the search
+    # would stop on it)
+    broken = tmp_path / "runs" / "Ca=0.0999"
+    broken.mkdir()
+    (broken / "config.toml").write_text(config_to_toml(config_from_dict(
+        base | {"capsule": {"Ca": 0.0999}})))
+    (broken / "summary.json").write_text(json.dumps({"status": "failed", "state": None,
+                                                     "failure_reason": "diverged"}))
     res = studies.find_critical(base=base, preset=None, low=0.05, high=0.15, tol=0.005,
                                 out_dir=tmp_path, client=client, runner=fake_run,
                                 progress=False)
@@ -365,7 +373,7 @@ def test_find_critical_eager_resumes_begun_runs_and_reuses_finished_ones(tmp_pat
     assert doc["status"] == "completed" and doc["schedule"] == "eager"
     values = [r["capsule.Ca"] for r in doc["runs"]]
     assert len(values) == len(set(values)) == len(res.evaluations)
-    assert 0.09 in values and 0.11 not in values
+    assert 0.09 in values and 0.11 not in values and 0.0999 not in values
     assert (begun / "calls.log").read_text() == "resume=True\n"          # its checkpoint resumed
     assert not (other / "calls.log").exists()
     rounds = {r["capsule.Ca"]: r["round"] for r in doc["runs"]}           # (in order finished)

@@ -27,6 +27,7 @@ from ..errors import BracketError, CriticalRunFailed, SweepError
 from .execution import (RunPool, check_reusable, cuda_gpus, run_cases, n_workers,
                         open_client)
 from .plan import Case, round_value, sanitise_name, set_dotted, format_value
+from .results import read_summary
 
 __all__ = ["CRITERIA", "SCHEDULES", "CriticalResult", "critical_search", "eager_search",
            "eager_candidates", "find_critical"]
@@ -342,12 +343,14 @@ def _finished_search(path: Path, *, param: str, criterion: str, low: float, high
 def _begun_values(out_dir: Path, label: str, job: Callable) -> list[float]:
     """Values of the runs already begun under ``out_dir/runs`` (a name ``<label>=<value>``
     this search would give the value, and the configuration this search would run: ``job``
-    raises SweepError otherwise), finished or not."""
+    raises SweepError otherwise), finished or not; not those that failed (a numerical
+    failure is a result there, and the search would stop on it)."""
     found = []
     for path in sorted((out_dir / io.RUNS_DIR).glob(f"{label}=*")):
         try:
             v = round_value(float(path.name.split("=", 1)[1]))
-            if job(v)[0] == path.name and (path / io.CONFIG_FILE).is_file():
+            failed = (read_summary(path) or {}).get("status") == "failed"
+            if job(v)[0] == path.name and (path / io.CONFIG_FILE).is_file() and not failed:
                 found.append(v)
         except (ValueError, SweepError):
             continue                      # another value's spelling or configuration
