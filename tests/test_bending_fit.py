@@ -219,3 +219,39 @@ def test_curvature_ignores_a_kinked_tangential_motion():
     assert 1.5e-5 < np.abs(4.0 * H + 1.0).max() < 3e-5
     q = bending_force_density(twisted, bending_modulus=1.0, **FIT)
     assert 7e-5 < np.abs(q).max() / (24 / 4**3) < 1.3e-4
+
+
+def _random_shape(level, seed, noise):
+    """A unit sphere's nodes moved radially by a seeded random polynomial of degrees 2-4
+    in the unit normal (largest change 0.05), plus ``noise`` times that of grid-scale
+    random noise."""
+    rng = np.random.default_rng(seed)
+    mesh = icosphere(level)
+    p = mesh.nodes / np.linalg.norm(mesh.nodes, axis=1, keepdims=True)
+    f = sum(rng.normal() * p[:, 0] ** a * p[:, 1] ** b * p[:, 2] ** c
+            for a in range(5) for b in range(5) for c in range(5) if 2 <= a + b + c <= 4)
+    f = 0.05 * f / np.abs(f).max()
+    f += noise * 0.05 * rng.normal(size=mesh.n_nodes)
+    return mesh.with_nodes(mesh.nodes * (1.0 + f)[:, None])
+
+
+@pytest.mark.parametrize("noise, band", [(0.0, (-1.03, -0.97)), (0.01, (-1.7, -1.35))])
+def test_fit_energy_falls_along_the_flow_its_forces_drive(noise, band):
+    """docs/model.md 10.4: the forces are not the energy's gradient, but the energy falls
+    along the Stokes flow they drive, ``u = S[F / A]`` (single layer, ``mu = 1``):
+    ``dE/dt = grad E . u`` against ``-F . u`` (< 0, ``S`` is positive definite), which is
+    what an exact gradient gives. Measured at level 3: -0.98 to -0.995 on smooth shapes,
+    -1.50 to -1.53 with grid-scale noise (level 4: -0.997 to -0.999, -1.51 to -1.52)."""
+    from capswim.bending_fit import fit_energy
+    from capswim.quadrature import single_layer
+
+    for seed in range(4):
+        mesh = _random_shape(3, seed, noise)
+        forces = bending_forces(mesh, bending_modulus=1.0, **FIT)
+        u = single_layer(mesh, forces / mesh.mixed_areas[:, None]) / (8.0 * np.pi)
+        h = 1e-6 / np.abs(u).max()
+        rate = (fit_energy(mesh.with_nodes(mesh.nodes + h * u), bending_modulus=1.0)
+                - fit_energy(mesh.with_nodes(mesh.nodes - h * u), bending_modulus=1.0)) / (2 * h)
+        power = float(np.sum(forces * u))
+        assert power > 0
+        assert band[0] < rate / power < band[1], (seed, rate / power)
