@@ -188,6 +188,7 @@ def test_eager_search_brackets_the_threshold(workers, threshold):
     res = eager(cluster, tol=0.01)
     assert res.low < threshold <= res.high and 0 < res.width <= 0.01
     assert res.non_monotone == () and not cluster.running and not cluster.queue
+    assert res.schedule == "eager"
     assert cluster.started[:2] == [0.05, 0.15]
     assert sorted(v for v, _, _ in res.evaluations) == sorted(cluster.started)
     assert len(set(cluster.started)) == len(cluster.started)              # no value twice
@@ -333,6 +334,7 @@ def test_find_critical_writes_runs_and_json_and_reuses_them(tmp_path, client, ca
                                 out_dir=tmp_path, client=client, runner=fake_run, progress=False,
                                 parallel=1, **rounds)
     assert (one.low, one.high, one.rounds) == (res.low, res.high, res.rounds)
+    assert res.schedule == one.schedule == "rounds"       # read back from critical.json
     assert one.evaluations == res.evaluations
     assert n_calls(tmp_path) == calls and (tmp_path / "critical.json").read_text() == record
     # a finer tolerance goes on from the same runs

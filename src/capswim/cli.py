@@ -414,7 +414,7 @@ def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = No
     for note in res.non_monotone:
         print(f"capswim: warning: non-monotone states: {note}", file=sys.stderr)
     _print_drift_warnings(_critical_records(Path(args.out)))
-    steps = "rounds" if args.schedule == "rounds" else "batches"
+    steps = "rounds" if res.schedule == "rounds" else "batches"
     print(f"critical {args.param} ({res.criterion}): "
           f"{res.low!r} < {args.param.rsplit('.', 1)[-1]}_0 <= "
           f"{res.high!r}, estimate {res.estimate:.6g} (width {res.width:.3g}, "

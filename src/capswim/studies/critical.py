@@ -55,7 +55,8 @@ class CriticalResult:
     rounds: the rounds (eager: batches started after the first);
     non_monotone: human-readable notes of states that contradict a monotone
     threshold (a value above the lowest one above it that is below it);
-    criterion: "ruptured" or "damaged".
+    criterion: "ruptured" or "damaged"; schedule: "rounds" or "eager", the search
+    that chose the values.
     """
 
     low: float
@@ -64,6 +65,7 @@ class CriticalResult:
     rounds: int
     non_monotone: tuple[str, ...] = ()
     criterion: str = "ruptured"
+    schedule: str = "rounds"
 
     @property
     def estimate(self) -> float:
@@ -278,7 +280,7 @@ def eager_search(start: Callable[[float, int], None],
             if v == high and not known[v]:
                 raise BracketError(f"high end {high!r} {misses}: raise --high")
         lo, hi, notes = _bracket(known, low, high, criterion)
-        result = CriticalResult(lo, hi, tuple(evaluations), batch, notes, criterion)
+        result = CriticalResult(lo, hi, tuple(evaluations), batch, notes, criterion, "eager")
         if on_round is not None:
             on_round(result)
         pending = [v for v in started if v not in known]
@@ -335,7 +337,7 @@ def _finished_search(path: Path, *, param: str, criterion: str, low: float, high
                             for r in doc["runs"])
         return CriticalResult(low=lo, high=hi, evaluations=evaluations, rounds=int(doc["rounds"]),
                               non_monotone=tuple(doc.get("non_monotone") or ()),
-                              criterion=criterion)
+                              criterion=criterion, schedule=str(doc.get("schedule", "rounds")))
     except (KeyError, TypeError, ValueError):
         return None                               # an unreadable record: search again
 
