@@ -347,6 +347,9 @@ class RunPool:
 
     def __exit__(self, *exc) -> None:
         self._bar.close()
+        if self._futures:                       # a search stopped early: release its runs
+            with contextlib.suppress(Exception):
+                self._client.cancel(list(self._futures), force=True)
 
     @property
     def pending(self) -> int:
