@@ -103,11 +103,14 @@ def test_damage_criterion_brackets_the_onset_of_damage():
     (dict(tol=-1.0), "tol"),
     (dict(tol=1e-14), "resolution"),
     (dict(parallel=0), "parallel"),
+    (dict(low=0.1, high=0.1 + 1e-14, tol=1e-10), "equal to 12 significant digits"),
 ])
 def test_bad_search_arguments(kwargs, match):
     args = dict(low=0.05, high=0.15, tol=0.01, parallel=2) | kwargs
     with pytest.raises(ValueError, match=match):
         studies.critical_search(threshold_states(0.1), **args)
+    with pytest.raises(ValueError, match=match):
+        studies.eager_search(lambda v, r: None, lambda: [], **args)
 
 
 def test_evaluate_must_answer_every_value():

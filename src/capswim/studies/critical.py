@@ -80,6 +80,9 @@ def check_bracket(low: float, high: float, tol: float) -> None:
     """SweepError unless ``low < high`` are finite and ``tol`` a usable positive width."""
     if not (math.isfinite(low) and math.isfinite(high) and low < high):
         raise SweepError(f"low, high: need finite low < high, got {low!r}, {high!r}")
+    if round_value(low) == round_value(high):
+        raise SweepError(f"low, high: {low!r} and {high!r} are equal to 12 significant digits "
+                         f"(the resolution of the values searched)")
     if not (tol > 0 and math.isfinite(tol)):
         raise SweepError(f"tol: must be a positive number, got {tol!r}")
     if tol < 1e-9 * max(abs(low), abs(high)):
