@@ -89,12 +89,17 @@ def check_bracket(low: float, high: float, tol: float) -> None:
         raise SweepError(f"tol: {tol!r} is below the resolution of the values")
 
 
+def _check_choice(key: str, value: Any, allowed) -> str:
+    """``value`` itself when it is one of ``allowed``, else SweepError naming them."""
+    if not isinstance(value, str) or value not in allowed:
+        raise SweepError(f"{key}: {value!r} is not allowed: expected one of "
+                         + ", ".join(repr(a) for a in allowed))
+    return value
+
+
 def check_criterion(criterion: Any) -> str:
     """The criterion itself, or SweepError naming the allowed ones."""
-    if not isinstance(criterion, str) or criterion not in CRITERIA:
-        raise SweepError(f"criterion: {criterion!r} is not allowed: expected one of "
-                         + ", ".join(repr(c) for c in CRITERIA))
-    return criterion
+    return _check_choice("criterion", criterion, CRITERIA)
 
 
 def critical_search(evaluate: Callable[[list[float]], Sequence[str]], low: float, high: float,
@@ -176,10 +181,7 @@ SCHEDULES = ("eager", "rounds")
 
 def check_schedule(schedule: Any) -> str:
     """The schedule itself, or SweepError naming the allowed ones."""
-    if not isinstance(schedule, str) or schedule not in SCHEDULES:
-        raise SweepError(f"schedule: {schedule!r} is not allowed: expected one of "
-                         + ", ".join(repr(s) for s in SCHEDULES))
-    return schedule
+    return _check_choice("schedule", schedule, SCHEDULES)
 
 
 def eager_candidates(low: float, high: float, pending: Sequence[float], tol: float, slots: int,
