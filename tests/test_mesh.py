@@ -120,16 +120,25 @@ def test_bad_mesh_arrays():
         Mesh(np.full((4, 3), np.nan), np.array([[0, 1, 2]]))
 
 
-def test_cached_geometry_kernel_equals_the_numpy_functions_on_a_distorted_mesh():
-    from capswim.mesh import face_area_vectors, mixed_area_shares
+def test_cached_geometry_kernels_equal_the_numpy_functions_on_a_distorted_mesh():
+    from capswim.mesh import face_area_vectors, mixed_area_shares, scatter_corners
     m = icosphere(3)
     x = m.nodes + np.random.default_rng(3).normal(size=m.nodes.shape) * 0.4 * m.mean_edge_length
     d = m.with_nodes(x)
     shares = mixed_area_shares(x, m.faces)
+    avec = face_area_vectors(x, m.faces)
     # the distortion makes many faces obtuse, so both branches are compared
-    assert np.mean(np.isclose(shares.max(1), 0.5 * d.face_areas)) > 0.05
+    assert np.mean(np.isclose(shares.max(1), 0.5 * np.linalg.norm(avec, axis=1))) > 0.05
     np.testing.assert_allclose(d.mixed_area_shares, shares, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(d.face_area_vectors, face_area_vectors(x, m.faces), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(d.face_area_vectors, avec, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(d.face_areas, np.linalg.norm(avec, axis=1), rtol=1e-13)
+    np.testing.assert_allclose(d.face_centroids, x[m.faces].mean(axis=1), rtol=1e-13, atol=1e-15)
+    # the node kernel: the corner sums of scatter_corners, and their normalised area vectors
+    np.testing.assert_allclose(d.mixed_areas, scatter_corners(m.faces, shares, m.n_nodes),
+                               rtol=1e-12)
+    summed = scatter_corners(m.faces, np.repeat(avec[:, None, :], 3, axis=1), m.n_nodes)
+    np.testing.assert_allclose(d.vertex_normals, summed / np.linalg.norm(summed, axis=1)[:, None],
+                               rtol=1e-12, atol=1e-14)
 
 
 def test_longest_edge():

@@ -119,50 +119,72 @@ def mixed_area_shares(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return shares
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, parallel=True)
 def _face_geometry_kernel(nodes, faces):
-    """Area vectors ``(M, 3)``, mixed Voronoi corner shares ``(M, 3)`` and longest
-    edges ``(M,)`` in one pass (the fast twin of :func:`face_area_vectors` and
-    :func:`mixed_area_shares`)."""
+    """Area vectors ``(M, 3)``, mixed Voronoi corner shares ``(M, 3)``, longest edges ``(M,)``,
+    centroids ``(M, 3)`` and areas ``(M,)`` in one pass over the faces (the fast twin of
+    :func:`face_area_vectors` and :func:`mixed_area_shares`; the same operations in the same
+    order, so the same values to the last bit)."""
     m = faces.shape[0]
     avec = np.empty((m, 3))
     shares = np.empty((m, 3))
     longest = np.empty(m)
-    e = np.empty((3, 3))
-    for t in range(m):
-        for k in range(3):
-            a = faces[t, (k + 1) % 3]
-            b = faces[t, (k + 2) % 3]
-            for c in range(3):
-                e[k, c] = nodes[b, c] - nodes[a, c]          # edge opposite corner k
-        # area vector (x1 - x0) x (x2 - x0) / 2 = e2 x (-e1) / 2 ... use e[2] = x1 - x0, -e[1] = x2 - x0
-        u0, u1, u2 = e[2, 0], e[2, 1], e[2, 2]
-        v0, v1, v2 = -e[1, 0], -e[1, 1], -e[1, 2]
-        avec[t, 0] = 0.5 * (u1 * v2 - u2 * v1)
-        avec[t, 1] = 0.5 * (u2 * v0 - u0 * v2)
-        avec[t, 2] = 0.5 * (u0 * v1 - u1 * v0)
-        area = np.sqrt(avec[t, 0] ** 2 + avec[t, 1] ** 2 + avec[t, 2] ** 2)
-        l2 = np.empty(3)
-        dots = np.empty(3)
-        for k in range(3):
-            l2[k] = e[k, 0] ** 2 + e[k, 1] ** 2 + e[k, 2] ** 2
-            p = (k + 1) % 3
-            q = (k + 2) % 3
-            dots[k] = -(e[p, 0] * e[q, 0] + e[p, 1] * e[q, 1] + e[p, 2] * e[q, 2])
-        longest[t] = np.sqrt(max(l2[0], max(l2[1], l2[2])))
-        obtuse = -1
-        for k in range(3):
-            if dots[k] < 0.0:
-                obtuse = k
-        if obtuse >= 0:
+    centroids = np.empty((m, 3))
+    areas = np.empty(m)
+    for t in numba.prange(m):
+        i0, i1, i2 = faces[t, 0], faces[t, 1], faces[t, 2]
+        # e_k: the edge opposite corner k (e0 = x2 - x1, e1 = x0 - x2, e2 = x1 - x0)
+        e00, e01, e02 = nodes[i2, 0] - nodes[i1, 0], nodes[i2, 1] - nodes[i1, 1], nodes[i2, 2] - nodes[i1, 2]
+        e10, e11, e12 = nodes[i0, 0] - nodes[i2, 0], nodes[i0, 1] - nodes[i2, 1], nodes[i0, 2] - nodes[i2, 2]
+        e20, e21, e22 = nodes[i1, 0] - nodes[i0, 0], nodes[i1, 1] - nodes[i0, 1], nodes[i1, 2] - nodes[i0, 2]
+        for c in range(3):
+            centroids[t, c] = (nodes[i0, c] + nodes[i1, c] + nodes[i2, c]) / 3.0
+        # area vector (x1 - x0) x (x2 - x0) / 2 = e2 x (-e1) / 2
+        v0, v1, v2 = -e10, -e11, -e12
+        a0 = 0.5 * (e21 * v2 - e22 * v1)
+        a1 = 0.5 * (e22 * v0 - e20 * v2)
+        a2 = 0.5 * (e20 * v1 - e21 * v0)
+        avec[t, 0], avec[t, 1], avec[t, 2] = a0, a1, a2
+        area = np.sqrt(a0 ** 2 + a1 ** 2 + a2 ** 2)
+        areas[t] = area
+        l0 = e00 ** 2 + e01 ** 2 + e02 ** 2
+        l1 = e10 ** 2 + e11 ** 2 + e12 ** 2
+        l2 = e20 ** 2 + e21 ** 2 + e22 ** 2
+        d0 = -(e10 * e20 + e11 * e21 + e12 * e22)      # |e1||e2| cos(angle at corner 0)
+        d1 = -(e20 * e00 + e21 * e01 + e22 * e02)
+        d2 = -(e00 * e10 + e01 * e11 + e02 * e12)
+        longest[t] = np.sqrt(max(l0, max(l1, l2)))
+        if d0 < 0.0 or d1 < 0.0 or d2 < 0.0:            # obtuse: half to that corner
+            obtuse = 2 if d2 < 0.0 else (1 if d1 < 0.0 else 0)
             for k in range(3):
                 shares[t, k] = (0.5 if k == obtuse else 0.25) * area
         else:
-            for k in range(3):
-                p = (k + 1) % 3
-                q = (k + 2) % 3
-                shares[t, k] = (l2[p] * dots[p] + l2[q] * dots[q]) / (2.0 * area) / 8.0
-    return avec, shares, longest
+            shares[t, 0] = (l1 * d1 + l2 * d2) / (2.0 * area) / 8.0
+            shares[t, 1] = (l2 * d2 + l0 * d0) / (2.0 * area) / 8.0
+            shares[t, 2] = (l0 * d0 + l1 * d1) / (2.0 * area) / 8.0
+    return avec, shares, longest, centroids, areas
+
+
+@numba.njit(cache=True, parallel=True)
+def _node_geometry_kernel(ptr, corners, avec, shares):
+    """Mixed Voronoi nodal areas ``(N,)`` and unit vertex normals ``(N, 3)`` from the face
+    data of :func:`_face_geometry_kernel`: node ``i`` sums its corners ``corners[ptr[i]:
+    ptr[i + 1]]`` (flat indices ``3 f + k``, ascending), the order of :func:`scatter_corners`."""
+    n = ptr.shape[0] - 1
+    areas = np.empty(n)
+    normals = np.empty((n, 3))
+    for i in numba.prange(n):
+        a, s0, s1, s2 = 0.0, 0.0, 0.0, 0.0
+        for p in range(ptr[i], ptr[i + 1]):
+            f, k = corners[p] // 3, corners[p] % 3
+            a += shares[f, k]
+            s0 += avec[f, 0]
+            s1 += avec[f, 1]
+            s2 += avec[f, 2]
+        norm = np.sqrt(s0 ** 2 + s1 ** 2 + s2 ** 2)
+        areas[i] = a
+        normals[i, 0], normals[i, 1], normals[i, 2] = s0 / norm, s1 / norm, s2 / norm
+    return areas, normals
 
 
 def mixed_areas(nodes: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -267,7 +289,7 @@ class Topology:
         order = np.argsort(f, kind="stable")
         ptr = np.zeros(self.n_nodes + 1, dtype=np.int64)
         ptr[1:] = np.cumsum(np.bincount(f, minlength=self.n_nodes))
-        return ptr, (order // 3).astype(np.int64)
+        return ptr, (order // 3).astype(np.int64), order.astype(np.int64)
 
     @property
     def vertex_faces_ptr(self) -> np.ndarray:
@@ -276,6 +298,12 @@ class Topology:
     @property
     def vertex_faces(self) -> np.ndarray:
         return self._vertex_faces[1]
+
+    @property
+    def vertex_corners(self) -> np.ndarray:
+        """Flat corner indices ``3 f + k`` of each node's faces, aligned with
+        :attr:`vertex_faces` (face order ascending)."""
+        return self._vertex_faces[2]
 
     @cached_property
     def _neighbors(self):
@@ -387,7 +415,7 @@ class Mesh:
     @cached_property
     def face_areas(self) -> np.ndarray:
         """``(M,)`` face areas."""
-        return np.linalg.norm(self.face_area_vectors, axis=1)
+        return self._face_geometry[4]
 
     @cached_property
     def face_normals(self) -> np.ndarray:
@@ -397,7 +425,7 @@ class Mesh:
     @cached_property
     def face_centroids(self) -> np.ndarray:
         """``(M, 3)`` face centroids."""
-        return self.nodes[self.faces].mean(axis=1)
+        return self._face_geometry[3]
 
     @cached_property
     def barycentric_areas(self) -> np.ndarray:
@@ -416,16 +444,20 @@ class Mesh:
         return self._face_geometry[1]
 
     @cached_property
+    def _node_geometry(self):
+        topo = self.topology
+        return _node_geometry_kernel(topo.vertex_faces_ptr, topo.vertex_corners,
+                                     self.face_area_vectors, self.mixed_area_shares)
+
+    @cached_property
     def mixed_areas(self) -> np.ndarray:
         """``(N,)`` mixed Voronoi nodal areas (Meyer et al. 2003)."""
-        return scatter_corners(self.faces, self.mixed_area_shares, self.n_nodes)
+        return self._node_geometry[0]
 
     @cached_property
     def vertex_normals(self) -> np.ndarray:
         """``(N, 3)`` outward unit normals at the nodes (area-weighted face normals)."""
-        a = np.repeat(self.face_area_vectors[:, None, :], 3, axis=1)
-        out = scatter_corners(self.faces, a, self.n_nodes)
-        return out / np.linalg.norm(out, axis=1, keepdims=True)
+        return self._node_geometry[1]
 
     @property
     def area(self) -> float:
