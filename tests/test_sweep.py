@@ -741,6 +741,24 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
                             capture_output=True, text=True)
     assert "| ca0_x/runs/Ca=0.1 | 2.5 | none | - | - |" in report.stdout
     assert "Ca=0.2" not in report.stdout                           # never started
+    # a search folder without its record: the bracket of its finished runs, unfinished ones named
+    import json
+    single = tmp_path / "ca0_43_beta0" / "runs"
+    for value, state, t_rup, status in ((0.05, "damaged", None, "completed"),
+                                        (0.065, "ruptured", 5.37, "completed"),
+                                        (0.08, "ruptured", 4.82, "completed"),
+                                        (0.0575, None, None, "running")):
+        run = single / f"Ca={value}"
+        run.mkdir(parents=True)
+        (run / io.CONFIG_FILE).write_text("")
+        (run / io.SUMMARY_FILE).write_text(json.dumps(
+            {"status": status, "state": state, "t_rupture": t_rup, "min_gap": 0.128,
+             "d_max": 0.97 if state == "ruptured" else 0.26, "wall_seconds": 120.0}))
+    report = subprocess.run([sys.executable, str(folder / "report.py"), str(tmp_path)],
+                            capture_output=True, text=True)
+    assert report.returncode == 0, report.stderr
+    assert ("| beta = 0 | (0.05, 0.065] (not finished: 0.0575) (single runs) | 4 | 8 | 5.37 | "
+            "0.128 | 0.97 | - |") in report.stdout
     # the longest flat stretch of a damage history that grew again after it
     sys.path.insert(0, str(folder))
     try:

@@ -6,7 +6,7 @@ Prints Markdown: the shear benchmark's thresholds per level, Ca_0 per level and
 mode with the rupture time, smallest gap and rupture site of the lowest
 rupture, the theta dependence, and the rows of the sweeps (sensitivity,
 fields, bending). A campaign not run yet is listed as missing; one still running shows
-what has finished, and the last table lists the runs in progress with the times of their
+what has finished (a search folder without its record, from its finished runs), and the last table lists the runs in progress with the times of their
 last row and of their checkpoint; the one before lists the finished runs whose damage
 grew again after staying flat for 10 time units or more. Where the rupture starts: the
 centroid of the most damaged element of the last snapshot, as an angle seen from the
@@ -65,11 +65,43 @@ def _fmt(v, spec=".3g") -> str:
     return format(v, spec) if isinstance(v, (int, float)) else str(v)
 
 
+def runs_row(folder: Path) -> list[str] | None:
+    """The row of :func:`critical_row` from the runs alone (``folder/runs/Ca=<value>``), for a
+    search without its record (single runs started by hand, or a search stopped before its
+    first record): the bracket between the highest value that ended without rupturing and the
+    lowest that ruptured, each end only where one has finished; unfinished runs are named."""
+    runs = {}
+    for path in sorted((folder / io.RUNS_DIR).glob("Ca=*")):
+        try:
+            runs[float(path.name.split("=", 1)[1])] = (path, _summary(path))
+        except ValueError:
+            continue
+    if not runs:
+        return None
+    done = {v: s for v, (_, s) in runs.items() if s.get("status") == "completed"}
+    ruptured = sorted(v for v, s in done.items() if s.get("state") == "ruptured")
+    below = sorted(v for v, s in done.items() if s.get("state") != "ruptured")
+    open_runs = sorted(v for v in runs if v not in done)
+    hi = ruptured[0] if ruptured else None
+    lo = max((v for v in below if hi is None or v < hi), default=None)
+    shown = (f"({lo:.4g}, {hi:.4g}]" if lo is not None and hi is not None
+             else f"Ca_0 <= {hi:.4g}" if hi is not None
+             else f"Ca_0 > {lo:.4g}" if lo is not None else "-")
+    if open_runs:
+        shown += " (not finished: " + ", ".join(f"{v:.4g}" for v in open_runs) + ")"
+    first = done.get(hi, {}) if hi is not None else {}
+    site = damage_site(runs[hi][0]) if hi is not None else "-"
+    wall = sum(s.get("wall_seconds") or 0 for _, s in runs.values())
+    return [shown + " (single runs)", str(len(runs)), f"{wall / 60:.0f}",
+            _fmt(first.get("t_rupture")), _fmt(first.get("min_gap")), _fmt(first.get("d_max")),
+            site]
+
+
 def critical_row(folder: Path) -> list[str] | None:
     """Bracket, runs, core time; t_rupture, min_gap and site of the lowest rupture."""
     doc = io.read_json_if_present(folder / io.CRITICAL_FILE)
     if doc is None:
-        return None
+        return runs_row(folder)
     runs = doc.get("runs", [])
     wall = sum(_summary(folder / io.RUNS_DIR / r["name"]).get("wall_seconds") or 0 for r in runs)
     bracket = doc.get("bracket")
