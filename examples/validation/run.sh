@@ -108,11 +108,12 @@ for campaign in "$@"; do
         ca0_32) ca0 32 0.01 "-3:0.05:0.3 0:0.05:0.3 3:0.05:0.3" ;;
         # finer levels: brackets around the level-(3, 2) values (the search checks both
         # ends; a wrong guess stops with exit 2 and says which end to move)
-        # (neutral and puller: 0.08 already ruptures at (4, 3), at t = 4.8 and 2.7, far below
-        # (3, 2)'s 0.10; the low end 0.05 is a steady head-on contact from t = 5 where the
-        # adaptive step stays at 1e-3 to 5e-3: about 7 hours to t = 150, docs/model.md 7.8;
-        # the puller ruptures at 0.05 too, at t = 3.03 with the volume correction: from 0.02)
-        ca0_43) ca0 43 0.01 "-3:0.13:0.21 0:0.05:0.08 3:0.02:0.08" \
+        # (neutral and puller: 0.065 and 0.035 already rupture at (4, 3), at t = 5.4 and 4.8,
+        # far below (3, 2)'s 0.10; the low ends 0.0575 and 0.0275 are steady head-on contacts
+        # from t = 5 where the adaptive step stays at 1e-3 to 5e-3: 5-7 hours each to t = 150,
+        # docs/model.md 7.8. Each bracket is 0.0075 wide, so a search runs just its two ends;
+        # if a low end ruptures late, the search says so (exit 2): go on from 0.05 and 0.02.)
+        ca0_43) ca0 43 0.01 "-3:0.13:0.21 0:0.0575:0.065 3:0.0275:0.035" \
                     --preset paper --set capsule.mesh_level=4 ;;
         # (5, 3): far-field sums in mixed precision (as shear5; 0.6-0.7 of the float64 cost,
         # d_max within 1e-4 relative, docs/performance.md)
