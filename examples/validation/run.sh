@@ -78,22 +78,19 @@ ca0() {               # ca0 LEVEL_NAME TOL "BETA:LOW:HIGH ..." [capswim critical
 }
 
 theta() {
-    # brackets around the theta = 30 deg values at (4, 3) (pusher 0.18-0.185, neutral and
-    # puller <= 0.08), wide enough for theta to move them by a half or more; the search
-    # checks both ends, and a wrong guess stops with exit 2 saying which end to move. The
-    # pusher at theta = 10 deg already ruptures at 0.1 (t = 6.4): from 0.04-0.1.
+    # brackets from single runs of the ninth session (docs/validation.md 3): the pusher at
+    # theta = 10 deg ruptures at 0.1 (t = 6.4) and is damaged to t = 150 at 0.085; the neutral
+    # squirmer ruptures at 0.065 at 10 deg and at 0.0725 at 45 deg (0.065 stalls damaged there),
+    # the puller at 0.035 at both. The low ends of the neutral squirmer and the puller are
+    # guesses at or below the theta = 30 deg stalls (each a head-on stall of 5-7 hours); the
+    # search checks both ends, and a wrong guess stops with exit 2 saying which end to move.
     # (theta = 30 deg is campaign ca0_43: the same searches)
     local level=(--preset paper --set capsule.mesh_level=4) item th low high beta
-    for item in 10:0.04:0.1 45:0.1:0.34; do
-        IFS=: read -r th low high <<< "$item"
-        critical "theta_43_beta-3_theta$th" "$EXAMPLES/08_critical.toml" "$low" "$high" 0.01 \
-            --set squirmer.beta=-3 --set "squirmer.theta_deg=$th" "${level[@]}"
-    done
-    for beta in 0 3; do
-        for th in 10 45; do
-            critical "theta_43_beta${beta}_theta$th" "$EXAMPLES/08_critical.toml" 0.03 0.23 0.01 \
-                --set "squirmer.beta=$beta" --set "squirmer.theta_deg=$th" "${level[@]}"
-        done
+    for item in -3:10:0.085:0.1 -3:45:0.1:0.34 0:10:0.0575:0.065 0:45:0.065:0.0725 \
+                3:10:0.0275:0.035 3:45:0.0275:0.035; do
+        IFS=: read -r beta th low high <<< "$item"
+        critical "theta_43_beta${beta}_theta$th" "$EXAMPLES/08_critical.toml" "$low" "$high" 0.01 \
+            --set "squirmer.beta=$beta" --set "squirmer.theta_deg=$th" "${level[@]}"
     done
 }
 
