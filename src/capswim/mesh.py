@@ -134,11 +134,15 @@ def _face_geometry_kernel(nodes, faces):
     for t in numba.prange(m):
         i0, i1, i2 = faces[t, 0], faces[t, 1], faces[t, 2]
         # e_k: the edge opposite corner k (e0 = x2 - x1, e1 = x0 - x2, e2 = x1 - x0)
-        e00, e01, e02 = nodes[i2, 0] - nodes[i1, 0], nodes[i2, 1] - nodes[i1, 1], nodes[i2, 2] - nodes[i1, 2]
-        e10, e11, e12 = nodes[i0, 0] - nodes[i2, 0], nodes[i0, 1] - nodes[i2, 1], nodes[i0, 2] - nodes[i2, 2]
-        e20, e21, e22 = nodes[i1, 0] - nodes[i0, 0], nodes[i1, 1] - nodes[i0, 1], nodes[i1, 2] - nodes[i0, 2]
-        for c in range(3):
-            centroids[t, c] = (nodes[i0, c] + nodes[i1, c] + nodes[i2, c]) / 3.0
+        x0, y0, z0 = nodes[i0, 0], nodes[i0, 1], nodes[i0, 2]
+        x1, y1, z1 = nodes[i1, 0], nodes[i1, 1], nodes[i1, 2]
+        x2, y2, z2 = nodes[i2, 0], nodes[i2, 1], nodes[i2, 2]
+        e00, e01, e02 = x2 - x1, y2 - y1, z2 - z1
+        e10, e11, e12 = x0 - x2, y0 - y2, z0 - z2
+        e20, e21, e22 = x1 - x0, y1 - y0, z1 - z0
+        centroids[t, 0] = (x0 + x1 + x2) / 3.0
+        centroids[t, 1] = (y0 + y1 + y2) / 3.0
+        centroids[t, 2] = (z0 + z1 + z2) / 3.0
         # area vector (x1 - x0) x (x2 - x0) / 2 = e2 x (-e1) / 2
         v0, v1, v2 = -e10, -e11, -e12
         a0 = 0.5 * (e21 * v2 - e22 * v1)
