@@ -91,7 +91,8 @@ def runs_row(folder: Path) -> list[str] | None:
         shown += " (not finished: " + ", ".join(f"{v:.4g}" for v in open_runs) + ")"
     first = done.get(hi, {}) if hi is not None else {}
     site = damage_site(runs[hi][0]) if hi is not None else "-"
-    wall = sum(s.get("wall_seconds") or 0 for _, s in runs.values())
+    wall = sum(w for _, s in runs.values()
+               if isinstance(w := s.get("wall_seconds"), (int, float)) and math.isfinite(w))
     return [shown + " (single runs)", str(len(runs)), f"{wall / 60:.0f}",
             _fmt(first.get("t_rupture")), _fmt(first.get("min_gap")), _fmt(first.get("d_max")),
             site]
