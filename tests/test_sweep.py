@@ -731,6 +731,11 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     assert report.returncode == 0, report.stderr
     assert report.stdout.count("### ") == 17 and report.stdout.count("| not run |") == 30
     assert report.stdout.endswith("### Runs in progress\n\nnone\n\n")
+    # OUT that is a file: exit 2 and one line
+    report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "run.sh")],
+                            capture_output=True, text=True)
+    assert report.returncode == 2 and "OUT must be a campaigns directory" in report.stderr
+    assert "Traceback" not in report.stderr and report.stdout == ""
     # a started, unfinished run is listed with where its rows and its checkpoint are
     started, idle = tmp_path / "ca0_x" / "runs" / "Ca=0.1", tmp_path / "ca0_x" / "runs" / "Ca=0.2"
     for run in (started, idle):

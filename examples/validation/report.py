@@ -6,8 +6,9 @@ Prints Markdown: the shear benchmark's thresholds per level, Ca_0 per level and
 mode with the rupture time, smallest gap and rupture site of the lowest
 rupture, the theta dependence, and the rows of the sweeps (sensitivity,
 fields, bending). A campaign not run yet is listed as missing; one still running shows
-what has finished (a search folder without its record, from its finished runs), and the last table lists the runs in progress with the times of their
-last row and of their checkpoint; the one before lists the finished runs whose damage
+what has finished (a search folder without its record: the bracket of its finished runs),
+and the last table lists the runs in progress with the times of their last row and of their
+checkpoint; the one before lists the finished runs whose damage
 grew again after staying flat for 10 time units or more. Where the rupture starts: the
 centroid of the most damaged element of the last snapshot, as an angle seen from the
 capsule's centroid, from the squirmer's centre (coupled runs) or from the vorticity axis z
@@ -73,14 +74,16 @@ def runs_row(folder: Path) -> list[str] | None:
     runs = {}
     for path in sorted((folder / io.RUNS_DIR).glob("Ca=*")):
         try:
-            runs[float(path.name.split("=", 1)[1])] = (path, _summary(path))
+            value = float(path.name.split("=", 1)[1])
         except ValueError:
             continue
+        if math.isfinite(value):                  # "Ca=nan", "Ca=inf": no value of a search
+            runs[value] = (path, _summary(path))
     if not runs:
         return None
     done = {v: s for v, (_, s) in runs.items() if s.get("status") == "completed"}
     ruptured = sorted(v for v, s in done.items() if s.get("state") == "ruptured")
-    below = sorted(v for v, s in done.items() if s.get("state") != "ruptured")
+    below = [v for v, s in done.items() if s.get("state") != "ruptured"]
     open_runs = sorted(v for v in runs if v not in done)
     hi = ruptured[0] if ruptured else None
     lo = max((v for v in below if hi is None or v < hi), default=None)
@@ -227,6 +230,13 @@ def in_progress_table(out: Path) -> str:
 
 def main(argv: list[str]) -> int:
     out = Path(argv[0] if argv else "runs/validation")
+    try:
+        if out.exists() and not out.is_dir():
+            raise OSError("not a directory")
+    except OSError as exc:                         # a file, or a name the system refuses
+        print(f"report.py: OUT must be a campaigns directory (or one not made yet): "
+              f"{str(out)[:80]!r}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
     parts = [critical_table(out, "Capsule in shear: onset of damage and rupture (Ca_shear)",
                             [(f"{what}, level {L}", f"shear_{what}_L{L}")
                              for L in (3, 4, 5) for what in ("onset", "rupture")])]
