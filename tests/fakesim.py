@@ -183,6 +183,7 @@ class FakeProblem:
             if state.squirmer_center is not None:
                 dist = np.linalg.norm(state.capsule_nodes - state.squirmer_center, axis=1)
                 row["min_gap"] = float(np.min(dist)) - self.config.squirmer.radius
+                row["surface_gap"] = row["min_gap"] - 0.01 * state.t     # below min_gap, falling
         return row
 
     def snapshot(self, state: State, rates: FakeRates) -> dict:

@@ -8,6 +8,7 @@ from capswim.contact import (
     closest_point_on_triangle,
     force_and_torque,
     inside,
+    min_surface_distance,
     nearest_points_on_surface,
     repulsion,
     repulsion_magnitude,
@@ -374,3 +375,19 @@ def test_winding_number_on_a_crumpled_mesh():
     _, face, _, closest = nearest_points_on_surface(points, mesh)
     naive = np.einsum("kd,kd->k", points - closest, mesh.face_normals[face]) < 0.0
     assert np.count_nonzero(naive != truth) >= 1
+
+
+def test_min_surface_distance_against_the_closest_points():
+    """The pruned search equals the minimum of the exact closest points, inside and outside."""
+    rng = np.random.default_rng(7)
+    mesh = icosphere(3, 4.0)
+    mesh = mesh.with_nodes(mesh.nodes * (1.0 + 0.05 * rng.standard_normal((mesh.n_nodes, 1))))
+    for scale in (0.5, 3.7, 4.3, 9.0):              # deep inside, near, just outside, far
+        pts = scale * rng.standard_normal((5, 3)) / np.sqrt(3.0)
+        dist, *_ = nearest_points_on_surface(pts, mesh)
+        assert min_surface_distance(pts, mesh) == pytest.approx(dist.min(), abs=1e-12)
+        assert min_surface_distance(pts[2:3], mesh) == pytest.approx(dist[2], abs=1e-12)
+    with pytest.raises(ValueError, match="at least one point"):
+        min_surface_distance(np.empty((0, 3)), mesh)
+    with pytest.raises(ValueError, match="NaN"):
+        min_surface_distance([[0.0, np.nan, 0.0]], mesh)

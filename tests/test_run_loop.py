@@ -92,6 +92,8 @@ def test_run_directory_files_and_contents(tmp_path, with_plots):
     assert s["state"] == "undamaged" and s["d_max"] == 0.0 and s["t_rupture"] is None
     assert s["t_end"] == pytest.approx(1.0, abs=1e-12) and s["steps"] == 100
     assert s["min_gap"] == pytest.approx(np.nanmin(ts["min_gap"]), rel=1e-15)
+    assert s["min_surface_gap"] == pytest.approx(np.nanmin(ts["surface_gap"]), rel=1e-15)
+    assert s["min_surface_gap"] == pytest.approx(ts["surface_gap"][-1], rel=1e-15)  # the last
     drift = (ts["volume"][-1] - ts["volume"][0]) / ts["volume"][0]
     assert s["volume_drift"] == pytest.approx(drift, rel=1e-12) and abs(drift) > 1e-4
     assert s["capswim_version"] and {"python", "numpy", "numba", "machine", "cores"} <= set(s["platform"])
@@ -391,7 +393,8 @@ def test_figures_of_one_body_runs(tmp_path, with_plots):
     free = go(config("capsule.enabled=false"), tmp_path / "free")
     assert sorted(p.name for p in (free.out_dir / "plots").iterdir()) == ["trajectory.pdf", "trajectory.png"]
     assert free.summary["state"] == "undamaged" and free.summary["d_max"] is None
-    assert free.summary["min_gap"] is None and not (free.out_dir / "capsule.xdmf").exists()
+    assert free.summary["min_gap"] is None and free.summary["min_surface_gap"] is None
+    assert not (free.out_dir / "capsule.xdmf").exists()
     alone = go(config("squirmer.enabled=false"), tmp_path / "alone")
     assert sorted(p.name for p in (alone.out_dir / "plots").iterdir()) == [
         "capsule.pdf", "capsule.png", "damage.pdf", "damage.png"]

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 from capswim.config import config_from_dict
+from capswim.contact import nearest_points_on_surface
+from capswim.mesh import Mesh
 from capswim import stepper
 from capswim.stepper import (NumericalError, State, make_problem, make_simulation, observe, rates,
                              rotation_exponential, rotation_from_orientation, step)
@@ -196,6 +198,16 @@ def test_coupled_step_conserves_momentum_and_moves_the_squirmer():
     assert np.hypot(r["cx"], r["cy"]) < 0.05
     assert r["d_max"] == 0.0 and r["w_max"] > 0.0
     assert np.isfinite(r["min_gap"]) and r["min_gap"] > 0.5
+    # the true clearance of the sphere: at t = 0 the distance to the convex icosphere's face
+    # planes, at the end the exact closest point; never above the node-measured min_gap
+    ref = problem.capsule.reference
+    h = np.einsum("md,md->m", ref.face_normals, ref.face_centroids)
+    x0 = np.array([rows[0]["x"], rows[0]["y"], rows[0]["z"]])
+    assert rows[0]["surface_gap"] == pytest.approx((h - ref.face_normals @ x0).min() - 1.0, abs=1e-12)
+    dist, *_ = nearest_points_on_surface(state.squirmer_center[None, :],
+                                         Mesh(state.capsule_nodes, ref.faces))
+    assert r["surface_gap"] == pytest.approx(dist[0] - 1.0, abs=1e-12)
+    assert all(0.5 < q["surface_gap"] <= q["min_gap"] for q in rows)
 
 
 def test_damage_history_never_decreases_and_damage_appears_at_large_ca():

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from .contact import nearest_points_on_surface
+from .contact import min_surface_distance
 from .mesh import Mesh
 from .validation import check_mesh, positive
 
@@ -196,9 +196,11 @@ def sphere_gap(center, radius: float, mesh: Mesh) -> float:
     """Gap between a sphere (the exact squirmer) and a triangulated surface.
 
     ``min_x |x - center| - radius`` over the surface (exact closest point,
-    :func:`capswim.contact.nearest_points_on_surface`). Negative when the
+    :func:`capswim.contact.min_surface_distance`). Negative when the
     surface cuts into the sphere. Unlike ``Repulsion.min_gap`` (from the
-    squirmer's nodes) it does not depend on the squirmer mesh.
+    squirmer's nodes, measured like the repulsion) it depends on neither the
+    squirmer mesh nor ``repulsion.distance``: the ``surface_gap`` of every
+    time-series row (docs/model.md section 5).
 
     Parameters
     ----------
@@ -213,5 +215,4 @@ def sphere_gap(center, radius: float, mesh: Mesh) -> float:
     if center.shape != (3,) or not np.all(np.isfinite(center)):
         raise ValueError(f"center must be 3 finite numbers, got {center!r}")
     radius = positive("radius", radius)
-    dist, *_ = nearest_points_on_surface(center[None, :], check_mesh("mesh", mesh))
-    return float(dist[0]) - radius
+    return min_surface_distance(center[None, :], check_mesh("mesh", mesh)) - radius

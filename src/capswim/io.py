@@ -220,7 +220,8 @@ TIMESERIES_COLUMNS: Mapping[str, tuple[str, str]] = {
     "Oz": ("U0/a_s", "squirmer angular velocity Omega, z"),
     "d_max": ("1", "largest element damage d_e (0 without a capsule)"),
     "w_max": ("mu U0", f"largest damage history w_max_e, energy per reference area ({_CAPSULE})"),
-    "min_gap": ("a_s", "smallest distance between the squirmer and the membrane"),
+    "min_gap": ("a_s", "smallest distance from a squirmer node to the membrane, measured as the "
+                "repulsion does (repulsion.distance: nearest capsule node or surface point)"),
     "volume": ("a_s^3", f"volume enclosed by the capsule ({_CAPSULE})"),
     "area": ("a_s^2", "membrane area"),
     "D12": ("1", "Taylor deformation (L - B) / (L + B) in the x-y plane"),
@@ -233,6 +234,8 @@ TIMESERIES_COLUMNS: Mapping[str, tuple[str, str]] = {
     "repulsion_force": ("mu U0 a_s", "magnitude of the net repulsion on the squirmer"),
     "multiplier": ("U0", "Lagrange multiplier of the squirmer solve's null space (small)"),
     "dt": ("a_s/U0", "the time step that reached this state (at t = 0: the first step)"),
+    "surface_gap": ("a_s", "gap between the squirmer's sphere and the capsule's surface (exact "
+                    "closest point; negative where they overlap; NaN without both bodies)"),
 }
 
 

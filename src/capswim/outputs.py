@@ -48,8 +48,20 @@ def observe(problem, state, rates) -> dict[str, float]:
                    damaged_fraction=float(np.mean(rates.damage > 0)))
     else:
         row.update(dict.fromkeys(_CAPSULE_COLUMNS, float("nan")), d_max=0.0)
-    row.update(repulsion_force=rates.repulsion_force, multiplier=rates.multiplier)
+    row.update(repulsion_force=rates.repulsion_force, multiplier=rates.multiplier,
+               surface_gap=_surface_gap(problem, state, rates))
     return {k: float(v) for k, v in row.items()}
+
+
+def _surface_gap(problem, state, rates) -> float:
+    """Gap between the squirmer's sphere and the capsule's triangulated surface (``a_s``;
+    NaN without both bodies): the true clearance, which ``min_gap`` overstates where
+    ``repulsion.distance = "nodes"`` lets a squirmer node sit between capsule nodes
+    (docs/model.md section 5)."""
+    if problem.squirmer is None or problem.capsule is None:
+        return float("nan")
+    return diagnostics.sphere_gap(state.squirmer_center, problem.squirmer.radius,
+                                  rates.capsule_mesh)
 
 
 def snapshot(problem, state, rates) -> dict:

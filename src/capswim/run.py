@@ -29,7 +29,7 @@ The loop drives only the Problem protocol: ``problem.initial_state()``,
 ``problem.snapshot(state, rates)``, ``problem.d_max(state)`` and
 ``rates.timing`` (wall seconds per part, summed into ``summary.json``).
 
-Logging: each run has its own logger (:func:`_run_logger`), which writes
+Logging: each run has its own logger (:func:`capswim.runlog.run_logger`), which writes
 INFO and above to ``run.log`` in the run directory and passes its records on
 to the ``capswim.run`` logger's handlers (the command line shows warnings on
 stderr that way); nothing global is set or changed, so runs in several
@@ -45,9 +45,8 @@ import math
 import os
 import platform
 import time
-import warnings
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -57,12 +56,11 @@ from .adaptive import loop_controller, loop_step, loop_summary, loop_work, step_
 from .kernels import check_backend
 from .config import Config, config_from_dict, config_to_toml, load_config
 from .resume import RESUMABLE_KEYS, config_fingerprint, fingerprint_changes, resume_config
+from .runlog import LOGGER_NAME, run_logger, warnings_to
 from .timing import LOG_REDRAW_EVERY, add_timings, stderr_is_terminal
 
 __all__ = ["run", "RunResult", "RunFailed", "membrane_state", "RESUMABLE_KEYS", "config_fingerprint"]
 
-#: Name of the logger that every run's records are passed on to.
-LOGGER_NAME = "capswim.run"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -107,7 +105,7 @@ class _Bookkeeping:
     ``next_*``: index k of the next output of each kind, due at ``k * interval``;
     ``n_rows``, ``n_snapshots``: written so far; ``last_*_t``: time of the last
     row / snapshot; ``t_rupture``: first time ``d_max >= rupture_damage``;
-    ``min_gap``, ``volume_first``, ``volume_last``: from the rows;
+    ``min_gap``, ``min_surface_gap``, ``volume_first``, ``volume_last``: from the rows;
     ``wall_seconds``: wall time of the run up to this record; ``sessions``:
     how many times the run was started or resumed; ``work``: the integrator's
     record and controller state (:func:`capswim.adaptive.loop_step`);
@@ -124,6 +122,7 @@ class _Bookkeeping:
     last_snapshot_t: float | None = None
     t_rupture: float | None = None
     min_gap: float | None = None
+    min_surface_gap: float | None = None
     volume_first: float | None = None
     volume_last: float | None = None
     wall_seconds: float = 0.0
@@ -148,6 +147,18 @@ def _finite_or_none(v: Any) -> float | None:
 # ---------------------------------------------------------------------------
 # set-up: config, directory, simulation
 # ---------------------------------------------------------------------------
+
+def _columns(row: Mapping[str, float]) -> list[str]:
+    """The header of a new time series: the row's columns and ``dt`` in the order of
+    :data:`capswim.io.TIMESERIES_COLUMNS`, then any the declaration does not know."""
+    known = [c for c in io.TIMESERIES_COLUMNS if c in row or c == "dt"]
+    return known + [c for c in row if c not in io.TIMESERIES_COLUMNS]
+
+
+def _smaller(a: float | None, b: float | None) -> float | None:
+    """The smaller of two optional numbers (None where both are None)."""
+    return b if a is None or (b is not None and b < a) else a
+
 
 def _as_config(config: Any) -> Config:
     if isinstance(config, Config):
@@ -198,40 +209,6 @@ def _version() -> str:
     return __version__
 
 
-@contextlib.contextmanager
-def _run_logger(out: Path) -> Iterator[logging.Logger]:
-    """A logger of this run alone: INFO and above to ``run.log`` in ``out``.
-
-    It is not registered with :mod:`logging` (no global logger is created,
-    and no level or handler of another logger changes); its records also go
-    to the handlers of the :data:`LOGGER_NAME` logger and its parents.
-    """
-    log = logging.Logger(LOGGER_NAME, logging.INFO)
-    log.parent = logging.getLogger(LOGGER_NAME)
-    handler = logging.FileHandler(out / io.LOG_FILE, encoding="utf-8")
-    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
-    log.addHandler(handler)
-    try:
-        yield log
-    finally:
-        log.removeHandler(handler)
-        handler.close()
-
-
-@contextlib.contextmanager
-def _warnings_to(log: logging.Logger) -> Iterator[None]:
-    """Python warnings raised during the run (NumPy's RuntimeWarning of a
-    failing step, ...) go to the run's ``run.log``, not to stderr, so that an
-    exit 3 prints its one-line reason alone."""
-    def show(message, category, filename, lineno, file=None, line=None):
-        log.info("%s: %s (%s:%s)", category.__name__, message, filename, lineno)
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("default")
-        warnings.showwarning = show
-        yield
-
-
 # ---------------------------------------------------------------------------
 # the session: one start or resume of a run, with its observers
 # ---------------------------------------------------------------------------
@@ -273,7 +250,7 @@ class _Session:
         self._set(self.state, self.problem.rates(self.state))
         self.book = _Bookkeeping(work=loop_work(self.controller))
         row = dict(self.problem.observe(self.state, self.rates))
-        self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE, columns=[*row, "dt"])
+        self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE, columns=_columns(row))
         self._write_row(row)
         self._snapshot()
         self._checkpoint()
@@ -383,6 +360,7 @@ class _Session:
         self.writer.write_row({**row, "dt": step_size(self.book.work, self.dt)})
         b, t = self.book, float(self.state.t)
         gap = _finite_or_none(row.get("min_gap"))
+        clearance = _finite_or_none(row.get("surface_gap"))
         vol = _finite_or_none(row.get("volume"))
         change = diagnostics.drift_passed(b.volume_first, b.volume_last, vol)
         if change is not None:
@@ -390,7 +368,7 @@ class _Session:
         self.book = dataclasses.replace(
             b, n_rows=b.n_rows + 1, last_row_t=t,
             next_output=max(b.next_output, _next_index(t, self.config.run.output_interval, self.tol)),
-            min_gap=gap if b.min_gap is None or (gap is not None and gap < b.min_gap) else b.min_gap,
+            min_gap=_smaller(b.min_gap, gap), min_surface_gap=_smaller(b.min_surface_gap, clearance),
             volume_first=vol if b.n_rows == 0 else b.volume_first,
             volume_last=vol)
         self.io_seconds += time.perf_counter() - t0
@@ -443,7 +421,8 @@ class _Session:
             "t_end_requested": c.run.t_end,
             "steps": int(self.state.step) if self.state is not None else 0,
             "wall_seconds": self.wall_seconds(), "sessions": b.sessions,
-            "min_gap": b.min_gap, "volume_drift": drift, "rows": b.n_rows,
+            "min_gap": b.min_gap, "min_surface_gap": b.min_surface_gap,
+            "volume_drift": drift, "rows": b.n_rows,
             "snapshots": b.n_snapshots, "preset": c.preset,
             **loop_summary(b.work, self.state, c.run),
             "timing": timing,
@@ -551,7 +530,7 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         _check_work(cfg)
         out = io.create_run_directory(out_dir if out_dir is not None else _default_out_dir())
         io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
-    with _run_logger(out) as log, _warnings_to(log):
+    with run_logger(out) as log, warnings_to(log):
         return _execute(cfg, out, resume=resume, progress=progress, field_protocol=field_protocol,
                         make_problem=make_problem, wall_start=wall_start, log=log)
 

@@ -34,7 +34,7 @@ __all__ = ["RESULT_COLUMNS", "read_summary", "read_results", "write_plan", "writ
 
 #: Columns of results.csv after the name and the varied parameters.
 RESULT_COLUMNS = ("state", "d_max", "t_rupture", "t_end", "steps", "min_gap",
-                  "wall_seconds", "status", "reason", "volume_drift")
+                  "wall_seconds", "status", "reason", "volume_drift", "min_surface_gap")
 
 
 def read_summary(run_dir: Path | str) -> dict | None:
