@@ -8,7 +8,9 @@ from capswim.contact import (
     closest_point_on_triangle,
     force_and_torque,
     inside,
+    NODE_DISTANCE_EDGE_RATIO,
     min_surface_distance,
+    node_distance_note,
     nearest_points_on_surface,
     repulsion,
     repulsion_magnitude,
@@ -391,3 +393,18 @@ def test_min_surface_distance_against_the_closest_points():
         min_surface_distance(np.empty((0, 3)), mesh)
     with pytest.raises(ValueError, match="NaN"):
         min_surface_distance([[0.0, np.nan, 0.0]], mesh)
+
+
+def test_node_distance_note_flags_capsule_triangles_coarser_than_the_squirmers():
+    # the closed form of the edge ratio it uses: an icosphere's mean edge is 1.207 R / 2^L
+    for level in (2, 3, 4, 5, 6):
+        edge = icosphere(level, 4.0).mean_edge_length
+        assert edge * 2**level / 4.0 == pytest.approx(1.207, rel=1e-2)
+    paper, coarse = ((5, 4.0), (3, 1.0)), ((4, 4.0), (3, 1.0))
+    assert node_distance_note("nodes", *paper) is None                  # ratio 1: the paper preset
+    assert node_distance_note("surface", *coarse) is None
+    note = node_distance_note("nodes", *coarse)                          # levels (4, 3): ratio 2
+    assert "level 4" in note and "2 times" in note and 'distance = "surface"' in note
+    assert NODE_DISTANCE_EDGE_RATIO == 1.5
+    assert node_distance_note("nodes", (3, 3.0), (2, 1.0)) is None       # 1.5: at the bound
+    assert "1.6 times" in node_distance_note("nodes", (3, 3.2), (2, 1.0))

@@ -208,6 +208,19 @@ def test_a_volume_drift_past_five_percent_is_logged_where_it_passes(tmp_path, mo
     assert "enclosed volume" not in (tmp_path / "small" / "run.log").read_text()
 
 
+def test_node_to_node_repulsion_on_a_coarse_capsule_is_warned_at_start_and_resume(tmp_path):
+    """TINY_RUN's capsule (level 1, radius 4) has triangles twice the squirmer's (level 0,
+    radius 1): with the paper's node-to-node distance each session warns once, in run.log."""
+    out = tmp_path / "nodes"
+    go(config('repulsion.distance="nodes"'), out)
+    run(None, out, resume=True, progress=False)
+    warned = [line for line in (out / "run.log").read_text().splitlines()
+              if 'WARNING repulsion.distance = "nodes"' in line]
+    assert len(warned) == 2 and all("2 times the squirmer's (level 0)" in w for w in warned)
+    go(config(), tmp_path / "surface")
+    assert "repulsion.distance" not in (tmp_path / "surface" / "run.log").read_text()
+
+
 def test_a_plot_failure_is_a_warning_not_a_failed_run(tmp_path, monkeypatch):
     import capswim.plots
 

@@ -203,7 +203,8 @@ def test_coupled_step_conserves_momentum_and_moves_the_squirmer():
     ref = problem.capsule.reference
     h = np.einsum("md,md->m", ref.face_normals, ref.face_centroids)
     x0 = np.array([rows[0]["x"], rows[0]["y"], rows[0]["z"]])
-    assert rows[0]["surface_gap"] == pytest.approx((h - ref.face_normals @ x0).min() - 1.0, abs=1e-12)
+    plane_gap = (h - ref.face_normals @ x0).min() - 1.0
+    assert rows[0]["surface_gap"] == pytest.approx(plane_gap, abs=1e-12)
     dist, *_ = nearest_points_on_surface(state.squirmer_center[None, :],
                                          Mesh(state.capsule_nodes, ref.faces))
     assert r["surface_gap"] == pytest.approx(dist[0] - 1.0, abs=1e-12)

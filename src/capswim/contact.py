@@ -59,6 +59,8 @@ __all__ = [
     "closest_point_on_triangle",
     "nearest_points_on_surface",
     "min_surface_distance",
+    "NODE_DISTANCE_EDGE_RATIO",
+    "node_distance_note",
     "repulsion",
     "repulsion_magnitude",
     "force_and_torque",
@@ -402,6 +404,33 @@ def min_surface_distance(points, mesh: Mesh) -> float:
         raise ValueError("points: expected at least one point, got none")
     mesh = check_mesh("mesh", mesh)
     return _min_gap_surface(x, mesh, _face_radius(mesh))
+
+
+#: ``repulsion.distance = "nodes"`` is flagged where the capsule's triangles are more than this
+#: many times the squirmer's (by mean edge): then squirmer nodes over the middles of capsule
+#: triangles meet almost no normal repulsion (docs/model.md section 5).
+NODE_DISTANCE_EDGE_RATIO = 1.5
+
+
+def node_distance_note(distance: str, capsule: tuple[int, float],
+                       squirmer: tuple[int, float]) -> str | None:
+    """The warning for node-to-node repulsion on a capsule mesh coarser than the squirmer's.
+
+    ``capsule`` and ``squirmer`` are ``(icosphere level, radius)``; an icosphere's mean edge
+    is ``1.207 R / 2^L`` to 1 % from level 2 on (1.05 R at level 0), so the ratio of the edges is
+    ``(R_c / R_s) 2^(L_s - L_c)``. None where ``distance`` is "surface" or the ratio is at
+    most :data:`NODE_DISTANCE_EDGE_RATIO` (the paper preset's levels (5, 3): 1.0).
+    """
+    (lc, rc), (ls, rs) = capsule, squirmer
+    ratio = (rc / rs) * 2.0 ** (ls - lc)
+    if distance != "nodes" or ratio <= NODE_DISTANCE_EDGE_RATIO:
+        return None
+    return (f"repulsion.distance = \"nodes\" on a capsule mesh (level {lc}) whose triangles are "
+            f"{ratio:.2g} times the squirmer's (level {ls}): squirmer nodes over the middles of "
+            f"capsule triangles meet almost no normal repulsion, so the squirmer can come much "
+            f"closer to the membrane than min_gap says (the surface_gap column shows it; "
+            f"docs/model.md section 5); repulsion.distance = \"surface\" holds the gap on any "
+            f"mesh")
 
 
 def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: float,

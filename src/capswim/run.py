@@ -53,6 +53,7 @@ from tqdm.auto import tqdm
 
 from . import diagnostics, io, stepper, xdmf
 from .adaptive import loop_controller, loop_step, loop_summary, loop_work, step_size
+from .contact import node_distance_note
 from .kernels import check_backend
 from .config import Config, config_from_dict, config_to_toml, load_config
 from .resume import RESUMABLE_KEYS, config_fingerprint, fingerprint_changes, resume_config
@@ -189,6 +190,16 @@ def _check_work(config: Config, *, t_start: float = 0.0) -> None:
         logging.getLogger(LOGGER_NAME).warning("%s", note)
 
 
+def _contact_note(config: Config) -> str | None:
+    """The warning for node-to-node repulsion on a capsule mesh coarser than the squirmer's
+    (:func:`capswim.contact.node_distance_note`), or None."""
+    c, s = config.capsule, config.squirmer
+    if not (c.enabled and s.enabled):
+        return None
+    return node_distance_note(config.repulsion.distance, (c.mesh_level, c.radius),
+                              (s.mesh_level, s.radius))
+
+
 def _make_problem(config: Config, field_protocol: Callable | None,
                   make_problem: Callable | None):
     factory = make_problem if make_problem is not None else stepper.make_problem
@@ -255,6 +266,8 @@ class _Session:
         self._snapshot()
         self._checkpoint()
         self.log.info("started at t = 0 in %s", self.out)
+        if note := _contact_note(self.config):
+            self.log.warning("%s", note)
 
     def start_resumed(self) -> None:
         initial = self.problem.initial_state()
@@ -282,6 +295,8 @@ class _Session:
         xdmf.sync_xdmf(self.out, self.book.n_snapshots)
         self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE)
         self.log.info("resumed at t = %r (step %d) in %s", self.state.t, self.state.step, self.out)
+        if note := _contact_note(self.config):
+            self.log.warning("%s", note)
 
     def _renumber_outputs(self) -> None:
         """After a change of an output interval on resume: the next outputs on the new grids."""
@@ -368,7 +383,8 @@ class _Session:
         self.book = dataclasses.replace(
             b, n_rows=b.n_rows + 1, last_row_t=t,
             next_output=max(b.next_output, _next_index(t, self.config.run.output_interval, self.tol)),
-            min_gap=_smaller(b.min_gap, gap), min_surface_gap=_smaller(b.min_surface_gap, clearance),
+            min_gap=_smaller(b.min_gap, gap),
+            min_surface_gap=_smaller(b.min_surface_gap, clearance),
             volume_first=vol if b.n_rows == 0 else b.volume_first,
             volume_last=vol)
         self.io_seconds += time.perf_counter() - t0
