@@ -699,7 +699,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     files = sorted(folder.glob("*.toml"))
     assert {p.name for p in files} == {"sensitivity.toml", "sensitivity_fixed.toml", "fields.toml",
                                        "bending.toml", "tolerance.toml", "stall_fixed.toml",
-                                       "step_53.toml"}
+                                       "step_53.toml", "contact_43.toml"}
     for path in files:
         assert f'"$HERE/{path.name}"' in script, path.name
         plan = studies.load_sweep(path)
@@ -729,7 +729,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 17 and report.stdout.count("| not run |") == 30
+    assert report.stdout.count("### ") == 18 and report.stdout.count("| not run |") == 30
     assert report.stdout.endswith("### Runs in progress\n\nnone\n\n")
     # OUT that is a file: exit 2 and one line
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "run.sh")],
@@ -764,6 +764,22 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     assert report.returncode == 0, report.stderr
     assert ("| beta = 0 | (0.05, 0.065] (not finished: 0.0575) (single runs) | 4 | 8 | 5.37 | "
             "0.128 | 0.97 | - |") in report.stdout
+    # the clearance campaign's table has min_surface_gap beside min_gap ("-" where not recorded)
+    plan = studies.load_sweep(folder / "contact_43.toml")
+    studies.write_plan(plan, tmp_path / "contact_43")
+    for case, clearance in zip(plan.cases[:2], (0.0014, None)):
+        run = tmp_path / "contact_43" / "cases" / case.name
+        run.mkdir()
+        (run / io.SUMMARY_FILE).write_text(json.dumps(
+            {"status": "completed", "state": "ruptured", "d_max": 0.94, "t_rupture": 4.78,
+             "t_end": 4.78, "min_gap": 0.0852, "min_surface_gap": clearance}))
+    report = subprocess.run([sys.executable, str(folder / "report.py"), str(tmp_path)],
+                            capture_output=True, text=True)
+    assert report.returncode == 0, report.stderr
+    assert "| t_end | min_gap | min_surface_gap | volume drift |" in report.stdout
+    assert f"| {plan.cases[0].name} | ruptured | 0.94 | 4.78 | 4.78 | 0.085 | 0.0014 | -" in report.stdout
+    assert f"| {plan.cases[1].name} | ruptured | 0.94 | 4.78 | 4.78 | 0.085 | - | -" in report.stdout
+    assert f"| {plan.cases[2].name} | not run |" in report.stdout
     # the longest flat stretch of a damage history that grew again after it
     sys.path.insert(0, str(folder))
     try:

@@ -139,7 +139,9 @@ def critical_table(out: Path, title: str, names: list[tuple[str, str]]) -> str:
     return table(title, ["case"] + CRIT_HEAD, rows)
 
 
-def sweep_table(out: Path, name: str, title: str) -> str:
+def sweep_table(out: Path, name: str, title: str, *, clearance: bool = False) -> str:
+    """A sweep's cases, one row each; with ``clearance``, ``min_surface_gap`` beside ``min_gap``
+    (the clearance of the squirmer's sphere, recorded since the tenth session)."""
     folder = out / name
     if not (folder / io.CASES_FILE).exists():
         return f"### {title}\n\nnot run\n"
@@ -152,11 +154,14 @@ def sweep_table(out: Path, name: str, title: str) -> str:
             continue
         state = s.get("state") if s.get("status") == "completed" else \
             f"{s.get('status')}, stopped at t = {_fmt(s.get('t_end'))}"
+        gaps = [_fmt(s.get("min_gap"), ".3f")]
+        gaps += [_fmt(s.get("min_surface_gap"), ".4f")] if clearance else []
         rows.append([r["name"], _fmt(state), _fmt(s.get("d_max"), ".4g"),
-                     _fmt(s.get("t_rupture")), _fmt(s.get("t_end")), _fmt(s.get("min_gap"), ".3f"),
+                     _fmt(s.get("t_rupture")), _fmt(s.get("t_end")), *gaps,
                      _fmt(s.get("volume_drift"), ".2e"), _fmt(s.get("rhs_evaluations")),
                      _fmt((s.get("wall_seconds") or 0) / 60, ".1f"), damage_site(run)])
-    return table(title, ["case", "state", "d_max", "t_rupture", "t_end", "min_gap",
+    gap_columns = ["min_gap", "min_surface_gap"] if clearance else ["min_gap"]
+    return table(title, ["case", "state", "d_max", "t_rupture", "t_end", *gap_columns,
                          "volume drift", "right-hand sides", "wall min", "most damaged element"],
                  rows)
 
@@ -248,6 +253,8 @@ def main(argv: list[str]) -> int:
                                   f"ca0_43_beta{b}" if t == 30 else f"theta_43_beta{b}_theta{t}")
                                  for b in (-3, 0, 3) for t in (10, 30, 45)]))
     parts.append(sweep_table(out, "sensitivity", "Sensitivity at levels (4, 3)"))
+    parts.append(sweep_table(out, "contact_43", "The squirmer's clearance at levels (4, 3)",
+                             clearance=True))
     parts.append(sweep_table(out, "sensitivity_fixed", "The fixed step at levels (4, 3)"))
     parts.append(sweep_table(out, "tolerance", "The adaptive tolerance 1e-2 at levels (4, 3)"))
     parts.append(sweep_table(out, "stall_fixed", "A head-on stall at levels (4, 3): adaptive and fixed step"))

@@ -11,6 +11,7 @@
 #   theta_43               Ca_0 at (4, 3) at theta = 10 and 45 deg, pusher, neutral and
 #                          puller (theta = 30 deg is ca0_43)
 #   sensitivity            (4, 3): repulsion distance, tolerance, alpha1, volume correction
+#   contact_43             (4, 3): the squirmer's true clearance, node-to-node against surface
 #   sensitivity_fixed      (4, 3): the fixed reference step and half of it (the costly part)
 #   fields                 (4, 3): static field on a pusher at Ca = 0.07, rotating fields
 #   bending                (4, 3): the bending schemes (fit, cotangent) on a pusher and a
@@ -94,7 +95,7 @@ theta() {
     done
 }
 
-[ $# -ge 1 ] || { sed -n '2,33p' "$0"; exit 2; }
+[ $# -ge 1 ] || { sed -n '2,34p' "$0"; exit 2; }
 for campaign in "$@"; do
     case $campaign in
         shear3) shear 3 0.1 0.5 0.3 1.0 ;;
@@ -118,6 +119,7 @@ for campaign in "$@"; do
                     --set 'numerics.precision="mixed"' ;;
         theta_43) theta ;;
         sensitivity) sweep "$HERE/sensitivity.toml" sensitivity ;;
+        contact_43) sweep "$HERE/contact_43.toml" contact_43 ;;
         sensitivity_fixed) sweep "$HERE/sensitivity_fixed.toml" sensitivity_fixed ;;
         fields) sweep "$HERE/fields.toml" fields ;;
         bending) sweep "$HERE/bending.toml" bending ;;
