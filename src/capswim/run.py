@@ -63,7 +63,6 @@ from .timing import LOG_REDRAW_EVERY, add_timings, stderr_is_terminal
 __all__ = ["run", "RunResult", "RunFailed", "membrane_state", "RESUMABLE_KEYS", "config_fingerprint"]
 
 
-
 @dataclasses.dataclass(frozen=True)
 class RunResult:
     """What :func:`run` returns: the run directory, ``summary.json`` as a dict, the time series."""
