@@ -115,9 +115,9 @@ for campaign in "$@"; do
                     --preset paper --set capsule.mesh_level=4 ;;
         # (5, 3): far-field sums in mixed precision (as shear5; 0.6-0.7 of the float64 cost,
         # d_max within 1e-4 relative, docs/performance.md)
-        # (tenth session: the puller ruptures at 0.2 and stalls damaged at 0.15; the neutral
-        # squirmer stalls damaged at 0.2 and 0.3, docs/validation.md 2)
-        ca0_53) ca0 53 0.02 "-3:0.13:0.21 0:0.2:0.4 3:0.15:0.2" --preset paper \
+        # (tenth session: the puller ruptures at 0.2 and stalls damaged at 0.15, the neutral
+        # squirmer ruptures at 0.4 and stalls damaged at 0.3, docs/validation.md 2)
+        ca0_53) ca0 53 0.02 "-3:0.13:0.21 0:0.3:0.4 3:0.15:0.2" --preset paper \
                     --set 'numerics.precision="mixed"' ;;
         theta_43) theta ;;
         sensitivity) sweep "$HERE/sensitivity.toml" sensitivity ;;
