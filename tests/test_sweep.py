@@ -497,13 +497,13 @@ def _group_alive(pgid: int) -> list[int]:
     return alive
 
 
-@pytest.mark.e2e
-def test_killed_sweep_resumes_without_recomputing(tmp_path, reference):
+def _kill_part_way(sweep_file: Path, out: Path) -> bool:
+    """Run the sweep and SIGKILL its process group once a case has finished and another has
+    checkpointed; True if, after the kill, one is still completed and another still
+    part-way (a case can finish in the moment between the look and the kill)."""
     import signal
     import subprocess
 
-    sweep_file = write_cheap(tmp_path)
-    out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "capswim.cli", "sweep", str(sweep_file),
                              "--out", str(out), "--workers", "2", "--quiet"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -528,6 +528,20 @@ def test_killed_sweep_resumes_without_recomputing(tmp_path, reference):
             break
         time.sleep(0.1)
     assert not _group_alive(proc.pid), "worker processes outlived the killed sweep"
+    after = [studies.read_summary(d) or {} for d in (out / "cases").glob("*")]
+    return (any(s.get("status") == "completed" for s in after)
+            and any(s.get("status") == "running" and s.get("steps", 0) > 0 for s in after))
+
+
+@pytest.mark.e2e
+def test_killed_sweep_resumes_without_recomputing(tmp_path, reference):
+    sweep_file = write_cheap(tmp_path)
+    for attempt in range(3):                  # a lost race is retried in a fresh directory
+        out = tmp_path / f"out{attempt}"
+        if _kill_part_way(sweep_file, out):
+            break
+    else:
+        pytest.fail("three kills in a row came after the part-way case had finished")
 
     done = {d.name: (d / "summary.json").stat().st_mtime_ns for d in (out / "cases").glob("*")
             if (studies.read_summary(d) or {}).get("status") == "completed"}
