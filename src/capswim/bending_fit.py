@@ -52,9 +52,10 @@ with a numerical error.
 :func:`fit_forces` is a Numba kernel: normal equations from shared moment sums
 and a Cholesky factorisation, for :data:`LANES` nodes at a time (the nodes of
 a batch are the innermost, vectorised index of every loop; two-rings padded
-to one width with zero weights), and the curvature fit folded into one row of
-weights per node, so that ``Laplace_Beltrami(H)`` is a sparse product once
-every ``H`` is known. :func:`fit_forces_direct` is its NumPy twin
+to one width with zero weights), and the curvature fit, solved with the
+leading block of the height fit's factor, folded into one row of weights per
+node, so that ``Laplace_Beltrami(H)`` is a sparse product once every ``H`` is
+known. :func:`fit_forces_direct` is its NumPy twin
 (``numpy.linalg.lstsq`` per node). Cost at level 5: about 8 times the elastic
 kernel (2.2 times less than fitting one node at a time), 2-4 % of a coupled
 step at levels (4, 3) and (5, 3) (docs/model.md section 10.4).
@@ -257,6 +258,8 @@ def fit_forces_direct(mesh: Mesh, *, bending_modulus: float) -> np.ndarray:
 
 _HP = np.array(HEIGHT_POWERS, dtype=np.int64)
 _FP = np.array(FIELD_POWERS, dtype=np.int64)
+# The kernel solves the curvature fit with the leading block of the height fit's factor.
+assert HEIGHT_POWERS[:len(FIELD_POWERS)] == FIELD_POWERS
 #: Highest degree of a moment ``sum_j u^a v^b`` the two fits need (twice the height fit's).
 _DEGREE = 8
 #: The fits hold where the two-ring is a graph over the tangent plane: a ring node whose
@@ -345,6 +348,7 @@ def _moments(U, V, W, WT, inv_s, mom, r, nl):
     (``a + e <= 8``) and the height fit's right-hand side ``r[p, b]``."""
     mom[:, :, :] = 0.0
     r[:, :] = 0.0
+    wu = np.empty(nl)
     for j in range(U.shape[0]):
         for b in range(nl):
             U[j, 1, b] *= inv_s[b]
@@ -357,9 +361,11 @@ def _moments(U, V, W, WT, inv_s, mom, r, nl):
                 U[j, p, b] = U[j, p - 1, b] * U[j, 1, b]
                 V[j, p, b] = V[j, p - 1, b] * V[j, 1, b]
         for a in range(_DEGREE + 1):
+            for b in range(nl):
+                wu[b] = WT[j, b] * U[j, a, b]
             for e in range(_DEGREE + 1 - a):
                 for b in range(nl):
-                    mom[a, e, b] += WT[j, b] * U[j, a, b] * V[j, e, b]
+                    mom[a, e, b] += wu[b] * V[j, e, b]
         for p in range(_HP.shape[0]):
             pa, pe = _HP[p, 0], _HP[p, 1]
             for b in range(nl):
@@ -377,10 +383,12 @@ def _normal_matrix(mom, powers, g, nl):
 
 
 @numba.njit(**_JIT)
-def _cholesky_solve(g, r, k, out, bad, nl):
-    """Solve ``g[:k, :k, b] out[:k, b] = r[:k, b]`` in every lane (``g`` symmetric positive
-    definite, lower triangle used and overwritten by the factor); ``bad[b]`` set where a
-    pivot is not positive (a singular fit)."""
+def _cholesky(g, k, bad, nl):
+    """Factor ``g[:k, :k, b] = L L^T`` in every lane (``g`` symmetric positive definite; its
+    lower triangle is overwritten by ``L``, with the inverse pivots ``1 / L_pp`` on the
+    diagonal); ``bad[b]`` set where a pivot is not positive (a singular fit). Row ``p`` of
+    ``L`` depends only on ``g[:p + 1, :p + 1]``, so the factor's leading ``m x m`` block is
+    the factor of the leading ``m x m`` block of ``g``."""
     d = np.empty(nl)
     for p in range(k):
         for b in range(nl):
@@ -398,6 +406,12 @@ def _cholesky_solve(g, r, k, out, bad, nl):
                     g[t, p, b] -= g[t, q, b] * g[p, q, b]
             for b in range(nl):
                 g[t, p, b] *= d[b]
+
+
+@numba.njit(**_JIT)
+def _solve(g, r, k, out, nl):
+    """Solve ``L L^T out[:k, b] = r[:k, b]`` in every lane with the factor of :func:`_cholesky`
+    (its leading ``k x k`` block: ``k`` may be smaller than the factored size)."""
     for p in range(k):
         for b in range(nl):
             out[p, b] = r[p, b]
@@ -481,10 +495,13 @@ def _fit_kernel(x, ring, weights, counts, n0, areas, eb, nl):
         _local_coordinates(x, n0, ring, counts, node, frame, U, V, W, inv_s, bad, nl)
         _moments(U, V, W, WT, inv_s, mom, r, nl)
         _normal_matrix(mom, _HP, g, nl)                     # step 1: the height fit
-        _cholesky_solve(g, r, nh, c, bad, nl)
+        _cholesky(g, nh, bad, nl)
+        _solve(g, r, nh, c, nl)
         _geometry(c, frame, inv_s, node, H, rest, nrm, lb, nl)
-        _normal_matrix(mom, _FP, g, nl)                     # step 2: the curvature fit's rows
-        _cholesky_solve(g, lb, nf, y, bad, nl)
+        # step 2: the curvature fit's rows. Its monomials are the height fit's first nf, with
+        # the same weights, so its normal matrix is the leading block of step 1's and so is
+        # its factor (:func:`_cholesky`).
+        _solve(g, lb, nf, y, nl)
         _laplacian_rows(y, U, V, WT, node, L, np.empty(nl), nl)
         for b in range(nl):
             ok[node[b]] = not bad[b]
