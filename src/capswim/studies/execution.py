@@ -44,6 +44,7 @@ from ..timing import LOG_REDRAW_EVERY, stderr_is_terminal
 from .plan import Case, SweepPlan
 from .progress import PROGRESS_READ_EVERY, count_running, redraw_due, simulated_progress
 from .results import read_summary, record, write_plan, write_results
+from .shutdown import quiet_local_cluster, quiet_worker
 
 __all__ = ["SweepResult", "RunPool", "thread_environment", "run_case", "open_client",
            "cuda_gpus", "n_workers", "run_cases", "check_reusable", "run_sweep"]
@@ -112,6 +113,7 @@ def run_case(config: Any, case_dir: str, *, threads: int = 1,
     Dask cluster both must be picklable (module-level functions).
     """
     _limit_threads(threads)
+    quiet_worker()
     case_dir = Path(case_dir)
     done = _finished(read_summary(case_dir), retry_failed)
     if done is not None:
@@ -294,7 +296,7 @@ def open_client(scheduler: str | None = None, *, workers: int | None = None,
         warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, env=thread_environment(threads))
-    with cluster, Client(cluster) as client:
+    with quiet_local_cluster(), cluster, Client(cluster) as client:
         if gpus:
             from .gpus import OneGpuPerWorker
 
