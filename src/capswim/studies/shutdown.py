@@ -2,8 +2,8 @@
 
 When a sweep is interrupted (Ctrl-C) or a critical search stops early (a bad
 bracket, a failed run), capswim cancels the runs still going and closes its
-local cluster. Those runs have written their checkpoints and resume the next
-time the same command runs (docs/studies.md). A run's thread cannot be
+local cluster. Those runs resume from their last checkpoints the next time
+the same command runs (docs/studies.md). A run's thread cannot be
 interrupted, so closing a worker that holds one makes three kinds of
 expected messages, which came before capswim's own line and read like
 failures:
