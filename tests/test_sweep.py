@@ -713,12 +713,13 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     files = sorted(folder.glob("*.toml"))
     assert {p.name for p in files} == {"sensitivity.toml", "sensitivity_fixed.toml", "fields.toml",
                                        "bending.toml", "tolerance.toml", "stall_fixed.toml",
-                                       "step_53.toml", "contact_43.toml"}
+                                       "step_53.toml", "contact_43.toml", "contact_53.toml"}
     for path in files:
         assert f'"$HERE/{path.name}"' in script, path.name
         plan = studies.load_sweep(path)
         levels = {(c.config.capsule.mesh_level, c.config.squirmer.mesh_level) for c in plan.cases}
-        assert levels == ({(5, 3)} if path.name == "step_53.toml" else {(4, 3)}), path.name
+        at_53 = path.name in ("step_53.toml", "contact_53.toml")
+        assert levels == ({(5, 3)} if at_53 else {(4, 3)}), path.name
         assert {c.config.repulsion.distance for c in plan.cases} >= {"nodes"}
         schemes = {c.config.capsule.bending_scheme for c in plan.cases}
         # the campaigns measured with the cotangent scheme (the default) keep it; "bending" compares
@@ -743,7 +744,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 18 and report.stdout.count("| not run |") == 30
+    assert report.stdout.count("### ") == 19 and report.stdout.count("| not run |") == 30
     assert report.stdout.endswith("### Runs in progress\n\nnone\n\n")
     # OUT that is a file: exit 2 and one line
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "run.sh")],

@@ -255,6 +255,8 @@ def main(argv: list[str]) -> int:
     parts.append(sweep_table(out, "sensitivity", "Sensitivity at levels (4, 3)"))
     parts.append(sweep_table(out, "contact_43", "The squirmer's clearance at levels (4, 3)",
                              clearance=True))
+    parts.append(sweep_table(out, "contact_53", "The contact model at levels (5, 3)",
+                             clearance=True))
     parts.append(sweep_table(out, "sensitivity_fixed", "The fixed step at levels (4, 3)"))
     parts.append(sweep_table(out, "tolerance", "The adaptive tolerance 1e-2 at levels (4, 3)"))
     parts.append(sweep_table(out, "stall_fixed", "A head-on stall at levels (4, 3): adaptive and fixed step"))

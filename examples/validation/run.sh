@@ -12,6 +12,7 @@
 #                          puller (theta = 30 deg is ca0_43)
 #   sensitivity            (4, 3): repulsion distance, tolerance, alpha1, volume correction
 #   contact_43             (4, 3): the squirmer's true clearance, node-to-node against surface
+#   contact_53             (5, 3): the puller at Ca = 0.2, node-to-node against surface
 #   sensitivity_fixed      (4, 3): the fixed reference step and half of it (the costly part)
 #   fields                 (4, 3): static field on a pusher at Ca = 0.07, rotating fields
 #   bending                (4, 3): the bending schemes (fit, cotangent) on a pusher and a
@@ -95,7 +96,7 @@ theta() {
     done
 }
 
-[ $# -ge 1 ] || { sed -n '2,34p' "$0"; exit 2; }
+[ $# -ge 1 ] || { sed -n '2,35p' "$0"; exit 2; }
 for campaign in "$@"; do
     case $campaign in
         shear3) shear 3 0.1 0.5 0.3 1.0 ;;
@@ -122,6 +123,7 @@ for campaign in "$@"; do
         theta_43) theta ;;
         sensitivity) sweep "$HERE/sensitivity.toml" sensitivity ;;
         contact_43) sweep "$HERE/contact_43.toml" contact_43 ;;
+        contact_53) sweep "$HERE/contact_53.toml" contact_53 ;;
         sensitivity_fixed) sweep "$HERE/sensitivity_fixed.toml" sensitivity_fixed ;;
         fields) sweep "$HERE/fields.toml" fields ;;
         bending) sweep "$HERE/bending.toml" bending ;;
