@@ -795,6 +795,15 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     assert f"| {plan.cases[0].name} | ruptured | 0.94 | 4.78 | 4.78 | 0.085 | 0.0014 | -" in report.stdout
     assert f"| {plan.cases[1].name} | ruptured | 0.94 | 4.78 | 4.78 | 0.085 | - | -" in report.stdout
     assert f"| {plan.cases[2].name} | not run |" in report.stdout
+    # a torn or foreign case table is named, not a traceback; rows without a case name are left out
+    (tmp_path / "contact_53").mkdir()
+    for content, says in ((b"name,x\n\xff\xfe,1\n", "unreadable: "), (b"a,b\n1,2\n", "| case |")):
+        (tmp_path / "contact_53" / io.CASES_FILE).write_bytes(content)
+        report = subprocess.run([sys.executable, str(folder / "report.py"), str(tmp_path)],
+                                capture_output=True, text=True)
+        assert report.returncode == 0, report.stderr
+        section = report.stdout.split("### The contact model at levels (5, 3)")[1].split("###")[0]
+        assert says in section
     # the longest flat stretch of a damage history that grew again after it
     sys.path.insert(0, str(folder))
     try:

@@ -17,6 +17,7 @@ capsule's centroid, from the squirmer's centre (coupled runs) or from the vortic
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import sys
@@ -145,8 +146,14 @@ def sweep_table(out: Path, name: str, title: str, *, clearance: bool = False) ->
     folder = out / name
     if not (folder / io.CASES_FILE).exists():
         return f"### {title}\n\nnot run\n"
+    try:
+        results = read_results(folder)
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:     # a torn or foreign table
+        return f"### {title}\n\nunreadable: {folder} ({type(exc).__name__}: {str(exc)[:80]})\n"
     rows = []
-    for r in read_results(folder):
+    for r in results:
+        if not isinstance(r.get("name"), str) or not r["name"]:
+            continue                                            # a row without a case name
         run = folder / "cases" / r["name"]
         s = _summary(run)
         if not s:
