@@ -1,7 +1,7 @@
 """Benchmark: RKC against Bogacki-Shampine 3(2) at equal accuracy (docs/model.md section 7.8).
 
 Each integrator steps the same problem through the run loop's own step
-(``capswim.adaptive.loop_step``: the controller, the jump rule, RKC's
+(``capswim.integrators.make_integrator``: the controller, the jump rule, RKC's
 spectral radius every ``rkc.RHO_EVERY`` steps, outputs landing on their
 times), in one process, and is compared at the output times with a
 reference: the squirmer path's largest deviation over ``a_c`` and
@@ -36,43 +36,45 @@ import time
 
 import numpy as np
 
-from capswim import adaptive, rkc, stepper
+from capswim import rkc, stepper
 from capswim.config import load_config
+from capswim.integrators import make_integrator
 
 
-def _controller(config, integrator: str, tol: float):
-    run = dataclasses.replace(config.run, integrator=integrator, tolerance=tol)
-    return adaptive.loop_controller(run)
+def _integrator(config, integrator: str, tol: float):
+    return make_integrator(dataclasses.replace(config.run, integrator=integrator, tolerance=tol))
 
 
 def integrate(problem, config, state, rates, integrator: str, tol: float, t1: float,
               every: float) -> dict:
     """Step from ``state`` to ``t1`` with the run loop's step; rows at multiples of ``every``."""
-    ctrl = _controller(config, integrator, tol)
-    work = adaptive.loop_work(ctrl)
-    work["rhs_evaluations"] = 0
+    method = _integrator(config, integrator, tol)
+    carry = method.init(problem, state, rates)
+    rhs, rejected, dt_min = 0, 0, None
     dt = config.run.dt
-    if ctrl is None:
+    if integrator == "midpoint":
         state = dataclasses.replace(state, step=int(round(state.t / dt)))
     rows, stages, steps = [], [], 0
     t0 = time.perf_counter()
     k = int(round(state.t / every)) + 1
     while state.t < t1 - 1e-9:
         target = min(k * every, t1)
-        state, rates, work = adaptive.loop_step(problem, state, rates, ctrl, work, t_target=target,
-                                                dt=dt, t_end=t1)
+        state, rates, carry, rec = method.step(problem, state, rates, carry, t_target=target,
+                                               t_end=t1)
         steps += 1
+        rhs, rejected = rhs + rec.rhs, rejected + rec.rejected
+        dt_min = rec.dt if dt_min is None else min(dt_min, rec.dt)
         if integrator == "rkc":
-            stages.append(rkc.stages_for(work["last_dt"] * work["rho"]))
+            stages.append(rkc.stages_for(rec.dt * carry.rho))
         if state.t >= target - 1e-9:
             row = problem.observe(state, rates)
             rows.append((row["t"], row["x"], row["y"], row["z"], row["d_max"], row["w_max"]))
             k += 1
     wall = time.perf_counter() - t0
-    return {"rows": np.array(rows), "rhs": work["rhs_evaluations"],
-            "rejected": work["steps_rejected"], "steps": steps, "wall": wall, "dt_min": work["dt_min"],
+    return {"rows": np.array(rows), "rhs": rhs, "rejected": rejected, "steps": steps,
+            "wall": wall, "dt_min": dt_min,
             "stages": float(np.mean(stages)) if stages else None, "state": state, "rates": rates,
-            "rho": work.get("rho")}
+            "rho": getattr(carry, "rho", None)}
 
 
 def compare(res: dict, ref: dict, radius: float) -> dict:

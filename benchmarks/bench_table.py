@@ -37,7 +37,8 @@ from capswim import icosphere
 from capswim.config import config_from_dict
 from capswim.kernels import stokeslet_sum
 from capswim.kernels.cpu import dual_kernel
-from capswim.stepper import make_simulation
+from capswim.stepper import make_problem
+from capswim.timing import add_timings
 
 PRECISIONS = ("float64", "mixed")
 PARTS = ["far_field", "corrections", "membrane", "squirmer_solve", "repulsion", "checks"]
@@ -123,20 +124,24 @@ def contact_config(levels, precision: str, dt: float):
 
 def step_costs(levels, steps: int, rounds: int, dt: float) -> dict[str, dict[str, float]]:
     """Per precision: wall seconds per step and per part, best round of ``steps`` steps."""
-    sims = {p: make_simulation(contact_config(levels, p, dt)) for p in PRECISIONS}
-    for sim in sims.values():
-        sim.step(sim.initial_state())                 # warm-up: compilation, caches
+    problems = {p: make_problem(contact_config(levels, p, dt)) for p in PRECISIONS}
+    starts = {}
+    for p, problem in problems.items():
+        s0 = problem.initial_state()
+        starts[p] = (s0, problem.rates(s0))
+        problem.step(*starts[p])                      # warm-up: compilation, caches
     best = {p: {"step": np.inf} for p in PRECISIONS}
     for _ in range(rounds):
-        for p, sim in sims.items():
-            state = sim.initial_state()
-            sim.timing.clear()
+        for p, problem in problems.items():
+            state, r = starts[p]
+            timing: dict[str, float] = {}
             t0 = time.perf_counter()
             for _ in range(steps):
-                state, _ = sim.step(state)
+                state, r = problem.step(state, r)
+                timing = add_timings(timing, r.timing)
             wall = (time.perf_counter() - t0) / steps
             if wall < best[p]["step"]:
-                best[p] = {"step": wall, **{k: v / steps for k, v in sim.timing.items()}}
+                best[p] = {"step": wall, **{k: v / steps for k, v in timing.items()}}
     return best
 
 

@@ -1,21 +1,29 @@
-"""A fake problem that follows the stepper's Problem protocol, to test the run loop.
+"""A fake problem that follows the run loop's protocol, to test the run loop.
 
-A test double for ``capswim.stepper.make_problem``: the squirmer
-translates rigidly at ``U = (2 B1 / 3) e`` and turns slowly about z, the
-capsule breathes radially, and every element's strain energy grows linearly
-in time, ``w_e(t) = G_s * RATE * t * g_e`` with ``g_e`` in [0.5, 1] (1 on the
-element nearest +x), so that ``d_max(t) = (RATE t - Y_D/G_s) / (Y_C/G_s)``
-clipped to [0, 1] is known exactly. Each step is a pure function of the
-state (positions advanced by increments, so that float rounding accumulates
-as in a real integrator and a resumed run must reproduce it bit for bit).
+A test double for ``capswim.stepper.make_problem`` that implements what the
+run loop and its integrators ask of a problem (``capswim.run.RunProblem``,
+``capswim.steppable.Steppable``) and nothing else, so that every integrator
+steps it for real. Its rates: the squirmer translates at ``U = (2 B1 / 3) e``
+and turns slowly about z; each capsule node relaxes, at the rate
+``STIFFNESS``, onto a breathing sphere ``X_i(t) = X_i(0) (1 + b(t) / R)``,
+``b(t) = A sin t + RIPPLE sin(OMEGA t)`` (a fast ripple, ``2e-4 sin(50 t)``,
+that makes the error-controlled steps vary and reject), with ``dx_i/dt = X_i'(t) -
+STIFFNESS (x_i - X_i(t))`` (so the spectral radius of the rates is
+``STIFFNESS``); and every element's strain energy grows linearly in time,
+``w_e(t) = G_s * RATE * t * g_e`` with ``g_e`` in [0.5, 1] (1 on the element
+nearest +x), so that ``d_max(t) = (RATE t - Y_D/G_s) / (Y_C/G_s)`` clipped
+to [0, 1] is known exactly at every accepted step. The states are advanced
+by the real integrators, so float rounding accumulates as in a real run and
+a resumed run must reproduce it bit for bit.
 
 Environment knobs (read when the simulation is made):
-``FAKESIM_RATE`` (default 0.1), ``FAKESIM_FAIL_AT_STEP`` (raise a
-NumericalError at that step), ``FAKESIM_KILL_AT_STEP`` (raise
-:class:`SimulatedKill`, a BaseException the loop does not handle: the
-process "dies" there, as under SIGKILL), ``FAKESIM_SLEEP`` (seconds per step,
-for the real kill test), ``FAKESIM_BREATHE`` (the amplitude ``A`` of the
-capsule's breathing, default 0.01: its radius is about ``R + A sin t``).
+``FAKESIM_RATE`` (default 0.1), ``FAKESIM_FAIL_AT_STEP`` (the checks of a
+candidate state of that step raise a NumericalError), ``FAKESIM_KILL_AT_STEP``
+(raise :class:`SimulatedKill`, a BaseException the loop does not handle:
+the process "dies" there, as under SIGKILL), ``FAKESIM_SLEEP`` (seconds per
+step, for the real kill test), ``FAKESIM_BREATHE`` (the amplitude ``A`` of
+the capsule's breathing, default 0.01: its radius is about ``R + A sin t``),
+``FAKESIM_STIFFNESS`` (default 40, in U0/a_s).
 Used as ``run(..., make_problem=fakesim.make_problem)``,
 ``capswim.cli.main(argv, make_problem=fakesim.make_problem)``, in a sweep's
 Dask workers (``run_sweep(..., make_problem=fakesim.make_problem)``: a
@@ -51,6 +59,8 @@ COLUMNS = ("t", "x", "y", "z", "ex", "ey", "ez", "Ux", "Uy", "Uz", "Ox", "Oy", "
            "d_max", "w_max", "min_gap", "volume", "area", "D12", "cx", "cy", "cz")
 
 _SPIN = 0.05          # rad per unit time, about z
+RIPPLE = 2e-4         # a_s: the fast ripple of the capsule's breathing
+OMEGA = 50.0          # its angular frequency, U0/a_s
 
 
 def _rot_z(angle: float) -> np.ndarray:
@@ -60,21 +70,13 @@ def _rot_z(angle: float) -> np.ndarray:
 
 @dataclasses.dataclass(frozen=True)
 class FakeRates:
-    """What the loop reads of the rates: their timing (and the time they belong to)."""
+    """What the loop and the integrators read of the rates (and the time they belong to)."""
 
     t: float
     timing: dict
-
-
-@dataclasses.dataclass(frozen=True)
-class FakeTrial:
-    """What ``capswim.adaptive.advance`` reads of a trial."""
-
-    state: State
-    rates: FakeRates
-    error: float
-    rhs: int
-    reason: str | None = None
+    capsule_velocity: np.ndarray | None = None
+    U: np.ndarray | None = None
+    Omega: np.ndarray | None = None
 
 
 class FakeProblem:
@@ -88,9 +90,11 @@ class FakeProblem:
         self.kill_at = int(kill) if kill else None
         self.sleep = float(os.environ.get("FAKESIM_SLEEP", "0"))
         self.breathe = float(os.environ.get("FAKESIM_BREATHE", "0.01"))
+        self.stiffness = float(os.environ.get("FAKESIM_STIFFNESS", "40"))
         c, s = config.capsule, config.squirmer
         self.capsule = icosphere(c.mesh_level, c.radius) if c.enabled else None
         self.squirmer = icosphere(s.mesh_level, s.radius) if s.enabled else None
+        self.squirmer_radius = s.radius if s.enabled else 0.0
         if self.capsule is not None:
             cx = self.capsule.face_centroids[:, 0] / c.radius
             self.weight = 0.75 + 0.25 * cx / np.max(cx)
@@ -116,48 +120,45 @@ class FakeProblem:
         c = self.config.capsule
         return np.clip((w_max - c.damage_threshold_energy) / c.damage_hardening_energy, 0.0, 1.0)
 
-    def rates(self, state: State) -> FakeRates:
-        return FakeRates(t=state.t, timing={"rates": 0.0})
-
-    def step(self, state: State, rates: FakeRates, *, dt=None):
-        t0 = time.perf_counter()
-        assert rates.t == state.t, "rates of another state"
-        dt = self.dt if dt is None else dt
-        step = state.step + 1
-        if self.fail_at is not None and step >= self.fail_at:
-            raise NumericalError(f"fake blow-up at step {step}: velocity not finite")
-        if self.kill_at is not None and step >= self.kill_at:
-            raise SimulatedKill(f"killed at step {step}")
-        if self.sleep:
-            time.sleep(self.sleep)
-        t = state.t + dt
-        changes = {"t": t, "step": step}
-        if state.squirmer_center is not None:
-            e = state.squirmer_rotation[:, 0]
-            changes["squirmer_center"] = state.squirmer_center + dt * self.config.squirmer.swimming_speed * e
-            changes["squirmer_rotation"] = _rot_z(_SPIN * dt) @ state.squirmer_rotation
+    def _velocities(self, state: State, timing: dict) -> FakeRates:
+        """The rates of the module docstring at ``state``."""
+        t, u, U, Omega = state.t, None, None, None
         if state.capsule_nodes is not None:
-            x = state.capsule_nodes
-            changes["capsule_nodes"] = x + dt * self.breathe * math.cos(t) * x / np.linalg.norm(x, axis=1)[:, None]
-            changes["w_max"] = np.maximum(state.w_max, self._energy(t))
-        new = dataclasses.replace(state, **changes)
-        return new, FakeRates(t=new.t, timing={"step": time.perf_counter() - t0})
+            X, R, a = self.capsule.nodes, self.config.capsule.radius, self.breathe
+            b = a * math.sin(t) + RIPPLE * math.sin(OMEGA * t)
+            db = a * math.cos(t) + OMEGA * RIPPLE * math.cos(OMEGA * t)
+            u = X * (db / R) - self.stiffness * (state.capsule_nodes - X * (1.0 + b / R))
+        if state.squirmer_center is not None:
+            U = self.config.squirmer.swimming_speed * state.squirmer_rotation[:, 0]
+            Omega = np.array([0.0, 0.0, _SPIN])
+        return FakeRates(t=t, timing=timing, capsule_velocity=u, U=U, Omega=Omega)
 
-    def trial(self, state: State, rates: FakeRates, *, dt, tolerance, t_new=None):
-        """An adaptive trial: the fixed step of ``dt`` with a made-up error estimate
-        ``(dt / H(t))^2 * 1e-3 / tolerance``, ``H(t) = 0.02 (1.2 + cos 20t)`` (so
-        that steps are rejected and the step size wanders); 3 evaluations."""
-        new, r = self.step(state, rates, dt=dt)
-        if t_new is not None:
-            new = dataclasses.replace(new, t=t_new)
-            r = FakeRates(t=t_new, timing=r.timing)
-        scale = 0.02 * (1.2 + math.cos(20.0 * state.t))
-        return FakeTrial(new, r, (dt / scale) ** 2 * 1e-3 / tolerance, 3)
+    def rates(self, state: State) -> FakeRates:
+        return self._velocities(state, {"rates": 0.0})
 
-    def spectral_radius(self, state: State, rates: FakeRates):
-        """RKC's spectral radius estimate: ``(rho, rhs)``, a made-up ``rho(t) = 40 + 10 sin t``
-        (U0/a_s) for 4 evaluations."""
-        return 40.0 + 10.0 * math.sin(state.t), 4
+    # -- capswim.steppable.Steppable ---------------------------------------------
+    def stage_rates(self, state: State, clock) -> FakeRates:
+        with clock.part("step"):
+            pass
+        return self._velocities(state, clock.totals())
+
+    def checked_rates(self, state: State, dt: float, clock) -> FakeRates:
+        with clock.part("step"):
+            if self.fail_at is not None and state.step >= self.fail_at:
+                raise NumericalError(f"fake blow-up at step {state.step}: velocity not finite")
+            if self.kill_at is not None and state.step >= self.kill_at:
+                raise SimulatedKill(f"killed at step {state.step}")
+            if self.sleep:
+                time.sleep(self.sleep)
+        return self._velocities(state, clock.totals())
+
+    def check_step(self, state: State, rates: FakeRates, dt: float) -> None:
+        """The fake's membrane never moves too far in a step."""
+
+    def with_history(self, state: State, w_max, clock) -> State:
+        if state.capsule_nodes is None:
+            return state
+        return dataclasses.replace(state, w_max=np.maximum(w_max, self._energy(state.t)))
 
     def d_max(self, state: State) -> float:
         if state.w_max is None:

@@ -10,6 +10,7 @@ with the fake problem of tests/fakesim.py.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 
@@ -20,6 +21,7 @@ import fakesim
 from fakesim import assert_same_run
 from capswim import adaptive, io, membrane, stepper
 from capswim.config import load_config
+from capswim.flat import Trial
 from capswim.run import run as _run
 
 SMOOTH = ["capsule.mesh_level=1", "squirmer.mesh_level=1", "squirmer.position=[0.0, 0.5, 0.0]",
@@ -52,11 +54,15 @@ def test_order_of_the_pair_on_a_smooth_coupled_case(smooth, scheme, order):
     assert order - 0.3 < math.log2(d1 / d2) < order + 0.5
 
 
+def _trial(problem, scheme=adaptive.BS32):
+    return functools.partial(adaptive.trial, problem, scheme=scheme)
+
+
 def _adaptive(problem, s, r, tol, t_end):
     ctrl = adaptive.Controller(tolerance=tol, dt_first=0.01, dt_floor=1e-6)
     cs, n = adaptive.ControllerState(0.01), 0
     while s.t < t_end:
-        s, r, cs, rec = adaptive.advance(problem, s, r, ctrl, cs, t_target=t_end)
+        s, r, cs, rec = adaptive.advance(s, r, ctrl, cs, t_target=t_end, attempt=_trial(problem))
         n += rec.rhs
     return s, n
 
@@ -86,7 +92,8 @@ def test_rejected_trials_leave_the_history_alone(smooth):
     r = problem.rates(s)
     ctrl = adaptive.Controller(tolerance=1e-3, dt_first=1.0, dt_floor=1e-6)
     before = s.w_max.copy()
-    new, _, cs, rec = adaptive.advance(problem, s, r, ctrl, adaptive.ControllerState(1.0), t_target=5.0)
+    new, _, cs, rec = adaptive.advance(s, r, ctrl, adaptive.ControllerState(1.0), t_target=5.0,
+                                       attempt=_trial(problem))
     assert rec.rejected >= 1 and rec.dt < 1.0 and rec.rhs > 3
     np.testing.assert_array_equal(s.w_max, before)
     cap = problem.capsule
@@ -100,15 +107,16 @@ def test_below_the_floor_the_run_stops(smooth):
     problem, s0, r0 = smooth
     ctrl = adaptive.Controller(tolerance=1e-12, dt_first=0.01, dt_floor=0.005)
     with pytest.raises(stepper.NumericalError, match="below its floor"):
-        adaptive.advance(problem, s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0)
+        adaptive.advance(s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0,
+                         attempt=_trial(problem))
 
 
 def test_a_failed_check_is_a_rejection_not_a_failure(smooth):
     problem, s0, r0 = smooth
     # dt = 50 moves nodes many mesh lengths: the displacement check rejects it, the step shrinks
     ctrl = adaptive.Controller(tolerance=1.0, dt_first=50.0, dt_floor=1e-6)
-    new, _, _, rec = adaptive.advance(problem, s0, r0, ctrl, adaptive.ControllerState(50.0),
-                                      t_target=100.0)
+    new, _, _, rec = adaptive.advance(s0, r0, ctrl, adaptive.ControllerState(50.0),
+                                      t_target=100.0, attempt=_trial(problem))
     assert rec.rejected >= 1 and 0 < rec.dt < 50.0 and new.t == rec.dt
 
 
@@ -200,18 +208,20 @@ class _Jumpy:
     def trial(self, state, rates, *, dt, tolerance, t_new=None):
         self.steps.append(dt)
         new = dataclasses.replace(state, t=state.t + dt if t_new is None else t_new, step=state.step + 1)
-        return adaptive.Trial(new, rates, self.error(dt), 3)
+        return Trial(new, rates, self.error(dt), 3)
 
 
 def test_a_jump_of_the_rates_is_accepted_not_chased(smooth):
     _, s0, r0 = smooth
     ctrl = adaptive.Controller(tolerance=1e-3, dt_first=0.01, dt_floor=1e-6)
     jumpy = _Jumpy(lambda h: 3.0 + 1e4 * h ** 2)           # a floor of 3 times the tolerance
-    new, _, cs, rec = adaptive.advance(jumpy, s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0)
+    new, _, cs, rec = adaptive.advance(s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0,
+                                       attempt=jumpy.trial)
     assert rec.jump and rec.rejected == 1 and len(jumpy.steps) == 2 and jumpy.steps[1] <= 0.005
     assert new.t == rec.dt == jumpy.steps[1] and cs.dt_next == 0.01      # not walked down
     smooth_error = _Jumpy(lambda h: 3e4 * h ** 2)         # a truncation error: chased
-    _, _, _, rec = adaptive.advance(smooth_error, s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0)
+    _, _, _, rec = adaptive.advance(s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0,
+                                    attempt=smooth_error.trial)
     assert not rec.jump and rec.rejected == 1 and smooth_error.steps[-1] <= 0.005
 
 
@@ -219,11 +229,14 @@ def test_at_most_run_dt_a_step_is_accepted_whatever_its_error(smooth):
     _, s0, r0 = smooth
     noisy = _Jumpy(lambda h: 5.0 if h > 0.004 else 0.3 + 1e3 * h)   # noise can mimic truncation
     ctrl = adaptive.Controller(tolerance=1e-3, dt_first=0.01, dt_floor=1e-6, dt_accept=0.002)
-    new, _, cs, rec = adaptive.advance(noisy, s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0)
+    new, _, cs, rec = adaptive.advance(s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0,
+                                       attempt=noisy.trial)
     assert rec.dt < 0.01 and cs.dt_next >= 0.002
     capped = _Jumpy(lambda h: 50.0)
     ctrl = adaptive.Controller(tolerance=1e-3, dt_first=0.01, dt_floor=1e-6, dt_accept=0.01)
-    new, _, cs, rec = adaptive.advance(capped, s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0)
+    new, _, cs, rec = adaptive.advance(s0, r0, ctrl, adaptive.ControllerState(0.01), t_target=1.0,
+                                       attempt=capped.trial)
     assert rec.dt == 0.01 and rec.rejected == 0 and cs.dt_next == 0.01
-    loop = adaptive.controller_for(load_config(overrides=["run.dt=0.004", "run.integrator=adaptive"]).run)
+    loop = adaptive.Adaptive.from_run(load_config(overrides=["run.dt=0.004",
+                                                             "run.integrator=adaptive"]).run).controller
     assert (loop.dt_first, loop.dt_accept, loop.dt_floor) == (0.004, 0.004, 4e-6)

@@ -16,7 +16,7 @@ import pytest
 import capswim
 
 SRC = Path(capswim.__file__).parent
-TOP_FLOOR = ["cli.py", "errors.py", "io.py", "run.py", "sweep.py", "study_plots.py",
+TOP_FLOOR = ["cli.py", "errors.py", "io.py", "run.py", "session.py", "sweep.py", "study_plots.py",
              "studies/*.py", "plots/*.py"]
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from capswim.config import config_from_dict
-from capswim.stepper import make_simulation
+from capswim.stepper import make_problem
 
 
 def contact(precision, **squirmer):
@@ -24,11 +24,12 @@ def contact(precision, **squirmer):
 def pair():
     out = {}
     for p in ("float64", "mixed"):
-        sim = make_simulation(contact(p))
-        state = sim.initial_state()
+        problem = make_problem(contact(p))
+        state = problem.initial_state()
+        r = problem.rates(state)
         for _ in range(3):                      # a deformed membrane, not the sphere
-            state, _ = sim.step(state)
-        out[p] = (sim, state)
+            state, r = problem.step(state, r)
+        out[p] = (problem, state)
     return out
 
 

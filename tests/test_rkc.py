@@ -20,6 +20,7 @@ import fakesim
 from fakesim import assert_same_run
 from capswim import adaptive, io, rkc, stepper
 from capswim.config import load_config
+from capswim.integrators import make_integrator
 from capswim.run import run as _run
 
 SMOOTH = ["capsule.mesh_level=1", "squirmer.mesh_level=1", "squirmer.position=[0.0, 0.5, 0.0]",
@@ -180,17 +181,38 @@ def run(config, out_dir, **kw):
     return _run(config, out_dir, make_problem=fakesim.make_problem, **kw)
 
 
-def test_rkc_counts_its_spectral_radius(tmp_path, fake):
+def test_rkc_counts_its_spectral_radius(tmp_path, fake, monkeypatch):
+    """Every right-hand side is counted: the initial rates, each trial's stages and each
+    spectral radius estimate; the estimate is the fake's stiffness times RHO_SAFETY and is
+    renewed every RHO_EVERY accepted steps (and after rejections)."""
+    spent = {"trial": 0, "rho": 0, "estimates": 0}
+    real_trial, real_rho = rkc.trial, rkc.spectral_radius
+
+    def counted_trial(*args, **kw):
+        tr = real_trial(*args, **kw)
+        spent["trial"] += tr.rhs
+        return tr
+
+    def counted_rho(*args, **kw):
+        rho, rhs = real_rho(*args, **kw)
+        spent["rho"] += rhs
+        spent["estimates"] += 1
+        return rho, rhs
+
+    monkeypatch.setattr(rkc, "trial", counted_trial)
+    monkeypatch.setattr(rkc, "spectral_radius", counted_rho)
     cfg = load_config(overrides=[*BASE, "run.output_interval=0.07", "run.snapshot_interval=0.3"])
     result = run(cfg, tmp_path / "r", progress=False)
     s = result.summary
     assert s["integrator"] == "rkc" and s["steps_rejected"] > 0
-    rho_rhs = s["rhs_evaluations"] - 1 - 3 * (s["steps"] + s["steps_rejected"])
-    # at t = 0, every rkc.RHO_EVERY steps and after rejections: 4 evaluations each
-    assert rho_rhs % 4 == 0 and 1 + s["steps"] // rkc.RHO_EVERY <= rho_rhs // 4 <= s["steps"]
+    assert s["rhs_evaluations"] == 1 + spent["trial"] + spent["rho"]
+    assert 1 + s["steps"] // rkc.RHO_EVERY <= spent["estimates"] <= s["steps"]
+    assert 2 * spent["estimates"] <= spent["rho"] <= 12 * spent["estimates"]
     _, book = io.load_checkpoint(tmp_path / "r" / "checkpoint.npz")
     work = book["work"]                         # the estimate travels with the checkpoint
-    assert 40.0 <= work["rho"] <= 40.0 + 10.0 * math.sin(1.0) and work["rho_step"] <= s["steps"]
+    stiffness = 40.0                            # FAKESIM_STIFFNESS's default
+    assert work["rho"] == pytest.approx(rkc.RHO_SAFETY * stiffness, rel=0.03)
+    assert 0 <= work["rho_step"] <= s["steps"]
 
 
 def test_rkc_resume_after_a_kill_is_bit_identical(tmp_path, fake, monkeypatch):
@@ -210,6 +232,8 @@ def test_rkc_resume_after_a_kill_is_bit_identical(tmp_path, fake, monkeypatch):
 
 def test_rkc_is_a_config_choice():
     assert load_config(overrides=["run.integrator=rkc"]).run.integrator == "rkc"
-    ctrl = adaptive.loop_controller(load_config(overrides=["run.integrator=rkc"]).run)
-    assert ctrl.scheme == "rkc" and ctrl.order == 2
-    assert adaptive.loop_controller(load_config(overrides=["run.integrator=adaptive"]).run).scheme == "bs32"
+    integrator = make_integrator(load_config(overrides=["run.integrator=rkc"]).run)
+    assert isinstance(integrator, rkc.Rkc) and integrator.controller.order == 2
+    assert integrator.name == "rkc"
+    adaptive_one = make_integrator(load_config(overrides=["run.integrator=adaptive"]).run)
+    assert isinstance(adaptive_one, adaptive.Adaptive) and adaptive_one.controller.order == 2

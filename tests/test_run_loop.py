@@ -26,7 +26,7 @@ from conftest import TINY_RUN
 from fakesim import assert_same_run
 from capswim import io
 from capswim.config import config_to_toml, load_config
-from capswim.run import RunFailed, membrane_state
+from capswim.run import RunFailed
 from capswim.run import run as real_run
 
 TESTS = Path(__file__).resolve().parent
@@ -127,12 +127,6 @@ def test_output_times_when_intervals_are_not_multiples_of_dt(tmp_path):
 # ---------------------------------------------------------------------------
 # membrane states and rupture
 # ---------------------------------------------------------------------------
-
-def test_membrane_state_thresholds():
-    assert [membrane_state(d) for d in (0.0, 1e-12, 0.5, 0.9 - 1e-12, 0.9, 1.0, math.nan)] == [
-        "undamaged", "damaged", "damaged", "damaged", "ruptured", "ruptured", "undamaged"]
-    assert membrane_state(0.5, rupture_damage=0.5) == "ruptured"
-
 
 def test_rupture_stops_the_run_and_records_its_time(tmp_path, monkeypatch):
     # fake damage: d_max(t) = RATE t with zero threshold and unit hardening
@@ -307,19 +301,19 @@ def test_interrupt_marks_the_summary_and_resume_continues(tmp_path, monkeypatch)
     cfg = config()
     go(cfg, tmp_path / "whole")
 
-    original = fakesim.FakeProblem.step
+    original = fakesim.FakeProblem.checked_rates
 
-    def interrupted(self, state, rates, **kw):
-        if state.step == 60:
+    def interrupted(self, state, dt, clock):
+        if state.step == 61:                  # the step from step 60
             raise KeyboardInterrupt
-        return original(self, state, rates, **kw)
+        return original(self, state, dt, clock)
 
-    monkeypatch.setattr(fakesim.FakeProblem, "step", interrupted)
+    monkeypatch.setattr(fakesim.FakeProblem, "checked_rates", interrupted)
     with pytest.raises(KeyboardInterrupt):
         go(cfg, tmp_path / "cut")
     s = json.loads((tmp_path / "cut" / "summary.json").read_text())
     assert s["status"] == "interrupted" and "--resume" in s["failure_reason"]
-    monkeypatch.setattr(fakesim.FakeProblem, "step", original)
+    monkeypatch.setattr(fakesim.FakeProblem, "checked_rates", original)
     run(cfg, tmp_path / "cut", resume=True, progress=False)
     assert_same_run(tmp_path / "whole", tmp_path / "cut")
 

@@ -13,7 +13,7 @@ from capswim.config import config_from_dict
 from capswim.contact import nearest_points_on_surface
 from capswim.mesh import Mesh
 from capswim import stepper
-from capswim.stepper import (NumericalError, State, make_problem, make_simulation, observe, rates,
+from capswim.stepper import (NumericalError, State, make_problem, observe, rates,
                              rotation_exponential, rotation_from_orientation, step)
 
 
@@ -228,13 +228,13 @@ def test_damage_history_never_decreases_and_damage_appears_at_large_ca():
 def test_penetration_is_a_numerical_error():
     problem = make_problem(coupled())
     s = problem.initial_state()
-    stepper._check(problem, s, problem.dt)                 # the initial state passes
+    stepper.check_state(problem, s, problem.dt)                 # the initial state passes
     bad = State(s.t, s.step, s.capsule_nodes, s.w_max, np.array([3.9, 0.0, 0.0]), s.squirmer_rotation)
     with pytest.raises(NumericalError, match="left the capsule"):
-        stepper._check(problem, bad, problem.dt)
+        stepper.check_state(problem, bad, problem.dt)
     nan = State(s.t, s.step, s.capsule_nodes * np.nan, s.w_max, s.squirmer_center, s.squirmer_rotation)
     with pytest.raises(NumericalError, match="non-finite"):
-        stepper._check(problem, nan, problem.dt)
+        stepper.check_state(problem, nan, problem.dt)
 
 
 def test_a_blow_up_is_a_numerical_error_not_a_result():
@@ -292,13 +292,13 @@ def test_a_capsule_node_inside_the_squirmer_is_a_numerical_error():
     from capswim.contact import inside
     assert np.all(inside(lab.nodes, problem.capsule.reference.with_nodes(nodes)))
     with pytest.raises(NumericalError, match="entered the squirmer"):
-        stepper._check(problem, spiked, problem.dt)
+        stepper.check_state(problem, spiked, problem.dt)
     nodes[k] = s.squirmer_center + 1.03 * (lab.face_centroids[face] - s.squirmer_center)
-    stepper._check(problem, State(s.t, s.step, nodes, s.w_max, s.squirmer_center,
-                                  s.squirmer_rotation), problem.dt)        # just outside: fine
+    stepper.check_state(problem, State(s.t, s.step, nodes, s.w_max, s.squirmer_center,
+                                       s.squirmer_rotation), problem.dt)        # just outside: fine
 
 
-def test_step_returns_the_rates_of_the_new_state_and_the_wrapper_agrees():
+def test_step_returns_the_rates_of_the_new_state():
     problem = make_problem(coupled(squirmer={"position": [0.0, 2.8, 0.0]}))
     s0 = problem.initial_state()
     r0 = rates(problem, s0)
@@ -311,11 +311,6 @@ def test_step_returns_the_rates_of_the_new_state_and_the_wrapper_agrees():
             "checks"} <= set(r1.timing)
     assert set(r0.timing) == {"membrane", "repulsion", "far_field", "corrections",
                               "squirmer_solve"}
-    sim = make_simulation(coupled(squirmer={"position": [0.0, 2.8, 0.0]}))
-    w1, info = sim.step(sim.initial_state())
-    np.testing.assert_array_equal(w1.capsule_nodes, s1.capsule_nodes)
-    np.testing.assert_array_equal(info.capsule_velocity, r0.capsule_velocity)
-    assert sim.observe(w1) == observe(problem, s1, r1)
     # an explicit dt equal to run.dt takes the same step (only t is summed, not multiplied)
     s1b, _ = step(problem, s0, r0, dt=problem.dt)
     np.testing.assert_array_equal(s1b.capsule_nodes, s1.capsule_nodes)

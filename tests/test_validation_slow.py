@@ -11,7 +11,7 @@
 import pytest
 
 from capswim.config import config_from_dict
-from capswim.stepper import make_simulation
+from capswim.stepper import make_problem
 
 pytestmark = pytest.mark.slow
 
@@ -21,11 +21,12 @@ def shear_run(level, Ca, dt, t_end):
         "capsule": {"radius": 1.0, "mesh_level": level, "Ca": Ca, "bending": 0.0},
         "squirmer": {"enabled": False}, "flow": {"kind": "shear", "shear_rate": 1.0},
         "run": {"dt": dt, "t_end": t_end, "output_interval": 0.1}})
-    sim = make_simulation(cfg)
-    state = sim.initial_state()
+    problem = make_problem(cfg)
+    state = problem.initial_state()
+    r = problem.rates(state)
     while state.t < t_end - 1e-12:
-        state, _ = sim.step(state)
-    return sim.observe(state)
+        state, r = problem.step(state, r)
+    return problem.observe(state, r)
 
 
 def test_taylor_deformation_converges_towards_small_deformation_theory():

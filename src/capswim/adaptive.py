@@ -50,9 +50,12 @@ fails them counts as rejected (the step is quartered) and the run stops
 with a :class:`~capswim.stepper.NumericalError` only when even the
 smallest allowed step ``dt_floor`` fails.
 
+The integrator of ``run.integrator = "adaptive"`` is :class:`Adaptive`
+(a value with ``init`` and ``step``, :class:`capswim.steppable.Integrator`);
+it needs of the problem only :class:`capswim.steppable.Steppable`.
 ``run.integrator = "rkc"`` (:mod:`capswim.rkc`) steps with the same flat
-coordinates, :class:`Trial`, controller, :func:`advance` and run-loop hooks;
-only its trial and its spectral radius (:func:`_rkc_setup`) are its own.
+coordinates, :class:`~capswim.flat.Trial`, controller and :func:`advance`;
+only its trial and its spectral radius are its own.
 """
 
 from __future__ import annotations
@@ -60,16 +63,15 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from typing import Any
+from typing import Any, Callable, ClassVar, Mapping
 
-from . import rkc
-from .flat import Trial, _layout, _with_history
-from .stepper import NumericalError, Problem, Rates, State, _check, _check_step_size, _evaluate
+from .flat import Layout, Trial
+from .stepper import NumericalError, State
+from .steppable import StageRates, Steppable, StepRecord
 from .timing import Clock
 
-__all__ = ["Tableau", "BS32", "MIDPOINT_EULER", "SCHEMES", "Trial", "Controller",
-           "ControllerState", "StepRecord", "trial", "advance", "controller_for", "loop_controller",
-           "loop_work", "loop_step", "step_size", "loop_summary"]
+__all__ = ["Tableau", "BS32", "MIDPOINT_EULER", "SCHEMES", "Controller", "ControllerState",
+           "trial", "advance", "controller_for", "Adaptive"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,7 +136,7 @@ JUMP_RATIO = 0.3
 # one trial
 # ---------------------------------------------------------------------------
 
-def trial(problem: Problem, state: State, rates: Rates, *, dt: float, tolerance: float,
+def trial(problem: Steppable, state: State, rates: StageRates, *, dt: float, tolerance: float,
           t_new: float | None = None, scheme: Tableau = DEFAULT_SCHEME) -> Trial:
     """Attempt one step of ``dt`` from ``state`` (whose ``rates`` are given) with ``scheme``.
 
@@ -145,7 +147,7 @@ def trial(problem: Problem, state: State, rates: Rates, *, dt: float, tolerance:
     rates are evaluated with the damage that follows (those of the next step).
     """
     h = float(dt)
-    lay = _layout(problem)
+    lay = Layout.of(state)
     t_new = state.t + h if t_new is None else float(t_new)
     clock = Clock()
     y0 = lay.pack(state)
@@ -153,29 +155,26 @@ def trial(problem: Problem, state: State, rates: Rates, *, dt: float, tolerance:
     rhs = 0
     a, c = scheme.a, scheme.c
     try:
-        _check_step_size(problem, state, rates.capsule_velocity, h)
+        problem.check_step(state, rates, h)
         for i in range(1, len(c) - (1 if scheme.fsal else 0)):
             y = y0 + h * sum(a[i][j] * k[j] for j in range(i) if a[i][j] != 0.0)
-            stage = _with_history(problem, lay.state(state, y, state.t + c[i] * h, state.step),
-                                  state.w_max, clock)
-            r = _evaluate(problem, stage, clock)
+            stage = problem.with_history(lay.state(state, y, state.t + c[i] * h, state.step),
+                                         state.w_max, clock)
+            r = problem.stage_rates(stage, clock)
             rhs += 1
-            _check_step_size(problem, state, r.capsule_velocity, h)
+            problem.check_step(state, r, h)
             k.append(lay.velocity(r, lay.phi(y)))
         y_new = y0 + h * sum(bj * kj for bj, kj in zip(scheme.b, k) if bj != 0.0)
-        new = _with_history(problem, lay.state(state, y_new, t_new, state.step + 1), state.w_max,
-                            clock)
-        with clock.part("checks"):
-            mesh = _check(problem, new, h)
-        r_new = _evaluate(problem, new, clock, mesh)
+        new = problem.with_history(lay.state(state, y_new, t_new, state.step + 1), state.w_max,
+                                   clock)
+        r_new = problem.checked_rates(new, h, clock)
         rhs += 1
     except NumericalError as exc:
         return Trial(None, None, math.inf, rhs, str(exc).strip().splitlines()[0])
     if scheme.fsal:
         k.append(lay.velocity(r_new, lay.phi(y_new)))
     e = h * sum((bj - bh) * kj for bj, bh, kj in zip(scheme.b, scheme.b_hat, k) if bj != bh)
-    radius = problem.squirmer.radius if problem.squirmer is not None else 0.0
-    err = lay.error(e, radius) / (tolerance * h)
+    err = lay.error(e, problem.squirmer_radius) / (tolerance * h)
     r_new = dataclasses.replace(r_new, timing=clock.totals())
     return Trial(new, r_new, err, rhs)
 
@@ -196,8 +195,8 @@ class Controller:
     most ``dt_accept`` with a finite error is accepted whatever its error, and
     the controller never proposes less (the jumps of the rates, module
     docstring, are not resolved by shorter steps); only a failed check
-    shrinks a step below it, down to ``dt_floor``. ``scheme``: ``"bs32"``
-    (:func:`trial`) or ``"rkc"`` (:func:`capswim.rkc.trial`).
+    shrinks a step below it, down to ``dt_floor``. ``order``: the ``q`` of
+    the error per unit step, ``O(h^q)`` (2 for Bogacki-Shampine 3(2) and RKC).
     """
 
     tolerance: float
@@ -209,7 +208,6 @@ class Controller:
     safety: float = 0.9
     grow: float = 5.0
     shrink: float = 0.2
-    scheme: str = "bs32"
 
     def cap(self, h: float) -> float:
         return h if self.dt_max is None else min(h, self.dt_max)
@@ -235,42 +233,22 @@ class ControllerState:
     err_prev: float = 1.0
 
 
-@dataclasses.dataclass(frozen=True)
-class StepRecord:
-    """One accepted step: its size ``dt``, the rejected trials before it, the evaluations
-    spent, and whether it was accepted as jump-dominated (module docstring)."""
-
-    dt: float
-    rejected: int
-    rhs: int
-    jump: bool = False
-
-
-#: The controller's ``q`` of each ``run.integrator`` (the power of ``h`` in the
-#: error per unit step): BS 3(2) and RKC both estimate an ``O(h^3)`` local error.
-_ORDER = {"adaptive": DEFAULT_SCHEME.order_hat, "rkc": 2}
-
-
-def controller_for(run_params, *, scheme: Tableau = DEFAULT_SCHEME) -> Controller:
+def controller_for(run_params, *, order: int = DEFAULT_SCHEME.order_hat) -> Controller:
     """The controller of a ``[run]`` section: first and smallest error-controlled step
-    ``min(dt, dt_max)``, floor ``1e-3 dt``; RKC's for ``integrator = "rkc"``."""
+    ``min(dt, dt_max)`` (accepted whatever its error), floor ``1e-3 dt``, error order ``order``."""
     first = run_params.dt if run_params.dt_max is None else min(run_params.dt, run_params.dt_max)
-    rkc = getattr(run_params, "integrator", "adaptive") == "rkc"
     return Controller(tolerance=run_params.tolerance, dt_first=first, dt_floor=1e-3 * run_params.dt,
-                      dt_max=run_params.dt_max, order=_ORDER["rkc"] if rkc else scheme.order_hat,
-                      dt_accept=first, scheme="rkc" if rkc else "bs32")
+                      dt_max=run_params.dt_max, order=order, dt_accept=first)
 
 
-def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: ControllerState,
-            *, t_target: float, attempt=None):
+def advance(state: State, rates: Any, ctrl: Controller, cstate: ControllerState, *,
+            t_target: float, attempt: Callable[..., Trial]):
     """One accepted step, never past ``t_target`` (landing on it exactly when it is within reach).
 
-    A problem with its own ``trial(state, rates, *, dt, tolerance, t_new) ->
-    Trial`` method (a test double of the Problem protocol) is stepped by it,
-    a :class:`~capswim.stepper.Problem` by :func:`trial`, unless ``attempt``
-    (a callable with that method's signature) is given. Returns
-    ``(state, rates, ControllerState, StepRecord)``; raises NumericalError
-    when a trial at ``dt_floor`` is rejected.
+    ``attempt(state, rates, *, dt, tolerance, t_new) -> Trial`` tries one
+    step (:func:`trial` or :func:`capswim.rkc.trial` with their problem
+    bound). Returns ``(state, rates, ControllerState, StepRecord)``; raises
+    NumericalError when a trial at ``dt_floor`` is rejected.
     """
     proposal = ctrl.cap(cstate.dt_next)
     remaining = t_target - state.t
@@ -279,8 +257,6 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
         h, landing = remaining, True
     elif remaining < 2.0 * proposal:
         h = 0.5 * remaining                 # two equal steps rather than a sliver
-    if attempt is None:
-        attempt = problem.trial if hasattr(problem, "trial") else functools.partial(trial, problem)
     rejected, rhs, jump, last = 0, 0, False, None
     while True:
         tr = attempt(state, rates, dt=h, tolerance=ctrl.tolerance,
@@ -310,99 +286,32 @@ def advance(problem: Any, state: State, rates: Any, ctrl: Controller, cstate: Co
             StepRecord(h, rejected, rhs, jump))
 
 
-def loop_controller(run_params) -> Controller | None:
-    """The run loop's controller: None for ``run.integrator = "midpoint"`` (fixed steps)."""
-    if getattr(run_params, "integrator", "midpoint") not in _ORDER:
-        return None
-    return controller_for(run_params)
+@dataclasses.dataclass(frozen=True)
+class Adaptive:
+    """``run.integrator = "adaptive"``: error-controlled steps of ``scheme`` (Bogacki-Shampine
+    3(2)) under ``controller``; carries a :class:`ControllerState` (module docstring)."""
 
+    controller: Controller
+    scheme: Tableau = DEFAULT_SCHEME
+    name: ClassVar[str] = "adaptive"
 
-def loop_work(ctrl: Controller | None) -> dict:
-    """The run loop's record at t = 0 (one evaluation: the initial rates); with RKC also
-    its spectral radius ``rho`` and the step ``rho_step`` it was estimated at."""
-    w = {"rhs_evaluations": 1, "steps_rejected": 0, "dt_min": None, "last_dt": None,
-         "dt_next": ctrl.dt_first if ctrl is not None else None, "err_prev": 1.0}
-    if ctrl is not None and ctrl.scheme == "rkc":
-        w.update(rho=None, rho_step=None)
-    return w
+    @classmethod
+    def from_run(cls, run_params) -> "Adaptive":
+        return cls(controller_for(run_params, order=DEFAULT_SCHEME.order_hat))
 
+    @property
+    def dt_first(self) -> float:
+        return self.controller.dt_first
 
-def _rkc_setup(problem: Any, state: Any, rates: Any, ctrl: Controller, w: dict):
-    """RKC's trial, its controller (steps capped at what ``rkc.S_MAX`` stages keep stable)
-    and its record for this step: ``(attempt, ctrl, rho record, rhs spent)``.
+    def init(self, problem: Steppable, state: State, rates: StageRates) -> ControllerState:
+        return ControllerState(self.controller.dt_first)
 
-    The spectral radius is re-estimated when none is known, ``rkc.RHO_EVERY``
-    accepted steps after the last estimate, and after a step with rejections
-    (``rho_step`` None). A problem with its own ``spectral_radius(state, rates)
-    -> (rho, rhs)`` and ``trial`` methods (a test double) is asked through them.
-    """
-    rho, at, rhs = w["rho"], w["rho_step"], 0
-    if rho is None or at is None or state.step - at >= rkc.RHO_EVERY:
-        if hasattr(problem, "spectral_radius"):
-            rho, rhs = problem.spectral_radius(state, rates)
-        else:
-            rho, rhs = rkc.spectral_radius(problem, state, rates)
-        at = state.step
-    attempt = (problem.trial if hasattr(problem, "trial")
-               else functools.partial(rkc.trial, problem, rho=rho))
-    cap = min(ctrl.dt_max if ctrl.dt_max is not None else math.inf, rkc.dt_stable(rho))
-    ctrl = dataclasses.replace(ctrl, dt_max=cap if math.isfinite(cap) else None)
-    return attempt, ctrl, {"rho": rho, "rho_step": at}, rhs
+    def restore(self, record: Mapping[str, Any]) -> ControllerState:
+        dt_next = record.get("dt_next")
+        return ControllerState(self.controller.dt_first if dt_next is None else float(dt_next),
+                               float(record.get("err_prev", 1.0)))
 
-
-def loop_step(problem: Any, state: Any, rates: Any, ctrl: Controller | None, work: dict, *,
-              t_target: float, dt: float, t_end: float | None = None):
-    """One accepted step of the run loop and its record: ``(state, rates, work)``.
-
-    ``ctrl`` None: ``problem.step`` with the fixed ``dt`` (2 evaluations),
-    shortened only for the last step so that it lands on ``t_end``;
-    else :func:`advance` to at most ``t_target`` from the controller state
-    in ``work`` (``dt_next``, ``err_prev``), with RKC's trial and spectral
-    radius (``rho``, ``rho_step``, :func:`_rkc_setup`) where ``ctrl.scheme``
-    is ``"rkc"``. ``work`` (JSON, checkpointed with the loop's bookkeeping)
-    also counts ``rhs_evaluations`` (the spectral radius's included),
-    ``steps_rejected`` and records ``dt_min`` and ``last_dt`` (the step
-    that reached the state).
-    """
-    w = {**loop_work(ctrl), **work}
-    extra, rhs_rho = {}, 0
-    if ctrl is None:
-        h = dt
-        if t_end is not None and t_end - state.t < dt * (1.0 - 1e-9):
-            h = t_end - state.t            # the last step lands on run.t_end
-        state, rates = problem.step(state, rates, dt=None if h == dt else h)
-        rec, cstate = StepRecord(h, 0, 2), None
-    else:
-        attempt, step_ctrl = None, ctrl
-        if ctrl.scheme == "rkc":
-            attempt, step_ctrl, extra, rhs_rho = _rkc_setup(problem, state, rates, ctrl, w)
-        start = state.step
-        state, rates, cstate, rec = advance(problem, state, rates, step_ctrl,
-                                            ControllerState(w["dt_next"], w["err_prev"]),
-                                            t_target=t_target, attempt=attempt)
-        if extra and rec.rejected and extra["rho_step"] != start:
-            extra["rho_step"] = None       # rejected with an old estimate: renew it
-    return state, rates, {
-        "rhs_evaluations": w["rhs_evaluations"] + rec.rhs + rhs_rho,
-        "steps_rejected": w["steps_rejected"] + rec.rejected,
-        "dt_min": rec.dt if w["dt_min"] is None else min(w["dt_min"], rec.dt),
-        "last_dt": rec.dt,
-        "dt_next": cstate.dt_next if cstate is not None else None,
-        "err_prev": cstate.err_prev if cstate is not None else 1.0, **extra}
-
-
-def step_size(work: dict, dt: float) -> float:
-    """The ``dt`` column: the step that reached the state (at t = 0, the first step)."""
-    if work.get("last_dt") is not None:
-        return work["last_dt"]
-    return work.get("dt_next") or dt
-
-
-def loop_summary(work: dict, state: Any, run_params) -> dict:
-    """``summary.json``'s integrator fields: ``integrator``, ``rhs_evaluations``,
-    ``steps_rejected``, ``dt_min``, ``dt_mean`` (simulated time per accepted step)."""
-    steps = int(state.step) if state is not None else 0
-    return {"integrator": getattr(run_params, "integrator", "midpoint"),
-            "rhs_evaluations": work.get("rhs_evaluations"),
-            "steps_rejected": work.get("steps_rejected"), "dt_min": work.get("dt_min"),
-            "dt_mean": float(state.t) / steps if steps else None}
+    def step(self, problem: Steppable, state: State, rates: StageRates, carry: ControllerState,
+             *, t_target: float, t_end: float | None = None):
+        attempt = functools.partial(trial, problem, scheme=self.scheme)
+        return advance(state, rates, self.controller, carry, t_target=t_target, attempt=attempt)

@@ -1,7 +1,9 @@
 """The flat coordinates of one explicit step, and what one attempted step returns.
 
 Shared by the error-controlled integrators (:mod:`capswim.adaptive`'s
-Bogacki-Shampine 3(2), :mod:`capswim.rkc`; docs/model.md section 7.8). A
+Bogacki-Shampine 3(2), :mod:`capswim.rkc`; docs/model.md section 7.8). The
+layout is read off the state (which bodies it has, how many nodes), so an
+integrator needs nothing of the problem for it. A
 step advances ``y = (capsule nodes, squirmer centre, phi)`` relative to its
 start, with the rotation ``R = exp([phi]_x) R_0`` and
 ``phi' = dexp^{-1}_phi(Omega) = Omega - phi x Omega / 2 + phi x (phi x Omega) / 12``
@@ -15,11 +17,9 @@ import dataclasses
 
 import numpy as np
 
-from . import membrane
-from .stepper import NumericalError, Problem, Rates, State, rotation_exponential
-from .timing import Clock
+from .stepper import State, rotation_exponential
 
-__all__ = ["Trial"]
+__all__ = ["Layout", "Trial"]
 
 
 # ---------------------------------------------------------------------------
@@ -33,11 +33,19 @@ def _dexpinv(phi: np.ndarray, omega: np.ndarray) -> np.ndarray:
 
 
 @dataclasses.dataclass(frozen=True)
-class _Layout:
-    """Where each body's coordinates sit in the flat vector of a step."""
+class Layout:
+    """Where each body's coordinates sit in the flat vector of a step: ``3 n_nodes``
+    capsule coordinates, then (with a squirmer) its centre and ``phi``."""
 
     n_nodes: int            # capsule nodes (0 without a capsule)
     squirmer: bool
+
+    @classmethod
+    def of(cls, state: State) -> "Layout":
+        """The layout of ``state``'s bodies."""
+        nodes = state.capsule_nodes
+        return cls(n_nodes=len(nodes) if nodes is not None else 0,
+                   squirmer=state.squirmer_center is not None)
 
     def pack(self, state: State) -> np.ndarray:
         parts = []
@@ -47,7 +55,8 @@ class _Layout:
             parts += [state.squirmer_center, np.zeros(3)]
         return np.concatenate(parts)
 
-    def velocity(self, r: Rates, phi: np.ndarray | None) -> np.ndarray:
+    def velocity(self, r, phi: np.ndarray | None) -> np.ndarray:
+        """``dy/dt`` from rates ``r`` (``capsule_velocity``, ``U``, ``Omega``) at ``phi``."""
         parts = []
         if self.n_nodes:
             parts.append(r.capsule_velocity.ravel())
@@ -76,11 +85,6 @@ class _Layout:
         return worst
 
 
-def _layout(problem: Problem) -> _Layout:
-    n = problem.capsule.reference.n_nodes if problem.capsule is not None else 0
-    return _Layout(n_nodes=n, squirmer=problem.squirmer is not None)
-
-
 @dataclasses.dataclass(frozen=True, eq=False)
 class Trial:
     """One attempted step: candidate ``state`` and its ``rates`` (None if it failed),
@@ -88,23 +92,7 @@ class Trial:
     spent) and ``reason`` (the failed check's message, else None)."""
 
     state: State | None
-    rates: Rates | None
+    rates: object | None
     error: float
     rhs: int
     reason: str | None = None
-
-
-def _with_history(problem: Problem, state: State, w_max: np.ndarray | None, clock: Clock) -> State:
-    """``state`` with the history ``max(w_max, w_NH(its nodes))`` (no capsule: unchanged)."""
-    cap = problem.capsule
-    if cap is None:
-        return state
-    if not np.all(np.isfinite(state.capsule_nodes)):
-        raise NumericalError(f"non-finite membrane position at t = {state.t:.6g}")
-    with clock.part("membrane"):
-        _, w_nh = membrane.membrane_forces(cap.membrane, state.capsule_nodes,
-                                           shear_modulus=cap.shear_modulus, law=cap.law,
-                                           skalak_C=cap.skalak_C)
-    if not np.all(np.isfinite(w_nh)):
-        raise NumericalError(f"non-finite membrane energy at t = {state.t:.6g}")
-    return dataclasses.replace(state, w_max=membrane.update_history(w_max, w_nh))

@@ -26,7 +26,10 @@ Chebyshev polynomials). The local error estimate (their eq. 2.10) is
 at the new state, which the step returns anyway: a step costs ``s``
 right-hand sides.
 
-Everything else is shared with :mod:`capswim.adaptive`: the flat
+The integrator is :class:`Rkc` (a value with ``init`` and ``step``,
+:class:`capswim.steppable.Integrator`); it needs of the problem only
+:class:`capswim.steppable.Steppable`. Everything else is shared with
+:mod:`capswim.adaptive`: the flat
 coordinates of a step (:mod:`capswim.flat`) (capsule nodes, squirmer centre and ``phi`` with
 ``R = exp([phi]_x) R_n``, so ``R`` stays a rotation), each stage's damage
 from its own geometry with the history committed at the accepted state
@@ -46,17 +49,21 @@ need; it costs a few right-hand sides every ``RHO_EVERY`` steps.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
-from .flat import Trial, _layout, _with_history
-from .stepper import NumericalError, Problem, Rates, State, _check, _check_step_size, _evaluate
+from .adaptive import ControllerState, Controller, advance, controller_for
+from .flat import Layout, Trial
+from .stepper import NumericalError, State
+from .steppable import StageRates, Steppable
 from .timing import Clock
 
 __all__ = ["EPS", "RHO_EVERY", "RHO_SAFETY", "S_MAX", "Coefficients", "coefficients",
            "stability_boundary", "stages_for", "dt_stable", "stability_function",
-           "spectral_radius", "trial"]
+           "spectral_radius", "trial", "RkcState", "Rkc"]
 
 #: Damping of the Chebyshev polynomials (Sommeijer et al. 1998): ``w0 = 1 + EPS / s^2``.
 EPS = 2.0 / 13.0
@@ -151,7 +158,7 @@ def dt_stable(rho: float) -> float:
     return stability_boundary(S_MAX) / rho if rho > 0 else math.inf
 
 
-def spectral_radius(problem: Problem, state: State, rates: Rates, *, iterations: int = 12,
+def spectral_radius(problem: Steppable, state: State, rates: StageRates, *, iterations: int = 12,
                     rtol: float = 0.02, seed: int = 20261216) -> tuple[float, int]:
     """Estimate of the spectral radius of ``dF/dy`` at ``state``: ``(rho, rhs)``, rho in
     ``U0 / a_s``, ``rhs`` the evaluations spent.
@@ -164,7 +171,7 @@ def spectral_radius(problem: Problem, state: State, rates: Rates, *, iterations:
     ``rtol`` or after ``iterations``. Returns ``RHO_SAFETY`` times the last
     estimate (the iteration approaches the radius from below).
     """
-    lay = _layout(problem)
+    lay = Layout.of(state)
     clock = Clock()
     y0 = lay.pack(state)
     f0 = lay.velocity(rates, None)
@@ -175,8 +182,8 @@ def spectral_radius(problem: Problem, state: State, rates: Rates, *, iterations:
     rho, rhs = 0.0, 0
     for _ in range(iterations):
         y = y0 + v
-        stage = _with_history(problem, lay.state(state, y, state.t, state.step), state.w_max, clock)
-        r = _evaluate(problem, stage, clock)
+        stage = problem.with_history(lay.state(state, y, state.t, state.step), state.w_max, clock)
+        r = problem.stage_rates(stage, clock)
         rhs += 1
         w = lay.velocity(r, lay.phi(y)) - f0
         norm = float(np.linalg.norm(w))
@@ -191,7 +198,7 @@ def spectral_radius(problem: Problem, state: State, rates: Rates, *, iterations:
     return RHO_SAFETY * rho, rhs
 
 
-def trial(problem: Problem, state: State, rates: Rates, *, dt: float, tolerance: float,
+def trial(problem: Steppable, state: State, rates: StageRates, *, dt: float, tolerance: float,
           t_new: float | None = None, rho: float) -> Trial:
     """Attempt one RKC step of ``dt`` from ``state`` (whose ``rates`` are given), with as many
     stages as the spectral radius ``rho`` asks for (:func:`stages_for`).
@@ -203,7 +210,7 @@ def trial(problem: Problem, state: State, rates: Rates, *, dt: float, tolerance:
     reason.
     """
     h = float(dt)
-    lay = _layout(problem)
+    lay = Layout.of(state)
     t_new = state.t + h if t_new is None else float(t_new)
     k = coefficients(stages_for(h * rho))
     clock = Clock()
@@ -211,26 +218,83 @@ def trial(problem: Problem, state: State, rates: Rates, *, dt: float, tolerance:
     f0 = lay.velocity(rates, None)
     rhs = 0
     try:
-        _check_step_size(problem, state, rates.capsule_velocity, h)
+        problem.check_step(state, rates, h)
         prev, cur = y0, y0 + k.mu_t[1] * h * f0
         for j in range(2, k.s + 1):
-            stage = _with_history(problem, lay.state(state, cur, state.t + k.c[j - 1] * h, state.step),
-                                  state.w_max, clock)
-            r = _evaluate(problem, stage, clock)
+            stage = problem.with_history(lay.state(state, cur, state.t + k.c[j - 1] * h, state.step),
+                                         state.w_max, clock)
+            r = problem.stage_rates(stage, clock)
             rhs += 1
-            _check_step_size(problem, state, r.capsule_velocity, h)
+            problem.check_step(state, r, h)
             f = lay.velocity(r, lay.phi(cur))
             prev, cur = cur, ((1.0 - k.mu[j] - k.nu[j]) * y0 + k.mu[j] * cur + k.nu[j] * prev
                               + h * (k.mu_t[j] * f + k.gamma_t[j] * f0))
-        new = _with_history(problem, lay.state(state, cur, t_new, state.step + 1), state.w_max, clock)
-        with clock.part("checks"):
-            mesh = _check(problem, new, h)
-        r_new = _evaluate(problem, new, clock, mesh)
+        new = problem.with_history(lay.state(state, cur, t_new, state.step + 1), state.w_max, clock)
+        r_new = problem.checked_rates(new, h, clock)
         rhs += 1
     except NumericalError as exc:
         return Trial(None, None, math.inf, rhs, str(exc).strip().splitlines()[0])
     f_new = lay.velocity(r_new, lay.phi(cur))
     e = (12.0 * (y0 - cur) + 6.0 * h * (f0 + f_new)) / 15.0
-    radius = problem.squirmer.radius if problem.squirmer is not None else 0.0
-    err = lay.error(e, radius) / (tolerance * h)
+    err = lay.error(e, problem.squirmer_radius) / (tolerance * h)
     return Trial(new, dataclasses.replace(r_new, timing=clock.totals()), err, rhs)
+
+
+@dataclasses.dataclass(frozen=True)
+class RkcState:
+    """What RKC carries from step to step (checkpointed): the controller's ``dt_next`` and
+    ``err_prev``, the spectral radius ``rho`` (U0/a_s) and the step ``rho_step`` it was
+    estimated at (None: renew it at the next step)."""
+
+    dt_next: float
+    err_prev: float = 1.0
+    rho: float | None = None
+    rho_step: int | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Rkc:
+    """``run.integrator = "rkc"``: error-controlled RKC steps (module docstring), each capped
+    at what ``S_MAX`` stages keep stable at the estimated spectral radius."""
+
+    controller: Controller
+    name: ClassVar[str] = "rkc"
+
+    @classmethod
+    def from_run(cls, run_params) -> "Rkc":
+        return cls(controller_for(run_params, order=2))
+
+    @property
+    def dt_first(self) -> float:
+        return self.controller.dt_first
+
+    def init(self, problem: Steppable, state: State, rates: StageRates) -> RkcState:
+        return RkcState(self.controller.dt_first)
+
+    def restore(self, record: Mapping[str, Any]) -> RkcState:
+        dt_next, at = record.get("dt_next"), record.get("rho_step")
+        return RkcState(self.controller.dt_first if dt_next is None else float(dt_next),
+                        float(record.get("err_prev", 1.0)),
+                        None if record.get("rho") is None else float(record["rho"]),
+                        None if at is None else int(at))
+
+    def step(self, problem: Steppable, state: State, rates: StageRates, carry: RkcState, *,
+             t_target: float, t_end: float | None = None):
+        """One accepted step; the spectral radius is re-estimated when none is known,
+        ``RHO_EVERY`` accepted steps after the last estimate, and after a step with
+        rejections (its evaluations count in the step's ``rhs``)."""
+        rho, at, rhs = carry.rho, carry.rho_step, 0
+        if rho is None or at is None or state.step - at >= RHO_EVERY:
+            rho, rhs = spectral_radius(problem, state, rates)
+            at = state.step
+        ctrl = self.controller
+        cap = min(ctrl.dt_max if ctrl.dt_max is not None else math.inf, dt_stable(rho))
+        ctrl = dataclasses.replace(ctrl, dt_max=cap if math.isfinite(cap) else None)
+        start = state.step
+        new, r, cs, rec = advance(state, rates, ctrl, ControllerState(carry.dt_next, carry.err_prev),
+                                  t_target=t_target,
+                                  attempt=functools.partial(trial, problem, rho=rho))
+        if rec.rejected and at != start:
+            at = None                       # rejected with an old estimate: renew it
+        return new, r, RkcState(cs.dt_next, cs.err_prev, rho, at), \
+            dataclasses.replace(rec, rhs=rec.rhs + rhs)

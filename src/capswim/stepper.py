@@ -28,6 +28,14 @@ exponential of the angular velocity, so it stays orthonormal). The damage
 ``d_e`` is held fixed during a step, and the history ``w_max`` is updated
 once per accepted step from the energies at the new state (section 7).
 
+The integrators (:mod:`capswim.integrators`) see a problem only through
+the :class:`capswim.integrators.Steppable` protocol, which :class:`Problem`
+implements with this module's public functions: :func:`evaluate` (the rates
+of a stage), :func:`with_history` (a stage's damage history),
+:func:`check_step_size` and :func:`check_state` (the safety checks of a
+step and of a candidate state). :func:`step` itself is written against that
+protocol, so the midpoint rule steps any problem that implements it.
+
 Units: lengths ``a_s``, velocities ``U0``, ``mu = 1``; ``G_s = 1/Ca``.
 """
 
@@ -43,12 +51,11 @@ from .kernels import make_far_field
 from .mesh import Mesh, icosphere, volume_gradient
 from .outputs import observe, snapshot
 from .squirmer import Squirmer, make_squirmer
-from .timing import Clock, add_timings
+from .timing import Clock
 
 __all__ = ["State", "Rates", "Problem", "Capsule", "NumericalError", "make_problem", "rates",
-           "step", "initial_state", "observe", "snapshot", "d_max",
-           "StepInfo", "Simulation", "make_simulation",
-           "rotation_from_orientation", "rotation_exponential"]
+           "step", "initial_state", "observe", "snapshot", "d_max", "evaluate", "with_history",
+           "check_step_size", "check_state", "rotation_from_orientation", "rotation_exponential"]
 
 MU = 1.0
 
@@ -186,7 +193,9 @@ class Problem:
     body-frame system). ``field`` is ``t -> B (3,)``, ``flow`` is
     ``x (K, 3) -> u (K, 3)``; ``settings`` the quadrature, ``dt`` the default
     step (``run.dt``); ``precision`` that of the far-field sums (``numerics.precision``).
-    The methods delegate to the module's pure functions.
+    The methods delegate to the module's pure functions; ``squirmer_radius``,
+    ``stage_rates``, ``checked_rates``, ``check_step`` and ``with_history``
+    are the :class:`capswim.integrators.Steppable` protocol.
     """
 
     config: Any
@@ -208,6 +217,26 @@ class Problem:
 
     def step(self, state: State, rates: "Rates", *, dt: float | None = None):
         return step(self, state, rates, dt=dt)
+
+    # -- the Steppable protocol of the integrators (capswim.integrators) --------
+    @property
+    def squirmer_radius(self) -> float:
+        """``a_s`` (0 without a squirmer): the lever of the orientation's error."""
+        return self.squirmer.radius if self.squirmer is not None else 0.0
+
+    def stage_rates(self, state: State, clock: Clock) -> "Rates":
+        return evaluate(self, state, clock)
+
+    def checked_rates(self, state: State, dt: float, clock: Clock) -> "Rates":
+        with clock.part("checks"):
+            mesh = check_state(self, state, dt)
+        return evaluate(self, state, clock, mesh)
+
+    def check_step(self, state: State, rates: "Rates", dt: float) -> None:
+        check_step_size(self, state, rates.capsule_velocity, dt)
+
+    def with_history(self, state: State, w_max: np.ndarray | None, clock: Clock) -> State:
+        return with_history(self, state, w_max, clock)
 
     def observe(self, state: State, rates: "Rates") -> dict[str, float]:
         return observe(self, state, rates)
@@ -313,16 +342,18 @@ class Rates:
     timing: Mapping[str, float] = dataclasses.field(default_factory=dict)
 
 
-#: The former name of :class:`Rates` (kept: a public name).
-StepInfo = Rates
-
-
 def rates(problem: Problem, state: State) -> Rates:
     """Velocities at ``state`` (one Runge-Kutta stage, module docstring), timed by part."""
-    return _evaluate(problem, state, Clock())
+    return evaluate(problem, state, Clock())
 
 
-def _evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = None) -> Rates:
+def evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = None) -> Rates:
+    """Velocities at ``state`` (one Runge-Kutta stage, module docstring), timed into ``clock``.
+
+    ``mesh`` (optional) is the state's capsule surface when the caller has
+    built it already (:func:`check_state` returns it), so that its cached
+    geometry is computed once. Raises NumericalError on non-finite values.
+    """
     cap, sq = problem.capsule, problem.squirmer
     t = state.t
     f_c = d = w_nh = rep = sol = None
@@ -439,14 +470,16 @@ def _advance(state: State, h: float, r: Rates, t_new: float, step_new: int) -> S
     return State(t_new, step_new, nodes, state.w_max, centre, rot)
 
 
-def step(problem: Problem, state: State, rates: Rates, *, dt: float | None = None):
+def step(problem, state: State, rates, *, dt: float | None = None):
     """One explicit-midpoint step: ``(new_state, rates_at_new_state)``.
 
-    ``rates`` are those at ``state`` (from :func:`rates` or the previous
-    step); ``dt`` defaults to ``run.dt`` (then ``t = step * dt`` exactly,
-    else ``t + dt``). The damage is held fixed during the step and the
-    history updated from the energies at the new state, whose rates (with
-    that damage) are returned, timed for the whole step (docs/model.md section 7).
+    ``problem`` is any :class:`capswim.integrators.Steppable` (a
+    :class:`Problem`, or a test double); ``rates`` are those at ``state``
+    (from :func:`rates` or the previous step); ``dt`` defaults to ``run.dt``
+    (then ``t = step * dt`` exactly, else ``t + dt``). The damage is held
+    fixed during the step and the history updated from the energies at the
+    new state, whose rates (with that damage) are returned, timed for the
+    whole step (docs/model.md section 7).
 
     Raises NumericalError on non-finite values, an unstable step, a
     squirmer node outside the capsule or a capsule node inside the squirmer
@@ -456,26 +489,37 @@ def step(problem: Problem, state: State, rates: Rates, *, dt: float | None = Non
     if not (np.isfinite(h) and h > 0):
         raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
     clock = Clock()
-    _check_step_size(problem, state, rates.capsule_velocity, h)
+    problem.check_step(state, rates, h)
     half = _advance(state, 0.5 * h, rates, state.t + 0.5 * h, state.step)
-    mid = _evaluate(problem, half, clock)
-    _check_step_size(problem, state, mid.capsule_velocity, h)
+    mid = problem.stage_rates(half, clock)
+    problem.check_step(state, mid, h)
     t_new = (state.step + 1) * problem.dt if dt is None else state.t + h
-    new = _advance(state, h, mid, t_new, state.step + 1)
-    mesh = None
+    new = problem.with_history(_advance(state, h, mid, t_new, state.step + 1), state.w_max, clock)
+    return new, problem.checked_rates(new, h, clock)
+
+
+def with_history(problem: Problem, state: State, w_max: np.ndarray | None, clock: Clock) -> State:
+    """``state`` with the history ``max(w_max, w_NH(its nodes))`` (no capsule: unchanged).
+
+    w_max : (M,) energy per reference area, the history before the step
+    (docs/model.md section 2: it never decreases). Raises NumericalError on
+    non-finite positions or energies.
+    """
     cap = problem.capsule
-    if cap is not None:
-        with clock.part("membrane"):
-            _, w_nh = membrane.membrane_forces(cap.membrane, new.capsule_nodes,
-                                               shear_modulus=cap.shear_modulus,
-                                               law=cap.law, skalak_C=cap.skalak_C)
-        new = dataclasses.replace(new, w_max=membrane.update_history(state.w_max, w_nh))
-    with clock.part("checks"):
-        mesh = _check(problem, new, h)
-    return new, _evaluate(problem, new, clock, mesh)
+    if cap is None:
+        return state
+    if not np.all(np.isfinite(state.capsule_nodes)):
+        raise NumericalError(f"non-finite membrane position at t = {state.t:.6g}")
+    with clock.part("membrane"):
+        _, w_nh = membrane.membrane_forces(cap.membrane, state.capsule_nodes,
+                                           shear_modulus=cap.shear_modulus, law=cap.law,
+                                           skalak_C=cap.skalak_C)
+    if not np.all(np.isfinite(w_nh)):
+        raise NumericalError(f"non-finite membrane energy at t = {state.t:.6g}")
+    return dataclasses.replace(state, w_max=membrane.update_history(w_max, w_nh))
 
 
-def _check_step_size(problem: Problem, state: State, u_c, dt: float) -> None:
+def check_step_size(problem: Problem, state: State, u_c, dt: float) -> None:
     """Stop a step in which membrane nodes would move a mesh length relative to the capsule.
 
     Within the explicit stability limit (docs/model.md section 7) a node moves
@@ -494,8 +538,11 @@ def _check_step_size(problem: Problem, state: State, u_c, dt: float) -> None:
             "lengths in one step, a numerical instability (reduce run.dt)")
 
 
-def _check(problem: Problem, state: State, dt: float) -> Mesh | None:
-    """Sanity of a new state; returns its capsule mesh (None without a capsule)."""
+def check_state(problem: Problem, state: State, dt: float) -> Mesh | None:
+    """Sanity of a candidate new state reached by a step of ``dt``; returns its capsule mesh
+    (None without a capsule). Raises NumericalError on non-finite positions, a degenerate
+    or over-stretched element, a volume change past ``MAX_VOLUME_CHANGE``, or bodies that
+    crossed each other (:func:`_check_apart`)."""
     t = state.t
     cap, sq = problem.capsule, problem.squirmer
     if sq is not None and not (np.all(np.isfinite(state.squirmer_center))
@@ -547,67 +594,3 @@ def _check_apart(problem: Problem, state: State, mesh: Mesh, dt: float) -> None:
     if np.any(close) and np.any(contact.inside(x[close], sq.lab_mesh(centre, rot))):
         raise NumericalError(f"the membrane entered the squirmer at t = {state.t:.6g} "
                              "(a capsule node crossed the squirmer's surface)")
-
-
-# ---------------------------------------------------------------------------
-# the former object interface
-# ---------------------------------------------------------------------------
-
-class Simulation:
-    """The pre-protocol interface, a thin wrapper over a :class:`Problem`.
-
-    ``step(state) -> (new_state, rates_at_state)``; ``observe(state)`` and
-    ``snapshot(state)`` evaluate the rates they need. The wrapper remembers
-    the last step's (state, rates) pair so that stepping its own output does
-    not evaluate twice; ``timing`` sums the rates' timings. New code uses
-    :func:`make_problem`, :func:`rates` and :func:`step`.
-    """
-
-    def __init__(self, config, *, field_protocol=None):
-        self.problem = make_problem(config, field_protocol=field_protocol)
-        self.config = config
-        self.dt = self.problem.dt
-        self.timing: dict[str, float] = {}
-        self._last: tuple[State, Rates] | None = None
-
-    @property
-    def squirmer(self) -> Squirmer | None:
-        return self.problem.squirmer
-
-    @property
-    def capsule(self) -> Capsule | None:
-        return self.problem.capsule
-
-    def initial_state(self) -> State:
-        return initial_state(self.problem)
-
-    def rates(self, state: State) -> Rates:
-        """The rates at ``state`` (those of the last step's new state are reused)."""
-        if self._last is not None and self._last[0] is state:
-            return self._last[1]
-        r = rates(self.problem, state)
-        self.timing = add_timings(self.timing, r.timing)
-        self._last = (state, r)
-        return r
-
-    def step(self, state: State):
-        """One step of ``run.dt``: ``(new_state, rates_at_the_old_state)``."""
-        r = self.rates(state)
-        new, r_new = step(self.problem, state, r)
-        self.timing = add_timings(self.timing, r_new.timing)
-        self._last = (new, r_new)
-        return new, r
-
-    def d_max(self, state: State) -> float:
-        return d_max(self.problem, state)
-
-    def observe(self, state: State, info: Rates | None = None) -> dict:
-        return observe(self.problem, state, self.rates(state))
-
-    def snapshot(self, state: State, info: Rates | None = None) -> dict:
-        return snapshot(self.problem, state, self.rates(state))
-
-
-def make_simulation(config, *, field_protocol=None) -> Simulation:
-    """The former factory (a :class:`Simulation` wrapping :func:`make_problem`)."""
-    return Simulation(config, field_protocol=field_protocol)
