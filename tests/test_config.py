@@ -62,6 +62,7 @@ def test_paper_preset_measures_the_repulsion_node_to_node():
     assert load_config(preset="quick").repulsion.distance == "surface"
     chosen = load_config(preset="paper", overrides=['repulsion.distance="surface"'])
     assert chosen.repulsion.distance == "surface"
+    assert load_config(overrides=['repulsion.distance="sphere"']).repulsion.distance == "sphere"
     # the resolved configuration a run directory keeps says so too
     assert config_to_dict(paper)["repulsion"]["distance"] == "nodes"
 
@@ -181,7 +182,7 @@ def test_toml_is_fully_resolved():
     ("squirmer.position=[0, true, 0]", r"squirmer\.position = \[0, True, 0\] is not allowed"),
     ("squirmer.orientation=1", r"squirmer\.orientation = 1 is not allowed"),
     ("field.kind=magnetic", r"field\.kind = 'magnetic' is not allowed: expected one of 'none', 'static', 'rotating'"),
-    ("repulsion.distance=3", r"repulsion\.distance = 3 is not allowed: expected one of 'surface', 'nodes'"),
+    ("repulsion.distance=3", r"repulsion\.distance = 3 is not allowed: expected one of 'surface', 'nodes', 'sphere'"),
     ("capsule.bending_scheme=loop", r"capsule\.bending_scheme = 'loop' is not allowed: expected one of 'cotangent', 'fit', 'subdivision'"),
     ("capsule.law=mooney-rivlin", r"capsule\.law = 'mooney-rivlin' is not allowed: expected one of 'neo-hookean', 'skalak'"),
     ("capsule.skalak_C=0", r"capsule\.skalak_C = 0 is not allowed: expected > 0"),

@@ -408,3 +408,105 @@ def test_node_distance_note_flags_capsule_triangles_coarser_than_the_squirmers()
     assert NODE_DISTANCE_EDGE_RATIO == 1.5
     assert node_distance_note("nodes", (3, 3.0), (2, 1.0)) is None       # 1.5: at the bound
     assert "1.6 times" in node_distance_note("nodes", (3, 3.2), (2, 1.0))
+
+
+# ---------------------------------------------------------------------------
+# the sphere law (distance = "sphere", docs/model.md section 5)
+# ---------------------------------------------------------------------------
+
+from capswim.contact import (SPHERE_REFERENCE_AREA, sphere_repulsion,  # noqa: E402
+                             sphere_repulsion_magnitude)
+
+PAPER = {"alpha1": 1000.0, "alpha2": 50.0}
+
+
+def _wobbly_capsule(level=3, radius=4.0, seed=7):
+    """A capsule sphere with its nodes displaced radially by a smooth field (a deformed membrane)."""
+    mesh = icosphere(level, radius)
+    x = mesh.nodes
+    rng = np.random.default_rng(seed)
+    k = rng.standard_normal(3)
+    bump = 1.0 + 0.01 * np.sin(x @ k / radius)
+    return mesh.with_nodes(x * bump[:, None])
+
+
+def test_sphere_law_is_the_pair_force_as_a_pressure_on_any_mesh():
+    """The load density on each node is F(r_i) / A_ref along the sphere's normal, at every
+    capsule resolution, and F is the reference pair force's magnitude."""
+    for level in (2, 3, 4):
+        mesh = _wobbly_capsule(level)
+        centre, a = np.array([2.85, 0.2, -0.1]), 1.0
+        rep = sphere_repulsion(mesh, centre, a, cutoff=0.5, **PAPER)
+        rel = mesh.nodes - centre
+        dist = np.linalg.norm(rel, axis=1)
+        r = dist - a
+        hit = r <= 0.5
+        assert 3 <= hit.sum() < mesh.n_nodes and rep.n_pairs == hit.sum()
+        density = rep.on_capsule / mesh.mixed_areas[:, None]
+        expected = (sphere_repulsion_magnitude(r, **PAPER) / SPHERE_REFERENCE_AREA)[:, None] \
+            * rel / dist[:, None]
+        np.testing.assert_allclose(density[hit], expected[hit], rtol=1e-12, atol=0)
+        np.testing.assert_array_equal(rep.on_capsule[~hit], 0.0)
+        assert rep.min_gap == pytest.approx(r.min(), rel=1e-15)
+    r = np.array([1e-3, 0.05, 0.2])
+    np.testing.assert_allclose(sphere_repulsion_magnitude(r, **PAPER),
+                               repulsion_magnitude(r, **PAPER) * r, rtol=1e-13)
+
+
+def test_sphere_law_force_is_continuous_through_contact():
+    """F(r) is smooth through r = 0 (F(0) = alpha1) and grows for r < 0."""
+    eps = np.array([-1e-9, -1e-12, 0.0, 1e-12, 1e-9])
+    np.testing.assert_allclose(sphere_repulsion_magnitude(eps, **PAPER), 1000.0, rtol=1e-7)
+    f = sphere_repulsion_magnitude(np.linspace(-0.05, 0.3, 200), **PAPER)
+    assert np.all(np.diff(f) < 0)                 # monotone: harder the closer
+    slope = (sphere_repulsion_magnitude(1e-6, **PAPER) - 1000.0) / 1e-6
+    assert slope == pytest.approx(-0.5 * 1000.0 * 50.0, rel=1e-4)    # F'(0) = -alpha1 alpha2 / 2
+
+
+def test_sphere_law_balances_force_and_moment():
+    mesh = _wobbly_capsule(3)
+    centre = np.array([2.8, 0.5, 0.1])
+    rep = sphere_repulsion(mesh, centre, 1.0, cutoff=0.5, **PAPER)
+    force, moment = rep.squirmer_load(np.zeros((0, 3)), centre)
+    total = np.abs(rep.on_capsule).sum()
+    assert total > 10.0
+    np.testing.assert_allclose(force, -rep.on_capsule.sum(axis=0), rtol=0, atol=1e-12 * total)
+    assert np.linalg.norm(moment) < 1e-13 * total            # radial forces: no moment
+    # the capsule side's moment about the centre vanishes too (each force along its radius)
+    np.testing.assert_allclose(np.cross(mesh.nodes - centre, rep.on_capsule).sum(axis=0), 0.0,
+                               atol=1e-12 * total)
+
+
+def test_sphere_law_changes_in_proportion_to_a_displacement():
+    """The displacement test (docs/model.md 7.8): the change of the capsule load under a
+    displacement eps of the squirmer falls like eps from 1e-2 to 1e-6, with no jump."""
+    mesh = _wobbly_capsule(3)
+    centre = np.array([2.85, 0.2, 0.1])
+    direction = np.array([0.6, 0.7, -0.39])
+    direction /= np.linalg.norm(direction)
+    base = sphere_repulsion(mesh, centre, 1.0, cutoff=0.5, **PAPER).on_capsule
+    eps = np.logspace(-6, -2, 9)
+    change = [np.abs(sphere_repulsion(mesh, centre + e * direction, 1.0, cutoff=0.5,
+                                      **PAPER).on_capsule - base).max() for e in eps]
+    slope = np.polyfit(np.log(eps), np.log(change), 1)[0]
+    assert 0.97 < slope < 1.03
+    ratio = np.array(change) / eps
+    assert ratio.max() / ratio.min() < 1.2
+
+
+def test_sphere_law_reference_area_is_the_paper_capsule_nodal_area():
+    """At the reference resolution (capsule level 5, a_c = 4 a_s) the capsule's mean nodal
+    area is A_ref to 0.3 %: each capsule node feels the reference work's pair force."""
+    mesh = icosphere(5, 4.0)
+    assert 1.002 < mesh.mixed_areas.mean() / SPHERE_REFERENCE_AREA < 1.003
+    assert SPHERE_REFERENCE_AREA == pytest.approx(icosphere(3, 1.0).area / 642, rel=0.01)
+
+
+def test_sphere_law_bad_arguments():
+    mesh = icosphere(2, 4.0)
+    with pytest.raises(ValueError, match="centre"):
+        sphere_repulsion(mesh, mesh.nodes[0], 1.0, cutoff=0.5, **PAPER)
+    with pytest.raises(ValueError, match="radius"):
+        sphere_repulsion(mesh, np.zeros(3), 0.0, cutoff=0.5, **PAPER)
+    rep = sphere_repulsion(mesh, np.zeros(3), 1.0, cutoff=0.5, alpha1=0.0, alpha2=50.0)
+    assert rep.n_pairs == 0 and rep.min_gap == pytest.approx(3.0, rel=0.05)

@@ -356,3 +356,25 @@ def test_the_stepper_single_layers_are_the_public_single_layer():
     other = single_layer(lab, r.squirmer_density, x, settings=problem.settings,
                          reference=sq.body_mesh)
     np.testing.assert_array_equal(r.capsule_velocity, own + other)
+
+
+def test_the_sphere_law_in_a_coupled_evaluation():
+    """repulsion.distance = "sphere": the squirmer's external force is minus the capsule's
+    repulsion, its moment about x_g zero, and min_gap is the capsule's clearance of the
+    exact sphere (docs/model.md section 5)."""
+    from capswim import contact
+
+    problem = make_problem(coupled(squirmer={"position": [2.85, 0.0, 0.0]},
+                                   repulsion={"distance": "sphere"}))
+    s = problem.initial_state()
+    r = rates(problem, s)
+    rep = contact.sphere_repulsion(problem.capsule.reference.with_nodes(s.capsule_nodes),
+                                   s.squirmer_center, problem.squirmer.radius, alpha1=1000.0,
+                                   alpha2=50.0, cutoff=0.5)
+    assert rep.n_pairs >= 1 and r.repulsion_force > 1.0
+    assert r.repulsion_force == pytest.approx(np.linalg.norm(rep.on_capsule.sum(axis=0)), rel=1e-12)
+    clearance = np.linalg.norm(s.capsule_nodes - s.squirmer_center, axis=1).min() - 1.0
+    assert r.min_gap == pytest.approx(clearance, rel=1e-14) and 0.0 < r.min_gap < 0.2
+    nodes = make_problem(coupled(squirmer={"position": [2.85, 0.0, 0.0]},
+                                 repulsion={"distance": "nodes"}))
+    assert rates(nodes, s).repulsion_force != pytest.approx(r.repulsion_force, rel=1e-3)

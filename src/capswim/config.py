@@ -170,7 +170,9 @@ class RepulsionParams:
 
     ``F = alpha1 alpha2 exp(-alpha2 r) / (1 - exp(-alpha2 r)) d``; pairs beyond
     ``cutoff`` (a_s) are skipped; ``distance`` is "surface" (squirmer node to
-    the nearest point of the capsule surface) or "nodes" (node to node).
+    the nearest point of the capsule surface), "nodes" (node to node) or
+    "sphere" (capsule node to the squirmer's exact sphere, the force a
+    pressure ``F(r) / A_ref``; continuous in every position).
     """
 
     alpha1: float
@@ -401,7 +403,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "alpha1": _NONNEGATIVE,
         "alpha2": _POSITIVE,
         "cutoff": _POSITIVE,
-        "distance": _choice("surface", "nodes"),
+        "distance": _choice("surface", "nodes", "sphere"),
     },
     "field": {
         "kind": _choice("none", "static", "rotating"),

@@ -6,7 +6,9 @@ Distances. The gap is measured from each squirmer node to the capsule
 surface, either to the exact closest point of the triangulated surface
 (``distance="surface"``, robust on coarse capsule meshes where a squirmer
 node could pass between capsule nodes) or to the nearest capsule node
-(``distance="nodes"``, the reference work's variant).
+(``distance="nodes"``, the reference work's variant); or from each capsule
+node to the squirmer's exact sphere (``distance="sphere"``, continuous in
+every position).
 
 Repulsion (Brady & Bossis 1985, Ishikawa et al. 2006; docs/model.md section 5).
 For a squirmer node ``x_k`` and its nearest capsule point ``p``,
@@ -20,7 +22,19 @@ For a squirmer node ``x_k`` and its nearest capsule point ``p``,
 the three corners of the nearest triangle with the barycentric weights of
 ``p`` (``"surface"``). Pairs with ``r > cutoff`` are skipped.
 
-The law is unsigned: a squirmer node that has crossed the membrane is
+The sphere law (``distance="sphere"``, docs/model.md section 5). For each
+capsule node ``x_i``, ``r_i = |x_i - x_g| - a_s`` (its distance to the
+squirmer's exact sphere) and ``n_i = (x_i - x_g) / |x_i - x_g|``; the node
+gets ``A_i F(r_i) / A_ref n_i`` with ``F(r) = alpha1 alpha2 r / expm1(alpha2 r)``
+the magnitude of the pair force above (``F(0) = alpha1``, smooth through
+``r = 0``), ``A_i`` its mixed Voronoi area and ``A_ref = 4 pi a_s^2 / 642``
+(:data:`SPHERE_REFERENCE_AREA`, the nodal area of the reference work's
+squirmer mesh): a pressure ``F(r) / A_ref`` on the membrane, whatever either
+mesh. The squirmer gets the opposite total force; its moment about ``x_g``
+(forces along radii) is zero to rounding. Nodes beyond ``cutoff`` are
+skipped (``F(0.5) = 4e-7`` at the paper's ``alpha2``).
+
+The node laws are unsigned: a squirmer node that has crossed the membrane is
 pushed on outwards, through it. Check penetration separately
 (:func:`inside`).
 
@@ -59,6 +73,9 @@ __all__ = [
     "closest_point_on_triangle",
     "nearest_points_on_surface",
     "min_surface_distance",
+    "sphere_repulsion",
+    "sphere_repulsion_magnitude",
+    "SPHERE_REFERENCE_AREA",
     "NODE_DISTANCE_EDGE_RATIO",
     "node_distance_note",
     "repulsion",
@@ -313,13 +330,27 @@ class Repulsion:
         like the repulsion's ``distance`` (``a_s``), reported also when it is
         beyond the cut-off (no force then; found by a pruned exact search).
     n_pairs : int
-        Number of squirmer nodes within the cut-off (that receive a force).
+        Number of squirmer nodes (capsule nodes for ``distance="sphere"``)
+        within the cut-off (that receive a force).
+    sphere_load : ((3,), (3,)) or None
+        With ``distance="sphere"``: the net force on the squirmer and its
+        moment about its centre (``on_squirmer`` is then zero: the law acts on
+        the exact sphere, not on the squirmer's nodes); else None.
     """
 
     on_squirmer: np.ndarray
     on_capsule: np.ndarray
     min_gap: float
     n_pairs: int
+    sphere_load: tuple[np.ndarray, np.ndarray] | None = None
+
+    def squirmer_load(self, points, center) -> tuple[np.ndarray, np.ndarray]:
+        """The net force on the squirmer and its moment about ``center (3,)``: from the
+        nodal forces at ``points (K, 3)``, or the sphere law's own (``distance="sphere"``)."""
+        if self.sphere_load is not None:
+            return self.sphere_load
+        return (self.on_squirmer.sum(axis=0),
+                np.cross(np.asarray(points) - center, self.on_squirmer).sum(axis=0))
 
 
 def repulsion_magnitude(r, *, alpha1: float, alpha2: float):
@@ -431,6 +462,62 @@ def node_distance_note(distance: str, capsule: tuple[int, float],
             f"closer to the membrane than min_gap says (the surface_gap column shows it; "
             f"docs/model.md section 5); repulsion.distance = \"surface\" holds the gap on any "
             f"mesh")
+
+
+#: ``A_ref``: the nodal area of the reference work's squirmer mesh (642 nodes on the
+#: unit sphere, ``a_s = 1``), the area over which the sphere law's pair force acts.
+SPHERE_REFERENCE_AREA = 4.0 * np.pi / 642.0
+
+
+def sphere_repulsion_magnitude(r, *, alpha1: float, alpha2: float):
+    """``F(r) = alpha1 alpha2 r / expm1(alpha2 r)``, the pair force's magnitude at separation
+    ``r (any shape, a_s)``, continued smoothly through ``r <= 0`` (``F(0) = alpha1``)."""
+    r = np.asarray(r, dtype=np.float64)
+    x = alpha2 * r
+    small = np.abs(x) < 1e-8
+    safe = np.where(small, 1.0, x)
+    return alpha1 * np.where(small, 1.0 - 0.5 * x, safe / np.expm1(safe))
+
+
+def sphere_repulsion(capsule_mesh: Mesh, center, radius: float, *, alpha1: float,
+                     alpha2: float, cutoff: float) -> Repulsion:
+    """The sphere law: repulsion between the capsule's nodes and the squirmer's exact sphere.
+
+    Module docstring and docs/model.md section 5: node ``i`` gets
+    ``A_i F(r_i) / A_ref n_i``, ``r_i = |x_i - x_g| - a_s``, ``n_i`` the
+    sphere's outward normal at its nearest point; nodes with ``r_i > cutoff``
+    get nothing. The squirmer gets minus the sum, with the moment of the
+    reactions (applied at ``x_g + a_s n_i``) about ``x_g``, zero to rounding.
+
+    capsule_mesh : Mesh (N nodes); center : (3,) ``x_g``; radius : ``a_s`` > 0;
+    alpha1 >= 0 (``mu U0``), alpha2 > 0 (``1/a_s``), cutoff > 0 (``a_s``).
+    Returns a :class:`Repulsion` whose ``min_gap`` is ``min_i r_i`` and
+    whose ``on_squirmer`` is ``(0, 3)`` (see ``sphere_load``).
+    """
+    mesh = check_mesh("capsule_mesh", capsule_mesh)
+    alpha1 = real("alpha1", alpha1, nonnegative=True)
+    alpha2 = positive("alpha2", alpha2)
+    cutoff = positive("cutoff", cutoff, allow_inf=True)
+    radius = positive("radius", radius)
+    center = np.asarray(center, dtype=np.float64)
+    rel = mesh.nodes - center
+    dist = np.linalg.norm(rel, axis=1)
+    if np.any(dist == 0.0):
+        raise ValueError("a capsule node lies at the squirmer's centre: the sphere law has no "
+                         "direction there")
+    r = dist - radius
+    hit = r <= cutoff
+    on_capsule = np.zeros((mesh.n_nodes, 3))
+    zero = np.zeros(3)
+    if alpha1 == 0.0 or not hit.any():
+        return Repulsion(np.zeros((0, 3)), on_capsule, float(r.min()), 0, (zero, zero.copy()))
+    n = rel[hit] / dist[hit, None]
+    mag = sphere_repulsion_magnitude(r[hit], alpha1=alpha1, alpha2=alpha2)
+    forces = (mesh.mixed_areas[hit] * mag / (SPHERE_REFERENCE_AREA * radius ** 2))[:, None] * n
+    on_capsule[hit] = forces
+    moment = np.cross(radius * n, -forces).sum(axis=0)
+    return Repulsion(np.zeros((0, 3)), on_capsule, float(r.min()), int(hit.sum()),
+                     (-forces.sum(axis=0), moment))
 
 
 def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: float,

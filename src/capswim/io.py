@@ -221,7 +221,8 @@ TIMESERIES_COLUMNS: Mapping[str, tuple[str, str]] = {
     "d_max": ("1", "largest element damage d_e (0 without a capsule)"),
     "w_max": ("mu U0", f"largest damage history w_max_e, energy per reference area ({_CAPSULE})"),
     "min_gap": ("a_s", "smallest distance from a squirmer node to the membrane, measured as the "
-                "repulsion does (repulsion.distance: nearest capsule node or surface point)"),
+                "repulsion does (repulsion.distance: nearest capsule node or surface point; "
+                "with \"sphere\", from a capsule node to the squirmer's sphere)"),
     "volume": ("a_s^3", f"volume enclosed by the capsule ({_CAPSULE})"),
     "area": ("a_s^2", "membrane area"),
     "D12": ("1", "Taylor deformation (L - B) / (L + B) in the x-y plane"),

@@ -376,11 +376,15 @@ def evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = N
         if cap is not None:
             rp = problem.config.repulsion
             with clock.part("repulsion"):
-                rep = contact.repulsion(s_nodes, mesh, alpha1=rp.alpha1, alpha2=rp.alpha2,
-                                        cutoff=rp.cutoff, distance=rp.distance)
+                if rp.distance == "sphere":
+                    rep = contact.sphere_repulsion(mesh, centre, sq.radius, alpha1=rp.alpha1,
+                                                   alpha2=rp.alpha2, cutoff=rp.cutoff)
+                else:
+                    rep = contact.repulsion(s_nodes, mesh, alpha1=rp.alpha1, alpha2=rp.alpha2,
+                                            cutoff=rp.cutoff, distance=rp.distance)
                 forces = forces + rep.on_capsule
-                force_ext = rep.on_squirmer.sum(axis=0)
-                torque_ext = torque_ext + np.cross(s_nodes - centre, rep.on_squirmer).sum(axis=0)
+                force_ext, rep_torque = rep.squirmer_load(s_nodes, centre)
+                torque_ext = torque_ext + rep_torque
             f_c = _load_density(forces, mesh, t)
             u_ext = u_ext + quadrature.single_layer(
                 mesh, f_c, s_nodes, mu=MU, weights="mixed", settings=problem.settings,
@@ -416,7 +420,7 @@ def evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = N
         capsule_velocity=u_c, U=sol.U if sol is not None else None,
         Omega=sol.Omega if sol is not None else None, capsule_load=f_c, w_nh=w_nh, damage=d,
         min_gap=float(rep.min_gap) if rep is not None else float("nan"),
-        repulsion_force=float(np.linalg.norm(rep.on_squirmer.sum(axis=0))) if rep is not None else 0.0,
+        repulsion_force=float(np.linalg.norm(force_ext)) if rep is not None else 0.0,
         multiplier=sol.multiplier if sol is not None else 0.0,
         squirmer_velocity=s_vel, squirmer_density=sol.density if sol is not None else None,
         capsule_mesh=mesh, timing=clock.totals())
