@@ -9,14 +9,15 @@ from capswim.contact import (
     force_and_torque,
     inside,
     NODE_DISTANCE_EDGE_RATIO,
+    node_edge_ratio,
     min_surface_distance,
-    node_distance_note,
     nearest_points_on_surface,
     repulsion,
     repulsion_magnitude,
     winding_number,
 )
 from capswim.mesh import icosphere
+from capswim.notes import node_distance_note
 
 ALPHA = dict(alpha1=1000.0, alpha2=50.0)
 
@@ -406,6 +407,8 @@ def test_node_distance_note_flags_capsule_triangles_coarser_than_the_squirmers()
     note = node_distance_note("nodes", *coarse)                          # levels (4, 3): ratio 2
     assert "level 4" in note and "2 times" in note and 'distance = "surface"' in note
     assert NODE_DISTANCE_EDGE_RATIO == 1.5
+    assert node_edge_ratio(*paper) == 1.0 and node_edge_ratio(*coarse) == 2.0
+    assert node_distance_note("sphere", *coarse) is None
     assert node_distance_note("nodes", (3, 3.0), (2, 1.0)) is None       # 1.5: at the bound
     assert "1.6 times" in node_distance_note("nodes", (3, 3.2), (2, 1.0))
 

@@ -21,7 +21,8 @@ import pytest
 
 from capswim import ConfigError, icosphere, load_config
 from capswim.config import SCHEMA
-from capswim.kernels import check_backend, make_far_field, stokeslet_sum
+from capswim.config import check_backend
+from capswim.kernels import make_far_field, stokeslet_sum
 from capswim.kernels import cpu
 
 os.environ.setdefault("NUMBA_ENABLE_CUDASIM", "1")

@@ -16,8 +16,13 @@ import pytest
 import capswim
 
 SRC = Path(capswim.__file__).parent
-TOP_FLOOR = ["cli.py", "errors.py", "io.py", "run.py", "session.py", "sweep.py", "study_plots.py",
-             "studies/*.py", "plots/*.py"]
+TOP_FLOOR = ["cli.py", "errors.py", "io.py", "run.py", "session.py", "notes.py", "runlog.py",
+             "resume.py", "xdmf.py", "sweep.py", "study_plots.py", "studies/*.py", "plots/*.py"]
+#: The physics floor and the stepper's: what the top floor builds on, never the other way.
+LOWER_FLOORS = ["mesh.py", "membrane.py", "bending.py", "bending_fit.py", "subdivision.py",
+                "quadrature.py", "squirmer.py", "contact.py", "fields.py", "diagnostics.py",
+                "validation.py", "timing.py", "kernels/*.py", "stepper.py", "steppable.py",
+                "flat.py", "adaptive.py", "rkc.py", "integrators.py", "outputs.py"]
 
 
 def _module_name(path: Path) -> str:
@@ -81,6 +86,20 @@ def test_no_import_cycle_among_the_modules():
     graph = import_graph()
     assert "capswim.studies.critical" in graph and graph["capswim.cli"] >= {"capswim.errors"}
     assert find_cycle(graph) is None, " -> ".join(find_cycle(graph))
+
+
+def _modules(patterns) -> set[str]:
+    return {_module_name(p) for pattern in patterns for p in SRC.glob(pattern)}
+
+
+def test_no_physics_or_stepper_module_imports_the_top_floor():
+    graph, top = import_graph(), _modules(TOP_FLOOR)
+    lower = _modules(LOWER_FLOORS)
+    assert len(lower) >= 20 and "capswim.integrators" in lower and "capswim.session" in top
+    upward = {m: sorted(graph[m] & top) for m in lower if graph[m] & top}
+    assert not upward, upward
+    assert not any(graph[m] & {"capswim.config"} for m in lower - {"capswim.stepper"}), \
+        "only make_problem reads a configuration"
 
 
 def test_top_floor_modules_are_short():

@@ -44,7 +44,10 @@ else:  # pragma: no cover - exercised on Python 3.10 only
 
 import tomli_w
 
+from .quadrature import MAX_SUBDIVISION_RANGE, SINGULAR_POINTS_RANGE, QuadratureSettings
+
 __all__ = [
+    "check_backend",
     "ConfigError",
     "CapsuleParams",
     "SquirmerParams",
@@ -347,8 +350,6 @@ _POSITIVE = _float("> 0", lambda v: v > 0)
 #: Allowed Gauss-Legendre points of the singular rule and depths of the
 #: adaptive subdivision (inclusive); capswim.quadrature.QuadratureSettings
 #: takes these ranges and the [numerics] defaults below (one home).
-SINGULAR_POINTS_RANGE = (2, 32)
-MAX_SUBDIVISION_RANGE = (0, 12)
 _NONNEGATIVE = _float(">= 0", lambda v: v >= 0)
 _FINITE = _float("any finite value")
 _BOOL = _Key("bool", "true or false")
@@ -461,8 +462,8 @@ DEFAULTS: dict[str, dict[str, Any]] = {
             "dt_max": None, "checkpoint_wall_interval": 600.0},
     "numerics": {
         "backend": "cpu", "precision": "float64", "device": 0,
-        "near_field_radius": 2.0, "near_singular_radius": 3.0, "singular_points": 8,
-        "max_subdivision": 8,
+        **{f.name: f.default for f in dataclasses.fields(QuadratureSettings)
+           if f.name != "subdivision_ratio"},
         "volume_correction": False,
     },
 }
@@ -716,6 +717,20 @@ def _overrides_dict(overrides: Iterable[str]) -> dict[str, dict[str, Any]]:
         section, key, value = parse_override(text)
         out.setdefault(section, {})[key] = value
     return out
+
+
+def check_backend(backend: str, device: int = 0) -> None:
+    """Raise :class:`ConfigError` when ``numerics.backend`` cannot run on this machine,
+    with what is missing and how to install it (exit status 2 on the command line)."""
+    from .kernels.far_field import backend_problem
+
+    reason = backend_problem(backend, device)
+    if reason is None:
+        return
+    if backend == "cuda":
+        raise ConfigError(f"numerics.backend = 'cuda' (numerics.device = {device}) cannot run "
+                          f"here: {reason}; or set numerics.backend = 'cpu'")
+    raise ConfigError(f"numerics.backend = {backend!r} is not allowed: {reason}")
 
 
 def config_from_dict(d: Mapping[str, Any], *, preset: str | None = None,

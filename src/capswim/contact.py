@@ -77,7 +77,8 @@ __all__ = [
     "sphere_repulsion_magnitude",
     "SPHERE_REFERENCE_AREA",
     "NODE_DISTANCE_EDGE_RATIO",
-    "node_distance_note",
+    "node_edge_ratio",
+    "Contact",
     "repulsion",
     "repulsion_magnitude",
     "force_and_torque",
@@ -443,25 +444,16 @@ def min_surface_distance(points, mesh: Mesh) -> float:
 NODE_DISTANCE_EDGE_RATIO = 1.5
 
 
-def node_distance_note(distance: str, capsule: tuple[int, float],
-                       squirmer: tuple[int, float]) -> str | None:
-    """The warning for node-to-node repulsion on a capsule mesh coarser than the squirmer's.
+def node_edge_ratio(capsule: tuple[int, float], squirmer: tuple[int, float]) -> float:
+    """The capsule's mean edge over the squirmer's, from ``(icosphere level, radius)`` of each.
 
-    ``capsule`` and ``squirmer`` are ``(icosphere level, radius)``; an icosphere's mean edge
-    is ``1.207 R / 2^L`` to 1 % from level 2 on (1.05 R at level 0), so the ratio of the edges is
-    ``(R_c / R_s) 2^(L_s - L_c)``. None where ``distance`` is "surface" or the ratio is at
-    most :data:`NODE_DISTANCE_EDGE_RATIO` (the paper preset's levels (5, 3): 1.0).
+    An icosphere's mean edge is ``1.207 R / 2^L`` to 1 % from level 2 on (1.05 R at
+    level 0), so the ratio is ``(R_c / R_s) 2^(L_s - L_c)``: 1 at the paper preset's
+    levels (5, 3), 2 at (4, 3). Above :data:`NODE_DISTANCE_EDGE_RATIO`, node-to-node
+    repulsion lets squirmer nodes over the middles of capsule triangles come close.
     """
     (lc, rc), (ls, rs) = capsule, squirmer
-    ratio = (rc / rs) * 2.0 ** (ls - lc)
-    if distance != "nodes" or ratio <= NODE_DISTANCE_EDGE_RATIO:
-        return None
-    return (f"repulsion.distance = \"nodes\" on a capsule mesh (level {lc}) whose triangles are "
-            f"{ratio:.2g} times the squirmer's (level {ls}): squirmer nodes over the middles of "
-            f"capsule triangles meet almost no normal repulsion, so the squirmer can come much "
-            f"closer to the membrane than min_gap says (the surface_gap column shows it; "
-            f"docs/model.md section 5); repulsion.distance = \"surface\" holds the gap on any "
-            f"mesh")
+    return (rc / rs) * 2.0 ** (ls - lc)
 
 
 #: ``A_ref``: the nodal area of the reference work's squirmer mesh (642 nodes on the
@@ -603,6 +595,35 @@ def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: floa
         for a in range(3):
             np.add.at(on_capsule, corners[:, a], -w[:, a, None] * forces)
     return Repulsion(on_squirmer, on_capsule, min_gap, int(hit.sum()))
+
+
+#: The values of ``Contact.distance`` (``repulsion.distance``).
+DISTANCES = ("surface", "nodes", "sphere")
+
+
+@dataclasses.dataclass(frozen=True)
+class Contact:
+    """The repulsion between the squirmer and the membrane, as a component of a problem
+    (docs/model.md section 5): strength ``alpha1`` (``mu U0``), inverse range ``alpha2``
+    (``1/a_s``), ``cutoff`` (``a_s``) and the law ``distance`` (:data:`DISTANCES`)."""
+
+    alpha1: float
+    alpha2: float
+    cutoff: float
+    distance: str
+
+    def __post_init__(self):
+        if self.distance not in DISTANCES:
+            raise ValueError(f"distance must be one of {DISTANCES}, got {self.distance!r}")
+
+    def repulsion(self, squirmer_nodes, capsule_mesh: Mesh, center, radius: float) -> Repulsion:
+        """The repulsion by this component's law: :func:`sphere_repulsion` on the exact sphere
+        (centre ``(3,)``, ``radius`` ``a_s``) or :func:`repulsion` on the squirmer's nodes."""
+        if self.distance == "sphere":
+            return sphere_repulsion(capsule_mesh, center, radius, alpha1=self.alpha1,
+                                    alpha2=self.alpha2, cutoff=self.cutoff)
+        return repulsion(squirmer_nodes, capsule_mesh, alpha1=self.alpha1, alpha2=self.alpha2,
+                         cutoff=self.cutoff, distance=self.distance)
 
 
 def force_and_torque(forces, points, center):

@@ -39,7 +39,6 @@ __all__ = [
     "max_damage",
     "volume_drift",
     "VOLUME_DRIFT_WARNING",
-    "drift_warning",
     "drift_passed",
     "area_drift",
     "sphere_gap",
@@ -147,14 +146,6 @@ def max_damage(d) -> float:
 #: quadrature error, and in a long head-on stall it inflates the capsule by tens
 #: of per cent and raises the membrane's strains.
 VOLUME_DRIFT_WARNING = 0.05
-
-
-def drift_warning(change: float, t: float | None = None) -> str:
-    """The sentence that flags a relative volume change ``change`` (at time ``t``)."""
-    when = "" if t is None else f" at t = {t:.6g}"
-    return (f"the enclosed volume has changed by {100 * change:+.1f} %{when}; the flow conserves "
-            f"it, so this is quadrature error (docs/model.md section 7.5) and it biases the "
-            f"deformation and the damage; numerics.volume_correction = true removes it")
 
 
 def drift_passed(v0: float | None, before: float | None, now: float | None) -> float | None:

@@ -42,7 +42,6 @@ import numba
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .config import DEFAULTS, MAX_SUBDIVISION_RANGE, SINGULAR_POINTS_RANGE
 from .kernels import stokeslet_sum
 from .kernels.cpu import dual_kernel
 from .mesh import Mesh
@@ -79,9 +78,10 @@ _FASTMATH = {"reassoc", "contract", "arcp", "nsz"}
 GAUSS7_WEIGHTS = np.array([0.225] + [0.1323941527885062] * 3 + [0.1259391805448272] * 3)
 
 
-#: The defaults and ranges of the settings are the config's ``[numerics]``
-#: ones (capswim.config.DEFAULTS, SINGULAR_POINTS_RANGE, MAX_SUBDIVISION_RANGE).
-_NUMERICS = DEFAULTS["numerics"]
+#: The allowed ranges of ``singular_points`` and ``max_subdivision`` (the
+#: configuration's ``[numerics]`` takes them, and the defaults, from here).
+SINGULAR_POINTS_RANGE = (2, 32)
+MAX_SUBDIVISION_RANGE = (0, 12)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,10 +102,10 @@ class QuadratureSettings:
         A piece is a leaf once its size is below this times its distance.
     """
 
-    near_field_radius: float = _NUMERICS["near_field_radius"]
-    near_singular_radius: float = _NUMERICS["near_singular_radius"]
-    singular_points: int = _NUMERICS["singular_points"]
-    max_subdivision: int = _NUMERICS["max_subdivision"]
+    near_field_radius: float = 2.0
+    near_singular_radius: float = 3.0
+    singular_points: int = 8
+    max_subdivision: int = 8
     subdivision_ratio: float = 1.0
 
     def __post_init__(self):

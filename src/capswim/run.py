@@ -31,8 +31,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 
 from . import io, stepper
-from .config import Config, config_from_dict, config_to_toml, load_config
-from .kernels import check_backend
+from .config import Config, check_backend, config_from_dict, config_to_toml, load_config
 from .resume import RESUMABLE_KEYS, config_fingerprint, resume_config
 from .runlog import run_logger, warnings_to
 from .session import Session, check_work

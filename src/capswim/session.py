@@ -52,9 +52,9 @@ from tqdm.auto import tqdm
 
 from . import diagnostics, io, xdmf
 from .config import Config
-from .contact import node_distance_note
 from .integrators import make_integrator
 from .membrane import membrane_state
+from .notes import drift_warning, node_distance_note
 from .resume import config_fingerprint, fingerprint_changes
 from .runlog import LOGGER_NAME
 from .steppable import Steppable, StepRecord
@@ -173,7 +173,7 @@ def check_work(config: Config, *, t_start: float = 0.0) -> None:
 
 def _contact_note(config: Config) -> str | None:
     """The warning for node-to-node repulsion on a capsule mesh coarser than the squirmer's
-    (:func:`capswim.contact.node_distance_note`), or None."""
+    (:func:`capswim.notes.node_distance_note`), or None."""
     c, s = config.capsule, config.squirmer
     if not (c.enabled and s.enabled):
         return None
@@ -368,7 +368,7 @@ class Session:
         vol = _finite_or_none(row.get("volume"))
         change = diagnostics.drift_passed(b.volume_first, b.volume_last, vol)
         if change is not None:
-            self.log.warning(diagnostics.drift_warning(change, t))
+            self.log.warning(drift_warning(change, t))
         self.book = dataclasses.replace(
             b, n_rows=b.n_rows + 1, last_row_t=t,
             next_output=max(b.next_output, _next_index(t, self.config.run.output_interval, self.tol)),

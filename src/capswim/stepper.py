@@ -190,17 +190,24 @@ class Problem:
 
     Components are present or ``None``: ``capsule`` (:class:`Capsule`),
     ``squirmer`` (:class:`capswim.squirmer.Squirmer`, the factorised
-    body-frame system). ``field`` is ``t -> B (3,)``, ``flow`` is
+    body-frame system), ``contact`` (:class:`capswim.contact.Contact`, the
+    repulsion; with both bodies); ``start_position`` and
+    ``start_orientation`` ``(3,)`` the squirmer's pose at t = 0 (None
+    without a squirmer). ``field`` is ``t -> B (3,)``, ``flow`` is
     ``x (K, 3) -> u (K, 3)``; ``settings`` the quadrature, ``dt`` the default
     step (``run.dt``); ``precision`` that of the far-field sums (``numerics.precision``).
+    The problem keeps no configuration: what it needs of one is built into
+    these components once, by :func:`make_problem`.
     The methods delegate to the module's pure functions; ``squirmer_radius``,
     ``stage_rates``, ``checked_rates``, ``check_step`` and ``with_history``
     are the :class:`capswim.integrators.Steppable` protocol.
     """
 
-    config: Any
     capsule: Capsule | None
     squirmer: Squirmer | None
+    contact: contact.Contact | None
+    start_position: np.ndarray | None
+    start_orientation: np.ndarray | None
     field: Callable
     flow: Callable
     settings: quadrature.QuadratureSettings
@@ -275,7 +282,15 @@ def make_problem(config, *, field_protocol=None) -> Problem:
     # the far-field sums' backend, chosen once (ConfigError when it cannot run here)
     far_field = make_far_field(num.backend, precision=num.precision, device=num.device,
                                rigid_nodes=squirmer.body_mesh.nodes if squirmer is not None else None)
-    return Problem(config=config, capsule=capsule, squirmer=squirmer,
+    rp = config.repulsion
+    pair = (contact.Contact(alpha1=rp.alpha1, alpha2=rp.alpha2, cutoff=rp.cutoff,
+                            distance=rp.distance) if capsule is not None and squirmer is not None
+            else None)
+    return Problem(capsule=capsule, squirmer=squirmer, contact=pair,
+                   start_position=(np.asarray(config.initial_position(), dtype=float)
+                                   if squirmer is not None else None),
+                   start_orientation=(np.asarray(config.initial_orientation(), dtype=float)
+                                      if squirmer is not None else None),
                    field=_field_protocol(config, field_protocol), flow=_background_flow(config),
                    settings=settings, dt=float(config.run.dt),
                    volume_correction=bool(num.volume_correction), precision=num.precision,
@@ -284,12 +299,12 @@ def make_problem(config, *, field_protocol=None) -> Problem:
 
 def initial_state(problem: Problem) -> State:
     """The state at t = 0: undeformed capsule, squirmer at its start pose."""
-    cfg, cap = problem.config, problem.capsule
+    cap = problem.capsule
     nodes = cap.reference.nodes.copy() if cap is not None else None
     w_max = np.zeros(cap.reference.n_faces) if cap is not None else None
     if problem.squirmer is not None:
-        centre = np.asarray(cfg.initial_position(), dtype=float)
-        rot = rotation_from_orientation(cfg.initial_orientation())
+        centre = problem.start_position.copy()
+        rot = rotation_from_orientation(problem.start_orientation)
     else:
         centre = rot = None
     return State(0.0, 0, nodes, w_max, centre, rot)
@@ -374,14 +389,8 @@ def evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = N
         torque_ext = fields.magnetic_torque(rot[:, 0], problem.field(t))
         u_ext = problem.flow(s_nodes)
         if cap is not None:
-            rp = problem.config.repulsion
             with clock.part("repulsion"):
-                if rp.distance == "sphere":
-                    rep = contact.sphere_repulsion(mesh, centre, sq.radius, alpha1=rp.alpha1,
-                                                   alpha2=rp.alpha2, cutoff=rp.cutoff)
-                else:
-                    rep = contact.repulsion(s_nodes, mesh, alpha1=rp.alpha1, alpha2=rp.alpha2,
-                                            cutoff=rp.cutoff, distance=rp.distance)
+                rep = problem.contact.repulsion(s_nodes, mesh, centre, sq.radius)
                 forces = forces + rep.on_capsule
                 force_ext, rep_torque = rep.squirmer_load(s_nodes, centre)
                 torque_ext = torque_ext + rep_torque
@@ -586,7 +595,7 @@ def _check_apart(problem: Problem, state: State, mesh: Mesh, dt: float) -> None:
     sq = problem.squirmer
     centre, rot = state.squirmer_center, state.squirmer_rotation
     nodes = sq.lab_nodes(centre, rot)
-    probe_radius = min(problem.config.repulsion.cutoff, max(0.05, 20.0 * dt))
+    probe_radius = min(problem.contact.cutoff, max(0.05, 20.0 * dt))
     dist, *_ = contact.nearest_points_on_surface(nodes, mesh, max_distance=probe_radius)
     probe = np.vstack([centre[None, :], nodes[np.isfinite(dist)]])
     if not np.all(contact.inside(probe, mesh)):

@@ -7,10 +7,10 @@ when asked for); ``far_field`` the per-problem operator that picks one of them.
 
 from .cpu import stokeslet_sum_direct
 from .cpu import stokeslet_sum as _cpu_stokeslet_sum
-from .far_field import BACKENDS, FarField, check_backend, make_far_field
+from .far_field import BACKENDS, FarField, backend_problem, make_far_field
 
 __all__ = ["stokeslet_sum", "stokeslet_sum_direct", "FarField", "make_far_field",
-           "check_backend", "BACKENDS"]
+           "backend_problem", "BACKENDS"]
 
 
 def stokeslet_sum(sources, forces, targets=None, *, mu=1.0, precision="float64", backend="cpu"):

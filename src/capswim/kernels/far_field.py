@@ -26,31 +26,25 @@ import numpy as np
 
 import capswim.kernels.cpu as cpu
 
-__all__ = ["FarField", "make_far_field", "check_backend", "BACKENDS"]
+__all__ = ["FarField", "make_far_field", "backend_problem", "BACKENDS"]
 
 #: The backends of the far-field sums.
 BACKENDS = ("cpu", "cuda")
 
 
-def check_backend(backend: str, device: int = 0) -> None:
-    """Raise :class:`capswim.config.ConfigError` when ``backend`` cannot run here.
+def backend_problem(backend: str, device: int = 0) -> str | None:
+    """Why ``backend`` cannot run here (what is missing and how to install it), or None.
 
-    The message names what is missing and how to install it (exit status 2
-    on the command line).
+    An unknown backend's reason names the known ones (:data:`BACKENDS`). The
+    configuration turns a reason into its error (:func:`capswim.config.check_backend`).
     """
-    from ..config import ConfigError
-
     if backend not in BACKENDS:
-        raise ConfigError(f"numerics.backend = {backend!r} is not allowed: expected one of "
-                          + ", ".join(repr(b) for b in BACKENDS))
+        return f"unknown backend {backend!r} (expected one of {', '.join(map(repr, BACKENDS))})"
     if backend == "cpu":
-        return
+        return None
     import capswim.kernels.cuda as cuda
 
-    reason = cuda.unavailable_reason(device)
-    if reason is not None:
-        raise ConfigError(f"numerics.backend = 'cuda' (numerics.device = {device}) cannot run "
-                          f"here: {reason}; or set numerics.backend = 'cpu'")
+    return cuda.unavailable_reason(device)
 
 
 def _cpu_sum(precision: str) -> Callable:
@@ -125,10 +119,12 @@ def make_far_field(backend: str = "cpu", *, precision: str = "float64", device: 
 
     ``rigid_nodes (K, 3)``: the body-frame nodes of a rigid body (the
     squirmer's), uploaded once to the device on the CUDA backend. Raises
-    :class:`capswim.config.ConfigError` when the backend cannot run here
-    (:func:`check_backend`).
+    ValueError with the reason when the backend cannot run here
+    (:func:`backend_problem`).
     """
-    check_backend(backend, device)
+    reason = backend_problem(backend, device)
+    if reason is not None:
+        raise ValueError(f"backend {backend!r} cannot run here: {reason}")
     rigid = None
     if backend == "cuda":
         import capswim.kernels.cuda as cuda

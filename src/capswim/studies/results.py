@@ -78,7 +78,8 @@ def record(summary: Mapping[str, Any] | None, *, status: str | None = None,
 def drift_warnings(records: Mapping[str, Mapping[str, Any]]) -> list[str]:
     """``"NAME: sentence"`` for each run (records by name) whose ``volume_drift``
     reaches :data:`capswim.diagnostics.VOLUME_DRIFT_WARNING`."""
-    from ..diagnostics import VOLUME_DRIFT_WARNING, drift_warning
+    from ..diagnostics import VOLUME_DRIFT_WARNING
+    from ..notes import drift_warning
 
     def number(v):
         return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else None
