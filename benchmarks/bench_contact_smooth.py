@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from capswim import contact, io, stepper
+from capswim import io, stepper
 from capswim.config import load_config
 from capswim.flat import Layout
 
@@ -50,14 +50,10 @@ def state_of(run_dir: Path, problem) -> stepper.State:
 
 def capsule_repulsion(problem, state) -> np.ndarray:
     """(N, 3) the repulsion on the capsule nodes at ``state`` under the problem's law."""
-    rp, sq = problem.config.repulsion, problem.squirmer
+    sq = problem.squirmer
     mesh = problem.capsule.reference.with_nodes(state.capsule_nodes)
-    if rp.distance == "sphere":
-        return contact.sphere_repulsion(mesh, state.squirmer_center, sq.radius, alpha1=rp.alpha1,
-                                        alpha2=rp.alpha2, cutoff=rp.cutoff).on_capsule
     nodes = sq.lab_nodes(state.squirmer_center, state.squirmer_rotation)
-    return contact.repulsion(nodes, mesh, alpha1=rp.alpha1, alpha2=rp.alpha2, cutoff=rp.cutoff,
-                             distance=rp.distance).on_capsule
+    return problem.contact.repulsion(nodes, mesh, state.squirmer_center, sq.radius).on_capsule
 
 
 def displacement_rows(config, state0, law: str) -> list[dict]:

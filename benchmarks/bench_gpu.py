@@ -57,7 +57,7 @@ def paper_config(levels, backend="cpu", precision="float64", t_end=12.0):
 def with_backend(problem, backend, precision):
     """The same problem with another far-field operator (nothing else rebuilt)."""
     sq = problem.squirmer
-    far = make_far_field(backend, precision=precision, device=problem.config.numerics.device,
+    far = make_far_field(backend, precision=precision, device=problem.far_field.device,
                          rigid_nodes=sq.body_mesh.nodes if sq is not None else None)
     return dataclasses.replace(problem, far_field=far)
 

@@ -97,9 +97,8 @@ def case(name: str, args) -> list[dict]:
         r0 = problem.rates(s0)
         t1, every = 5.0, 0.1
         ref_spec = ("midpoint", 0.0)
-        ref_problem = stepper.make_problem(load_config(
-            preset="quick", overrides=["run.output_interval=0.1", "run.dt=5e-4"]))
-        ref_config = ref_problem.config
+        ref_config = load_config(preset="quick", overrides=["run.output_interval=0.1", "run.dt=5e-4"])
+        ref_problem = stepper.make_problem(ref_config)
     else:
         level = 4 if name == "contact43" else 5
         config = load_config(preset="paper", overrides=[f"capsule.mesh_level={level}",
