@@ -192,7 +192,8 @@ class FakeProblem:
             n = len(state.capsule_nodes)
             out["capsule"] = {
                 "points": state.capsule_nodes, "cells": self.capsule.faces,
-                "cell_data": {"damage": self._damage(state.w_max), "strain_energy": self._energy(state.t)},
+                "cell_data": {"damage": self._damage(state.w_max), "strain_energy": self._energy(state.t),
+                              "w_max": state.w_max},
                 "point_data": {"velocity": np.full((n, 3), state.t), "load": np.zeros((n, 3))},
             }
         if state.squirmer_center is not None:

@@ -1,5 +1,6 @@
 """The figures of one run, from a tiny real run directory (tests/figure_runs.py): the rupture
-time marked, capsule outlines at chosen times, e and b arrows, the damage field in two views."""
+time marked, capsule outlines at chosen times, e and b arrows, the damage maps in three views
+on a colour scale fitted to the run, bad --times."""
 
 from __future__ import annotations
 
@@ -115,17 +116,92 @@ def tiny_run_dir_without_field(rotating):
     return out
 
 
-def test_damage_field_in_two_opposite_views(ruptured):
-    fig = plots.damage_fields_figure(ruptured, times=[0.2, 0.6])
-    axes = [ax for ax in fig.axes if hasattr(ax, "elev")]
-    assert len(axes) == 4
-    top, bottom = axes[:2], axes[2:]
-    assert {(a.elev, a.azim) for a in top} == {(top[0].elev, top[0].azim)}
-    for a, b in zip(top, bottom):
-        assert b.elev == pytest.approx(-a.elev)
-        assert (b.azim - a.azim) % 360 == pytest.approx(180)
-    # the fake problem damages most the element nearest +x: the top row looks from +x
-    assert abs(top[0].azim) < 30 and abs(top[0].elev) < 30
+def grey(rgba):
+    """Which faces are a neutral grey (r = g = b: the undamaged colours, shaded or not)."""
+    rgb = np.asarray(rgba)[:, :3]
+    return np.ptp(rgb, axis=1) < 1e-9
+
+
+def test_damage_maps_one_row_per_time_in_three_views(ruptured):
+    fig = plots.damage_fields_figure(ruptured, times=[0.0, 0.1, 0.6])
+    surfaces = by_gid(fig, "surface")
+    assert len(surfaces) == 9                                   # 3 times x 3 views
+    maps = [c.axes for c in surfaces]
+    assert [(a.get_xlabel(), a.get_ylabel()) for a in maps[:2]] == [
+        (r"$x$ ($a_s$)", r"$y$ ($a_s$)"), (r"$y$ ($a_s$)", r"$z$ ($a_s$)")]
+    # t = 0: nothing damaged, every face grey; t = 0.1: the elements with g > 2/3 are damaged
+    # (d = (0.3 g - 0.2) / 2 > 0), coloured, and the others grey; t = 0.6: all damaged
+    at0, at1, at6 = surfaces[:3], surfaces[3:6], surfaces[6:]
+    assert all(grey(c.get_facecolor()).all() for c in at0[:2])  # the squirmer hidden inside
+    cut = at0[2].get_facecolor()                                # the cutaway: the squirmer too
+    assert 0 < (~grey(cut)).sum() < 0.5 * len(cut)
+    xy = at1[0].get_facecolor()               # from +z: damaged towards +x, undamaged towards -x
+    assert 0 < (~grey(xy)).sum() < len(xy)
+    assert not grey(at1[1].get_facecolor()).any()               # from +x: all damaged
+    assert not any(grey(c.get_facecolor()).any() for c in at6[:2])
+    # the damaged patch outlined at t = 0.1 only (at t = 0.6 every element is damaged)
+    patches = by_gid(fig, "patch")
+    assert {p.axes for p in patches} <= set(maps[3:6]) and len(patches) >= 2
+    # the oblique cutaway looks from the side opposite the damage (-x) and down on it
+    assert by_gid(fig, "squirmer outline") and len(by_gid(fig, "e")) == 9
+
+
+def test_the_colour_scale_is_fitted_to_the_run(ruptured, rotating):
+    from capswim.plots import surface
+
+    for run, top, ratio_max in ((ruptured, 1.0, 3 * 0.67 / 0.2), (rotating, 0.9, 0.1 * 1.0 / 0.2)):
+        recs = io.list_snapshots(run)
+        scale = surface.run_scale(recs, plots.drawing.run_config(run))
+        assert scale.d_top == pytest.approx(top) and scale.rupture == pytest.approx(0.9)
+        cap = io.read_snapshot(recs[-1].path)["capsule"]
+        ratio = surface.w_ratio_of(cap, plots.drawing.run_config(run))
+        assert ratio.max() == pytest.approx(ratio_max, rel=1e-6)
+    # an undamaged element: grey, lighter the farther from the onset; damaged: not grey
+    scale = surface.damage_scale(0.0886)
+    assert scale.d_top == pytest.approx(0.1)
+    c = scale.colours(np.array([0.0, 0.0, 0.0, 1e-6, 0.05, 0.0886]),
+                      np.array([0.0, 0.5, 0.999, 1.0, 1.3, 1.9]))
+    assert grey(c[:3]).all() and not grey(c[3:]).any()
+    assert c[0, 0] == pytest.approx(0.86, abs=0.01) and c[2, 0] == pytest.approx(0.50, abs=0.01)
+    assert c[0, 0] > c[1, 0] > c[2, 0]
+    assert np.abs(c[3, :3] - c[2, :3]).max() > 0.3            # the least damage stands out
+    assert c[5, 2] < c[4, 2] or c[5, 1] < c[4, 1]               # darker with more damage
+
+
+def test_the_colour_bar_marks_onset_and_rupture(ruptured, rotating):
+    for run in (ruptured, rotating):
+        fig = plots.capsule_figure(run)
+        assert len(by_gid(fig, "surface")) == 3
+        bar = next(ax for ax in fig.axes if ax.get_label() == "<colorbar>")
+        assert bar.get_ylim() == pytest.approx((-1.0, 1.0))
+        labels = [t.get_text() for t in bar.get_yticklabels()]
+        assert labels[2] == "onset" and float(labels[-1]) == pytest.approx(
+            1.0 if run is ruptured else 0.9)
+        (mark,) = by_gid(fig, "rupture level")
+        assert mark.get_ydata()[0] == pytest.approx(0.9 if run is ruptured else 1.0)
+    fig = plots.capsule_figure(ruptured)
+    assert "ruptured" in fig._suptitle.get_text()
+    assert "undamaged" in plots.capsule_figure(rotating)._suptitle.get_text()
+
+
+@pytest.mark.parametrize("times, message", [
+    ("5", "--times: 5 is outside the run's snapshots; give times from 0 to 0.67 (a_s/U0)"),
+    ("-1", "--times: -1 is outside the run's snapshots"),
+    ("0.1,abc", "expected numbers such as 5,10,20, got '0.1,abc'"),
+    (",", "expected at least one time"),
+    ("nan", "expected finite numbers"),
+])
+def test_bad_times_exit_2_with_one_line(ruptured, tmp_path, capsys, times, message):
+    from capswim.cli import EXIT_BAD_INPUT, main
+
+    try:
+        status = main(["plot", str(ruptured), "--times", times, "--out", str(tmp_path)])
+    except SystemExit as exc:
+        status = exc.code
+    err = capsys.readouterr().err
+    assert status == EXIT_BAD_INPUT and "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("capswim: error: ") and message in last, err
 
 
 def test_plot_of_a_run_directory_with_times(ruptured, tmp_path):

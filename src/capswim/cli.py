@@ -31,6 +31,7 @@ The library is imported inside the handlers, so ``--help`` and
 from __future__ import annotations
 
 import argparse
+import math
 import logging
 import sys
 import warnings
@@ -158,6 +159,8 @@ def _times(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected numbers such as 5,10,20, got {text!r}") from None
     if not values:
         raise argparse.ArgumentTypeError("expected at least one time")
+    if not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected finite numbers such as 5,10,20, got {text!r}")
     return values
 
 
@@ -227,8 +230,9 @@ def add_movie_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("dir", metavar="RUN_DIR", help="a run directory with snapshots")
     p.add_argument("--every", type=_positive_int, default=1, metavar="K",
                    help="use every K-th snapshot (default 1: all)")
-    p.add_argument("--fps", type=_positive_float, default=10.0, metavar="F",
-                   help="frames per second (default 10)")
+    p.add_argument("--fps", type=_positive_float, default=None, metavar="F",
+                   help="frames per second (default 10, fewer, down to 2, so that a movie "
+                        "of few frames lasts 5 s)")
     p.add_argument("--out", metavar="FILE",
                    help="the movie, .mp4 or .gif (default RUN_DIR/plots/movie.mp4)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -27,7 +27,7 @@ else:  # pragma: no cover
 from .. import io
 
 __all__ = [
-    "STATE_STYLE", "FORMATS", "MAX_LINES", "axis_label", "symbol", "state_of",
+    "STATE_STYLE", "FORMATS", "MAX_LINES", "axis_label", "quantity_label", "symbol", "state_of",
     "new_figure", "save_figure", "colors", "state_handles",
     "DAMAGE_CMAP", "draw_damage", "damage_colorbar", "damage_of", "view_towards_damage",
     "opposite_view", "cross_section", "field_directions",
@@ -51,12 +51,23 @@ _LABELS = {
     "field.omega": r"$\omega_m$ ($U_0 / a_s$)",
     "field.t_on": r"$t_{on}$ ($a_s / U_0$)",
     "flow.shear_rate": r"$\dot\gamma$ ($U_0 / a_s$)",
+    "capsule.damage_threshold": r"$Y_D / G_s$",
+    "capsule.damage_hardening": r"$Y_C / G_s$",
     "capsule.radius": r"$a_c$ ($a_s$)",
-    "capsule.bending": r"$E_b$ ($\mu U_0 a_s^2$)",
+    "capsule.bending": r"$E_b / (G_s a_s^2)$",
     "capsule.mesh_level": "capsule mesh level",
     "squirmer.B1": r"$B_1$ ($U_0$)",
     "repulsion.alpha1": r"$\alpha_1$",
     "repulsion.alpha2": r"$\alpha_2$ ($1/a_s$)",
+}
+#: Axis labels of the time-series quantities (units as in ``capswim.io.TIMESERIES_COLUMNS``).
+_QUANTITIES = {
+    "t": r"$t$ ($a_s / U_0$)",
+    "x": r"$x$ ($a_s$)", "y": r"$y$ ($a_s$)", "z": r"$z$ ($a_s$)",
+    "d_max": r"$d_{max}$",
+    "w_max": r"$w_{max}$ ($\mu U_0$)",
+    "min_gap": r"min_gap ($a_s$)",
+    "surface_gap": r"surface gap ($a_s$)",
 }
 _SYMBOLS = {"capsule.Ca": "Ca", "squirmer.beta": r"\beta", "squirmer.theta_deg": r"\theta",
             "field.amplitude": "A_m", "field.omega": r"\omega_m"}
@@ -71,6 +82,11 @@ DAMAGE_CMAP = "inferno_r"
 def axis_label(key: str) -> str:
     """Axis label with units for a ``section.key`` parameter."""
     return _LABELS.get(key, key)
+
+
+def quantity_label(name: str) -> str:
+    """Axis label with units of a ``timeseries.csv`` column (``t``, ``x``, ``d_max``, ...)."""
+    return _QUANTITIES.get(name, name)
 
 
 def symbol(key: str) -> str:

@@ -29,16 +29,20 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .. import io
-from .drawing import (damage_colorbar, damage_of, draw_damage, field_directions, run_config,
+from .drawing import (config_value, damage_of, field_directions, quantity_label, run_config,
                       timeseries)
+from .surface import (VIEWS, DamageScale, View, damage_scale, damage_scale_bar, draw_arrow,
+                      draw_damage_maps, map_views, run_scale, state_at, w_ratio_of)
 
-__all__ = ["write_movie", "frame_figure", "figure_pixels", "ffmpeg_available", "movie_records",
-           "FRAME_SIZE", "MOVIE_FILE"]
+__all__ = ["write_movie", "frame_figure", "frame_title", "map_views_of", "figure_pixels",
+           "ffmpeg_available", "movie_records", "default_fps", "FRAME_SIZE", "MOVIE_FILE"]
 
 #: Default movie file, under the run directory.
 MOVIE_FILE = f"{io.PLOTS_DIR}/movie.mp4"
-#: Frame size in inches at 100 dpi (640 x 640 pixels: a multiple of H.264's 16-pixel blocks).
-FRAME_SIZE = (6.4, 6.4)
+#: Frame size in inches at 100 dpi (1120 x 640 pixels: multiples of H.264's 16-pixel blocks).
+FRAME_SIZE = (11.2, 6.4)
+_FIELD = "#9467bd"                 # tab:purple, the field direction b
+_SQUIRMER_LINE = "#3a6ea5"
 _DPI = 100
 _log = logging.getLogger("capswim.movie")
 
@@ -86,46 +90,76 @@ def _limits(records: Sequence[io.SnapshotRecord]) -> tuple[np.ndarray, float]:
 
 def frame_figure(snap: Mapping[str, Any], *, centre: np.ndarray, half: float,
                  e: np.ndarray | None = None, b: np.ndarray | None = None,
-                 title: str = "") -> Figure:
-    """One movie frame: the capsule coloured by element damage (0 to 1), the squirmer,
-    its orientation ``e`` (red) and the unit field direction ``b`` (purple), both drawn
-    from the squirmer centre, in a fixed cube (``centre`` (3,), ``half`` in a_s).
+                 title: str = "", scale: DamageScale | None = None, cfg: Mapping | None = None,
+                 ts: Mapping[str, np.ndarray] | None = None, views: list[View] | None = None) -> Figure:
+    """One movie frame: the damage maps of the snapshot (the (x, y) and (y, z) views and the
+    oblique cutaway, :func:`~capswim.plots.surface.draw_damage_maps`), the squirmer, its
+    swimming direction ``e`` (red) and the unit field direction ``b`` (purple) from the
+    squirmer centre; underneath, ``d_max(t)`` and the gap of the whole run (faint) with the
+    part up to the frame's time drawn over it, and the rupture level.
 
     snap: a :func:`capswim.io.read_snapshot` result. e, b: (3,) or None (not
-    drawn; nor is a zero ``b``, a field not yet on). Size :data:`FRAME_SIZE`.
+    drawn; nor is a zero ``b``, a field not yet on). scale: the colour scale
+    (default fitted to this snapshot); cfg: the run's configuration (for
+    ``w_max / Y_D``); ts: its time series (no history panel without it);
+    views: fixed views (default :func:`~capswim.plots.surface.map_views` of
+    this snapshot). ``centre`` and ``half`` are kept for callers (the views
+    are framed on the capsule). Size :data:`FRAME_SIZE`.
     """
-    from matplotlib.lines import Line2D
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
-    fig = Figure(figsize=FRAME_SIZE, dpi=_DPI)
-    ax = fig.add_axes((0.0, 0.04, 0.84, 0.88), projection="3d")
-    handles = []
-    if "capsule" in snap:
-        cap = snap["capsule"]
-        draw_damage(ax, cap["points"], cap["cells"], damage_of(cap), edgecolors=(0, 0, 0, 0.15),
-                    linewidths=0.2, alpha=0.6)
-    if "squirmer" in snap:
-        sq = snap["squirmer"]
-        ax.add_collection3d(Poly3DCollection(sq["points"][sq["cells"]], facecolors="tab:blue",
-                                             edgecolors="none", alpha=0.9))
-        x = sq["points"].mean(axis=0)
-        for vec, color, label in ((e, "tab:red", "e (swimming direction)"),
-                                  (b, "tab:purple", "b (field direction)")):
-            if vec is not None and np.linalg.norm(vec) > 0:
-                v = 0.45 * half * np.asarray(vec) / np.linalg.norm(vec)
-                ax.quiver(*x, *v, color=color, linewidth=2.0, arrow_length_ratio=0.25)
-                handles.append(Line2D([], [], color=color, lw=2.0, label=label))
-    for setlim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
-        setlim(c - half, c + half)
-    ax.set_box_aspect((1.0, 1.0, 1.0))
-    ax.set(xlabel="x / a_s", ylabel="y / a_s", zlabel="z / a_s")
-    ax.tick_params(labelsize=7)
-    if handles:
-        ax.legend(handles=handles, loc="upper left", fontsize=8, frameon=False)
-    cax = fig.add_axes((0.86, 0.2, 0.03, 0.6))
-    damage_colorbar(fig, None, cax=cax)
+    cfg = cfg or {}
+    fig = Figure(figsize=FRAME_SIZE, dpi=_DPI, layout="constrained")
+    grid = fig.add_gridspec(2, 3, height_ratios=(3.0, 1.25))
+    axes = [fig.add_subplot(grid[0, k]) for k in range(3)]
+    if scale is None:
+        d0 = damage_of(snap["capsule"]).max(initial=0.0) if "capsule" in snap else 0.0
+        scale = damage_scale(float(d0), float(config_value(cfg, "capsule.rupture_damage") or 0.9))
+    if "capsule" in snap or "squirmer" in snap:
+        draw_damage_maps(axes, snap, cfg, scale, e, views)
+        ratio = "capsule" in snap and w_ratio_of(snap["capsule"], cfg) is not None
+        damage_scale_bar(fig, scale, ax=axes, ratio=ratio)
+    if b is not None and np.linalg.norm(b) > 0 and "squirmer" in snap:
+        x = snap["squirmer"]["points"].mean(axis=0)
+        for ax, view in zip(axes, views or map_views_of(snap)):
+            draw_arrow(ax, view, x, 2.0 * np.asarray(b) / np.linalg.norm(b), _FIELD, "b")
+    _history_panel(fig.add_subplot(grid[1, :]), ts, float(snap.get("time", 0.0)), scale.rupture)
     fig.suptitle(title, fontsize=11)
     return fig
+
+
+def map_views_of(snap: Mapping[str, Any]) -> list[View]:
+    """:func:`~capswim.plots.surface.map_views` of a snapshot's capsule (the axis views
+    alone without a capsule)."""
+    if "capsule" not in snap:
+        return list(VIEWS.values())
+    cap = snap["capsule"]
+    return map_views(cap["points"], cap["cells"], damage_of(cap))
+
+
+def _history_panel(ax, ts: Mapping[str, np.ndarray] | None, t: float, rupture: float) -> None:
+    """``d_max(t)`` (and the gap, right axis) of the run: faint in full, solid up to ``t``."""
+    if ts is None or "d_max" not in ts:
+        ax.set_axis_off()
+        return
+    now = ts["t"] <= t + 1e-9
+    ax.plot(ts["t"], ts["d_max"], color="#b3001b", alpha=0.2, lw=1.0)
+    ax.plot(ts["t"][now], ts["d_max"][now], color="#b3001b", lw=1.8, label="$d_{max}$",
+            gid="d_max now")
+    top = float(np.nanmax(ts["d_max"], initial=0.0))
+    if rupture <= 1.5 * max(top, 1e-12):
+        ax.axhline(rupture, color="black", ls="--", lw=0.8, label=f"rupture (d = {rupture:g})")
+    ax.set_ylim(0.0, 1.08 * max(top, rupture if rupture <= 1.5 * top else top, 1e-3))
+    ax.axvline(t, color="0.3", lw=0.8)
+    ax.set_xlim(float(ts["t"][0]), float(ts["t"][-1]))
+    ax.set_xlabel(quantity_label("t"))
+    ax.set_ylabel(quantity_label("d_max"), color="#b3001b")
+    gap = next((g for g in ("surface_gap", "min_gap") if g in ts and np.isfinite(ts[g]).any()), None)
+    if gap is not None:
+        ax2 = ax.twinx()
+        ax2.plot(ts["t"], ts[gap], color=_SQUIRMER_LINE, alpha=0.2, lw=1.0)
+        ax2.plot(ts["t"][now], ts[gap][now], color=_SQUIRMER_LINE, lw=1.4)
+        ax2.set_ylabel(quantity_label(gap), color=_SQUIRMER_LINE)
+        ax2.set_ylim(bottom=0.0)
+    ax.tick_params(labelsize=8)
 
 
 def figure_pixels(fig: Figure) -> np.ndarray:
@@ -172,12 +206,27 @@ def _writer(path: Path, fps: float):
                           pixelformat="yuv420p", macro_block_size=16, ffmpeg_log_level="error")
 
 
-def write_movie(run_dir: str | Path, *, every: int = 1, fps: float = 10.0,
+def frame_title(snap: Mapping[str, Any], scale: DamageScale) -> str:
+    """"t = ... a_s/U0: <state>, d_max = ..., <n> elements damaged" of a snapshot."""
+    title = f"t = {float(snap.get('time', 0.0)):.4g} a_s/U0"
+    if "capsule" not in snap:
+        return title
+    d = damage_of(snap["capsule"])
+    return (f"{title}: {state_at(float(d.max(initial=0.0)), scale.rupture)}, d_max = "
+            f"{float(d.max(initial=0.0)):.3g}, {int((d > 0).sum())} elements damaged")
+
+
+def default_fps(frames: int) -> float:
+    """10 frames per second, fewer (down to 2) so that a movie of few frames lasts 5 s."""
+    return float(min(10.0, max(2.0, frames / 5.0)))
+
+
+def write_movie(run_dir: str | Path, *, every: int = 1, fps: float | None = None,
                 out: str | Path | None = None, progress: bool = True) -> Path:
     """Render the movie of a run directory; returns the file written.
 
     every: show every ``every``-th snapshot (>= 1); fps: frames per second
-    (> 0); out: an ``.mp4`` or ``.gif`` file (default ``RUN_DIR/plots/movie.mp4``;
+    (> 0; default :func:`default_fps`: 10, fewer for a short movie); out: an ``.mp4`` or ``.gif`` file (default ``RUN_DIR/plots/movie.mp4``;
     an ``.mp4`` becomes a ``.gif`` beside it, with a one-line warning, when
     :func:`ffmpeg_available` is false); progress: a tqdm bar on stderr.
     ValueError (one line) for bad input, before anything is rendered.
@@ -186,6 +235,7 @@ def write_movie(run_dir: str | Path, *, every: int = 1, fps: float = 10.0,
 
     run_dir = Path(run_dir)
     records = movie_records(run_dir, every=every)
+    fps = default_fps(len(records)) if fps is None else fps
     if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
         raise ValueError(f"--fps: expected a number > 0, got {fps!r}")
     path = _output_path(run_dir, out)
@@ -194,6 +244,8 @@ def write_movie(run_dir: str | Path, *, every: int = 1, fps: float = 10.0,
         _log.warning("no ffmpeg encoder found (imageio-ffmpeg): writing a GIF instead, %s", path)
     cfg, ts = run_config(run_dir), timeseries(run_dir)
     centre, half = _limits(records)
+    scale = run_scale(records, cfg)
+    views = map_views_of(io.read_snapshot(records[-1].path))
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     try:
         with _writer(tmp, fps) as writer:
@@ -202,10 +254,9 @@ def write_movie(run_dir: str | Path, *, every: int = 1, fps: float = 10.0,
                 snap = io.read_snapshot(rec.path)
                 b = field_directions(cfg, np.array([rec.time]))
                 e = _nearest_rows(ts, rec.time, ("ex", "ey", "ez"))
-                d = float(damage_of(snap["capsule"]).max()) if "capsule" in snap else None
-                title = f"t = {rec.time:.4g} a_s/U0" + (f", d_max = {d:.3f}" if d is not None else "")
                 fig = frame_figure(snap, centre=centre, half=half, e=e,
-                                   b=None if b is None else b[0], title=title)
+                                   b=None if b is None else b[0], title=frame_title(snap, scale),
+                                   scale=scale, cfg=cfg, ts=ts, views=views)
                 writer.append_data(figure_pixels(fig))
         os.replace(tmp, path)
     finally:

@@ -10,6 +10,7 @@ Lengths in squirmer radii a_s, time in a_s / U0 (docs/model.md section 1).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -18,9 +19,10 @@ from matplotlib.figure import Figure
 
 from .. import io
 from ..config import load_config
-from .drawing import (FORMATS, colors, cross_section, damage_colorbar, damage_of, draw_damage,
-                      field_directions, new_figure, opposite_view, run_config, save_figure,
-                      view_towards_damage)
+from .drawing import (FORMATS, colors, cross_section, damage_of, field_directions, quantity_label,
+                      run_config, save_figure, timeseries)
+from .surface import (damage_scale_bar, draw_damage_maps, map_views, orientation_at, run_scale,
+                      state_at, w_ratio_of)
 
 __all__ = ["plot_run", "trajectory_figure", "damage_figure", "capsule_figure", "damage_fields",
            "damage_fields_figure"]
@@ -110,8 +112,8 @@ def trajectory_figure(run_dir: str | Path, *, arrows: int = 12,
         if b is not None:
             ax.quiver(pos[pick, i], pos[pick, j], b[:, i], b[:, j], angles="xy", scale_units="xy",
                       scale=1.0, width=0.004, color="tab:purple", alpha=0.7, label="b (field)")
-        ax.set_xlabel(f"{names[0]} / a_s")
-        ax.set_ylabel(f"{names[1]} / a_s")
+        ax.set_xlabel(quantity_label(names[0]))
+        ax.set_ylabel(quantity_label(names[1]))
         ax.set_aspect("equal", adjustable="datalim")
         ax.autoscale_view()
     if outlines:
@@ -158,43 +160,46 @@ def damage_figure(run_dir: str | Path) -> Figure:
                    label=f"t_rupture = {t_rupture:.4g}")
         ax.plot([t_rupture], [level], marker="X", ms=9, color="tab:red", markeredgecolor="black",
                 ls="")
-    ax.set_xlabel("t U0 / a_s")
-    ax.set_ylabel("d_max")
+    ax.set_xlabel(quantity_label("t"))
+    ax.set_ylabel(quantity_label("d_max"))
     ax.set_ylim(-0.02, 1.02)
     ax.legend(loc="upper left", fontsize="small")
     return fig
 
 
 def capsule_figure(run_dir: str | Path, *, snapshot: int = -1) -> Figure:
-    """The capsule at a snapshot (default the last) coloured by element damage, with the squirmer."""
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+    """Damage maps of the capsule at a snapshot (default the last): the (x, y) and (y, z)
+    views and the oblique cutaway (:func:`~capswim.plots.surface.map_views`).
 
+    Colours: :class:`~capswim.plots.surface.DamageScale` fitted to the run
+    (undamaged elements grey by ``w_max / Y_D``, damage from 0 to a round
+    number >= the run's ``d_max``, the rupture level on the colour bar); the
+    damaged patch outlined; the squirmer and its swimming direction ``e``.
+    """
     run_dir = Path(run_dir)
     records = io.list_snapshots(run_dir)
     if not records:
         raise ValueError(f"run_dir: {str(run_dir)!r} has no snapshots")
-    snap = io.read_snapshot(records[snapshot].path)
+    rec = records[snapshot]
+    snap = io.read_snapshot(rec.path)
     if "capsule" not in snap:
         raise ValueError(f"run_dir: {str(run_dir)!r} has no capsule in its snapshots")
-    cap = snap["capsule"]
-    damage = cap["cell_data"].get("damage", np.zeros(len(cap["cells"])))
-    fig = Figure(figsize=(6.4, 5.6), layout="constrained")
-    ax = fig.add_subplot(projection="3d")
-    tris = cap["points"][cap["cells"]]
-    draw_damage(ax, cap["points"], cap["cells"], damage, edgecolors="0.3", linewidths=0.1,
-                alpha=0.55)
-    if "squirmer" in snap:
-        sq = snap["squirmer"]
-        ax.add_collection3d(Poly3DCollection(sq["points"][sq["cells"]], facecolors="tab:blue",
-                                             edgecolors="none", alpha=0.9))
-    lo, hi = tris.reshape(-1, 3).min(axis=0), tris.reshape(-1, 3).max(axis=0)
-    mid, half = (lo + hi) / 2.0, (hi - lo).max() / 2.0
-    ax.set(xlim=(mid[0] - half, mid[0] + half), ylim=(mid[1] - half, mid[1] + half),
-           zlim=(mid[2] - half, mid[2] + half), xlabel="x / a_s", ylabel="y / a_s", zlabel="z / a_s")
-    ax.set_box_aspect((1.0, 1.0, 1.0))
-    damage_colorbar(fig, ax, label="damage d")
-    ax.set_title(f"Capsule at t = {snap['time']:.4g} (max d = {float(np.max(damage, initial=0.0)):.3g})")
+    cfg = run_config(run_dir)
+    scale = run_scale(records, cfg)
+    fig = Figure(figsize=(12.0, 4.3), layout="constrained")
+    axes = fig.subplots(1, 3)
+    e = orientation_at(timeseries(run_dir), rec.time)
+    draw_damage_maps(axes, snap, cfg, scale, e)
+    damage_scale_bar(fig, scale, ax=list(axes), ratio=w_ratio_of(snap["capsule"], cfg) is not None)
+    fig.suptitle(_map_title(snap, scale), fontsize=11)
     return fig
+
+
+def _map_title(snap: dict, scale) -> str:
+    d = damage_of(snap["capsule"])
+    state = state_at(float(d.max(initial=0.0)), scale.rupture)
+    return (f"Capsule at t = {snap['time']:.4g} a_s/U0: {state}, $d_{{max}}$ = "
+            f"{float(d.max(initial=0.0)):.3g}, {int((d > 0).sum())} of {d.size} elements damaged")
 
 
 def plot_run(run_dir: str | Path, *, out_dir: str | Path | None = None,
@@ -222,14 +227,28 @@ def plot_run(run_dir: str | Path, *, out_dir: str | Path | None = None,
     return paths
 
 
-def damage_fields_figure(run_dir: Path | str, *, times: Sequence[float]) -> Figure:
-    """The damage ``d_e`` on the membrane at chosen times, in two views (docs/model.md section 9.2).
+def _check_times(times: Sequence[float], records: Sequence[io.SnapshotRecord]) -> None:
+    """ValueError (one line) for a time that is not a number or lies outside the snapshots."""
+    lo, hi = records[0].time, records[-1].time
+    slack = 0.5 * (hi - lo) / max(1, len(records) - 1)
+    for t in times:
+        if not (isinstance(t, (int, float)) and math.isfinite(t)):
+            raise ValueError(f"--times: {t!r} is not a number; give times in a_s/U0 from "
+                             f"{lo:.4g} to {hi:.4g}")
+        if not lo - slack <= t <= hi + slack:
+            raise ValueError(f"--times: {t:g} is outside the run's snapshots; give times from "
+                             f"{lo:.4g} to {hi:.4g} (a_s/U0)")
 
-    One column per time: the snapshot nearest the requested time (its time
-    in the title), coloured by element damage from 0 to 1. Top row: seen
-    from the side of the most damaged element of the most damaged snapshot
-    (where rupture starts; the contact side in a swimming run); bottom row:
-    from the opposite side (:func:`~capswim.plots.drawing.opposite_view`).
+
+def damage_fields_figure(run_dir: Path | str, *, times: Sequence[float]) -> Figure:
+    """Damage maps of the membrane at chosen times (docs/model.md section 9.2).
+
+    One row per time (the snapshot nearest it, its time and ``d_max`` in the
+    row's title): the (x, y) view, the (y, z) view and the oblique cutaway
+    (seen from the side opposite the most damaged element of the last chosen
+    snapshot, the same for every row), coloured on one
+    :class:`~capswim.plots.surface.DamageScale` fitted to the run, the
+    damaged patch outlined, the squirmer and its swimming direction drawn.
     """
     run_dir = Path(run_dir)
     records = io.list_snapshots(run_dir)
@@ -238,30 +257,25 @@ def damage_fields_figure(run_dir: Path | str, *, times: Sequence[float]) -> Figu
     times = list(times)
     if not times:
         raise ValueError("times: give at least one time")
-    chosen = [min(records, key=lambda r: abs(r.time - t)) for t in times]
-    fig, axes = new_figure(len(chosen), 2, size=(3.8, 3.6), subplot_kw={"projection": "3d"})
-    bodies = []
-    for rec in chosen:
-        body = io.read_snapshot(rec.path).get("capsule")
-        if body is None:
+    _check_times(times, records)
+    chosen = _nearest_snapshots(records, times)
+    snaps = [io.read_snapshot(rec.path) for rec in chosen]
+    for rec, snap in zip(chosen, snaps):
+        if "capsule" not in snap:
             raise ValueError(f"{rec.path}: no capsule in this snapshot")
-        bodies.append((body["points"], body["cells"], damage_of(body)))
-    # one view for every panel of a row: towards the most damaged element of the most damaged one
-    worst = max(bodies, key=lambda b: b[2].max())
-    views = [view_towards_damage(*worst)]
-    views.append(opposite_view(*views[0]))
-    for row, (elev, azim), side in zip(axes, views, ("damaged side", "opposite side")):
-        for ax, rec, (pts, cells, d) in zip(row, chosen, bodies):
-            centroid = pts.mean(axis=0)
-            draw_damage(ax, pts, cells, d, edgecolors=(0, 0, 0, 0.15), linewidths=0.2)
-            r = float(np.abs(pts - centroid).max())
-            for setlim, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centroid):
-                setlim(c - r, c + r)
-            ax.set_box_aspect((1, 1, 1))
-            ax.view_init(elev=elev, azim=azim)
-            ax.set_title(f"t = {rec.time:.3g}, $d_{{max}}$ = {d.max():.2f} ({side})", fontsize=9)
-            ax.set_axis_off()
-    damage_colorbar(fig, list(axes.flat))
+    cfg, ts = run_config(run_dir), timeseries(run_dir)
+    scale = run_scale(records, cfg)
+    worst = snaps[-1]["capsule"]
+    views = map_views(worst["points"], worst["cells"], damage_of(worst))
+    fig = Figure(figsize=(11.5, 3.6 * len(snaps) + 0.4), layout="constrained")
+    axes = fig.subplots(len(snaps), 3, squeeze=False)
+    for row, rec, snap in zip(axes, chosen, snaps):
+        draw_damage_maps(row, snap, cfg, scale, orientation_at(ts, rec.time), views)
+        d = damage_of(snap["capsule"])
+        row[1].set_title(f"t = {rec.time:.4g}: $d_{{max}}$ = {d.max():.3g}, "
+                         f"{int((d > 0).sum())} elements damaged", fontsize=10)
+    damage_scale_bar(fig, scale, ax=list(axes.flat),
+                     ratio=w_ratio_of(snaps[0]["capsule"], cfg) is not None)
     return fig
 
 

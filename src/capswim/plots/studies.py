@@ -31,7 +31,8 @@ import numpy as np
 from .. import io
 from ..studies.results import RESULT_COLUMNS, read_results
 from .drawing import (FORMATS, MAX_LINES, STATE_STYLE, axis_label, colors, config_value,
-                      new_figure, run_config, save_figure, state_handles, state_of, symbol,
+                      new_figure, quantity_label, run_config, save_figure, state_handles,
+                      state_of, symbol,
                       timeseries, field_directions)
 from .run import damage_fields, plot_run
 
@@ -278,8 +279,8 @@ def damage_histories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | 
     if levels:
         ax.text(ax.get_xlim()[0], max(levels), " rupture", color="#d62728", va="bottom",
                 fontsize=9)
-    ax.set_xlabel(r"$t$ ($a_s / U_0$)")
-    ax.set_ylabel(r"$d_{max}$, largest element damage")
+    ax.set_xlabel(quantity_label("t"))
+    ax.set_ylabel(quantity_label("d_max"))
     ax.set_ylim(-0.02, 1.05)
     ax.grid(True, alpha=0.3)
     if len(runs) <= MAX_LINES:
@@ -329,8 +330,8 @@ def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None
             phi = np.linspace(0, 2 * np.pi, 200)
             ax.plot(radius * np.cos(phi), radius * np.sin(phi), ":", color="grey", lw=1)
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel(f"${a}$ ($a_s$)")
-        ax.set_ylabel(f"${c}$ ($a_s$)")
+        ax.set_xlabel(quantity_label(a))
+        ax.set_ylabel(quantity_label(c))
         ax.grid(True, alpha=0.3)
     if len(runs) <= MAX_LINES:
         axes[0, 0].legend(fontsize=8, frameon=False, loc="best")
