@@ -47,7 +47,7 @@ def test_movie_has_one_frame_per_used_snapshot(run_dir, capsys, every):
     assert leftovers(path.parent) == []
     with iio.get_reader(path) as reader:
         assert reader.get_meta_data()["fps"] == pytest.approx(5.0)
-        assert reader.get_data(0).shape == (640, 640, 3)
+        assert reader.get_data(0).shape == (640, 1120, 3)
 
 
 def test_a_gif_where_no_encoder_is_present(run_dir, tmp_path, monkeypatch, capsys, caplog):
@@ -71,7 +71,7 @@ def test_frames_show_damage_squirmer_and_field(run_dir):
     px = [movie.figure_pixels(movie.frame_figure(s, centre=centre, half=half, e=np.array([1.0, 0, 0]),
                                                  b=b, title="t"))
           for s, b in ((before, np.zeros(3)), (after, np.array([0.0, 1.0, 0.0])))]
-    assert px[0].shape == px[1].shape == (640, 640, 3) and px[0].dtype == np.uint8
+    assert px[0].shape == px[1].shape == (640, 1120, 3) and px[0].dtype == np.uint8
     purple = np.array([148, 103, 189])                          # tab:purple, the b arrow
     has = [np.any(np.all(np.abs(p.astype(int) - purple) < 6, axis=-1)) for p in px]
     assert has == [False, True]                                 # b drawn once the field is on
@@ -120,3 +120,31 @@ def test_bad_input_exits_2_with_one_line(run_dir, tmp_path, capsys, args, messag
     last = err.strip().splitlines()[-1]
     assert last.startswith("capswim: error: ") and message in last, err
     assert "Traceback" not in err
+
+
+def test_frames_show_the_patch_grow_over_the_history(run_dir):
+    from capswim.plots.drawing import run_config, timeseries
+    from capswim.plots.surface import run_scale
+
+    recs = io.list_snapshots(run_dir)
+    cfg, ts = run_config(run_dir), timeseries(run_dir)
+    scale = run_scale(recs, cfg)
+    views = movie.map_views_of(io.read_snapshot(recs[-1].path))
+    damaged, titles = [], []
+    for rec in recs[:5]:                                        # t = 0, 0.1, ..., 0.4
+        snap = io.read_snapshot(rec.path)
+        title = movie.frame_title(snap, scale)
+        fig = movie.frame_figure(snap, centre=np.zeros(3), half=5.0, title=title, scale=scale,
+                                 cfg=cfg, ts=ts, views=views)
+        surfaces = [a for ax in fig.axes for a in ax.get_children() if a.get_gid() == "surface"]
+        assert len(surfaces) == 3
+        rgb = np.concatenate([c.get_facecolor()[:, :3] for c in surfaces[:2]])
+        damaged.append(int((np.ptp(rgb, axis=1) > 1e-9).sum()))      # not grey: damaged
+        (now,) = [a for ax in fig.axes for a in ax.get_children() if a.get_gid() == "d_max now"]
+        assert now.get_xdata()[-1] == pytest.approx(rec.time, abs=1e-9)   # history up to t
+        titles.append(title)
+    assert damaged[0] == 0 and all(b > a for a, b in zip(damaged[:3], damaged[1:3]))
+    assert titles[0].startswith("t = 0 a_s/U0: undamaged, d_max = 0,")
+    assert titles[2].startswith("t = 0.2 a_s/U0: damaged, d_max = 0.2")
+    assert movie.default_fps(8) == pytest.approx(2.0) and movie.default_fps(201) == 10.0
+    assert movie.default_fps(30) == pytest.approx(6.0)

@@ -240,7 +240,8 @@ def _check_times(times: Sequence[float], records: Sequence[io.SnapshotRecord]) -
                              f"{lo:.4g} to {hi:.4g} (a_s/U0)")
 
 
-def damage_fields_figure(run_dir: Path | str, *, times: Sequence[float]) -> Figure:
+def damage_fields_figure(run_dir: Path | str, *, times: Sequence[float],
+                         strict: bool = True) -> Figure:
     """Damage maps of the membrane at chosen times (docs/model.md section 9.2).
 
     One row per time (the snapshot nearest it, its time and ``d_max`` in the
@@ -249,6 +250,9 @@ def damage_fields_figure(run_dir: Path | str, *, times: Sequence[float]) -> Figu
     snapshot, the same for every row), coloured on one
     :class:`~capswim.plots.surface.DamageScale` fitted to the run, the
     damaged patch outlined, the squirmer and its swimming direction drawn.
+    strict: a time outside the snapshots (by more than half their spacing)
+    is a ValueError; else the nearest snapshot is drawn (a sweep's cases
+    that ruptured early).
     """
     run_dir = Path(run_dir)
     records = io.list_snapshots(run_dir)
@@ -257,7 +261,8 @@ def damage_fields_figure(run_dir: Path | str, *, times: Sequence[float]) -> Figu
     times = list(times)
     if not times:
         raise ValueError("times: give at least one time")
-    _check_times(times, records)
+    if strict:
+        _check_times(times, records)
     chosen = _nearest_snapshots(records, times)
     snaps = [io.read_snapshot(rec.path) for rec in chosen]
     for rec, snap in zip(chosen, snaps):
@@ -280,9 +285,10 @@ def damage_fields_figure(run_dir: Path | str, *, times: Sequence[float]) -> Figu
 
 
 def damage_fields(run_dir: Path | str, *, times: Sequence[float], out_dir: Path | str | None = None,
-                  stem: str = "damage_field", formats: Sequence[str] = FORMATS) -> list[Path]:
+                  stem: str = "damage_field", formats: Sequence[str] = FORMATS,
+                  strict: bool = True) -> list[Path]:
     """:func:`damage_fields_figure` saved as ``<out_dir>/<stem>.png`` and ``.pdf``
     (default ``out_dir``: ``<run_dir>/plots``); the paths written."""
     run_dir = Path(run_dir)
-    fig = damage_fields_figure(run_dir, times=times)
+    fig = damage_fields_figure(run_dir, times=times, strict=strict)
     return save_figure(fig, Path(Path(out_dir) if out_dir else run_dir / "plots") / stem, formats)

@@ -431,7 +431,7 @@ def plot_sweep(sweep_dir: Path | str, *, x: str | None = None, y: str | None = N
                                   out_dir=out, formats=formats)
         if times:
             for d in dirs:
-                paths += damage_fields(d, times=times, out_dir=out,
+                paths += damage_fields(d, times=times, out_dir=out, strict=False,
                                        stem=f"damage_field_{d.name}", formats=formats)
     return paths
 
@@ -450,7 +450,5 @@ def plot_directory(path: Path | str, *, x: str | None = None, y: str | None = No
                           out_dir=out_dir, formats=formats)
     if kind == "critical":
         return critical_plot(path, out_dir=out_dir, formats=formats)
-    paths = list(plot_run(path, out_dir=out_dir, times=times))
-    if times:
-        paths += damage_fields(path, times=times, out_dir=out_dir, formats=formats)
-    return paths
+    fields = damage_fields(path, times=times, out_dir=out_dir, formats=formats) if times else []
+    return list(plot_run(path, out_dir=out_dir, times=times)) + fields
