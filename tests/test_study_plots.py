@@ -145,7 +145,7 @@ def test_phase_diagram_draws_a_critical_json_of_the_sweep_folder(sweep_dir, tmp_
     docs = plot_studies._critical_docs(sweep_dir, ())
     assert len(docs) == 1 and docs[0]["bracket"] == [0.0875, 0.0917]
     paths = plots.phase_diagram(sweep_dir, out_dir=tmp_path)
-    assert paths[0].name == "phase_beta_Ca.png" and is_png(paths[0])
+    assert paths[0].name == "phase_Ca_theta_deg.png" and is_png(paths[0])   # Ca along x, theta y
 
 
 def test_view_looks_at_the_most_damaged_element():
@@ -162,8 +162,12 @@ def test_view_looks_at_the_most_damaged_element():
 
 def test_damage_fields_histories_and_trajectories(sweep_dir, tmp_path):
     run = sweep_dir / "cases" / "beta=-3_Ca=0.15_theta_deg=30"
-    paths = plots.damage_fields(run, times=[0, 2.2, 9], out_dir=tmp_path)
+    paths = plots.damage_fields(run, times=[0, 2.2, 4], out_dir=tmp_path)
     assert is_png(paths[0]) and is_pdf(paths[1])
+    with pytest.raises(ValueError, match="--times: 9 is outside the run's snapshots; give times "
+                                         "from 0 to 4"):
+        plots.damage_fields(run, times=[0, 9], out_dir=tmp_path)
+    assert is_png(plots.damage_fields(run, times=[9], out_dir=tmp_path, strict=False)[0])
     with pytest.raises(ValueError, match="at least one time"):
         plots.damage_fields(run, times=[], out_dir=tmp_path)
     with pytest.raises(ValueError, match="no snapshots"):
@@ -192,6 +196,7 @@ def test_plot_directory_dispatches_on_the_kind_of_directory(sweep_dir, tmp_path)
                                        out_dir=tmp_path / "s")
     names = sorted(p.name for p in paths)
     assert names == sorted(f"{s}.{e}" for s in ("phase_beta_Ca", "damage_histories", "trajectories",
+                                                 "damage_maps",
                                                  "damage_field_beta=0_Ca=0.1_theta_deg=20")
                            for e in ("png", "pdf"))
     with pytest.raises(ValueError, match="--cases: no case nope"):

@@ -11,8 +11,10 @@ on what ``DIR`` is:
   ``times`` is given;
 - a sweep directory (``cases.csv``): the phase diagram of the final states
   over two swept parameters (one panel per value of the other swept
-  parameters), ``d_max(t)`` and trajectories of its cases, and damage fields
-  at ``times``;
+  parameters; Ca or omega_m along x by default), ``d_max(t)`` and
+  trajectories of its cases, the damage maps of each case at its end
+  (rupture) when it has at most :data:`MAX_MAPS` chosen cases, and damage
+  fields at ``times``;
 - a critical-search directory (``critical.json``): the states of its runs
   against the searched parameter with the bracket, and their ``d_max(t)``.
 
@@ -37,7 +39,8 @@ from .drawing import (FORMATS, MAX_LINES, STATE_STYLE, axis_label, colors, confi
 from .run import damage_fields, plot_run
 
 __all__ = ["phase_points", "phase_diagram", "critical_marks", "damage_histories", "trajectories",
-           "critical_plot", "plot_sweep", "plot_directory"]
+           "critical_plot", "plot_sweep", "plot_directory", "default_axes", "case_label",
+           "final_damage_maps", "MAX_MAPS"]
 
 
 # ---------------------------------------------------------------------------
@@ -119,13 +122,33 @@ def phase_points(rows: Sequence[Mapping[str, Any]], *, x: str, y: str | None,
     return out
 
 
+#: Default abscissae and ordinates of a phase diagram, in order of preference (the reference
+#: work's layout: Ca, or the field's frequency, along x).
+X_PREFERENCE = ("capsule.Ca", "field.omega")
+Y_PREFERENCE = ("squirmer.theta_deg", "field.amplitude", "squirmer.beta")
+
+
+def default_axes(varied: Sequence[str], x: str | None, y: str | None) -> tuple[str, str | None]:
+    """The phase diagram's axes: ``x`` and ``y`` where given, else the first swept of
+    :data:`X_PREFERENCE` (else the first swept) and of :data:`Y_PREFERENCE` (else the
+    next swept); with one swept parameter, ``y`` None (a strip)."""
+    if x is None:
+        free = [k for k in varied if k != y] or list(varied)
+        x = next((k for k in X_PREFERENCE if k in free), free[0])
+    if y is None and len(varied) > 1:
+        free = [k for k in varied if k != x]
+        y = next((k for k in Y_PREFERENCE if k in free), free[0])
+    return x, y
+
+
 def phase_diagram(sweep_dir: Path | str, *, x: str | None = None, y: str | None = None,
                   critical: Iterable[Path | str] = (), out_dir: Path | str | None = None,
                   formats: Sequence[str] = FORMATS) -> list[Path]:
     """The final state of every case over two swept parameters.
 
-    x, y: ``section.key`` names among the swept ones (default the first two;
-    with one swept parameter, a strip over x). Each combination of the other
+    x, y: ``section.key`` names among the swept ones (default :func:`default_axes`:
+    Ca or omega_m along x, theta, A_m or beta along y; with one swept
+    parameter, a strip over x). Each combination of the other
     swept parameters gets its own panel. One marker shape and colour per
     state (:data:`STATE_STYLE`). The bracketed critical value of every
     ``critical.json`` found in the sweep directory (or its sub-folders, or
@@ -138,9 +161,7 @@ def phase_diagram(sweep_dir: Path | str, *, x: str | None = None, y: str | None 
     varied, rows = _sweep_rows(sweep_dir)
     if not varied:
         raise ValueError(f"{sweep_dir}: cases.csv lists no swept parameter")
-    x = x or varied[0]
-    if y is None and len(varied) > 1:
-        y = next(k for k in varied if k != x)
+    x, y = default_axes(varied, x, y)
     for name, key in (("--x", x), ("--y", y)):
         if key is not None and key not in varied:
             raise ValueError(f"{name} {key}: not a swept parameter of this sweep; "
@@ -338,6 +359,58 @@ def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None
     return save_figure(fig, Path(out_dir) / stem, formats)
 
 
+#: A sweep's final damage maps are drawn for at most this many cases (one row each).
+MAX_MAPS = 6
+
+
+def final_damage_maps(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None = None,
+                      out_dir: Path | str, stem: str = "damage_maps",
+                      formats: Sequence[str] = FORMATS) -> list[Path]:
+    """Where each run's membrane is damaged at its end (at rupture for a run that stopped
+    there): one row per run, the (x, y) and (y, z) views and the oblique cutaway of its
+    last snapshot (:func:`~capswim.plots.surface.draw_damage_maps`), on one colour scale
+    fitted to the largest damage of them all; the row's title gives the run's label,
+    state, ``d_max`` and time (``t_rupture`` where it ruptured). Runs without a
+    snapshot with a capsule are left out; nothing is written when none is left.
+    """
+    from matplotlib.figure import Figure
+
+    from .surface import damage_scale, damage_scale_bar, draw_damage_maps, orientation_at
+
+    rows = []
+    for run, label in _labelled_runs(run_dirs, labels):
+        recs = io.list_snapshots(run)
+        snap = io.read_snapshot(recs[-1].path) if recs else {}
+        if "capsule" in snap:
+            rows.append((run, label, snap))
+    if not rows:
+        return []
+    cfgs = [run_config(run) for run, _, _ in rows]
+    top = max(float(np.max(_damage(snap), initial=0.0)) for _, _, snap in rows)
+    scale = damage_scale(top, float(config_value(cfgs[0], "capsule.rupture_damage") or 0.9))
+    fig = Figure(figsize=(11.5, 3.5 * len(rows) + 0.4), layout="constrained")
+    axes = fig.subplots(len(rows), 3, squeeze=False)
+    for ax_row, (run, label, snap), cfg in zip(axes, rows, cfgs):
+        draw_damage_maps(ax_row, snap, cfg, scale, orientation_at(timeseries(run), snap["time"]))
+        ax_row[0].set_title(_final_title(run, label, snap), fontsize=10, loc="left")
+    damage_scale_bar(fig, scale, ax=list(axes.flat))
+    return save_figure(fig, Path(out_dir) / stem, formats)
+
+
+def _damage(snap: Mapping[str, Any]) -> np.ndarray:
+    from .drawing import damage_of
+
+    return damage_of(snap["capsule"])
+
+
+def _final_title(run: Path, label: str, snap: Mapping[str, Any]) -> str:
+    summary = io.read_json_if_present(run / io.SUMMARY_FILE) or {}
+    d = _damage(snap)
+    when = (f"ruptured at t = {summary['t_rupture']:.4g}" if summary.get("t_rupture") is not None
+            else f"{summary.get('state', 'no summary')} at t = {snap['time']:.4g}")
+    return f"{label}: {when}, $d_{{max}}$ = {d.max():.3g}, {int((d > 0).sum())} elements damaged"
+
+
 # ---------------------------------------------------------------------------
 # critical search
 # ---------------------------------------------------------------------------
@@ -410,6 +483,12 @@ def _select_cases(sweep_dir: Path, rows: list[dict], names: Sequence[str] | None
     return done
 
 
+def case_label(row: Mapping[str, Any], varied: Sequence[str]) -> str:
+    """Legend text of a case: its swept values with their symbols (``$\\beta$ = -3, $Ca$ = 0.1``)."""
+    return ", ".join(f"${symbol(k)}$ = {row[k]:g}" if _numeric([row[k]]) else f"${symbol(k)}$ = {row[k]}"
+                     for k in varied)
+
+
 def plot_sweep(sweep_dir: Path | str, *, x: str | None = None, y: str | None = None,
                cases: Sequence[str] | None = None, times: Sequence[float] | None = None,
                critical: Iterable[Path | str] = (), out_dir: Path | str | None = None,
@@ -422,13 +501,15 @@ def plot_sweep(sweep_dir: Path | str, *, x: str | None = None, y: str | None = N
     chosen = _select_cases(sweep_dir, rows, cases)
     if chosen:
         dirs = [sweep_dir / io.CASES_DIR / r["name"] for r in chosen]
-        labels = [", ".join(f"{k.rsplit('.', 1)[-1]}={r[k]}" for k in varied) for r in chosen]
+        labels = [case_label(r, varied) for r in chosen]
         paths += damage_histories(dirs, labels=labels, out_dir=out, formats=formats)
         swimming = [(d, lab) for d, lab in zip(dirs, labels)
                     if config_value(run_config(d), "squirmer.enabled") is not False]
         if swimming:
             paths += trajectories([d for d, _ in swimming], labels=[lab for _, lab in swimming],
                                   out_dir=out, formats=formats)
+        if len(dirs) <= MAX_MAPS:
+            paths += final_damage_maps(dirs, labels=labels, out_dir=out, formats=formats)
         if times:
             for d in dirs:
                 paths += damage_fields(d, times=times, out_dir=out, strict=False,
