@@ -148,3 +148,15 @@ def test_frames_show_the_patch_grow_over_the_history(run_dir):
     assert titles[2].startswith("t = 0.2 a_s/U0: damaged, d_max = 0.2")
     assert movie.default_fps(8) == pytest.approx(2.0) and movie.default_fps(201) == 10.0
     assert movie.default_fps(30) == pytest.approx(6.0)
+
+
+def test_frame_labels_are_documented(run_dir):
+    from capswim.plots.drawing import run_config, timeseries
+    from figure_runs import undocumented_labels
+
+    snap = io.read_snapshot(io.list_snapshots(run_dir)[3].path)
+    fig = movie.frame_figure(snap, centre=np.zeros(3), half=5.0, cfg=run_config(run_dir),
+                             ts=timeseries(run_dir))
+    labels = {ax.get_ylabel() for ax in fig.axes}
+    assert {r"$d_{max}$", r"surface gap ($a_s$)", r"$y$ ($a_s$)", r"$z$ ($a_s$)"} <= labels
+    assert undocumented_labels(fig) == []

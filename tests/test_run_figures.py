@@ -209,3 +209,15 @@ def test_plot_of_a_run_directory_with_times(ruptured, tmp_path):
     assert sorted(p.name for p in paths) == sorted(
         f"{s}.{e}" for s in ("trajectory", "damage", "capsule", "damage_field") for e in ("png", "pdf"))
     assert all(p.stat().st_size > 5000 for p in paths)
+
+
+def test_every_axis_label_is_documented(ruptured, rotating):
+    from figure_runs import undocumented_labels
+
+    figs = [plots.trajectory_figure(ruptured), plots.damage_figure(ruptured),
+            plots.capsule_figure(ruptured), plots.damage_fields_figure(ruptured, times=[0.3]),
+            plots.trajectory_figure(rotating)]
+    for fig in figs:
+        labelled = [ax for ax in fig.axes if ax.get_xlabel() and ax.get_ylabel()]
+        assert labelled and undocumented_labels(fig) == []
+    assert plots.damage_figure(ruptured).axes[0].get_xlabel() == r"$t$ ($a_s / U_0$)"

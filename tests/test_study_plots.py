@@ -21,6 +21,7 @@ from capswim import plots
 from capswim.plots import studies as plot_studies
 from capswim.config import config_to_toml
 from capswim.mesh import icosphere
+from matplotlib.colors import to_rgb
 
 
 def state_of(ca: float, beta: float) -> tuple[str, float]:
@@ -235,3 +236,69 @@ def test_phase_diagram_draws_each_bracket_as_the_interval_low_high(sweep_dir, tm
     assert len(spans) == 1, spans                  # one bracket in its panel, drawn as a segment
     (x0, y0), (x1, y1) = spans[0]
     assert (min(x0, x1), max(x0, x1)) == pytest.approx((0.11, 0.13)) and y0 == y1 == 3.0
+
+
+def captured(monkeypatch):
+    """The figures that the study plots save, in order, instead of files."""
+    figs = []
+
+    def keep(fig, base, formats=()):
+        figs.append((Path(base).name, fig))
+        return []
+    monkeypatch.setattr(plot_studies, "save_figure", keep)
+    return figs
+
+
+def test_study_figures_panels_symbols_and_labels(sweep_dir, tmp_path, monkeypatch):
+    from figure_runs import undocumented_labels
+
+    figs = captured(monkeypatch)
+    chosen = ["beta=-3_Ca=0.15_theta_deg=30", "beta=0_Ca=0.05_theta_deg=30",
+              "beta=3_Ca=0.1_theta_deg=20"]
+    plots.plot_sweep(sweep_dir, cases=chosen, out_dir=tmp_path)
+    by = dict(figs)
+    assert list(by) == ["phase_Ca_theta_deg", "damage_histories", "trajectories", "damage_maps"]
+    # the phase diagram: one panel per beta, Ca along x and theta along y, one symbol per state
+    phase = [ax for ax in by["phase_Ca_theta_deg"].axes if ax.get_visible()]
+    assert [ax.get_title() for ax in phase] == [r"$\beta$ = -3", r"$\beta$ = 0", r"$\beta$ = 3"]
+    assert phase[0].get_xlabel() == r"$Ca = \mu U_0 / G_s$"
+    assert phase[0].get_ylabel() == r"incidence angle $\theta$ (deg)"
+    _, rows = plot_studies._sweep_rows(sweep_dir)
+    for ax, beta in zip(phase, (-3, 0, 3)):
+        want = {s: sum(1 for r in rows if r["squirmer.beta"] == beta and r["state"] == s)
+                for s in ("undamaged", "damaged", "ruptured")}
+        dots = [c for c in ax.collections if len(c.get_facecolor()) and len(c.get_offsets())]
+        got = {s: sum(len(c.get_offsets()) for c in dots if c.get_facecolor()[0][:3].tolist()
+                      == list(to_rgb(plots.STATE_STYLE[s]["color"]))) for s in want}
+        assert got == want and sum(got.values()) == 6
+    # the damage maps: one row of three views per case, damaged elements coloured
+    maps = by["damage_maps"]
+    surfaces = [a for ax in maps.axes for a in ax.get_children() if a.get_gid() == "surface"]
+    assert len(surfaces) == 3 * len(chosen)
+    titles = [ax.get_title(loc="left") for ax in maps.axes if ax.get_title(loc="left")]
+    assert titles[0].startswith(r"$\beta$ = -3, $Ca$ = 0.15, $\theta$ = 30: ruptured at t = 4")
+    assert "undamaged at t = 4" in titles[1]
+    for name, fig in figs:
+        assert undocumented_labels(fig) == [], name
+    hist = by["damage_histories"].axes[0]
+    assert [t.get_text() for t in hist.get_legend().get_texts()][0] == \
+        r"$\beta$ = -3, $Ca$ = 0.15, $\theta$ = 30"
+
+
+def test_critical_plot_labels_are_documented(tmp_path, monkeypatch):
+    from figure_runs import undocumented_labels
+
+    crit = tmp_path / "crit"
+    crit.mkdir()
+    (crit / "critical.json").write_text(json.dumps({
+        "parameter": "capsule.Ca", "bracket": [0.1, 0.15], "status": "completed",
+        "runs": [{"name": "a", "capsule.Ca": 0.05, "state": "undamaged", "status": "completed"},
+                 {"name": "b", "capsule.Ca": 0.15, "state": "ruptured", "status": "completed"},
+                 {"name": "c", "capsule.Ca": 0.1, "state": "damaged", "status": "completed",
+                  "round": 1}]}))
+    figs = captured(monkeypatch)
+    plots.critical_plot(crit)
+    ((name, fig),) = figs
+    assert name == "critical" and undocumented_labels(fig) == []
+    assert fig.axes[0].get_xlabel() == r"$Ca = \mu U_0 / G_s$"
+    assert len(fig.axes[0].collections) == 3 and len(fig.axes[0].patches) == 1  # runs, bracket

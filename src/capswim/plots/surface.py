@@ -327,7 +327,7 @@ def draw_damage_maps(axes, snap: Mapping[str, Any], cfg: Mapping, scale: DamageS
         if view.cutaway:
             ax.set_xticks([])
             ax.set_yticks([])
-            ax.set_title(f"cutaway from elev {view.labels[0]}", fontsize=8, loc="left")
+            ax.set_title(f"cutaway from elev {view.labels[0]}", fontsize=8, loc="right")
     return out
 
 
