@@ -139,7 +139,7 @@ def test_frames_show_the_patch_grow_over_the_history(run_dir):
         surfaces = [a for ax in fig.axes for a in ax.get_children() if a.get_gid() == "surface"]
         assert len(surfaces) == 3
         rgb = np.concatenate([c.get_facecolor()[:, :3] for c in surfaces[:2]])
-        damaged.append(int((np.ptp(rgb, axis=1) > 1e-9).sum()))      # not grey: damaged
+        damaged.append(int((rgb[:, 0] > rgb[:, 2] + 0.1).sum()))      # red, not grey: damaged
         (now,) = [a for ax in fig.axes for a in ax.get_children() if a.get_gid() == "d_max now"]
         assert now.get_xdata()[-1] == pytest.approx(rec.time, abs=1e-9)   # history up to t
         titles.append(title)

@@ -117,9 +117,10 @@ def tiny_run_dir_without_field(rotating):
 
 
 def grey(rgba):
-    """Which faces are a neutral grey (r = g = b: the undamaged colours, shaded or not)."""
+    """Which faces have an undamaged colour (a grey, neutral or bluish: blue >= red, shaded
+    or not; every damaged colour has red > blue + 0.2)."""
     rgb = np.asarray(rgba)[:, :3]
-    return np.ptp(rgb, axis=1) < 1e-9
+    return rgb[:, 2] >= rgb[:, 0] - 1e-9
 
 
 def test_damage_maps_one_row_per_time_in_three_views(ruptured):
@@ -133,8 +134,7 @@ def test_damage_maps_one_row_per_time_in_three_views(ruptured):
     # (d = (0.3 g - 0.2) / 2 > 0), coloured, and the others grey; t = 0.6: all damaged
     at0, at1, at6 = surfaces[:3], surfaces[3:6], surfaces[6:]
     assert all(grey(c.get_facecolor()).all() for c in at0[:2])  # the squirmer hidden inside
-    cut = at0[2].get_facecolor()                                # the cutaway: the squirmer too
-    assert 0 < (~grey(cut)).sum() < 0.5 * len(cut)
+    assert grey(at0[2].get_facecolor()).all()                   # the cutaway, squirmer (blue)
     xy = at1[0].get_facecolor()               # from +z: damaged towards +x, undamaged towards -x
     assert 0 < (~grey(xy)).sum() < len(xy)
     assert not grey(at1[1].get_facecolor()).any()               # from +x: all damaged
@@ -162,7 +162,9 @@ def test_the_colour_scale_is_fitted_to_the_run(ruptured, rotating):
     c = scale.colours(np.array([0.0, 0.0, 0.0, 1e-6, 0.05, 0.0886]),
                       np.array([0.0, 0.5, 0.999, 1.0, 1.3, 1.9]))
     assert grey(c[:3]).all() and not grey(c[3:]).any()
-    assert c[0, 0] == pytest.approx(0.86, abs=0.01) and c[2, 0] == pytest.approx(0.50, abs=0.01)
+    assert np.ptp(c[0, :3]) == 0 and c[0, 0] == pytest.approx(0.86, abs=0.01)   # neutral
+    assert c[2, :3] == pytest.approx([0.42, 0.50, 0.62], abs=0.01)     # near the onset
+    assert (c[3:, 0] - c[3:, 2] > 0.2).all()
     assert c[0, 0] > c[1, 0] > c[2, 0]
     assert np.abs(c[3, :3] - c[2, :3]).max() > 0.3            # the least damage stands out
     assert c[5, 2] < c[4, 2] or c[5, 1] < c[4, 1]               # darker with more damage

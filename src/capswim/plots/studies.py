@@ -313,6 +313,16 @@ def damage_histories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | 
 _field_directions = field_directions
 
 
+def _switch_row(cfg: Mapping, t: np.ndarray) -> int | None:
+    """The first row at or after ``field.t_on`` where a field is switched on after the
+    start (None without a field, or with one on from the first row)."""
+    if config_value(cfg, "field.kind") not in ("static", "rotating"):
+        return None
+    t_on = float(config_value(cfg, "field.t_on") or 0.0)
+    rows = np.flatnonzero(t >= t_on)
+    return int(rows[0]) if rows.size and t_on > t[0] and rows[0] > 0 else None
+
+
 def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None = None,
                  out_dir: Path | str, stem: str = "trajectories", arrows: int = 8,
                  formats: Sequence[str] = FORMATS) -> list[Path]:
@@ -321,7 +331,8 @@ def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None
     Arrows show the orientation ``e`` at ``arrows`` instants of each run (and
     the field direction ``b``, dashed, where the run has a field on); the
     dotted circle is the undeformed capsule (radius ``capsule.radius``, at
-    the origin); a cross marks the start.
+    the origin); a cross marks the start and a diamond (``gid = "field on"``) the
+    position where the field switches on (``field.t_on`` after the start).
     """
     runs = _labelled_runs(run_dirs, labels)
     planes = [("x", "y"), ("x", "z"), ("y", "z")]
@@ -335,9 +346,13 @@ def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None
         radius = radius or config_value(cfg, "capsule.radius")
         picks = np.unique(np.linspace(0, len(ts["t"]) - 1, arrows).astype(int))
         b = field_directions(cfg, ts["t"][picks])
+        on = _switch_row(cfg, ts["t"])
         for ax, (a, c) in zip(axes.flat, planes):
             ax.plot(ts[a], ts[c], color=color, lw=1.2, label=label)
             ax.plot(ts[a][:1], ts[c][:1], marker="+", color=color, ms=9)
+            if on is not None:
+                ax.plot(ts[a][on], ts[c][on], marker="D", color=color, ms=6, mec="black",
+                        mew=0.5, gid="field on")
             if f"e{a}" in ts:
                 ax.quiver(ts[a][picks], ts[c][picks], ts[f"e{a}"][picks], ts[f"e{c}"][picks],
                           color=color, angles="xy", scale_units="xy", scale=1.2, width=0.006)

@@ -1,8 +1,8 @@
 """Damage maps: the membrane coloured by damage, seen along an axis or obliquely, on 2-d axes.
 
-The colour scale (:class:`DamageScale`) separates undamaged elements (neutral
-greys, darker as ``w_max / Y_D`` nears the onset 1, so that an undamaged run
-shows how close it came) from damaged ones (yellow to dark red, ``d`` from 0
+The colour scale (:class:`DamageScale`) separates undamaged elements (a neutral
+grey, darker and bluer as ``w_max / Y_D`` nears the onset 1, so that an
+undamaged run shows how close it came) from damaged ones (yellow to dark red, ``d`` from 0
 to ``d_top``, fitted to the run's ``d_max``); its colour bar marks the onset
 and the rupture level ``capsule.rupture_damage``. The damaged patch
 (``d > 0``) is outlined.
@@ -31,8 +31,10 @@ __all__ = ["DamageScale", "damage_scale", "VIEWS", "View", "oblique_view", "draw
            "damage_scale_bar", "w_ratio_of", "patch_edges", "UNDAMAGED_GREYS", "map_views",
            "draw_damage_maps", "run_scale", "orientation_at", "state_at", "draw_arrow"]
 
-#: Grey levels of an undamaged element at ``w_max / Y_D`` = 0 and just below 1.
-UNDAMAGED_GREYS = (0.86, 0.50)
+#: Colours of an undamaged element at ``w_max / Y_D`` = 0 (a neutral light grey) and just
+#: below 1 (a darker blue-grey): blue never exceeds red in them, and red exceeds blue by far
+#: in every damaged colour.
+UNDAMAGED_GREYS = ((0.86, 0.86, 0.86), (0.42, 0.50, 0.62))
 _DAMAGED = ("#fde725", "#f9a620", "#e8590c", "#b3001b", "#5c0011")   # d from 0+ to d_top
 _PATCH = "#00a5cf"                                                     # patch outline
 _SQUIRMER = "#3a6ea5"
@@ -65,10 +67,9 @@ class DamageScale:
         """The two-part colour map over ``(s + 1) / 2`` in [0, 1]: greys, then the damage."""
         from matplotlib.colors import LinearSegmentedColormap
 
-        g0, g1 = UNDAMAGED_GREYS
         from matplotlib.colors import to_rgb
 
-        stops = [(0.0, (g0,) * 3), (0.4999, (g1,) * 3)]
+        stops = [(0.0, UNDAMAGED_GREYS[0]), (0.4999, UNDAMAGED_GREYS[1])]
         stops += [(0.5 + 0.5 * k / (len(_DAMAGED) - 1), to_rgb(c)) for k, c in enumerate(_DAMAGED)]
         return LinearSegmentedColormap.from_list("capswim_damage", stops, N=512)
 
@@ -148,7 +149,7 @@ def _faces(points: np.ndarray, cells: np.ndarray):
 
 def _shade(rgba: np.ndarray, cos: np.ndarray) -> np.ndarray:
     out = np.array(rgba, dtype=float, copy=True)
-    out[:, :3] *= (0.55 + 0.45 * np.clip(cos, 0.0, 1.0))[:, None]
+    out[:, :3] *= (0.7 + 0.3 * np.clip(cos, 0.0, 1.0))[:, None]
     return out
 
 
@@ -278,8 +279,8 @@ def damage_scale_bar(fig, scale: DamageScale, *, ax=None, cax=None, ratio: bool 
     if scale.rupture <= top * (1 + 1e-9):
         s = scale.rupture / top
         cb.ax.axhline(s, color="black", lw=1.5, ls="--", gid="rupture level")
-        cb.ax.text(1.0, s, f" rupture\n d = {scale.rupture:g}", transform=cb.ax.get_yaxis_transform(),
-                   va="center", ha="left", fontsize=7)
+        cb.ax.text(-0.15, s, "rupture", transform=cb.ax.get_yaxis_transform(), va="center",
+                   ha="right", fontsize=7)
     else:
         cb.ax.set_title(f"rupture: d = {scale.rupture:g}\n(off scale)", fontsize=7,
                         gid="rupture level")
@@ -327,7 +328,8 @@ def draw_damage_maps(axes, snap: Mapping[str, Any], cfg: Mapping, scale: DamageS
         if view.cutaway:
             ax.set_xticks([])
             ax.set_yticks([])
-            ax.set_title(f"cutaway from elev {view.labels[0]}", fontsize=8, loc="right")
+            ax.text(0.5, -0.02, f"cutaway, seen from elev {view.labels[0]}", fontsize=8,
+                    ha="center", va="top", transform=ax.transAxes, gid="cutaway note")
     return out
 
 
