@@ -302,3 +302,14 @@ def test_critical_plot_labels_are_documented(tmp_path, monkeypatch):
     assert name == "critical" and undocumented_labels(fig) == []
     assert fig.axes[0].get_xlabel() == r"$Ca = \mu U_0 / G_s$"
     assert len(fig.axes[0].collections) == 3 and len(fig.axes[0].patches) == 1  # runs, bracket
+
+
+def test_a_one_parameter_strip_notes_each_case(client, tmp_path, monkeypatch):
+    plan = studies.parse_sweep({"vary": {"capsule.Ca": [0.05, 0.15]}})
+    studies.run_sweep(plan, tmp_path / "strip", client=client, runner=write_run, progress=False)
+    figs = captured(monkeypatch)
+    plots.phase_diagram(tmp_path / "strip")
+    ((name, fig),) = figs
+    notes = [a.get_text() for a in fig.axes[0].get_children() if a.get_gid() == "strip note"]
+    assert name == "phase_Ca" and notes == [r"$d_{max}$ = 0.18", r"$t_r$ = 4"]   # beta = -3
+    assert fig.axes[0].get_ylabel() == "" and fig.axes[0].get_xlabel() == r"$Ca = \mu U_0 / G_s$"

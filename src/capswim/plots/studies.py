@@ -179,7 +179,8 @@ def phase_diagram(sweep_dir: Path | str, *, x: str | None = None, y: str | None 
 
     ncols = min(3, len(points))
     nrows = math.ceil(len(points) / ncols)
-    fig, axes = new_figure(ncols, nrows, sharex=True, sharey=True)
+    fig, axes = new_figure(ncols, nrows, sharex=True, sharey=True,
+                           size=(4.8, 3.8) if y else (5.6, 2.0))
     docs = _critical_docs(sweep_dir, critical)
     seen_states, any_mark = set(), False
     for ax, (group, by_state) in zip(axes.flat, points.items()):
@@ -199,6 +200,9 @@ def phase_diagram(sweep_dir: Path | str, *, x: str | None = None, y: str | None 
                 else:
                     ax.errorbar([at], [mid], yerr=[[mid - lo], [hi - mid]], fmt="_", color="black",
                                 markersize=14, lw=2, capsize=4, zorder=4)
+        if y is None and xcats is None:
+            _annotate_strip(ax, [r for r in rows if tuple(r[k] for k in facets) == group], x)
+            ax.margins(x=0.1)
         if facets:
             ax.set_title(", ".join(f"${symbol(k)}$ = {v}" for k, v in zip(facets, group)),
                          fontsize=10)
@@ -230,6 +234,17 @@ def phase_diagram(sweep_dir: Path | str, *, x: str | None = None, y: str | None 
     fig.legend(handles=handles, loc="outside right upper", frameon=False)
     stem = f"phase_{x.rsplit('.', 1)[-1]}" + (f"_{y.rsplit('.', 1)[-1]}" if y else "")
     return save_figure(fig, (Path(out_dir) if out_dir else sweep_dir / io.PLOTS_DIR) / stem, formats)
+
+
+def _annotate_strip(ax, rows: Sequence[Mapping[str, Any]], x: str) -> None:
+    """Under each case of a one-parameter strip: its d_max, or its rupture time."""
+    for r in rows:
+        if r.get("status") != "completed" or r.get("d_max") is None:
+            continue
+        text = (f"$t_r$ = {float(r['t_rupture']):.3g}" if r.get("t_rupture") not in (None, "")
+                else f"$d_{{max}}$ = {float(r['d_max']):.2g}")
+        ax.annotate(text, (float(r[x]), 0.0), xytext=(0, -14), textcoords="offset points",
+                    ha="center", va="top", fontsize=8, gid="strip note")
 
 
 def critical_marks(docs: Iterable[Mapping[str, Any]], *, x: str, y: str | None,
@@ -298,8 +313,8 @@ def damage_histories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | 
     for level in sorted(levels):
         ax.axhline(level, color="#d62728", ls="--", lw=1)
     if levels:
-        ax.text(ax.get_xlim()[0], max(levels), " rupture", color="#d62728", va="bottom",
-                fontsize=9)
+        ax.text(ax.get_xlim()[1], max(levels), "rupture ", color="#d62728", va="bottom",
+                ha="right", fontsize=9)
     ax.set_xlabel(quantity_label("t"))
     ax.set_ylabel(quantity_label("d_max"))
     ax.set_ylim(-0.02, 1.05)
