@@ -313,3 +313,22 @@ def test_a_one_parameter_strip_notes_each_case(client, tmp_path, monkeypatch):
     notes = [a.get_text() for a in fig.axes[0].get_children() if a.get_gid() == "strip note"]
     assert name == "phase_Ca" and notes == [r"$d_{max}$ = 0.18", r"$t_r$ = 4"]   # beta = -3
     assert fig.axes[0].get_ylabel() == "" and fig.axes[0].get_xlabel() == r"$Ca = \mu U_0 / G_s$"
+
+
+def test_trajectories_mark_the_field_switch_only_where_a_field_acts(client, tmp_path, monkeypatch):
+    plan = studies.parse_sweep({"fixed": {"field.kind": "static", "field.t_on": 2.0},
+                                "vary": {"field.amplitude": [0, 30]}})
+    studies.run_sweep(plan, tmp_path / "field", client=client, runner=write_run, progress=False)
+    runs = sorted((tmp_path / "field" / "cases").iterdir())
+    assert [r.name for r in runs] == ["amplitude=0", "amplitude=30"]
+    figs = captured(monkeypatch)
+    plots.trajectories(runs, out_dir=tmp_path)
+    ((_, fig),) = figs
+    marks = [a for ax in fig.axes for a in ax.get_lines() if a.get_gid() == "field on"]
+    assert len(marks) == 3                                       # one per plane, A_m = 30 only
+    ts = io.read_timeseries(runs[1] / io.TIMESERIES_FILE)
+    k = int(np.flatnonzero(ts["t"] >= 2.0)[0])
+    assert (marks[0].get_xdata()[0], marks[0].get_ydata()[0]) == pytest.approx((ts["x"][k], ts["y"][k]))
+    # e arrows for both runs, b arrows (the field's) for A_m = 30 only
+    quivers = [c for c in fig.axes[0].collections if hasattr(c, "U")]
+    assert len(quivers) == 2 + 1

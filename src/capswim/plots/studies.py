@@ -202,7 +202,7 @@ def phase_diagram(sweep_dir: Path | str, *, x: str | None = None, y: str | None 
                                 markersize=14, lw=2, capsize=4, zorder=4)
         if y is None and xcats is None:
             _annotate_strip(ax, [r for r in rows if tuple(r[k] for k in facets) == group], x)
-            ax.margins(x=0.1)
+        ax.margins(0.1)
         if facets:
             ax.set_title(", ".join(f"${symbol(k)}$ = {v}" for k, v in zip(facets, group)),
                          fontsize=10)
@@ -328,14 +328,31 @@ def damage_histories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | 
 _field_directions = field_directions
 
 
+def _has_field(cfg: Mapping) -> bool:
+    """Whether a run's configuration has a field that acts (a kind and ``A_m > 0``)."""
+    return (config_value(cfg, "field.kind") in ("static", "rotating")
+            and float(config_value(cfg, "field.amplitude") or 0.0) > 0.0)
+
+
 def _switch_row(cfg: Mapping, t: np.ndarray) -> int | None:
     """The first row at or after ``field.t_on`` where a field is switched on after the
     start (None without a field, or with one on from the first row)."""
-    if config_value(cfg, "field.kind") not in ("static", "rotating"):
+    if not _has_field(cfg):
         return None
     t_on = float(config_value(cfg, "field.t_on") or 0.0)
     rows = np.flatnonzero(t >= t_on)
     return int(rows[0]) if rows.size and t_on > t[0] and rows[0] > 0 else None
+
+
+def _marker_handles():
+    """Legend entries of the marks that every run shares: start, field on, e and b."""
+    from matplotlib.lines import Line2D
+
+    return [Line2D([], [], ls="", marker="+", color="0.3", ms=9, label="start"),
+            Line2D([], [], ls="", marker="D", color="0.6", mec="black", mew=0.5, ms=6,
+                   label="field on ($t_{on}$)"),
+            Line2D([], [], color="0.3", lw=1.6, label="e (arrows)"),
+            Line2D([], [], color="0.3", lw=0.8, ls="--", alpha=0.6, label="b (thin arrows)")]
 
 
 def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None = None,
@@ -347,7 +364,8 @@ def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None
     the field direction ``b``, dashed, where the run has a field on); the
     dotted circle is the undeformed capsule (radius ``capsule.radius``, at
     the origin); a cross marks the start and a diamond (``gid = "field on"``) the
-    position where the field switches on (``field.t_on`` after the start).
+    position where the field switches on (``field.t_on`` after the start); a run
+    with ``field.amplitude = 0`` has no field drawn.
     """
     runs = _labelled_runs(run_dirs, labels)
     planes = [("x", "y"), ("x", "z"), ("y", "z")]
@@ -360,7 +378,7 @@ def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None
         cfg = run_config(run)
         radius = radius or config_value(cfg, "capsule.radius")
         picks = np.unique(np.linspace(0, len(ts["t"]) - 1, arrows).astype(int))
-        b = field_directions(cfg, ts["t"][picks])
+        b = field_directions(cfg, ts["t"][picks]) if _has_field(cfg) else None
         on = _switch_row(cfg, ts["t"])
         for ax, (a, c) in zip(axes.flat, planes):
             ax.plot(ts[a], ts[c], color=color, lw=1.2, label=label)
@@ -385,7 +403,8 @@ def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None
         ax.set_ylabel(quantity_label(c))
         ax.grid(True, alpha=0.3)
     if len(runs) <= MAX_LINES:
-        axes[0, 0].legend(fontsize=8, frameon=False, loc="best")
+        axes[0, 0].legend(handles=axes[0, 0].get_legend_handles_labels()[0] + _marker_handles(),
+                          fontsize=8, frameon=False, loc="best")
     return save_figure(fig, Path(out_dir) / stem, formats)
 
 
