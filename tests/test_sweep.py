@@ -480,8 +480,9 @@ def test_real_sweep_runs_every_case_once(reference):
     from capswim.plots import plot_directory
 
     paths = plot_directory(reference, out_dir=reference / "figs")
-    # no squirmer in this case: no trajectory figure
+    # no squirmer in this case: no trajectory figure; each case's membrane at its end
     assert sorted(p.name for p in paths) == ["damage_histories.pdf", "damage_histories.png",
+                                             "damage_maps.pdf", "damage_maps.png",
                                              "phase_Ca.pdf", "phase_Ca.png"]
 
 

@@ -178,7 +178,8 @@ def add_plot_parser(subparsers) -> argparse.ArgumentParser:
                    help="cases of a sweep for d_max(t), trajectories and damage fields "
                         "(default: up to 12 finished cases)")
     p.add_argument("--times", type=_times, metavar="T1,T2,...",
-                   help="draw the damage field on the membrane at these times (a_s/U0)")
+                   help="draw the damage maps of the membrane at these times (a_s/U0, within "
+                        "the run's snapshots)")
     p.add_argument("--critical", nargs="+", default=[], metavar="PATH",
                    help="critical.json files (or their folders) to draw on the phase diagram")
     p.add_argument("--out", metavar="FOLDER", help="where the figures go (default DIR/plots)")
@@ -223,10 +224,11 @@ def add_movie_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``capswim movie RUN_DIR`` on an argparse subparsers object."""
     p = subparsers.add_parser(
         "movie", help="a movie of a run: the capsule coloured by damage, the squirmer, the field",
-        description="Render one frame per snapshot of a run directory (the capsule coloured "
-                    "by element damage, the squirmer, its swimming direction e and the field "
-                    "direction b) and encode them as an MP4 (imageio-ffmpeg), or as a GIF "
-                    "where no ffmpeg encoder is present.")
+        description="Render one frame per snapshot of a run directory (the damage maps of the "
+                    "capsule in the (x, y), (y, z) and oblique views, the squirmer, its swimming "
+                    "direction e and the field direction b, with d_max(t) and the gap underneath) "
+                    "and encode them as an MP4 (imageio-ffmpeg), or as a GIF where no ffmpeg "
+                    "encoder is present.")
     p.add_argument("dir", metavar="RUN_DIR", help="a run directory with snapshots")
     p.add_argument("--every", type=_positive_int, default=1, metavar="K",
                    help="use every K-th snapshot (default 1: all)")

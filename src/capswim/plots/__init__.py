@@ -7,6 +7,8 @@
   (``capswim plot DIR``) for any directory;
 - :mod:`~capswim.plots.movie`: the movie of a run (:func:`write_movie`,
   ``capswim movie RUN_DIR``);
+- :mod:`~capswim.plots.surface`: the damage maps (the colour scale fitted to a
+  run, the (x, y), (y, z) and oblique cutaway views, the patch outline);
 - :mod:`~capswim.plots.drawing`: what they share (state styles, axis labels
   with units, figures and saving, the damage colours and view).
 """

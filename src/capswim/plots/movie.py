@@ -1,4 +1,4 @@
-"""Movies of a run: the capsule coloured by element damage, the squirmer, the field direction.
+"""Movies of a run: the damage maps of the capsule, the squirmer, e and b, and d_max(t) growing.
 
 :func:`write_movie` (``capswim movie RUN_DIR``) renders one frame per
 snapshot (every ``every``-th; frames = ceil(snapshots / every)), each a
@@ -10,8 +10,12 @@ so an interrupted render never leaves a truncated movie under its name.
 
 Frames read the run directory only (snapshots, ``config.toml``,
 ``timeseries.csv``), never live state. Units: lengths in a_s, time in
-a_s/U0 (docs/model.md section 1). Colours: :data:`~capswim.plots.drawing.DAMAGE_CMAP`
-from 0 to 1, as the damage figures.
+a_s/U0 (docs/model.md section 1). Colours: one
+:class:`~capswim.plots.surface.DamageScale` fitted to the run (its last
+snapshot's d_max) for every frame, and one set of views (those of the last
+snapshot), so that the patch is seen to grow. The quick demo (11 snapshots)
+gives 11 frames; one frame per output row needs a snapshot per row
+(``run.snapshot_interval = run.output_interval``).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Each ``*_figure(run_dir)`` returns a :class:`matplotlib.figure.Figure`
 built from ``config.toml``, ``summary.json``, ``timeseries.csv`` and the
 snapshots; :func:`plot_run` saves them all under ``plots/`` as PNG and PDF.
-:func:`damage_fields` draws the damage on the membrane at chosen times.
+:func:`damage_fields` draws the damage maps (:mod:`~capswim.plots.surface`) at chosen times.
 
 Lengths in squirmer radii a_s, time in a_s / U0 (docs/model.md section 1).
 """
@@ -207,9 +207,10 @@ def plot_run(run_dir: str | Path, *, out_dir: str | Path | None = None,
     """Make every figure the run directory has data for, under ``out_dir`` (default ``<run_dir>/plots/``).
 
     ``trajectory`` (needs the squirmer; capsule outlines at the snapshots
-    nearest ``times``, default first, middle and last), ``damage`` and
-    ``capsule`` (need the capsule), each as PNG and PDF. Returns the paths
-    written.
+    nearest ``times``, default first, middle and last), ``damage``
+    (``d_max(t)``) and ``capsule`` (the damage maps of the last snapshot,
+    :func:`capsule_figure`; both need the capsule), each as PNG and PDF.
+    Returns the paths written.
     """
     run_dir = Path(run_dir)
     if not (run_dir / io.CONFIG_FILE).is_file():
