@@ -183,7 +183,8 @@ def test_the_colour_bar_marks_onset_and_rupture(ruptured, rotating):
         assert mark.get_ydata()[0] == pytest.approx(0.9 if run is ruptured else 1.0)
     fig = plots.capsule_figure(ruptured)
     assert "ruptured" in fig._suptitle.get_text()
-    assert "undamaged" in plots.capsule_figure(rotating)._suptitle.get_text()
+    title = plots.capsule_figure(rotating)._suptitle.get_text()
+    assert "undamaged" in title and title.endswith(r"(largest $w_{max} / Y_D$ = 0.50)")
 
 
 @pytest.mark.parametrize("times, message", [

@@ -191,15 +191,20 @@ def capsule_figure(run_dir: str | Path, *, snapshot: int = -1) -> Figure:
     e = orientation_at(timeseries(run_dir), rec.time)
     draw_damage_maps(axes, snap, cfg, scale, e)
     damage_scale_bar(fig, scale, ax=list(axes), ratio=w_ratio_of(snap["capsule"], cfg) is not None)
-    fig.suptitle(_map_title(snap, scale), fontsize=11)
+    fig.suptitle(_map_title(snap, scale, cfg), fontsize=11)
     return fig
 
 
-def _map_title(snap: dict, scale) -> str:
+def _map_title(snap: dict, scale, cfg: dict) -> str:
+    """Time, state, d_max and damaged elements; undamaged: how close to the onset it came."""
     d = damage_of(snap["capsule"])
     state = state_at(float(d.max(initial=0.0)), scale.rupture)
-    return (f"Capsule at t = {snap['time']:.4g} a_s/U0: {state}, $d_{{max}}$ = "
-            f"{float(d.max(initial=0.0)):.3g}, {int((d > 0).sum())} of {d.size} elements damaged")
+    title = (f"Capsule at t = {snap['time']:.4g} a_s/U0: {state}, $d_{{max}}$ = "
+             f"{float(d.max(initial=0.0)):.3g}, {int((d > 0).sum())} of {d.size} elements damaged")
+    ratio = w_ratio_of(snap["capsule"], cfg)
+    if state == "undamaged" and ratio is not None:
+        title += f" (largest $w_{{max}} / Y_D$ = {float(ratio.max(initial=0.0)):.2f})"
+    return title
 
 
 def plot_run(run_dir: str | Path, *, out_dir: str | Path | None = None,
