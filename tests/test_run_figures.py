@@ -224,3 +224,22 @@ def test_every_axis_label_is_documented(ruptured, rotating):
         labelled = [ax for ax in fig.axes if ax.get_xlabel() and ax.get_ylabel()]
         assert labelled and undocumented_labels(fig) == []
     assert plots.damage_figure(ruptured).axes[0].get_xlabel() == r"$t$ ($a_s / U_0$)"
+
+
+def test_the_patch_outline_is_the_boundary_of_the_damaged_elements():
+    from capswim.plots.surface import patch_edges
+
+    mesh = icosphere(2, radius=4.0)
+    d = np.zeros(mesh.n_faces)
+    d[7] = 0.3
+    edges = patch_edges(mesh.faces, d)
+    assert sorted(map(tuple, edges)) == sorted(tuple(sorted(e)) for e in (
+        mesh.faces[7][[0, 1]], mesh.faces[7][[1, 2]], mesh.faces[7][[2, 0]]))
+    ring = np.flatnonzero(np.isin(mesh.faces, mesh.faces[7]).any(axis=1))   # 7 and round it
+    d[ring] = 0.1
+    edges = patch_edges(mesh.faces, d)
+    inner = {tuple(sorted(e)) for f in mesh.faces[ring] for e in (f[[0, 1]], f[[1, 2]], f[[2, 0]])}
+    counts = {e: sum(1 for f in mesh.faces[ring] if set(e) <= set(f)) for e in inner}
+    assert {tuple(e) for e in edges} == {e for e, n in counts.items() if n == 1}  # the rim only
+    assert len(patch_edges(mesh.faces, np.zeros(mesh.n_faces))) == 0
+    assert len(patch_edges(mesh.faces, np.ones(mesh.n_faces))) == 0
