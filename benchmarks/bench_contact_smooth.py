@@ -23,7 +23,7 @@ Usage (the state: any run with both bodies, e.g. the (4, 3) head-on stall
 --set capsule.Ca=0.05 --set repulsion.distance=sphere --set run.integrator=adaptive
 --set run.t_end=8 --out runs/stall43``)::
 
-    python benchmarks/bench_contact_smooth.py runs/stall43 [--laws nodes,surface,sphere]
+    python benchmarks/bench_contact_smooth.py runs/stall43 [--laws nodes,surface,sphere] [--set ...]
 """
 
 from __future__ import annotations
@@ -86,8 +86,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--laws", default="nodes,surface,sphere")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="change the run's configuration (e.g. numerics.max_subdivision=0)")
     args = ap.parse_args(argv)
-    config = load_config(args.run_dir / io.CONFIG_FILE)
+    config = load_config(args.run_dir / io.CONFIG_FILE, overrides=args.set)
     problem = stepper.make_problem(config)
     state0 = state_of(args.run_dir, problem)
     c, s = config.capsule, config.squirmer

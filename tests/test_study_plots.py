@@ -21,6 +21,7 @@ from capswim import plots
 from capswim.plots import studies as plot_studies
 from capswim.config import config_to_toml
 from capswim.mesh import icosphere
+from matplotlib.colors import to_rgb
 
 
 def state_of(ca: float, beta: float) -> tuple[str, float]:
@@ -104,6 +105,11 @@ def test_phase_points_put_each_case_under_its_state(sweep_dir):
 def test_phase_diagram_files(sweep_dir):
     paths = plots.phase_diagram(sweep_dir, x="capsule.Ca", y="squirmer.beta")
     assert [p.name for p in paths] == ["phase_Ca_beta.png", "phase_Ca_beta.pdf"]
+    # the default axes (the reference layout) keep the file name of the sweep's order, a
+    # name that scripts rely on
+    varied = [k.rsplit(".", 1)[-1] for k in plots.studies._sweep_rows(sweep_dir)[0][:2]]
+    default = plots.phase_diagram(sweep_dir)
+    assert [p.name for p in default] == [f"phase_{varied[0]}_{varied[1]}.{e}" for e in ("png", "pdf")]
     assert is_png(paths[0]) and is_pdf(paths[1])
     with pytest.raises(ValueError, match="--y field.omega: not a swept parameter"):
         plots.phase_diagram(sweep_dir, x="capsule.Ca", y="field.omega")
@@ -145,6 +151,7 @@ def test_phase_diagram_draws_a_critical_json_of_the_sweep_folder(sweep_dir, tmp_
     docs = plot_studies._critical_docs(sweep_dir, ())
     assert len(docs) == 1 and docs[0]["bracket"] == [0.0875, 0.0917]
     paths = plots.phase_diagram(sweep_dir, out_dir=tmp_path)
+    # Ca along x, theta along y, a panel per beta; the name is the sweep order's, as before
     assert paths[0].name == "phase_beta_Ca.png" and is_png(paths[0])
 
 
@@ -162,8 +169,12 @@ def test_view_looks_at_the_most_damaged_element():
 
 def test_damage_fields_histories_and_trajectories(sweep_dir, tmp_path):
     run = sweep_dir / "cases" / "beta=-3_Ca=0.15_theta_deg=30"
-    paths = plots.damage_fields(run, times=[0, 2.2, 9], out_dir=tmp_path)
+    paths = plots.damage_fields(run, times=[0, 2.2, 4], out_dir=tmp_path)
     assert is_png(paths[0]) and is_pdf(paths[1])
+    with pytest.raises(ValueError, match="--times: 9 is outside the run's snapshots; give times "
+                                         "from 0 to 4"):
+        plots.damage_fields(run, times=[0, 9], out_dir=tmp_path)
+    assert is_png(plots.damage_fields(run, times=[9], out_dir=tmp_path, strict=False)[0])
     with pytest.raises(ValueError, match="at least one time"):
         plots.damage_fields(run, times=[], out_dir=tmp_path)
     with pytest.raises(ValueError, match="no snapshots"):
@@ -192,6 +203,7 @@ def test_plot_directory_dispatches_on_the_kind_of_directory(sweep_dir, tmp_path)
                                        out_dir=tmp_path / "s")
     names = sorted(p.name for p in paths)
     assert names == sorted(f"{s}.{e}" for s in ("phase_beta_Ca", "damage_histories", "trajectories",
+                                                 "damage_maps",
                                                  "damage_field_beta=0_Ca=0.1_theta_deg=20")
                            for e in ("png", "pdf"))
     with pytest.raises(ValueError, match="--cases: no case nope"):
@@ -230,3 +242,99 @@ def test_phase_diagram_draws_each_bracket_as_the_interval_low_high(sweep_dir, tm
     assert len(spans) == 1, spans                  # one bracket in its panel, drawn as a segment
     (x0, y0), (x1, y1) = spans[0]
     assert (min(x0, x1), max(x0, x1)) == pytest.approx((0.11, 0.13)) and y0 == y1 == 3.0
+
+
+def captured(monkeypatch):
+    """The figures that the study plots save, in order, instead of files."""
+    figs = []
+
+    def keep(fig, base, formats=()):
+        figs.append((Path(base).name, fig))
+        return []
+    monkeypatch.setattr(plot_studies, "save_figure", keep)
+    return figs
+
+
+def test_study_figures_panels_symbols_and_labels(sweep_dir, tmp_path, monkeypatch):
+    from figure_runs import undocumented_labels
+
+    figs = captured(monkeypatch)
+    chosen = ["beta=-3_Ca=0.15_theta_deg=30", "beta=0_Ca=0.05_theta_deg=30",
+              "beta=3_Ca=0.1_theta_deg=20"]
+    plots.plot_sweep(sweep_dir, cases=chosen, out_dir=tmp_path)
+    by = dict(figs)
+    assert list(by) == ["phase_beta_Ca", "damage_histories", "trajectories", "damage_maps"]
+    # the phase diagram: one panel per beta, Ca along x and theta along y, one symbol per state
+    phase = [ax for ax in by["phase_beta_Ca"].axes if ax.get_visible()]
+    assert [ax.get_title() for ax in phase] == [r"$\beta$ = -3", r"$\beta$ = 0", r"$\beta$ = 3"]
+    assert phase[0].get_xlabel() == r"$Ca = \mu U_0 / G_s$"
+    assert phase[0].get_ylabel() == r"incidence angle $\theta$ (deg)"
+    _, rows = plot_studies._sweep_rows(sweep_dir)
+    for ax, beta in zip(phase, (-3, 0, 3)):
+        want = {s: sum(1 for r in rows if r["squirmer.beta"] == beta and r["state"] == s)
+                for s in ("undamaged", "damaged", "ruptured")}
+        dots = [c for c in ax.collections if len(c.get_facecolor()) and len(c.get_offsets())]
+        got = {s: sum(len(c.get_offsets()) for c in dots if c.get_facecolor()[0][:3].tolist()
+                      == list(to_rgb(plots.STATE_STYLE[s]["color"]))) for s in want}
+        assert got == want and sum(got.values()) == 6
+    # the damage maps: one row of three views per case, damaged elements coloured
+    maps = by["damage_maps"]
+    surfaces = [a for ax in maps.axes for a in ax.get_children() if a.get_gid() == "surface"]
+    assert len(surfaces) == 3 * len(chosen)
+    titles = [ax.get_title(loc="left") for ax in maps.axes if ax.get_title(loc="left")]
+    assert titles[0].startswith(r"$\beta$ = -3, $Ca$ = 0.15, $\theta$ = 30: ruptured at t = 4")
+    assert "undamaged at t = 4" in titles[1]
+    for name, fig in figs:
+        assert undocumented_labels(fig) == [], name
+    hist = by["damage_histories"].axes[0]
+    assert [t.get_text() for t in hist.get_legend().get_texts()][0] == \
+        r"$\beta$ = -3, $Ca$ = 0.15, $\theta$ = 30"
+
+
+def test_critical_plot_labels_are_documented(tmp_path, monkeypatch):
+    from figure_runs import undocumented_labels
+
+    crit = tmp_path / "crit"
+    crit.mkdir()
+    (crit / "critical.json").write_text(json.dumps({
+        "parameter": "capsule.Ca", "bracket": [0.1, 0.15], "status": "completed",
+        "runs": [{"name": "a", "capsule.Ca": 0.05, "state": "undamaged", "status": "completed"},
+                 {"name": "b", "capsule.Ca": 0.15, "state": "ruptured", "status": "completed"},
+                 {"name": "c", "capsule.Ca": 0.1, "state": "damaged", "status": "completed",
+                  "round": 1}]}))
+    figs = captured(monkeypatch)
+    plots.critical_plot(crit)
+    ((name, fig),) = figs
+    assert name == "critical" and undocumented_labels(fig) == []
+    assert fig.axes[0].get_xlabel() == r"$Ca = \mu U_0 / G_s$"
+    assert len(fig.axes[0].collections) == 3 and len(fig.axes[0].patches) == 1  # runs, bracket
+
+
+def test_a_one_parameter_strip_notes_each_case(client, tmp_path, monkeypatch):
+    plan = studies.parse_sweep({"vary": {"capsule.Ca": [0.05, 0.15]}})
+    studies.run_sweep(plan, tmp_path / "strip", client=client, runner=write_run, progress=False)
+    figs = captured(monkeypatch)
+    plots.phase_diagram(tmp_path / "strip")
+    ((name, fig),) = figs
+    notes = [a.get_text() for a in fig.axes[0].get_children() if a.get_gid() == "strip note"]
+    assert name == "phase_Ca" and notes == [r"$d_{max}$ = 0.18", r"$t_r$ = 4"]   # beta = -3
+    assert fig.axes[0].get_ylabel() == "" and fig.axes[0].get_xlabel() == r"$Ca = \mu U_0 / G_s$"
+
+
+def test_trajectories_mark_the_field_switch_only_where_a_field_acts(client, tmp_path, monkeypatch):
+    plan = studies.parse_sweep({"fixed": {"field.kind": "static", "field.t_on": 2.0},
+                                "vary": {"field.amplitude": [0, 30]}})
+    studies.run_sweep(plan, tmp_path / "field", client=client, runner=write_run, progress=False)
+    runs = sorted((tmp_path / "field" / "cases").iterdir())
+    assert [r.name for r in runs] == ["amplitude=0", "amplitude=30"]
+    figs = captured(monkeypatch)
+    plots.trajectories(runs, out_dir=tmp_path)
+    ((_, fig),) = figs
+    marks = [a for ax in fig.axes for a in ax.get_lines() if a.get_gid() == "field on"]
+    assert len(marks) == 3                                       # one per plane, A_m = 30 only
+    ts = io.read_timeseries(runs[1] / io.TIMESERIES_FILE)
+    k = int(np.flatnonzero(ts["t"] >= 2.0)[0])
+    assert (marks[0].get_xdata()[0], marks[0].get_ydata()[0]) == pytest.approx((ts["x"][k], ts["y"][k]))
+    # e arrows for both runs, b arrows (the field's) for A_m = 30 only
+    quivers = [c for c in fig.axes[0].collections if hasattr(c, "U")]
+    assert len(quivers) == 2 + 1

@@ -13,6 +13,8 @@
 #   sensitivity            (4, 3): repulsion distance, tolerance, alpha1, volume correction
 #   contact_43             (4, 3): the squirmer's true clearance, node-to-node against surface
 #   contact_53             (5, 3): the puller at Ca = 0.2, node-to-node against surface
+#   sphere_43              (4, 3): the sphere law's first contacts, neutral (Ca 0.1-0.4) and
+#                          puller (0.1-0.2)
 #   sensitivity_fixed      (4, 3): the fixed reference step and half of it (the costly part)
 #   fields                 (4, 3): static field on a pusher at Ca = 0.07, rotating fields
 #   bending                (4, 3): the bending schemes (fit, cotangent) on a pusher and a
@@ -124,6 +126,7 @@ for campaign in "$@"; do
         sensitivity) sweep "$HERE/sensitivity.toml" sensitivity ;;
         contact_43) sweep "$HERE/contact_43.toml" contact_43 ;;
         contact_53) sweep "$HERE/contact_53.toml" contact_53 ;;
+        sphere_43) sweep "$HERE/sphere_43.toml" sphere_43 ;;
         sensitivity_fixed) sweep "$HERE/sensitivity_fixed.toml" sensitivity_fixed ;;
         fields) sweep "$HERE/fields.toml" fields ;;
         bending) sweep "$HERE/bending.toml" bending ;;

@@ -31,6 +31,7 @@ The library is imported inside the handlers, so ``--help`` and
 from __future__ import annotations
 
 import argparse
+import math
 import logging
 import sys
 import warnings
@@ -158,6 +159,8 @@ def _times(text: str) -> list[float]:
         raise argparse.ArgumentTypeError(f"expected numbers such as 5,10,20, got {text!r}") from None
     if not values:
         raise argparse.ArgumentTypeError("expected at least one time")
+    if not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"expected finite numbers such as 5,10,20, got {text!r}")
     return values
 
 
@@ -175,7 +178,8 @@ def add_plot_parser(subparsers) -> argparse.ArgumentParser:
                    help="cases of a sweep for d_max(t), trajectories and damage fields "
                         "(default: up to 12 finished cases)")
     p.add_argument("--times", type=_times, metavar="T1,T2,...",
-                   help="draw the damage field on the membrane at these times (a_s/U0)")
+                   help="draw the damage maps of the membrane at these times (a_s/U0, within "
+                        "the run's snapshots)")
     p.add_argument("--critical", nargs="+", default=[], metavar="PATH",
                    help="critical.json files (or their folders) to draw on the phase diagram")
     p.add_argument("--out", metavar="FOLDER", help="where the figures go (default DIR/plots)")
@@ -220,15 +224,17 @@ def add_movie_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``capswim movie RUN_DIR`` on an argparse subparsers object."""
     p = subparsers.add_parser(
         "movie", help="a movie of a run: the capsule coloured by damage, the squirmer, the field",
-        description="Render one frame per snapshot of a run directory (the capsule coloured "
-                    "by element damage, the squirmer, its swimming direction e and the field "
-                    "direction b) and encode them as an MP4 (imageio-ffmpeg), or as a GIF "
-                    "where no ffmpeg encoder is present.")
+        description="Render one frame per snapshot of a run directory (the damage maps of the "
+                    "capsule in the (x, y), (y, z) and oblique views, the squirmer, its swimming "
+                    "direction e and the field direction b, with d_max(t) and the gap underneath) "
+                    "and encode them as an MP4 (imageio-ffmpeg), or as a GIF where no ffmpeg "
+                    "encoder is present.")
     p.add_argument("dir", metavar="RUN_DIR", help="a run directory with snapshots")
     p.add_argument("--every", type=_positive_int, default=1, metavar="K",
                    help="use every K-th snapshot (default 1: all)")
-    p.add_argument("--fps", type=_positive_float, default=10.0, metavar="F",
-                   help="frames per second (default 10)")
+    p.add_argument("--fps", type=_positive_float, default=None, metavar="F",
+                   help="frames per second (default 10, fewer, down to 2, so that a movie "
+                        "of few frames lasts 5 s)")
     p.add_argument("--out", metavar="FILE",
                    help="the movie, .mp4 or .gif (default RUN_DIR/plots/movie.mp4)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

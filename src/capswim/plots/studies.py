@@ -11,8 +11,10 @@ on what ``DIR`` is:
   ``times`` is given;
 - a sweep directory (``cases.csv``): the phase diagram of the final states
   over two swept parameters (one panel per value of the other swept
-  parameters), ``d_max(t)`` and trajectories of its cases, and damage fields
-  at ``times``;
+  parameters; Ca or omega_m along x by default), ``d_max(t)`` and
+  trajectories of its cases, the damage maps of each case at its end
+  (rupture) when it has at most :data:`MAX_MAPS` chosen cases, and damage
+  fields at ``times``;
 - a critical-search directory (``critical.json``): the states of its runs
   against the searched parameter with the bracket, and their ``d_max(t)``.
 
@@ -31,12 +33,14 @@ import numpy as np
 from .. import io
 from ..studies.results import RESULT_COLUMNS, read_results
 from .drawing import (FORMATS, MAX_LINES, STATE_STYLE, axis_label, colors, config_value,
-                      new_figure, run_config, save_figure, state_handles, state_of, symbol,
+                      new_figure, quantity_label, run_config, save_figure, state_handles,
+                      state_of, symbol,
                       timeseries, field_directions)
 from .run import damage_fields, plot_run
 
 __all__ = ["phase_points", "phase_diagram", "critical_marks", "damage_histories", "trajectories",
-           "critical_plot", "plot_sweep", "plot_directory"]
+           "critical_plot", "plot_sweep", "plot_directory", "default_axes", "case_label",
+           "final_damage_maps", "MAX_MAPS"]
 
 
 # ---------------------------------------------------------------------------
@@ -118,28 +122,49 @@ def phase_points(rows: Sequence[Mapping[str, Any]], *, x: str, y: str | None,
     return out
 
 
+#: Default abscissae and ordinates of a phase diagram, in order of preference (the reference
+#: work's layout: Ca, or the field's frequency, along x).
+X_PREFERENCE = ("capsule.Ca", "field.omega")
+Y_PREFERENCE = ("squirmer.theta_deg", "field.amplitude", "squirmer.beta")
+
+
+def default_axes(varied: Sequence[str], x: str | None, y: str | None) -> tuple[str, str | None]:
+    """The phase diagram's axes: ``x`` and ``y`` where given, else the first swept of
+    :data:`X_PREFERENCE` (else the first swept) and of :data:`Y_PREFERENCE` (else the
+    next swept); with one swept parameter, ``y`` None (a strip)."""
+    if x is None:
+        free = [k for k in varied if k != y] or list(varied)
+        x = next((k for k in X_PREFERENCE if k in free), free[0])
+    if y is None and len(varied) > 1:
+        free = [k for k in varied if k != x]
+        y = next((k for k in Y_PREFERENCE if k in free), free[0])
+    return x, y
+
+
 def phase_diagram(sweep_dir: Path | str, *, x: str | None = None, y: str | None = None,
                   critical: Iterable[Path | str] = (), out_dir: Path | str | None = None,
                   formats: Sequence[str] = FORMATS) -> list[Path]:
     """The final state of every case over two swept parameters.
 
-    x, y: ``section.key`` names among the swept ones (default the first two;
-    with one swept parameter, a strip over x). Each combination of the other
+    x, y: ``section.key`` names among the swept ones (default :func:`default_axes`:
+    Ca or omega_m along x, theta, A_m or beta along y; with one swept
+    parameter, a strip over x). Each combination of the other
     swept parameters gets its own panel. One marker shape and colour per
     state (:data:`STATE_STYLE`). The bracketed critical value of every
     ``critical.json`` found in the sweep directory (or its sub-folders, or
     given in ``critical``) whose searched parameter is x or y is drawn as an
     interval with its midpoint, in the panel and at the other coordinate its
     configuration has (:func:`critical_marks`). Returns the files written
-    (``plots/phase_<x>_<y>.png`` and ``.pdf``).
+    (``plots/phase_<x>_<y>.png`` and ``.pdf``; with the default axes the name
+    is that of the first two swept parameters in the sweep's order, as
+    before the reference layout became the default, so that scripts find it).
     """
     sweep_dir = Path(sweep_dir)
     varied, rows = _sweep_rows(sweep_dir)
     if not varied:
         raise ValueError(f"{sweep_dir}: cases.csv lists no swept parameter")
-    x = x or varied[0]
-    if y is None and len(varied) > 1:
-        y = next(k for k in varied if k != x)
+    named = (x, y) if x is not None else (varied[0], varied[1] if len(varied) > 1 else None)
+    x, y = default_axes(varied, x, y)
     for name, key in (("--x", x), ("--y", y)):
         if key is not None and key not in varied:
             raise ValueError(f"{name} {key}: not a swept parameter of this sweep; "
@@ -157,7 +182,8 @@ def phase_diagram(sweep_dir: Path | str, *, x: str | None = None, y: str | None 
 
     ncols = min(3, len(points))
     nrows = math.ceil(len(points) / ncols)
-    fig, axes = new_figure(ncols, nrows, sharex=True, sharey=True)
+    fig, axes = new_figure(ncols, nrows, sharex=True, sharey=True,
+                           size=(4.8, 3.8) if y else (5.6, 2.0))
     docs = _critical_docs(sweep_dir, critical)
     seen_states, any_mark = set(), False
     for ax, (group, by_state) in zip(axes.flat, points.items()):
@@ -177,6 +203,9 @@ def phase_diagram(sweep_dir: Path | str, *, x: str | None = None, y: str | None 
                 else:
                     ax.errorbar([at], [mid], yerr=[[mid - lo], [hi - mid]], fmt="_", color="black",
                                 markersize=14, lw=2, capsize=4, zorder=4)
+        if y is None and xcats is None:
+            _annotate_strip(ax, [r for r in rows if tuple(r[k] for k in facets) == group], x)
+        ax.margins(0.1)
         if facets:
             ax.set_title(", ".join(f"${symbol(k)}$ = {v}" for k, v in zip(facets, group)),
                          fontsize=10)
@@ -206,8 +235,20 @@ def phase_diagram(sweep_dir: Path | str, *, x: str | None = None, y: str | None 
         handles.append(Line2D([], [], color="black", marker="|", markersize=12, lw=2,
                               label="critical bracket, midpoint"))
     fig.legend(handles=handles, loc="outside right upper", frameon=False)
-    stem = f"phase_{x.rsplit('.', 1)[-1]}" + (f"_{y.rsplit('.', 1)[-1]}" if y else "")
+    nx, ny = named if named[0] is not None else (x, y)
+    stem = f"phase_{nx.rsplit('.', 1)[-1]}" + (f"_{ny.rsplit('.', 1)[-1]}" if ny else "")
     return save_figure(fig, (Path(out_dir) if out_dir else sweep_dir / io.PLOTS_DIR) / stem, formats)
+
+
+def _annotate_strip(ax, rows: Sequence[Mapping[str, Any]], x: str) -> None:
+    """Under each case of a one-parameter strip: its d_max, or its rupture time."""
+    for r in rows:
+        if r.get("status") != "completed" or r.get("d_max") is None:
+            continue
+        text = (f"$t_r$ = {float(r['t_rupture']):.3g}" if r.get("t_rupture") not in (None, "")
+                else f"$d_{{max}}$ = {float(r['d_max']):.2g}")
+        ax.annotate(text, (float(r[x]), 0.0), xytext=(0, -14), textcoords="offset points",
+                    ha="center", va="top", fontsize=8, gid="strip note")
 
 
 def critical_marks(docs: Iterable[Mapping[str, Any]], *, x: str, y: str | None,
@@ -276,10 +317,10 @@ def damage_histories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | 
     for level in sorted(levels):
         ax.axhline(level, color="#d62728", ls="--", lw=1)
     if levels:
-        ax.text(ax.get_xlim()[0], max(levels), " rupture", color="#d62728", va="bottom",
-                fontsize=9)
-    ax.set_xlabel(r"$t$ ($a_s / U_0$)")
-    ax.set_ylabel(r"$d_{max}$, largest element damage")
+        ax.text(ax.get_xlim()[1], max(levels), "rupture ", color="#d62728", va="bottom",
+                ha="right", fontsize=9)
+    ax.set_xlabel(quantity_label("t"))
+    ax.set_ylabel(quantity_label("d_max"))
     ax.set_ylim(-0.02, 1.05)
     ax.grid(True, alpha=0.3)
     if len(runs) <= MAX_LINES:
@@ -291,6 +332,33 @@ def damage_histories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | 
 _field_directions = field_directions
 
 
+def _has_field(cfg: Mapping) -> bool:
+    """Whether a run's configuration has a field that acts (a kind and ``A_m > 0``)."""
+    return (config_value(cfg, "field.kind") in ("static", "rotating")
+            and float(config_value(cfg, "field.amplitude") or 0.0) > 0.0)
+
+
+def _switch_row(cfg: Mapping, t: np.ndarray) -> int | None:
+    """The first row at or after ``field.t_on`` where a field is switched on after the
+    start (None without a field, or with one on from the first row)."""
+    if not _has_field(cfg):
+        return None
+    t_on = float(config_value(cfg, "field.t_on") or 0.0)
+    rows = np.flatnonzero(t >= t_on)
+    return int(rows[0]) if rows.size and t_on > t[0] and rows[0] > 0 else None
+
+
+def _marker_handles():
+    """Legend entries of the marks that every run shares: start, field on, e and b."""
+    from matplotlib.lines import Line2D
+
+    return [Line2D([], [], ls="", marker="+", color="0.3", ms=9, label="start"),
+            Line2D([], [], ls="", marker="D", color="0.6", mec="black", mew=0.5, ms=6,
+                   label="field on ($t_{on}$)"),
+            Line2D([], [], color="0.3", lw=1.6, label="e (arrows)"),
+            Line2D([], [], color="0.3", lw=0.8, ls="--", alpha=0.6, label="b (thin arrows)")]
+
+
 def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None = None,
                  out_dir: Path | str, stem: str = "trajectories", arrows: int = 8,
                  formats: Sequence[str] = FORMATS) -> list[Path]:
@@ -299,7 +367,9 @@ def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None
     Arrows show the orientation ``e`` at ``arrows`` instants of each run (and
     the field direction ``b``, dashed, where the run has a field on); the
     dotted circle is the undeformed capsule (radius ``capsule.radius``, at
-    the origin); a cross marks the start.
+    the origin); a cross marks the start and a diamond (``gid = "field on"``) the
+    position where the field switches on (``field.t_on`` after the start); a run
+    with ``field.amplitude = 0`` has no field drawn.
     """
     runs = _labelled_runs(run_dirs, labels)
     planes = [("x", "y"), ("x", "z"), ("y", "z")]
@@ -312,10 +382,14 @@ def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None
         cfg = run_config(run)
         radius = radius or config_value(cfg, "capsule.radius")
         picks = np.unique(np.linspace(0, len(ts["t"]) - 1, arrows).astype(int))
-        b = field_directions(cfg, ts["t"][picks])
+        b = field_directions(cfg, ts["t"][picks]) if _has_field(cfg) else None
+        on = _switch_row(cfg, ts["t"])
         for ax, (a, c) in zip(axes.flat, planes):
             ax.plot(ts[a], ts[c], color=color, lw=1.2, label=label)
             ax.plot(ts[a][:1], ts[c][:1], marker="+", color=color, ms=9)
+            if on is not None:
+                ax.plot(ts[a][on], ts[c][on], marker="D", color=color, ms=6, mec="black",
+                        mew=0.5, gid="field on")
             if f"e{a}" in ts:
                 ax.quiver(ts[a][picks], ts[c][picks], ts[f"e{a}"][picks], ts[f"e{c}"][picks],
                           color=color, angles="xy", scale_units="xy", scale=1.2, width=0.006)
@@ -329,12 +403,65 @@ def trajectories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None
             phi = np.linspace(0, 2 * np.pi, 200)
             ax.plot(radius * np.cos(phi), radius * np.sin(phi), ":", color="grey", lw=1)
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel(f"${a}$ ($a_s$)")
-        ax.set_ylabel(f"${c}$ ($a_s$)")
+        ax.set_xlabel(quantity_label(a))
+        ax.set_ylabel(quantity_label(c))
         ax.grid(True, alpha=0.3)
     if len(runs) <= MAX_LINES:
-        axes[0, 0].legend(fontsize=8, frameon=False, loc="best")
+        axes[0, 0].legend(handles=axes[0, 0].get_legend_handles_labels()[0] + _marker_handles(),
+                          fontsize=8, frameon=False, loc="best")
     return save_figure(fig, Path(out_dir) / stem, formats)
+
+
+#: A sweep's final damage maps are drawn for at most this many cases (one row each).
+MAX_MAPS = 6
+
+
+def final_damage_maps(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | None = None,
+                      out_dir: Path | str, stem: str = "damage_maps",
+                      formats: Sequence[str] = FORMATS) -> list[Path]:
+    """Where each run's membrane is damaged at its end (at rupture for a run that stopped
+    there): one row per run, the (x, y) and (y, z) views and the oblique cutaway of its
+    last snapshot (:func:`~capswim.plots.surface.draw_damage_maps`), on one colour scale
+    fitted to the largest damage of them all; the row's title gives the run's label,
+    state, ``d_max`` and time (``t_rupture`` where it ruptured). Runs without a
+    snapshot with a capsule are left out; nothing is written when none is left.
+    """
+    from matplotlib.figure import Figure
+
+    from .surface import damage_scale, damage_scale_bar, draw_damage_maps, orientation_at
+
+    rows = []
+    for run, label in _labelled_runs(run_dirs, labels):
+        recs = io.list_snapshots(run)
+        snap = io.read_snapshot(recs[-1].path) if recs else {}
+        if "capsule" in snap:
+            rows.append((run, label, snap))
+    if not rows:
+        return []
+    cfgs = [run_config(run) for run, _, _ in rows]
+    top = max(float(np.max(_damage(snap), initial=0.0)) for _, _, snap in rows)
+    scale = damage_scale(top, float(config_value(cfgs[0], "capsule.rupture_damage") or 0.9))
+    fig = Figure(figsize=(11.5, 3.5 * len(rows) + 0.4), layout="constrained")
+    axes = fig.subplots(len(rows), 3, squeeze=False)
+    for ax_row, (run, label, snap), cfg in zip(axes, rows, cfgs):
+        draw_damage_maps(ax_row, snap, cfg, scale, orientation_at(timeseries(run), snap["time"]))
+        ax_row[0].set_title(_final_title(run, label, snap), fontsize=10, loc="left")
+    damage_scale_bar(fig, scale, ax=list(axes.flat))
+    return save_figure(fig, Path(out_dir) / stem, formats)
+
+
+def _damage(snap: Mapping[str, Any]) -> np.ndarray:
+    from .drawing import damage_of
+
+    return damage_of(snap["capsule"])
+
+
+def _final_title(run: Path, label: str, snap: Mapping[str, Any]) -> str:
+    summary = io.read_json_if_present(run / io.SUMMARY_FILE) or {}
+    d = _damage(snap)
+    when = (f"ruptured at t = {summary['t_rupture']:.4g}" if summary.get("t_rupture") is not None
+            else f"{summary.get('state', 'no summary')} at t = {snap['time']:.4g}")
+    return f"{label}: {when}, $d_{{max}}$ = {d.max():.3g}, {int((d > 0).sum())} elements damaged"
 
 
 # ---------------------------------------------------------------------------
@@ -409,6 +536,12 @@ def _select_cases(sweep_dir: Path, rows: list[dict], names: Sequence[str] | None
     return done
 
 
+def case_label(row: Mapping[str, Any], varied: Sequence[str]) -> str:
+    """Legend text of a case: its swept values with their symbols (``$\\beta$ = -3, $Ca$ = 0.1``)."""
+    return ", ".join(f"${symbol(k)}$ = {row[k]:g}" if _numeric([row[k]]) else f"${symbol(k)}$ = {row[k]}"
+                     for k in varied)
+
+
 def plot_sweep(sweep_dir: Path | str, *, x: str | None = None, y: str | None = None,
                cases: Sequence[str] | None = None, times: Sequence[float] | None = None,
                critical: Iterable[Path | str] = (), out_dir: Path | str | None = None,
@@ -421,16 +554,18 @@ def plot_sweep(sweep_dir: Path | str, *, x: str | None = None, y: str | None = N
     chosen = _select_cases(sweep_dir, rows, cases)
     if chosen:
         dirs = [sweep_dir / io.CASES_DIR / r["name"] for r in chosen]
-        labels = [", ".join(f"{k.rsplit('.', 1)[-1]}={r[k]}" for k in varied) for r in chosen]
+        labels = [case_label(r, varied) for r in chosen]
         paths += damage_histories(dirs, labels=labels, out_dir=out, formats=formats)
         swimming = [(d, lab) for d, lab in zip(dirs, labels)
                     if config_value(run_config(d), "squirmer.enabled") is not False]
         if swimming:
             paths += trajectories([d for d, _ in swimming], labels=[lab for _, lab in swimming],
                                   out_dir=out, formats=formats)
+        if len(dirs) <= MAX_MAPS:
+            paths += final_damage_maps(dirs, labels=labels, out_dir=out, formats=formats)
         if times:
             for d in dirs:
-                paths += damage_fields(d, times=times, out_dir=out,
+                paths += damage_fields(d, times=times, out_dir=out, strict=False,
                                        stem=f"damage_field_{d.name}", formats=formats)
     return paths
 
@@ -449,7 +584,5 @@ def plot_directory(path: Path | str, *, x: str | None = None, y: str | None = No
                           out_dir=out_dir, formats=formats)
     if kind == "critical":
         return critical_plot(path, out_dir=out_dir, formats=formats)
-    paths = list(plot_run(path, out_dir=out_dir, times=times))
-    if times:
-        paths += damage_fields(path, times=times, out_dir=out_dir, formats=formats)
-    return paths
+    fields = damage_fields(path, times=times, out_dir=out_dir, formats=formats) if times else []
+    return list(plot_run(path, out_dir=out_dir, times=times)) + fields
