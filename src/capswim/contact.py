@@ -467,7 +467,7 @@ def sphere_repulsion_magnitude(r, *, alpha1: float, alpha2: float):
     r = np.asarray(r, dtype=np.float64)
     x = alpha2 * r
     small = np.abs(x) < 1e-8
-    safe = np.where(small, 1.0, x)
+    safe = np.minimum(np.where(small, 1.0, x), 700.0)     # beyond, F is 0 to any precision
     return alpha1 * np.where(small, 1.0 - 0.5 * x, safe / np.expm1(safe))
 
 
