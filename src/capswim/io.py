@@ -45,7 +45,7 @@ import numpy as np
 __all__ = [
     "RunDirectoryError",
     "CONFIG_FILE", "SUMMARY_FILE", "TIMESERIES_FILE", "TIMESERIES_COLUMNS_FILE", "CHECKPOINT_FILE",
-    "SNAPSHOT_DIR", "PLOTS_DIR", "LOG_FILE", "BODIES",
+    "SNAPSHOT_DIR", "PLOTS_DIR", "LOG_FILE", "LOCK_FILE", "BODIES",
     "SWEEP_FILE", "CASES_FILE", "RESULTS_FILE", "CRITICAL_FILE", "CASES_DIR", "RUNS_DIR",
     "atomic_write_text", "write_json", "read_json", "read_json_if_present", "json_safe",
     "create_run_directory",
@@ -70,6 +70,7 @@ CHECKPOINT_FILE = "checkpoint.npz"
 SNAPSHOT_DIR = "snapshots"
 PLOTS_DIR = "plots"
 LOG_FILE = "run.log"
+LOCK_FILE = ".capswim.lock"        # the writer's lock (capswim.locks): never part of the data
 BODIES = ("capsule", "squirmer")
 
 # the files of the studies' directories (capswim.studies), around run directories
@@ -159,8 +160,14 @@ def read_json_if_present(path: str | Path) -> Any:
 
 
 def _left_by_a_killed_first_write(out: Path) -> bool:
-    """Only the temporary ``.config.toml.tmp`` of a run killed during its very first write."""
-    return [p.name for p in out.iterdir()] == [_tmp_name(Path(CONFIG_FILE)).name]
+    """Only the temporary ``.config.toml.tmp`` of a run killed during its very first write
+    (and the lock file, which never counts)."""
+    return [p.name for p in out.iterdir() if p.name != LOCK_FILE] == [_tmp_name(Path(CONFIG_FILE)).name]
+
+
+def _holds_files(out: Path) -> bool:
+    """Whether the folder ``out`` holds anything besides the lock file."""
+    return any(p.name != LOCK_FILE for p in out.iterdir())
 
 
 def create_run_directory(out_dir: str | Path) -> Path:
@@ -178,7 +185,7 @@ def create_run_directory(out_dir: str | Path) -> Path:
     if out.exists() and not out.is_dir():
         raise RunDirectoryError(f"output directory {str(out)!r} exists and is not a directory; "
                                 f"choose another --out")
-    if out.is_dir() and any(out.iterdir()):
+    if out.is_dir() and _holds_files(out):
         if not _left_by_a_killed_first_write(out):
             raise RunDirectoryError(f"output directory {str(out)!r} exists and is not empty; "
                                     f"use --resume {out} to continue that run, or choose another --out")

@@ -73,7 +73,8 @@ def resume_config(config: Config | None, out: Path) -> Config:
     ``config.toml``, or ``config`` where it differs only in :data:`RESUMABLE_KEYS`
     (then written back); RunDirectoryError naming what is wrong otherwise."""
     if not (out / io.CONFIG_FILE).is_file():
-        if out.is_dir() and [p.name for p in out.iterdir()] == [f".{io.CONFIG_FILE}.tmp"]:
+        if out.is_dir() and [p.name for p in out.iterdir()
+                             if p.name != io.LOCK_FILE] == [f".{io.CONFIG_FILE}.tmp"]:
             raise io.RunDirectoryError(
                 f"cannot resume {str(out)!r}: the run was killed while writing its first file; "
                 f"nothing ran yet: start it again with --out {out}")

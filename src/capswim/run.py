@@ -51,7 +51,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import diagnostics, io, stepper, xdmf
+from . import diagnostics, io, locks, stepper, xdmf
 from .adaptive import loop_controller, loop_step, loop_summary, loop_work, step_size
 from .contact import node_distance_note
 from .kernels import check_backend
@@ -532,11 +532,15 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
     :class:`~capswim.config.ConfigError` (both ``ValueError``) on bad input.
     """
     wall_start = time.perf_counter()
+    lock = contextlib.ExitStack()        # one writer per run directory (capswim.locks)
     if resume:
         if out_dir is None:
             raise ValueError("out_dir: required with resume=True (the run directory to continue)")
         out = Path(out_dir)
-        cfg = resume_config(None if config is None else _as_config(config), out)
+        if out.is_dir():
+            lock.enter_context(locks.hold(out, "run directory"))
+        with _released_on_error(lock):
+            cfg = resume_config(None if config is None else _as_config(config), out)
     else:
         if config is None:
             raise ValueError("config: required unless resume=True")
@@ -544,10 +548,23 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         check_backend(cfg.numerics.backend, cfg.numerics.device)    # before the directory exists
         _check_work(cfg)
         out = io.create_run_directory(out_dir if out_dir is not None else _default_out_dir())
-        io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
-    with run_logger(out) as log, warnings_to(log):
+        lock.enter_context(locks.hold(out, "run directory"))
+        with _released_on_error(lock):
+            io.create_run_directory(out)     # still empty now that it is ours
+            io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
+    with lock, run_logger(out) as log, warnings_to(log):
         return _execute(cfg, out, resume=resume, progress=progress, field_protocol=field_protocol,
                         make_problem=make_problem, wall_start=wall_start, log=log)
+
+
+@contextlib.contextmanager
+def _released_on_error(lock: contextlib.ExitStack):
+    """Release ``lock`` when the block raises (bad input found before the run begins)."""
+    try:
+        yield
+    except BaseException:
+        lock.close()
+        raise
 
 
 def _execute(cfg: Config, out: Path, *, resume: bool, progress: bool,

@@ -22,7 +22,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from .. import io
+from .. import io, locks
 from ..errors import BracketError, CriticalRunFailed, SweepError
 from .execution import (RunPool, check_reusable, cuda_gpus, run_cases, n_workers,
                         open_client)
@@ -364,6 +364,40 @@ def _begun_values(out_dir: Path, label: str, job: Callable) -> list[float]:
     return found
 
 
+def check_critical_directory(out_dir: Path) -> None:
+    """Refuse to write a critical search into a run directory, a sweep directory or a
+    folder of other files (SweepError); an empty folder, a folder of an earlier search
+    (its ``critical.json``, its ``runs/``) or none at all is fine."""
+    if not out_dir.exists():
+        return
+    if not out_dir.is_dir():
+        raise SweepError(f"critical-search directory {str(out_dir)!r} exists and is not a "
+                         f"directory; choose another --out")
+    names = {p.name for p in out_dir.iterdir()}
+    if io.CONFIG_FILE in names or io.CHECKPOINT_FILE in names:
+        raise SweepError(f"{str(out_dir)!r} is a run directory, not a critical-search "
+                         f"directory; choose another --out")
+    if io.SWEEP_FILE in names or io.CASES_FILE in names or io.CASES_DIR in names:
+        raise SweepError(f"{str(out_dir)!r} is a sweep directory, not a critical-search "
+                         f"directory; choose another --out (a search beside a sweep's cases: "
+                         f"--out <sweep folder>/critical_<name>)")
+    leftovers = names - {io.CRITICAL_FILE, f".{io.CRITICAL_FILE}.tmp", io.RUNS_DIR, io.PLOTS_DIR,
+                         io.LOCK_FILE}
+    if leftovers:
+        raise SweepError(f"{str(out_dir)!r} exists and holds other files "
+                         f"({', '.join(sorted(leftovers)[:3])}), not a critical search; "
+                         f"choose another --out")
+    doc_path = out_dir / io.CRITICAL_FILE
+    doc = io.read_json_if_present(doc_path)
+    if doc_path.exists() and doc is not None and not isinstance(doc, dict):
+        raise SweepError(f"{str(doc_path)!r} is not a capswim critical.json (a JSON "
+                         f"{type(doc).__name__}, expected an object); delete it or choose "
+                         f"another --out")
+    runs = out_dir / io.RUNS_DIR
+    if runs.exists() and not runs.is_dir():
+        raise SweepError(f"{str(runs)!r} is not a directory; choose another --out")
+
+
 def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, high: float,
                   out_dir: Path | str, tol: float = 0.01, parallel: int | None = None,
                   param: str = "capsule.Ca", client=None, scheduler: str | None = None,
@@ -415,6 +449,7 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
         set_dotted(d, param, value)
         return config_from_dict(d, preset=preset)
 
+    check_critical_directory(out_dir)             # never into a run, a sweep or other files
     base_dict = config_to_dict(make(low))
     make(high)                                    # validate both ends before running
     done = _finished_search(out_dir / io.CRITICAL_FILE, param=param, criterion=criterion,
@@ -426,7 +461,8 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
 
     def save(status, message=None):
         path = out_dir / io.CRITICAL_FILE
-        if status == "failed" and (io.read_json_if_present(path) or {}).get("status") == "completed":
+        old = io.read_json_if_present(path)
+        if status == "failed" and isinstance(old, dict) and old.get("status") == "completed":
             return                  # a failed request never hides a finished search
         io.atomic_write_text(path, _critical_json(
             state["result"], param=param, low=low, high=high, tol=tol, status=status,
@@ -485,13 +521,16 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
             return [(values[n], rec["state"]) for n, rec in done.items()]
         return start, finished
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / io.RUNS_DIR).mkdir(exist_ok=True)
     with contextlib.ExitStack() as stack:
+        if client is None and scheduler is not None:     # a bad address: nothing written
+            client = stack.enter_context(open_client(scheduler, timeout=scheduler_timeout))
+        out_dir.mkdir(parents=True, exist_ok=True)
+        stack.enter_context(locks.hold(out_dir, "critical-search directory"))
+        check_critical_directory(out_dir)                # again, now that it is ours
+        (out_dir / io.RUNS_DIR).mkdir(exist_ok=True)
         if client is None:
-            gpus = cuda_gpus([make(low)]) if scheduler is None else None
-            client = stack.enter_context(open_client(scheduler, workers=workers, threads=threads,
-                                                     gpus=gpus, timeout=scheduler_timeout))
+            gpus = cuda_gpus([make(low)])
+            client = stack.enter_context(open_client(workers=workers, threads=threads, gpus=gpus))
         k = parallel if parallel is not None else n_workers(client)
         try:
             if schedule == "rounds":

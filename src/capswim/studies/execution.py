@@ -38,7 +38,7 @@ from typing import Any
 
 import tomli_w
 
-from .. import io
+from .. import io, locks
 from ..errors import SweepError
 from ..timing import LOG_REDRAW_EVERY, stderr_is_terminal
 from .plan import Case, SweepPlan
@@ -507,6 +507,9 @@ def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: s
     with contextlib.ExitStack() as stack:
         if client is None and scheduler is not None:     # a bad address: nothing written
             client = stack.enter_context(open_client(scheduler, timeout=scheduler_timeout))
+        out_dir.mkdir(parents=True, exist_ok=True)
+        stack.enter_context(locks.hold(out_dir, "sweep directory"))   # one sweep writes here
+        check_sweep_directory(plan, out_dir)             # again, now that it is ours
         write_plan(plan, out_dir)
         records: dict[str, dict] = {}
         jobs = {}
@@ -563,7 +566,8 @@ def check_sweep_directory(plan: SweepPlan, out_dir: Path) -> None:
     if (out_dir / io.CONFIG_FILE).exists() or (out_dir / io.CHECKPOINT_FILE).exists():
         raise SweepError(f"{str(out_dir)!r} is a run directory, not a sweep directory; "
                          f"choose another --out")
-    leftovers = {p.name for p in out_dir.iterdir()} - {io.CASES_DIR, f".{io.SWEEP_FILE}.tmp"}
+    leftovers = {p.name for p in out_dir.iterdir()} - {io.CASES_DIR, f".{io.SWEEP_FILE}.tmp",
+                                                       io.LOCK_FILE}
     if leftovers or any((out_dir / io.CASES_DIR).glob("*")):
         raise SweepError(f"{str(out_dir)!r} exists and holds other files "
                          f"({', '.join(sorted(leftovers)[:3]) or io.CASES_DIR}), not a sweep; "
