@@ -340,14 +340,23 @@ def _choice(*choices: str) -> _Key:
     return _Key("str", "one of " + ", ".join(repr(c) for c in choices), choices=choices)
 
 
-_POSITIVE = _float("> 0", lambda v: v > 0)
+#: Bounds of every scale of the model and the run (a modulus, a rate, a time, a
+#: tolerance, a strength, a radius in edge lengths): the computation multiplies a few
+#: of them with the geometry's lengths (LENGTH_RANGE) and their inverses, and inside
+#: [1e-50, 1e50] every such product (at most ~1e300) stays a finite float64, every
+#: quotient (G_s = 1 / Ca, E_b = bending / Ca, Y_D, Y_C, 1e-6 dt, tolerance * step)
+#: a normal one; outside them a value overflows to inf or divides by zero.
+SCALE_RANGE = (1e-50, 1e50)
+_LO, _HI = SCALE_RANGE
+_POSITIVE = _float(f"in [{_LO:g}, {_HI:g}]", lambda v: _LO <= v <= _HI)
 
 #: Allowed Gauss-Legendre points of the singular rule and depths of the
 #: adaptive subdivision (inclusive); capswim.quadrature.QuadratureSettings
 #: takes these ranges and the [numerics] defaults below (one home).
 SINGULAR_POINTS_RANGE = (2, 32)
 MAX_SUBDIVISION_RANGE = (0, 12)
-_NONNEGATIVE = _float(">= 0", lambda v: v >= 0)
+_NONNEGATIVE = _float(f"in [0, {_HI:g}]", lambda v: 0 <= v <= _HI)
+_SIGNED = _float(f"in [-{_HI:g}, {_HI:g}]", lambda v: -_HI <= v <= _HI)
 _FINITE = _float("any finite value")
 _BOOL = _Key("bool", "true or false")
 _MESH_LEVEL = _int_range(0, 7)
@@ -392,15 +401,17 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "radius": _LENGTH,
         "mesh_level": _MESH_LEVEL,
         "B1": _POSITIVE,
-        "beta": _FINITE,
+        "beta": _SIGNED,
         "theta_deg": _float("in [-90, 90]", lambda v: -90 <= v <= 90),
-        "position": _Key("vec3", "a list of 3 finite numbers", optional=True),
+        "position": _Key("vec3", f"a list of 3 finite numbers whose length is at most "
+                                 f"{LENGTH_RANGE[1]:g}",
+                         lambda v: math.hypot(*v) <= LENGTH_RANGE[1], optional=True),
         "orientation": _NONZERO_VEC,
     },
     "repulsion": {
         "alpha1": _NONNEGATIVE,
         "alpha2": _POSITIVE,
-        "cutoff": _POSITIVE,
+        "cutoff": _LENGTH,
         "distance": _choice("surface", "nodes"),
     },
     "field": {
@@ -408,11 +419,11 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "amplitude": _NONNEGATIVE,
         "direction": _NONZERO_VEC,
         "t_on": _FINITE,
-        "omega": _FINITE,
+        "omega": _SIGNED,
     },
     "flow": {
         "kind": _choice("none", "shear"),
-        "shear_rate": _FINITE,
+        "shear_rate": _SIGNED,
     },
     "run": {
         "dt": _POSITIVE,
@@ -423,7 +434,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "stop_on_rupture": _BOOL,
         "integrator": _choice("midpoint", "adaptive", "rkc"),
         "tolerance": _POSITIVE,
-        "dt_max": _Key("float", "> 0 (or unset: no cap)", lambda v: v > 0, optional=True),
+        "dt_max": _Key("float", f"in [{_LO:g}, {_HI:g}] (or unset: no cap)",
+                       lambda v: _LO <= v <= _HI, optional=True),
         "checkpoint_wall_interval": _POSITIVE,
     },
     "numerics": {
@@ -674,6 +686,8 @@ def _theta_limit(capsule_radius: float, squirmer_radius: float) -> float:
 # ---------------------------------------------------------------------------
 
 _BARE_WORD = re.compile(r"^[A-Za-z0-9_.+\-]+$")
+#: Characters no override may hold: every control character but the tab.
+_CONTROL = re.compile(r"[\x00-\x08\x0a-\x1f\x7f]")
 
 
 def parse_override(text: str) -> tuple[str, str, Any]:
@@ -686,6 +700,11 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     if not isinstance(text, str) or "=" not in text:
         raise ConfigError(f"bad override {text!r}: expected section.key=value, "
                           f"e.g. capsule.Ca=0.05")
+    control = _CONTROL.search(text)
+    if control:                        # TOML would read the rest as more keys, then drop them
+        raise ConfigError(f"bad override {text!r}: it holds the control character "
+                          f"{control.group()!r} (a newline?); one override is one line "
+                          f"section.key=value: give each key its own --set")
     lhs, raw = (part.strip() for part in text.split("=", 1))
     parts = lhs.split(".")
     if len(parts) != 2 or not all(parts):
@@ -694,6 +713,9 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     if not raw:
         raise ConfigError(f"bad override {text!r}: no value after '='")
     section, key = parts
+    if section == "preset":
+        raise ConfigError(f"bad override {text!r}: preset is not a section but the top-level "
+                          f"key that chooses the preset: use --preset (quick, paper)")
     _check_structure({section: {key: None}}, f"override {text!r}")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]

@@ -56,6 +56,22 @@ class WorkEstimate:
     step_seconds: float
 
 
+def _steps_by_cause(config: Config, *, t_start: float = 0.0) -> dict[str, float]:
+    """The steps from ``t_start`` to ``run.t_end`` by what asks for them: ``"run.dt"``
+    (``min(dt, dt_max)`` for the error-controlled integrators) and, for those, which
+    shorten a step to land on every output, snapshot and checkpoint time, one step more
+    per such time (``"run.output_interval"``, ...)."""
+    r = config.run
+    span = max(r.t_end - t_start, 0.0)
+    if r.integrator == "midpoint":
+        return {"run.dt": span / r.dt}
+    h = r.dt if r.dt_max is None else min(r.dt, r.dt_max)
+    out = {"run.dt_max" if h < r.dt else "run.dt": span / h}
+    for key in ("output_interval", "snapshot_interval", "checkpoint_interval"):
+        out[f"run.{key}"] = span / getattr(r, key)
+    return out
+
+
 def _nodes(level: int) -> int:
     """Nodes of the icosphere of subdivision level ``level`` (docs/model.md section 4)."""
     return 10 * 4 ** level + 2
@@ -64,7 +80,8 @@ def _nodes(level: int) -> int:
 def estimate_work(config: Config, *, t_start: float = 0.0) -> WorkEstimate:
     """The estimated steps, peak memory and one-core time of a run from ``t_start`` to ``run.t_end``."""
     r = config.run
-    remaining = max(r.t_end - t_start, 0.0) / r.dt
+    by_cause = _steps_by_cause(config, t_start=t_start)
+    remaining = by_cause.get("run.dt", by_cause.get("run.dt_max"))
     steps = math.ceil(remaining - 1e-6) if remaining < 1e18 else remaining
     n_c = _nodes(config.capsule.mesh_level) if config.capsule.enabled else 0
     n_s = _nodes(config.squirmer.mesh_level) if config.squirmer.enabled else 0
@@ -99,6 +116,18 @@ def check_work(config: Config, *, t_start: float = 0.0) -> str | None:
     """Refuse absurd work (:class:`ConfigError` with the estimate); a warning text for large work, else None."""
     w = estimate_work(config, t_start=t_start)
     r = config.run
+    causes = _steps_by_cause(config, t_start=t_start)
+    cause = max(causes, key=causes.get)
+    if sum(causes.values()) > MAX_STEPS and cause != "run.dt":
+        steps = sum(causes.values())
+        value = getattr(r, cause.split(".", 1)[1])
+        landing = cause != "run.dt_max"
+        raise ConfigError(
+            f"{cause} = {value!r} with run.integrator = {r.integrator!r} and run.t_end = "
+            f"{r.t_end!r} is {steps:.3g} steps"
+            + (" (a step lands on every such time)" if landing else "")
+            + f", more than the bound of {MAX_STEPS:.0e}: raise {cause}"
+            + (" or lower run.t_end" if landing else " or unset it"))
     if w.steps > MAX_STEPS:
         raise ConfigError(
             f"run.t_end = {r.t_end!r} with run.dt = {r.dt!r} is {w.steps:.3g} steps, more than "
