@@ -214,7 +214,38 @@ def set_dotted(d: dict, key: str, value: Any) -> None:
 def _check_key(where: str, key: Any) -> str:
     if not isinstance(key, str) or not re.fullmatch(r"[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)+", key):
         raise SweepError(f"{where}: keys are 'section.key' strings, got {key!r}")
+    if key.split(".", 1)[0] == "preset":
+        raise SweepError(f"{where}: {key!r}: preset is not a section; give the sweep's "
+                         f"top-level preset = \"...\" (or --preset)")
     return key
+
+
+def _same_value_key(value: Any) -> Any:
+    """What a value is to a configuration: 1 and 1.0 are one number (an integer is accepted
+    where a float is expected), true is not 1, lists compare element by element."""
+    if isinstance(value, bool):
+        return ("bool", value)
+    if isinstance(value, (int, float)):
+        return ("number", float(value))
+    if isinstance(value, (list, tuple)):
+        return ("list", tuple(_same_value_key(v) for v in value))
+    if isinstance(value, dict):
+        return ("table", tuple(sorted((k, _same_value_key(v)) for k, v in value.items())))
+    return (type(value).__name__, value)
+
+
+def _check_distinct(grid: Sequence[Mapping[str, Any]]) -> None:
+    """SweepError naming two cases that would run the same configuration (values that
+    differ only in type, such as 1 and 1.0, or a value listed twice)."""
+    seen: dict = {}
+    for params in grid:
+        k = tuple((key, _same_value_key(v)) for key, v in params.items())
+        if k in seen:
+            first = ", ".join(f"{key} = {v!r}" for key, v in seen[k].items())
+            again = ", ".join(f"{key} = {v!r}" for key, v in params.items())
+            raise SweepError(f"two cases of the sweep are the same run ({first} and {again}: "
+                             f"equal values, whatever their type); list each value once")
+        seen[k] = params
 
 
 def parse_set(item: str) -> tuple[str, Any]:
@@ -232,7 +263,8 @@ def _zip_groups(data: Any) -> list[dict]:
         return []
     groups = [data] if isinstance(data, dict) else data
     if not isinstance(groups, list) or not all(isinstance(g, dict) for g in groups):
-        raise SweepError("zip: expected a table [zip] or an array of tables [[zip]]")
+        raise SweepError(f"zip = {data!r} is not allowed: expected a table [zip] or an array "
+                         f"of tables [[zip]]")
     return groups
 
 
@@ -275,6 +307,18 @@ def parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
     """
     from ..config import ConfigError, config_from_dict
 
+    where = f"sweep file {source}: " if source else ""
+    if not isinstance(data, Mapping):
+        raise SweepError(f"{where}a sweep is a table of the keys {sorted(_TOP_KEYS)}, "
+                         f"got {type(data).__name__}")
+    for name, kind in (("fixed", "table"), ("vary", "table"), ("description", "string"),
+                       ("preset", "string")):
+        if name in data and not isinstance(data[name], dict if kind == "table" else str):
+            shown = repr(data[name])
+            raise SweepError(f"{where}{name} = {shown[:60]}{'...' if len(shown) > 60 else ''} "
+                             f"is not allowed: expected a {kind}"
+                             + (f' [{name}] of "section.key" = value entries' if kind == "table"
+                                else ""))
     unknown = set(data) - _TOP_KEYS
     if unknown:
         raise SweepError(f"unknown sweep key(s) {sorted(unknown)}; allowed: {sorted(_TOP_KEYS)}")
@@ -305,6 +349,7 @@ def parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
             varied.append(k)
     grid = _grid(vary, zips, None if yes else MAX_CASES)
     grid = [{k: c[k] for k in varied} for c in grid]
+    _check_distinct(grid)
     names = case_names(grid)
     cases, errors = [], {}
     for name, params in zip(names, grid):
