@@ -120,6 +120,18 @@ def _run_config(args: argparse.Namespace):
     return load_config(base, preset=args.preset, overrides=args.overrides)
 
 
+def _check_numba_threads() -> None:
+    """A run's threads are NUMBA_NUM_THREADS's: more than the cores is refused up front, as
+    ``--threads`` of a sweep is (:func:`capswim.work.check_threads`)."""
+    import os
+
+    from .work import check_threads
+
+    text = os.environ.get("NUMBA_NUM_THREADS", "").strip()
+    if text.isdigit() and int(text) > 0:
+        check_threads(int(text), threads_name="NUMBA_NUM_THREADS (the environment variable)")
+
+
 def _print_result(summary: dict, out_dir: Path) -> None:
     d_max = summary.get("d_max")
     print(f"run directory: {out_dir}")
@@ -134,6 +146,7 @@ def cmd_run(args: argparse.Namespace, *, make_problem: Callable | None = None) -
     """``capswim run``: 0 on success, 3 on a numerical failure; bad input raises."""
     from .run import RunFailed, run
 
+    _check_numba_threads()
     config = _run_config(args)
     out = args.resume if args.resume is not None else args.out
     try:
@@ -216,6 +229,15 @@ def _positive_float(text: str) -> float:
     return x
 
 
+def _fps(text: str) -> float:
+    """--fps: a number of frames per second that the encoders take (0.01 to 1000)."""
+    x = _positive_float(text)
+    if not 0.01 <= x <= 1000.0:
+        raise argparse.ArgumentTypeError(f"expected frames per second in [0.01, 1000], "
+                                         f"got {text!r}")
+    return x
+
+
 def add_movie_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``capswim movie RUN_DIR`` on an argparse subparsers object."""
     p = subparsers.add_parser(
@@ -227,8 +249,8 @@ def add_movie_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("dir", metavar="RUN_DIR", help="a run directory with snapshots")
     p.add_argument("--every", type=_positive_int, default=1, metavar="K",
                    help="use every K-th snapshot (default 1: all)")
-    p.add_argument("--fps", type=_positive_float, default=10.0, metavar="F",
-                   help="frames per second (default 10)")
+    p.add_argument("--fps", type=_fps, default=10.0, metavar="F",
+                   help="frames per second, in [0.01, 1000] (default 10)")
     p.add_argument("--out", metavar="FILE",
                    help="the movie, .mp4 or .gif (default RUN_DIR/plots/movie.mp4)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -250,6 +272,9 @@ def cmd_movie(args: argparse.Namespace, *, make_problem: Callable | None = None)
                        f"({type(exc).__name__}: {exc})") from None
     except ValueError as exc:            # a directory or option that cannot be used
         raise CliError(str(exc)) from None
+    except RuntimeError as exc:          # the encoder failed (its own lines said why)
+        raise CliError(f"cannot make a movie of {args.dir!r}: the encoder failed: "
+                       f"{_first_line(exc)}") from None
     print(path)
     return EXIT_OK
 
@@ -492,10 +517,17 @@ def _warning_to_log(message, category, filename, lineno, file=None, line=None) -
                                           filename, lineno)
 
 
+def _first_line(exc: BaseException) -> str:
+    """The first non-empty line of an exception's text (an encoder's adds its command)."""
+    lines = [ln for ln in str(exc).strip().splitlines() if ln.strip()]
+    return lines[0] if lines else type(exc).__name__
+
+
 def _os_error_message(exc: OSError) -> str:
-    """``cannot use 'FILE': reason`` for an OSError (a file that cannot be read or written)."""
+    """``cannot use 'FILE': reason`` for an OSError (a file that cannot be read or written),
+    on one line."""
     names = [n for n in (exc.filename, getattr(exc, "filename2", None)) if n is not None]
-    reason = exc.strerror or str(exc)
+    reason = exc.strerror or _first_line(exc)
     if names:
         return f"cannot use {' -> '.join(repr(str(n)) for n in names)}: {reason}"
     return f"input/output error: {reason}"

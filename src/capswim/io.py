@@ -50,7 +50,7 @@ __all__ = [
     "atomic_write_text", "write_json", "read_json", "read_json_if_present", "json_safe",
     "create_run_directory",
     "TIMESERIES_COLUMNS", "TimeseriesWriter", "read_timeseries", "read_timeseries_columns",
-    "truncate_timeseries",
+    "truncate_timeseries", "check_timeseries_rows",
     "SnapshotRecord", "snapshot_path", "write_snapshot", "read_snapshot", "list_snapshots",
     "remove_snapshots",
     "save_checkpoint", "load_checkpoint", "read_checkpoint", "Checkpoint", "CheckpointError",
@@ -342,6 +342,36 @@ def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
     return {c: data[:, i].copy() for i, c in enumerate(columns)}
 
 
+def check_timeseries_rows(path: str | Path, n_rows: int) -> None:
+    """RunDirectoryError naming the file and the line when one of the first ``n_rows``
+    rows of a time series (those a checkpoint counted) is not a complete row of numbers,
+    or when there are fewer rows; a missing file is left to the caller."""
+    path = Path(path)
+    if not path.is_file():
+        return
+    try:
+        header, body = _timeseries_lines(path)
+    except UnicodeDecodeError as exc:
+        raise RunDirectoryError(f"{str(path)!r} is not a capswim time series: not UTF-8 text "
+                                f"({exc.reason})") from None
+    columns = header.split(",")
+    if len(body) < n_rows:
+        raise RunDirectoryError(f"{str(path)!r} has {len(body)} rows but the checkpoint "
+                                f"counted {n_rows}: the run directory is damaged")
+    for number, line in enumerate(body[:n_rows], start=2):
+        cells = line.split(",")
+        if len(cells) != len(columns):
+            raise RunDirectoryError(f"{str(path)!r} line {number} has {len(cells)} values, its "
+                                    f"header {len(columns)}: the run directory is damaged")
+        for column, cell in zip(columns, cells):
+            try:
+                float(cell)
+            except ValueError:
+                raise RunDirectoryError(f"{str(path)!r} line {number}, column {column}: "
+                                        f"{cell[:40]!r} is not a number: the run directory "
+                                        f"is damaged") from None
+
+
 def truncate_timeseries(path: str | Path, n_rows: int) -> None:
     """Keep the header and the first ``n_rows`` rows of a time series (atomic rewrite)."""
     path = Path(path)
@@ -505,8 +535,8 @@ def save_checkpoint(path: str | Path, state: Any, bookkeeping: Mapping[str, Any]
     return path
 
 
-_CHECKPOINT_ADVICE = ("to start the run again from t = 0, delete that file and run "
-                      "'capswim run --resume DIR' (or start a new run with --out)")
+_CHECKPOINT_ADVICE = ("to start the run again from t = 0, delete that file and summary.json "
+                      "and run 'capswim run --resume DIR' (or start a new run with --out)")
 
 
 class CheckpointError(RunDirectoryError):
@@ -573,6 +603,7 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
             if kind != "array" and value.shape != ():
                 raise ValueError(f"state field {name} is not a scalar")
             fields[name] = _FROM_KIND[kind](value[()])
+            _check_field(name, kind, fields[name])
         fingerprint = meta.get("fingerprint")
         if fingerprint is not None and not isinstance(fingerprint, dict):
             raise ValueError("malformed fingerprint")
@@ -580,6 +611,19 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
         raise _bad_checkpoint(path, f"not a capswim checkpoint ({type(exc).__name__}: "
                                     f"{_first_line(exc)})") from None
     return Checkpoint(fields, book, fingerprint)
+
+
+def _check_field(name: str, kind: str, value: Any) -> None:
+    """ValueError naming a state field that is not a finite number (or array of them)."""
+    if kind == "float" and not math.isfinite(value):
+        raise ValueError(f"state field {name} = {value!r} is not finite")
+    if kind == "int" and value < 0:
+        raise ValueError(f"state field {name} = {value!r} is negative")
+    if kind == "array":
+        if value.dtype.kind not in "fiu":
+            raise ValueError(f"state field {name} holds {value.dtype} values, not numbers")
+        if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+            raise ValueError(f"state field {name} holds values that are not finite (NaN or inf)")
 
 
 def load_checkpoint(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:

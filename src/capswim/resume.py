@@ -7,13 +7,16 @@ it writes (:data:`RESUMABLE_KEYS`), never the physics or the numerics.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
 from typing import Any, Mapping
 
 from . import io
 from .config import DEFAULTS, Config, ConfigError, config_to_dict, config_to_toml, load_config
 
-__all__ = ["RESUMABLE_KEYS", "config_fingerprint", "fingerprint_changes", "resume_config"]
+__all__ = ["RESUMABLE_KEYS", "config_fingerprint", "fingerprint_changes", "resume_config",
+           "check_resumable", "check_bookkeeping"]
 
 
 def _config_differences(a: Config, b: Config) -> list[tuple[str, str]]:
@@ -68,10 +71,83 @@ def fingerprint_changes(stored: Mapping[str, Any], config: Config, out: Path) ->
     return [f"{k}: {stored.get(k)!r} -> {now.get(k)!r}" for k in changed]
 
 
-def resume_config(config: Config | None, out: Path) -> Config:
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+#: What a bookkeeping field of each declared type must hold (the annotation as text).
+_BOOK_TYPES = {
+    "int": ("an integer >= 0", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 0),
+    "float": ("a finite number", _is_number),
+    "float | None": ("a finite number or null", lambda v: v is None or _is_number(v)),
+    "dict": ("a table", lambda v: isinstance(v, dict)),
+    "tuple": ("a list of texts", lambda v: isinstance(v, (list, tuple))
+              and all(isinstance(x, str) for x in v)),
+}
+
+
+def check_bookkeeping(book: Mapping[str, Any], template: type, path: Path) -> None:
+    """CheckpointError naming the field of a checkpoint's bookkeeping whose value has not
+    the type the loop's record ``template`` (a dataclass) declares, or whose number is
+    not finite; the integrator's record (``work``) holds numbers or nulls."""
+    for f in dataclasses.fields(template):
+        if f.name not in book:
+            continue
+        rule = _BOOK_TYPES.get(str(f.type))
+        if rule is not None and not rule[1](book[f.name]):
+            raise io.CheckpointError(path, f"its bookkeeping field {f.name} = "
+                                           f"{book[f.name]!r} is not {rule[0]}")
+    for key, value in (book.get("work") or {}).items():
+        if not (value is None or _is_number(value)):
+            raise io.CheckpointError(path, f"its bookkeeping field work.{key} = {value!r} is "
+                                           f"not a finite number or null")
+
+
+def check_resumable(config: Config, out: Path, bookkeeping: type | None = None) -> None:
+    """Refuse (RunDirectoryError, before anything is written or computed) a resume of
+    ``out`` with ``config`` that cannot continue the run's data:
+
+    - a run whose ``checkpoint.npz`` is missing although its ``summary.json`` says it
+      ran (a resume would discard every output and start again from t = 0);
+    - a checkpoint that cannot be read, with state fields that are not finite or, given
+      the loop's record type ``bookkeeping``, a bookkeeping field of the wrong type;
+    - ``run.t_end`` below the time the checkpoint reached (``config.toml`` would then
+      disagree with the data);
+    - a ``timeseries.csv`` whose rows up to the checkpoint's count are not complete rows
+      of numbers.
+    """
+    path = out / io.CHECKPOINT_FILE
+    if not path.exists():
+        summary = io.read_json_if_present(out / io.SUMMARY_FILE)
+        if (out / io.SUMMARY_FILE).exists():
+            said = (f" (status {summary.get('status')!r} at t = {summary.get('t_end')!r})"
+                    if isinstance(summary, dict) else "")
+            raise io.RunDirectoryError(
+                f"cannot resume {str(out)!r}: its {io.CHECKPOINT_FILE} is missing, yet its "
+                f"{io.SUMMARY_FILE} records a run{said}; resuming would discard every output "
+                f"and start again from t = 0: restore the checkpoint, or to start again delete "
+                f"{io.SUMMARY_FILE} too (or start a new run with --out)")
+        return
+    cp = io.read_checkpoint(path)
+    if bookkeeping is not None:
+        check_bookkeeping(cp.bookkeeping, bookkeeping, path)
+    t = cp.fields.get("t")
+    if _is_number(t) and config.run.t_end < t:
+        raise io.RunDirectoryError(
+            f"cannot resume {str(out)!r} with run.t_end = {config.run.t_end!r}: the run has "
+            f"reached t = {t!r} (its {io.CHECKPOINT_FILE}); a resume can extend a run, not "
+            f"shorten it: give run.t_end >= {t!r}")
+    n_rows = cp.bookkeeping.get("n_rows")
+    if isinstance(n_rows, int) and not isinstance(n_rows, bool):
+        io.check_timeseries_rows(out / io.TIMESERIES_FILE, n_rows)
+
+
+def resume_config(config: Config | None, out: Path, *, bookkeeping: type | None = None) -> Config:
     """The configuration a ``--resume`` of ``out`` runs with: the directory's
     ``config.toml``, or ``config`` where it differs only in :data:`RESUMABLE_KEYS`
-    (then written back); RunDirectoryError naming what is wrong otherwise."""
+    (then written back); RunDirectoryError naming what is wrong otherwise, and
+    for a resume that could not continue the run's data (:func:`check_resumable`,
+    with the loop's record type ``bookkeeping``), before anything is written."""
     if not (out / io.CONFIG_FILE).is_file():
         if out.is_dir() and [p.name for p in out.iterdir()
                              if p.name != io.LOCK_FILE] == [f".{io.CONFIG_FILE}.tmp"]:
@@ -86,6 +162,7 @@ def resume_config(config: Config | None, out: Path) -> Config:
         raise io.RunDirectoryError(f"cannot resume {str(out)!r}: its {io.CONFIG_FILE} is "
                                    f"not valid: {exc}") from None
     if config is None:
+        check_resumable(stored, out, bookkeeping)
         return stored
     given = config
     diffs = _config_differences(given, stored)
@@ -94,6 +171,7 @@ def resume_config(config: Config | None, out: Path) -> Config:
         raise io.RunDirectoryError(f"cannot resume {str(out)!r} with a different configuration: "
                                    + "; ".join(refused) + f" (only {', '.join(RESUMABLE_KEYS)} "
                                    f"may change on resume)")
+    check_resumable(given if diffs else stored, out, bookkeeping)
     if diffs:             # e.g. a longer run.t_end: the directory's config.toml says so from now on
         io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(given))
         return given

@@ -540,7 +540,8 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         if out.is_dir():
             lock.enter_context(locks.hold(out, "run directory"))
         with _released_on_error(lock):
-            cfg = resume_config(None if config is None else _as_config(config), out)
+            cfg = resume_config(None if config is None else _as_config(config), out,
+                                bookkeeping=_Bookkeeping)
     else:
         if config is None:
             raise ValueError("config: required unless resume=True")

@@ -333,9 +333,11 @@ def _evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = 
             forces, w_nh = membrane.membrane_forces(cap.membrane, state.capsule_nodes,
                                                     shear_modulus=cap.shear_modulus, damage=d,
                                                     law=cap.law, skalak_C=cap.skalak_C)
+            parts = {"elastic": forces}          # what a non-finite load is blamed on
             if cap.bending_modulus > 0:
-                forces = forces + bending.bending_forces(mesh, bending_modulus=cap.bending_modulus,
-                                                         scheme=cap.bending_scheme)
+                parts["bending"] = bending.bending_forces(mesh, bending_modulus=cap.bending_modulus,
+                                                          scheme=cap.bending_scheme)
+                forces = forces + parts["bending"]
     if sq is not None:
         rot, centre = state.squirmer_rotation, state.squirmer_center
         s_nodes = sq.lab_nodes(centre, rot)
@@ -348,9 +350,10 @@ def _evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = 
                 rep = contact.repulsion(s_nodes, mesh, alpha1=rp.alpha1, alpha2=rp.alpha2,
                                         cutoff=rp.cutoff, distance=rp.distance)
                 forces = forces + rep.on_capsule
+                parts["repulsion"] = rep.on_capsule
                 force_ext = rep.on_squirmer.sum(axis=0)
                 torque_ext = torque_ext + np.cross(s_nodes - centre, rep.on_squirmer).sum(axis=0)
-            f_c = _load_density(forces, mesh, t)
+            f_c = _load_density(forces, mesh, t, parts, problem.config)
             u_ext = u_ext + quadrature.single_layer(
                 mesh, f_c, s_nodes, mu=MU, weights="mixed", settings=problem.settings,
                 reference=cap.reference, clock=clock, precision=problem.precision,
@@ -358,7 +361,7 @@ def _evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = 
         with clock.part("squirmer_solve"):
             sol = sq.solve(rot, u_external=u_ext, force=force_ext, torque=torque_ext)
     elif cap is not None:
-        f_c = _load_density(forces, mesh, t)
+        f_c = _load_density(forces, mesh, t, parts, problem.config)
     u_c = None
     if cap is not None:
         x = state.capsule_nodes
@@ -398,14 +401,31 @@ def _far(problem: Problem, which: str, centre, rot):
     return None if ff is None else getattr(ff, which)(centre, rot)
 
 
-def _load_density(forces: np.ndarray, mesh: Mesh, t: float) -> np.ndarray:
-    """``f_c = F_i / A_i`` with the mixed Voronoi areas (docs/model.md section 2)."""
+def _load_density(forces: np.ndarray, mesh: Mesh, t: float, parts=None, config=None) -> np.ndarray:
+    """``f_c = F_i / A_i`` with the mixed Voronoi areas (docs/model.md section 2); a
+    NumericalError naming the part of ``parts`` (name -> nodal forces) that is not finite."""
     f_c = forces / mesh.mixed_areas[:, None]
     if not np.all(np.isfinite(f_c)):
-        raise NumericalError(f"non-finite membrane load at t = {t:.6g} (a degenerate element, or "
-                             f"a kinked membrane where capsule.bending_scheme = 'fit' cannot fit "
-                             f"its surface)")
+        raise NumericalError(f"non-finite membrane load at t = {t:.6g}: "
+                             + _load_cause(parts or {}, config))
     return f_c
+
+
+def _load_cause(parts, config) -> str:
+    """Which part of the membrane load is not finite, in the words of its configuration keys."""
+    bad = [name for name, f in parts.items() if not np.all(np.isfinite(f))]
+    if config is None or not bad:
+        return "a degenerate element (a zero area)"
+    c, r = config.capsule, config.repulsion
+    why = {"elastic": f"the elastic forces (an element degenerate or inverted; "
+                      f"capsule.Ca = {c.Ca!r}, capsule.law = {c.law!r})",
+           "bending": f"the bending forces (capsule.bending = {c.bending!r}, "
+                      f"capsule.bending_scheme = {c.bending_scheme!r}"
+                      + (", which cannot fit a kinked membrane" if c.bending_scheme == "fit"
+                         else "") + ")",
+           "repulsion": f"the repulsion (repulsion.alpha1 = {r.alpha1!r}, repulsion.alpha2 = "
+                        f"{r.alpha2!r}: a squirmer node on or too near the membrane)"}
+    return "; ".join(why[name] for name in bad)
 
 
 def _remove_volume_change(mesh: Mesh, u: np.ndarray) -> np.ndarray:

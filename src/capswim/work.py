@@ -34,7 +34,7 @@ import os
 
 from .config import Config, ConfigError
 
-__all__ = ["WorkEstimate", "estimate_work", "check_work", "MAX_STEPS", "MAX_CORE_SECONDS",
+__all__ = ["WorkEstimate", "estimate_work", "check_work", "cores", "check_threads", "MAX_STEPS", "MAX_CORE_SECONDS",
            "WARN_CORE_SECONDS", "FLOPS"]
 
 MAX_STEPS = 10**8                      #: more steps than this are refused
@@ -159,3 +159,31 @@ def check_work(config: Config, *, t_start: float = 0.0) -> str | None:
         notes.append(f"the squirmer's dense matrix needs about {gb:.3g} GB of this machine's "
                      f"{ram / 1e9:.3g} GB")
     return "; ".join(notes) or None
+
+
+def cores() -> int:
+    """The cores this process may run on (its CPU affinity where the system tells it)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):       # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def check_threads(threads: int, workers: int | None = None, *, threads_name: str = "--threads",
+                  available: int | None = None, where: str = "this machine") -> None:
+    """ConfigError when ``threads`` per run (or ``workers`` runs of ``threads`` each) ask
+    for more cores than ``available`` (default: this machine's, :func:`cores`): more
+    threads than cores fail (Numba refuses a pool larger than its cores in a worker) or
+    only slow every run down, and more worker processes than cores start processes that
+    wait. ``threads_name`` names the option (``--threads``, ``NUMBA_NUM_THREADS``)."""
+    n = cores() if available is None else available
+    if threads > n:
+        raise ConfigError(f"{threads_name} = {threads} is more than the {n} cores of {where}: "
+                          f"expected at most {n}")
+    if workers is not None and workers > n:
+        raise ConfigError(f"--workers = {workers} is more than the {n} cores of {where}: "
+                          f"expected at most {n} (one run per core)")
+    if workers is not None and workers * threads > n:
+        raise ConfigError(f"--workers = {workers} with --threads = {threads} asks for "
+                          f"{workers * threads} cores, more than the {n} of {where}: expected "
+                          f"--workers x --threads <= {n}")

@@ -160,7 +160,18 @@ def _output_path(run_dir: Path, out: str | Path | None) -> Path:
     if path.is_dir() or not os.access(path.parent, os.W_OK):
         raise ValueError(f"--out: cannot write {str(path)!r} (a folder, or its folder is not "
                          f"writable)")
+    probe = path.parent / f".{path.stem}.write-test.tmp"    # root passes os.access (/proc)
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"--out: cannot write {str(path)!r}: {exc.strerror or exc}") from None
     return path
+
+
+#: Frames per second the encoders take: ffmpeg parses the rate as a fraction (1e300 is
+#: refused mid-stream), a GIF frame lasts at most 655.35 s (fps >= 0.01).
+FPS_RANGE = (0.01, 1000.0)
 
 
 def _writer(path: Path, fps: float):
@@ -186,8 +197,9 @@ def write_movie(run_dir: str | Path, *, every: int = 1, fps: float = 10.0,
 
     run_dir = Path(run_dir)
     records = movie_records(run_dir, every=every)
-    if not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
-        raise ValueError(f"--fps: expected a number > 0, got {fps!r}")
+    if not (isinstance(fps, (int, float)) and FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
+        raise ValueError(f"--fps: expected a number in [{FPS_RANGE[0]:g}, {FPS_RANGE[1]:g}] "
+                         f"(what the encoders take), got {fps!r}")
     path = _output_path(run_dir, out)
     if path.suffix.lower() == ".mp4" and not ffmpeg_available():
         path = path.with_suffix(".gif")

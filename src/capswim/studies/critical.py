@@ -24,10 +24,10 @@ from typing import Any
 
 from .. import io, locks
 from ..errors import BracketError, CriticalRunFailed, SweepError
-from .execution import (RunPool, check_reusable, cuda_gpus, run_cases, n_workers,
-                        open_client)
+from .execution import (RunPool, check_cluster_options, check_remote_threads, check_reusable,
+                        cuda_gpus, run_cases, n_workers, open_client)
 from .plan import Case, round_value, sanitise_name, set_dotted, format_value
-from .results import read_summary
+from .results import check_summary, read_summary
 
 __all__ = ["CRITERIA", "SCHEDULES", "CriticalResult", "critical_search", "eager_search",
            "eager_candidates", "find_critical"]
@@ -437,8 +437,10 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     :class:`CriticalRunFailed` when a run fails (its state is unknown).
     """
     from ..config import config_from_dict, config_to_dict
+    from ..work import check_work
 
     check_bracket(low, high, tol)                 # before any directory or cluster exists
+    check_cluster_options(client=client, scheduler=scheduler, workers=workers, threads=threads)
     check_criterion(criterion)
     check_schedule(schedule)
     out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
@@ -452,6 +454,12 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     check_critical_directory(out_dir)             # never into a run, a sweep or other files
     base_dict = config_to_dict(make(low))
     make(high)                                    # validate both ends before running
+    for end in (low, high):                       # the work bound each run applies, up front
+        check_work(make(end))
+    if (out_dir / io.RUNS_DIR).is_dir():
+        for run_dir in sorted((out_dir / io.RUNS_DIR).iterdir()):
+            if run_dir.is_dir():
+                check_summary(run_dir)
     done = _finished_search(out_dir / io.CRITICAL_FILE, param=param, criterion=criterion,
                             low=low, high=high, tol=tol, base=base_dict)
     if done is not None:
@@ -524,6 +532,7 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     with contextlib.ExitStack() as stack:
         if client is None and scheduler is not None:     # a bad address: nothing written
             client = stack.enter_context(open_client(scheduler, timeout=scheduler_timeout))
+            check_remote_threads(client, threads, scheduler)
         out_dir.mkdir(parents=True, exist_ok=True)
         stack.enter_context(locks.hold(out_dir, "critical-search directory"))
         check_critical_directory(out_dir)                # again, now that it is ours

@@ -43,10 +43,11 @@ from ..errors import SweepError
 from ..timing import LOG_REDRAW_EVERY, stderr_is_terminal
 from .plan import Case, SweepPlan
 from .progress import PROGRESS_READ_EVERY, count_running, redraw_due, simulated_progress
-from .results import read_summary, record, write_plan, write_results
+from .results import check_summary, read_summary, record, write_plan, write_results
 from .shutdown import quiet_local_cluster, quiet_worker
 
 __all__ = ["SweepResult", "RunPool", "thread_environment", "run_case", "open_client",
+           "check_cluster_options", "check_remote_threads", "check_sweep_work",
            "cuda_gpus", "n_workers", "run_cases", "check_reusable", "run_sweep"]
 
 if sys.version_info >= (3, 11):
@@ -225,10 +226,27 @@ def _handshake(address: str, timeout: float) -> None:
     probe.start()
     probe.join(timeout + 1.0)
     if probe.is_alive() or errors:
-        why = (f"{type(errors[0]).__name__}: {errors[0]}" if errors and not probe.is_alive()
-               else "no answer")
-        raise SweepError(f"the Dask scheduler at {address} did not answer within {timeout:g} s "
-                         f"(--scheduler-timeout): {why}")
+        exc = errors[0] if errors and not probe.is_alive() else None
+        raise SweepError(_handshake_failure(address, timeout, exc))
+
+
+def _handshake_failure(address: str, timeout: float, exc: BaseException | None) -> str:
+    """The one line that says how a Dask handshake with ``address`` failed: no answer in
+    time, a connection closed without a word, or an answer that is not Dask's."""
+    from distributed.comm import CommClosedError
+
+    if exc is None or isinstance(exc, (asyncio.TimeoutError, TimeoutError)) or (
+            isinstance(exc, OSError) and "Timed out" in str(exc)):
+        return (f"the Dask scheduler at {address} did not answer within {timeout:g} s "
+                f"(--scheduler-timeout)" + (f": {type(exc).__name__}" if exc else ""))
+    if isinstance(exc, (CommClosedError, ConnectionError, EOFError)):
+        return (f"the server at {address} accepted the connection and closed it without the "
+                f"Dask handshake: is a Dask scheduler listening there? (check the address "
+                f"and port)")
+    text = str(exc).strip().splitlines()
+    return (f"the server at {address} answered, but not as a Dask scheduler "
+            f"({type(exc).__name__}{': ' + text[0][:120] if text else ''}): check the "
+            f"address and port")
 
 
 def connect(scheduler: str, *, timeout: float = 10.0):
@@ -242,24 +260,31 @@ def connect(scheduler: str, *, timeout: float = 10.0):
     from distributed import Client
 
     address = _scheduler_address(scheduler)
-    if not address.startswith("inproc://"):
-        m = _ADDRESS.match(address)
-        if m is None or not 0 < int(m.group(2)) < 65536:
-            raise SweepError(f"--scheduler {scheduler!r}: malformed address {address!r}; "
-                             f"expected tcp://HOST:PORT (port 1-65535) or a scheduler JSON file")
-        host, port = m.group(1).strip("[]"), int(m.group(2))
-        try:
-            socket.create_connection((host, port), timeout=min(timeout, 5.0)).close()
-        except OSError as exc:
-            raise SweepError(f"cannot reach the Dask scheduler at {address}: "
-                             f"{exc.strerror or exc}") from None
-    if "://" not in address or address.startswith("tcp://"):     # tls/ws need security args
-        _handshake(address if "://" in address else f"tcp://{address}", timeout)
+    scheme = address.split("://", 1)[0] if "://" in address else "tcp"
+    if scheme == "inproc":
+        raise SweepError(f"--scheduler {scheduler!r}: an inproc:// address names a scheduler "
+                         f"inside one Python process, not one capswim can reach; give "
+                         f"tcp://HOST:PORT or a scheduler JSON file")
+    if scheme in ("tls", "wss"):
+        raise SweepError(f"--scheduler {scheduler!r}: a {scheme}:// scheduler needs Dask's TLS "
+                         f"security settings (certificates), which capswim does not take; give a "
+                         f"tcp:// or ws:// address, or run the study from a script with a "
+                         f"distributed.Client of your own (run_sweep(client=...))")
+    m = _ADDRESS.match(address)
+    if m is None or not 0 < int(m.group(2)) < 65536:
+        raise SweepError(f"--scheduler {scheduler!r}: malformed address {address!r}; "
+                         f"expected tcp://HOST:PORT (port 1-65535) or a scheduler JSON file")
+    host, port = m.group(1).strip("[]"), int(m.group(2))
+    try:
+        socket.create_connection((host, port), timeout=min(timeout, 5.0)).close()
+    except OSError as exc:
+        raise SweepError(f"cannot reach the Dask scheduler at {address}: "
+                         f"{exc.strerror or exc}") from None
+    _handshake(address if "://" in address else f"tcp://{address}", timeout)
     try:
         return Client(address, timeout=f"{timeout}s")
-    except (OSError, asyncio.TimeoutError, ValueError) as exc:
-        raise SweepError(f"the Dask scheduler at {address} did not answer within {timeout:g} s "
-                         f"(--scheduler-timeout): {type(exc).__name__}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - whatever the client says, one line
+        raise SweepError(_handshake_failure(address, timeout, exc)) from None
 
 
 @contextlib.contextmanager
@@ -500,13 +525,17 @@ def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: s
     :func:`capswim.run.run`; None: the stepper's); ``runner`` replaces
     ``capswim.run.run`` itself (see :func:`run_case`).
     """
+    check_cluster_options(client=client, scheduler=scheduler, workers=workers, threads=threads)
     out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
     check_sweep_directory(plan, out_dir)
     for case in plan.cases:
         check_reusable(case, out_dir / io.CASES_DIR / case.name)
+        check_summary(out_dir / io.CASES_DIR / case.name)
+    check_sweep_work(plan)
     with contextlib.ExitStack() as stack:
         if client is None and scheduler is not None:     # a bad address: nothing written
             client = stack.enter_context(open_client(scheduler, timeout=scheduler_timeout))
+            check_remote_threads(client, threads, scheduler)
         out_dir.mkdir(parents=True, exist_ok=True)
         stack.enter_context(locks.hold(out_dir, "sweep directory"))   # one sweep writes here
         check_sweep_directory(plan, out_dir)             # again, now that it is ours
@@ -540,6 +569,61 @@ def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: s
                       initial=reused, total=len(plan.cases), threads=threads,
                       runner=runner, retry_failed=retry_failed, make_problem=make_problem)
     return SweepResult(out_dir=out_dir, records=dict(records), reused=reused)
+
+
+def check_cluster_options(*, client, scheduler: str | None, workers: int | None,
+                          threads: int) -> None:
+    """Refuse up front (ConfigError, SweepError) cluster options that cannot be honoured:
+    on a local cluster more ``threads`` per run or ``workers`` (times ``threads``) than
+    this machine's cores (:func:`capswim.work.check_threads`); ``workers`` with an
+    external ``scheduler`` (whose workers are its own: the option would be ignored)."""
+    from ..work import check_threads
+
+    if not (isinstance(threads, int) and threads >= 1):
+        raise SweepError(f"--threads = {threads!r} is not allowed: expected an integer >= 1")
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise SweepError(f"--workers = {workers!r} is not allowed: expected an integer >= 1")
+    if scheduler is not None and workers is not None:
+        raise SweepError(f"--workers = {workers} is not allowed with --scheduler: it sizes the "
+                         f"local cluster, and the scheduler's workers are its own (start as many "
+                         f"as you need there)")
+    if client is None and scheduler is None:
+        check_threads(threads, workers)
+
+
+def check_remote_threads(client, threads: int, scheduler: str) -> None:
+    """ConfigError when ``threads`` per run is more than the cores of the smallest worker
+    of an external cluster (every run there would fail as it sets its threads)."""
+    from ..work import check_threads, cores
+
+    try:
+        counts = client.run(cores)
+    except Exception:  # noqa: BLE001 - a cluster that cannot tell: the runs will say
+        return
+    if counts:
+        check_threads(threads, available=min(counts.values()),
+                      where=f"the smallest worker of the Dask scheduler at {scheduler}")
+
+
+def check_sweep_work(plan: SweepPlan) -> None:
+    """ConfigError before anything runs when the work bound (:func:`capswim.work.check_work`,
+    which each run applies) refuses cases of the sweep, naming them (the first three)."""
+    from ..config import ConfigError
+    from ..work import check_work
+
+    refused = {}
+    for case in plan.cases:
+        try:
+            check_work(case.config)
+        except ConfigError as exc:
+            refused.setdefault(str(exc), []).append(case.name)
+    if refused:
+        n = sum(len(v) for v in refused.values())
+        every = "every case" if n == len(plan.cases) else f"{n} of its {len(plan.cases)} cases"
+        lines = [f"case {', '.join(names[:3])}{' ...' if len(names) > 3 else ''}: {msg}"
+                 for msg, names in refused.items()]
+        raise ConfigError(f"the work bound refuses {every} of the sweep, no case was run: "
+                          + "; ".join(lines[:3]))
 
 
 def check_sweep_directory(plan: SweepPlan, out_dir: Path) -> None:

@@ -29,7 +29,7 @@ import tomli_w
 from .. import io
 from .plan import SweepPlan, format_value
 
-__all__ = ["RESULT_COLUMNS", "read_summary", "read_results", "write_plan", "write_results",
+__all__ = ["RESULT_COLUMNS", "read_summary", "check_summary", "read_results", "write_plan", "write_results",
            "drift_warnings", "simulated_time"]
 
 #: Columns of results.csv after the name and the varied parameters.
@@ -38,8 +38,35 @@ RESULT_COLUMNS = ("state", "d_max", "t_rupture", "t_end", "steps", "min_gap",
 
 
 def read_summary(run_dir: Path | str) -> dict | None:
-    """The ``summary.json`` of a run directory, or None when there is none (yet)."""
-    return io.read_json_if_present(Path(run_dir) / io.SUMMARY_FILE)
+    """The ``summary.json`` of a run directory, or None when there is none (yet), or it
+    is unreadable or not a JSON object (:func:`check_summary` refuses that up front)."""
+    doc = io.read_json_if_present(Path(run_dir) / io.SUMMARY_FILE)
+    return doc if isinstance(doc, dict) else None
+
+
+#: The fields of a summary.json that a study reads to decide what to do, and their types.
+_SUMMARY_FIELDS = {"status": (str,), "state": (str,), "failure_reason": (str,)}
+
+
+def check_summary(run_dir: Path | str) -> None:
+    """SweepError naming the file and the field when a run's ``summary.json`` is valid
+    JSON but not a capswim summary (not an object, or a field a study reads of another
+    type); a missing or undecodable one is left alone (the run is resumed)."""
+    from ..errors import SweepError
+
+    path = Path(run_dir) / io.SUMMARY_FILE
+    doc = io.read_json_if_present(path)
+    if doc is None:
+        return
+    if not isinstance(doc, dict):
+        raise SweepError(f"{str(path)!r} is not a capswim summary: a JSON "
+                         f"{type(doc).__name__}, expected an object; delete it to run that "
+                         f"case again (from its checkpoint)")
+    for field, types in _SUMMARY_FIELDS.items():
+        value = doc.get(field)
+        if value is not None and not isinstance(value, types):
+            raise SweepError(f"{str(path)!r}: field {field} = {value!r} is not a text; delete "
+                             f"the file to run that case again (from its checkpoint)")
 
 
 def simulated_time(run_dir: Path | str) -> float | None:
