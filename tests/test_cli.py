@@ -86,7 +86,7 @@ def test_bad_input_exits_2(capsys, tmp_path, fake):
     assert_bad_input(*cli(capsys, "run", "--set", "capsule.ca=0.1")[::2],
                      "override 'capsule.ca=0.1': unknown key capsule.ca (did you mean 'Ca'?)")
     assert_bad_input(*cli(capsys, "run", "--set", "capsule.Ca=-1")[::2],
-                     "capsule.Ca = -1 is not allowed: expected > 0")
+                     "capsule.Ca = -1 is not allowed: expected in [1e-50, 1e+50]")
     assert_bad_input(*cli(capsys, "run", str(tmp_path / "nope.toml"))[::2], "cannot read config file")
     bad = tmp_path / "bad.toml"
     bad.write_text("[capsule\n")

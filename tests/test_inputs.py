@@ -104,7 +104,8 @@ def copy_of(run_dir, tmp_path, name="copy"):
     ("squirmer.orientation=[1e300, 1e300, 0]", ["squirmer.orientation", "length is in"]),
     ("field.direction=[1e-300, 0, 0]", ["field.direction", "length is in [1e-100, 1e+100]"]),
     ("field.direction=[0, 1e300, 1e300]", ["field.direction", "length is in"]),
-    ("squirmer.position=[1e300, 0, 0]", ["squirmer.position", "fit inside the capsule"]),
+    ("squirmer.position=[1e300, 0, 0]", ["squirmer.position", "length is at most 1e+06"]),
+    ("squirmer.position=[3, 0, 0]", ["squirmer.position", "fit inside the capsule"]),
 ])
 def test_norms_that_under_or_overflow_are_refused(capsys, tmp_path, override, fragments):
     status, _, err = cli(capsys, "run", "--set", override, "--out", tmp_path / "r", "--quiet")
@@ -143,21 +144,21 @@ def test_capsule_too_small_is_blamed_on_the_radius_not_theta(capsys, tmp_path):
 
 
 def test_a_finite_key_says_a_finite_number_once(capsys, tmp_path):
-    status, _, err = cli(capsys, "run", "--set", "squirmer.beta=nan", "--out", tmp_path / "r")
-    assert_error(status, err, "squirmer.beta = nan is not allowed: expected a finite number")
+    status, _, err = cli(capsys, "run", "--set", "field.t_on=nan", "--out", tmp_path / "r")
+    assert_error(status, err, "field.t_on = nan is not allowed: expected a finite number")
     assert "any finite value" not in err and err.strip().endswith("a finite number")
 
 
 def test_exit_3_has_one_line_and_no_runtime_warning(capsys, tmp_path):
-    # a membrane so soft (Ca = 1e-300) that the first step blows up: exit 3, numpy's
-    # overflow warnings go to run.log, stderr holds the one-line reason only
+    # a membrane so stiff (Ca = 1e-50, the smallest allowed) that the first step blows up:
+    # exit 3, numpy's overflow warnings go to run.log, stderr holds the one-line reason only
     out = tmp_path / "r"
-    status, stdout, err = cli(capsys, "run", *TINY_CAPSULE, "--set", "capsule.Ca=1e-300",
+    status, stdout, err = cli(capsys, "run", *TINY_CAPSULE, "--set", "capsule.Ca=1e-50",
                               "--out", out)
     assert status == EXIT_NUMERICAL and stdout == "", err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("capswim: numerical failure: unstable step")
-    assert "RuntimeWarning" in (out / "run.log").read_text()
+    assert "RuntimeWarning" not in err and "numerical failure" in (out / "run.log").read_text()
 
 
 # ---------------------------------------------------------------------------
@@ -252,8 +253,10 @@ def test_a_damaged_checkpoint_in_a_real_process(tmp_path, finished_run):
     res = capswim_process("run", "--resume", run_dir, "--quiet")
     assert res.returncode == EXIT_BAD_INPUT and "Traceback" not in res.stderr
     assert res.stderr.strip().splitlines() == [res.stderr.strip()]        # one line
-    # the advice works: without the checkpoint the run starts again from t = 0
+    # the advice works: without the checkpoint and the summary the run starts again from t = 0
+    assert "delete that file and summary.json" in res.stderr
     (run_dir / io.CHECKPOINT_FILE).unlink()
+    (run_dir / io.SUMMARY_FILE).unlink()
     with mock.patch.object(capswim.plots, "plot_run", lambda run_dir: []):
         assert main(["run", "--resume", str(run_dir), "--quiet"]) == EXIT_OK
     assert json.loads((run_dir / io.SUMMARY_FILE).read_text())["steps"] == 2
@@ -331,9 +334,9 @@ def test_a_directory_left_by_a_kill_in_its_first_write_is_reused(capsys, tmp_pat
 # ---------------------------------------------------------------------------
 
 def test_absurd_step_counts_are_refused_with_the_estimate(capsys, tmp_path):
-    status, _, err = cli(capsys, "run", *TINY, "--set", "run.dt=1e-300",
-                         "--set", "run.output_interval=1e-300", "--out", tmp_path / "r")
-    assert_error(status, err, "2e+298 steps", "more than the bound of 1e+08")
+    status, _, err = cli(capsys, "run", *TINY, "--set", "run.dt=1e-40",
+                         "--set", "run.output_interval=1e-40", "--out", tmp_path / "r")
+    assert_error(status, err, "2e+38 steps", "more than the bound of 1e+08")
     assert not (tmp_path / "r").exists()
 
 
@@ -688,3 +691,613 @@ def test_scheduler_timeout_out_of_range_is_bad_input(capsys, tmp_path, value):
     assert status == EXIT_BAD_INPUT and "Traceback" not in err
     assert "expected a number of seconds in (0, 86400]" in err.strip().splitlines()[-1]
     assert not (tmp_path / "s").exists()
+
+
+# ===========================================================================
+# issue 27: nothing lost when two processes meet, nothing accepted that cannot run
+# ===========================================================================
+
+import contextlib
+import math
+import re
+import signal
+import time
+
+from capswim import locks
+
+#: two steps of both bodies at the coarsest meshes
+TINY_BOTH = ["--set", "capsule.mesh_level=1", "--set", "squirmer.mesh_level=0",
+             "--set", "run.dt=0.01", "--set", "run.t_end=0.02",
+             "--set", "run.output_interval=0.01", "--set", "run.checkpoint_interval=0.01",
+             "--quiet"]
+
+
+def one_line_error(res, *fragments, status=EXIT_BAD_INPUT):
+    """A real process: the exit status, one stderr line ``capswim: ...`` holding every
+    fragment (argparse's usage line aside), no traceback."""
+    err = res.stderr.strip()
+    assert res.returncode == status, (res.returncode, res.stdout, err)
+    assert "Traceback" not in err and "Exception ignored" not in err, err
+    lines = [ln for ln in err.splitlines() if not ln.startswith("usage:")]
+    assert len(lines) == 1 and lines[0].startswith("capswim: "), err
+    for fragment in fragments:
+        assert fragment in lines[0], (fragment, lines[0])
+
+
+def tree(folder):
+    """Every file under ``folder`` with its bytes (to show that nothing changed)."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(Path(folder).rglob("*"))
+            if p.is_file() and p.name != locks.LOCK_FILE}
+
+
+# -- 1. two processes on one directory ---------------------------------------
+
+def test_two_real_processes_on_one_run_directory(tmp_path, finished_run):
+    """A second ``run --resume`` of a directory that a running process writes exits 2 at
+    once naming the directory and that process; SIGKILL leaves no stale lock."""
+    run_dir = copy_of(finished_run, tmp_path)
+    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    first = subprocess.Popen([sys.executable, "-m", "capswim.cli", "run", "--resume", str(run_dir),
+                              "--set", "run.t_end=1000", "--quiet"], env=env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while locks.holder(run_dir) != first.pid:           # it holds the lock once it writes
+            assert first.poll() is None and time.monotonic() < deadline
+            time.sleep(0.1)
+        t0 = time.monotonic()
+        second = capswim_process("run", "--resume", run_dir, "--set", "run.t_end=1000", "--quiet")
+        one_line_error(second, f"run directory '{run_dir}' is in use", f"process {first.pid}")
+        assert time.monotonic() - t0 < 60
+        again = capswim_process("run", "--resume", run_dir, "--quiet")        # no --set either
+        one_line_error(again, f"process {first.pid} holds its lock")
+    finally:
+        first.send_signal(signal.SIGKILL)
+        first.wait()
+    # the kernel released the lock with the process: a resume goes on from the checkpoint
+    reached = io.read_checkpoint(run_dir / io.CHECKPOINT_FILE).fields["t"]
+    res = capswim_process("run", "--resume", run_dir, "--set", f"run.t_end={reached + 0.02!r}",
+                          "--quiet")
+    assert res.returncode == EXIT_OK, res.stderr
+    summary = json.loads((run_dir / io.SUMMARY_FILE).read_text())
+    assert summary["t_end"] == pytest.approx(reached + 0.02) and summary["sessions"] == 3
+
+
+def test_a_fresh_run_never_writes_into_a_directory_another_holds(capsys, tmp_path):
+    out = tmp_path / "r"
+    out.mkdir()
+    with locks.hold(out, "run directory"):                    # another writer, just starting
+        status, _, err = cli(capsys, "run", *TINY, "--out", out)
+    assert_error(status, err, f"run directory '{out}' is in use", f"process {os.getpid()}")
+    assert [p.name for p in out.iterdir()] == [locks.LOCK_FILE]
+    status, _, err = cli(capsys, "run", *TINY, "--out", out)    # the lock file is not data
+    assert status == EXIT_OK, err
+
+
+def test_sweeps_and_searches_lock_their_directories(capsys, tmp_path):
+    out = tmp_path / "s"
+    out.mkdir()
+    with locks.hold(out, "sweep directory"):
+        status, _, err = cli(capsys, "sweep", sweep_file(tmp_path), "--out", out, "--quiet")
+        assert_error(status, err, f"sweep directory '{out}' is in use", f"process {os.getpid()}")
+        status, _, err = cli(capsys, "critical", "--set", "squirmer.enabled=false", "--low", "0.1",
+                             "--high", "0.2", "--out", out, "--quiet")
+        assert_error(status, err, f"critical-search directory '{out}' is in use")
+    assert [p.name for p in out.iterdir()] == [locks.LOCK_FILE]
+
+
+@pytest.mark.e2e                                   # real runs on the session's Dask workers
+def test_a_sweep_worker_locks_its_case_directory(capsys, tmp_path, dask_client):
+    path = sweep_file(tmp_path)
+    out = tmp_path / "s"
+    sweep = ["sweep", path, "--out", out, "--quiet", "--scheduler", dask_client.scheduler.address]
+    case = out / io.CASES_DIR / "beta=-1"
+    case.mkdir(parents=True)
+    with locks.hold(case, "run directory"):                   # a stray run --out of that case
+        status, stdout, err = cli(capsys, *sweep)
+    assert status == EXIT_OK and "1 completed, 1 failed" in stdout, err
+    assert "is in use" in (out / io.RESULTS_FILE).read_text()
+    status, stdout, err = cli(capsys, *sweep, "--retry-failed")
+    assert status == EXIT_OK and "2 completed" in stdout, err
+
+
+# -- 2. directories that are not yours ----------------------------------------
+
+def test_critical_never_writes_into_a_run_a_sweep_or_other_files(capsys, tmp_path, finished_run):
+    base = ["critical", "--set", "squirmer.enabled=false", "--low", "0.1", "--high", "0.2",
+            "--quiet", "--out"]
+    run_dir = copy_of(finished_run, tmp_path)
+    from capswim.studies import load_sweep
+    from capswim.studies.results import write_plan
+
+    sweep_dir = tmp_path / "sweep"
+    write_plan(load_sweep(sweep_file(tmp_path)), sweep_dir)
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    for folder, fragment in [(run_dir, "is a run directory, not a critical-search directory"),
+                             (sweep_dir, "is a sweep directory, not a critical-search directory"),
+                             (foreign, "holds other files (notes.txt), not a critical search")]:
+        before = tree(folder)
+        status, _, err = cli(capsys, *base, folder)
+        assert_error(status, err, fragment)
+        assert tree(folder) == before and not (folder / io.CRITICAL_FILE).exists()
+    (tmp_path / "list").mkdir()
+    (tmp_path / "list" / io.CRITICAL_FILE).write_text("[1, 2]")
+    status, _, err = cli(capsys, *base, tmp_path / "list")
+    assert_error(status, err, "critical.json' is not a capswim critical.json (a JSON list")
+
+
+def test_critical_with_a_bad_scheduler_leaves_nothing_behind(tmp_path):
+    import socket
+
+    refused = socket.socket()
+    refused.bind(("127.0.0.1", 0))
+    port = refused.getsockname()[1]
+    refused.close()
+    res = capswim_process("critical", "--set", "squirmer.enabled=false", "--low", "0.1",
+                          "--high", "0.2", "--out", tmp_path / "c", "--quiet",
+                          "--scheduler", f"tcp://127.0.0.1:{port}")
+    one_line_error(res, "cannot reach the Dask scheduler", "Connection refused")
+    assert not (tmp_path / "c").exists()
+
+
+# -- 3. values the checks accept must run: the documented ranges, at their edges -----
+
+def _documented_ranges() -> dict[str, tuple]:
+    """``section.key -> (lo, hi, lo_open)`` of every float key whose "allowed" cell in
+    docs/config.md is a range (``in [a, b]``, ``in (a, b]``), or ``(-inf, inf, False)``
+    for "finite"; read from the document, the oracle of the test below."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "config.md").read_text()
+    out, section = {}, None
+    for line in text.splitlines():
+        m = re.match(r"^## `\[(\w+)\]`", line)
+        if m:
+            section = m.group(1)
+            continue
+        m = re.match(r"^\| `(\w+)` \|.*\| ([^|]*) \|$", line)
+        if not (m and section):
+            continue
+        key, allowed = f"{section}.{m.group(1)}", m.group(2).strip()
+        if key not in _FLOAT_KEYS:
+            continue
+        r = re.match(r"^in ([\[(])(-?[\d.e+-]+), (-?[\d.e+-]+)\]", allowed)
+        if r:
+            out[key] = (float(r.group(2)), float(r.group(3)), r.group(1) == "(")
+        elif allowed == "finite":
+            out[key] = (-math.inf, math.inf, False)
+    return out
+
+
+_FLOAT_KEYS = {f"{s}.{k}" for s, keys in cfgmod.SCHEMA.items() for k, spec in keys.items()
+               if spec.kind == "float"}
+#: keys whose range is bounded further by a check across keys, documented with it
+_CROSS_CHECKED = {"squirmer.theta_deg"}
+_RANGES = _documented_ranges()
+_TINIEST, _LARGEST = 5e-324, 1.7976931348623157e308
+
+
+def _edges(lo, hi, lo_open):
+    """Values at and just beyond the ends of a range, and the extreme floats."""
+    values = {lo, hi, math.nextafter(lo, -math.inf), math.nextafter(hi, math.inf),
+              _TINIEST, -_TINIEST, _LARGEST, -_LARGEST, 0.0}
+    return sorted(v for v in values if math.isfinite(v))
+
+
+def _inside(v, lo, hi, lo_open):
+    return (lo < v if lo_open else lo <= v) and v <= hi
+
+
+def _case(key, v, inside=True):
+    """The --set options that run ``key = v`` on the tiniest run it can affect (with the
+    times set around it when it is inside its range)."""
+    section = key.split(".")[0]
+    base = {"capsule": TINY_CAPSULE, "squirmer": TINY, "repulsion": TINY_BOTH,
+            "field": TINY, "flow": TINY_CAPSULE, "run": TINY_CAPSULE,
+            "numerics": TINY_CAPSULE}[section]
+    sets = [f"{key}={v!r}"]
+    if key.startswith("field."):
+        sets += ["field.kind=rotating", "field.t_on=0"]
+    if key == "flow.shear_rate":
+        sets += ["flow.kind=shear"]
+    if key == "capsule.skalak_C":
+        sets += ["capsule.law=skalak"]
+    if key in ("run.tolerance", "run.dt_max"):
+        sets += ["run.integrator=adaptive"]
+    if not inside:
+        return base, sets
+    if key == "run.dt":                     # one step of v, its outputs on the grid
+        sets += [f"run.t_end={v!r}", f"run.output_interval={v!r}"]
+    if key == "run.output_interval":
+        dt = min(v, 0.01)
+        sets = [f"run.dt={dt!r}", f"run.t_end={2 * dt!r}"] + sets
+    if key == "run.t_end":
+        sets += [f"run.dt={min(v, 0.01)!r}", f"run.output_interval={min(v, 0.01)!r}"]
+    return base, sets
+
+
+_EDGE_CASES = [(k, v) for k, (lo, hi, lo_open) in sorted(_RANGES.items())
+               if k not in _CROSS_CHECKED for v in _edges(lo, hi, lo_open)]
+
+
+def test_the_documented_ranges_cover_every_float_key():
+    assert set(_RANGES) | _CROSS_CHECKED >= _FLOAT_KEYS - {"squirmer.position"}, \
+        _FLOAT_KEYS - set(_RANGES)
+    assert _RANGES["capsule.Ca"] == (1e-50, 1e50, False)
+    assert _RANGES["capsule.rupture_damage"] == (0.0, 1.0, True)
+
+
+@settings(max_examples=200, deadline=60_000, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(case=st.sampled_from(_EDGE_CASES))
+def test_values_at_the_edges_of_every_documented_range(case):
+    """Inside its documented range a value runs (exit 0), fails numerically with its
+    reason (exit 3) or meets the work bound (exit 2 with the estimate); outside it is exit
+    2 naming the key. Never a traceback (issue 27: Ca = 5e-324, bending = 1e308, ...)."""
+    key, v = case
+    lo, hi, lo_open = _RANGES[key]
+    base, sets = _case(key, v, _inside(v, lo, hi, lo_open))
+    with tempfile.TemporaryDirectory() as tmp:
+        argv = ["run", *base, "--out", str(Path(tmp) / "r")]
+        for text in sets:
+            argv += ["--set", text]
+        with mock.patch.object(capswim.plots, "plot_run", lambda run_dir: []), \
+                mock.patch("sys.stderr", new_callable=__import__("io").StringIO) as err, \
+                mock.patch("sys.stdout", new_callable=__import__("io").StringIO):
+            status = main(argv)
+    text = err.getvalue().strip()
+    assert "Traceback" not in text, (argv, text)
+    last = text.splitlines()[-1] if text else ""
+    if _inside(v, lo, hi, lo_open):
+        assert status in (EXIT_OK, EXIT_NUMERICAL) or (
+            status == EXIT_BAD_INPUT and "more than the bound of 1e+08" in last), (argv, last)
+        if status == EXIT_NUMERICAL:
+            assert last.startswith("capswim: numerical failure: "), last
+    else:
+        assert status == EXIT_BAD_INPUT and f"{key} = " in last and "is not allowed" in last, \
+            (argv, last)
+
+
+@pytest.mark.parametrize("override", ["capsule.Ca=5e-324", "capsule.bending=1e308",
+                                      "squirmer.beta=1e308", "run.snapshot_interval=5e-324",
+                                      "run.tolerance=5e-324", "flow.shear_rate=1e308"])
+def test_the_values_of_the_issue_are_refused_in_a_real_process(tmp_path, override):
+    key = override.split("=")[0]
+    res = capswim_process("run", *TINY_CAPSULE, "--set", override, "--set",
+                          "run.integrator=adaptive", "--out", tmp_path / "r")
+    one_line_error(res, f"{key} = ", "is not allowed: expected")
+    assert not (tmp_path / "r").exists()
+
+
+def test_adaptive_steps_that_land_on_tiny_intervals_meet_the_work_bound(capsys, tmp_path):
+    for extra, fragment in [("run.snapshot_interval=1e-50", "run.snapshot_interval = 1e-50"),
+                            ("run.checkpoint_interval=1e-20", "run.checkpoint_interval = 1e-20"),
+                            ("run.dt_max=1e-50", "run.dt_max = 1e-50")]:
+        status, _, err = cli(capsys, "run", *TINY, "--set", "run.integrator=adaptive",
+                             "--set", extra, "--out", tmp_path / "r")
+        assert_error(status, err, fragment, "more than the bound of 1e+08")
+        assert not (tmp_path / "r").exists()
+
+
+# -- 4. resources ----------------------------------------------------------------
+
+def test_threads_and_workers_beyond_the_cores_are_refused_up_front(capsys, tmp_path):
+    n = work.cores()
+    path = sweep_file(tmp_path)
+    res = capswim_process("sweep", path, "--out", tmp_path / "s", "--threads", n + 1, "--quiet")
+    one_line_error(res, f"--threads = {n + 1} is more than the {n} cores of this machine")
+    for args, fragment in [(["--workers", 1000], f"--workers = 1000 is more than the {n} cores"),
+                           (["--workers", n, "--threads", 2], "asks for"),
+                           (["--workers", 2, "--scheduler", "tcp://127.0.0.1:1"],
+                            "--workers = 2 is not allowed with --scheduler")]:
+        if "asks for" in fragment and n < 2:
+            continue
+        status, _, err = cli(capsys, "sweep", path, "--out", tmp_path / "s", "--quiet", *args)
+        assert_error(status, err, fragment)
+        status, _, err = cli(capsys, "critical", "--set", "squirmer.enabled=false", "--low", "0.1",
+                             "--high", "0.2", "--out", tmp_path / "c", "--quiet", *args)
+        assert_error(status, err, fragment)
+    env = dict(os.environ, NUMBA_NUM_THREADS=str(n + 1),
+               PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    res = subprocess.run([sys.executable, "-m", "capswim.cli", "run", *TINY,
+                          "--out", str(tmp_path / "r")], env=env, capture_output=True, text=True,
+                         timeout=300)
+    one_line_error(res, f"NUMBA_NUM_THREADS (the environment variable) = {n + 1} is more than")
+    assert not any((tmp_path / d).exists() for d in ("s", "c", "r"))
+
+
+def test_a_sweep_the_work_bound_refuses_is_refused_up_front(capsys, tmp_path):
+    for fixed, fragment in [('"run.t_end" = 1e9', "1e+11 steps"),
+                            ('"squirmer.mesh_level" = 7', "squirmer.mesh_level = 7 needs")]:
+        text = SWEEP.replace('"run.t_end" = 0.02', fixed) if "t_end" in fixed else \
+            SWEEP.replace('"squirmer.mesh_level" = 1', fixed)
+        status, _, err = cli(capsys, "sweep", sweep_file(tmp_path, text), "--out", tmp_path / "s")
+        assert_error(status, err, "the work bound refuses every case of the sweep, no case was "
+                                  "run", "case beta=-1, beta=1", fragment)
+        assert not (tmp_path / "s").exists()
+    status, _, err = cli(capsys, "critical", "--set", "squirmer.enabled=false", "--set",
+                         "run.t_end=1e9", "--low", "0.1", "--high", "0.2",
+                         "--out", tmp_path / "c", "--quiet")
+    assert_error(status, err, "more than the bound of 1e+08")
+    assert not (tmp_path / "c").exists()
+
+
+# -- 5. malformed study and state files --------------------------------------------
+
+@pytest.mark.parametrize("table, fragment", [
+    ("fixed = 3\n", "fixed = 3 is not allowed: expected a table [fixed]"),
+    ('vary = "ab"\n', "vary = 'ab' is not allowed: expected a table [vary]"),
+    ("vary = [1, 2]\n", "vary = [1, 2] is not allowed: expected a table [vary]"),
+    ("zip = 3\n", "zip = 3 is not allowed: expected a table [zip]"),
+    ('description = 3\n[vary]\n"squirmer.beta" = [1]\n', "description = 3 is not allowed"),
+    ('[vary]\n"preset.x" = [1, 2]\n', "'preset.x': preset is not a section"),
+])
+def test_sweep_tables_of_the_wrong_shape(tmp_path, table, fragment):
+    path = sweep_file(tmp_path, table)
+    res = capswim_process("sweep", path, "--out", tmp_path / "s", "--quiet")
+    one_line_error(res, f"sweep file {path}: ", fragment)
+    assert not (tmp_path / "s").exists()
+
+
+def test_a_case_summary_that_is_not_an_object_is_named_before_any_work(capsys, tmp_path):
+    out = tmp_path / "s"
+    path = sweep_file(tmp_path)
+    from capswim.studies import load_sweep
+    from capswim.studies.results import write_plan
+
+    write_plan(load_sweep(path), out)
+    case = out / io.CASES_DIR / "beta=-1"
+    case.mkdir()
+    for text, fragment in [("[1, 2]", "is not a capswim summary: a JSON list, expected an object"),
+                           ('"done"', "a JSON str"),
+                           ('{"status": 3}', "field status = 3 is not a text")]:
+        (case / io.SUMMARY_FILE).write_text(text)
+        before = tree(out)
+        status, _, err = cli(capsys, "sweep", path, "--out", out, "--quiet")
+        assert_error(status, err, f"'{case / io.SUMMARY_FILE}'", fragment)
+        assert tree(out) == before                               # nothing ran, nothing written
+
+
+def _edit_checkpoint(path, *, meta=None, arrays=None):
+    z = dict(np.load(path))
+    m = json.loads(str(z["meta"][()]))
+    if meta:
+        meta(m)
+    for name, value in (arrays or {}).items():
+        z[name] = value
+    z["meta"] = np.array(json.dumps(m, allow_nan=True))
+    with open(path, "wb") as fh:
+        np.savez(fh, **z)
+
+
+@pytest.mark.parametrize("edit, fragment", [
+    (dict(arrays={"state.t": np.array(float("nan"))}), "state field t = nan is not finite"),
+    (dict(arrays={"state.squirmer_center": np.array([np.nan, 0, 0])}),
+     "state field squirmer_center holds values that are not finite"),
+    (dict(arrays={"state.squirmer_center": np.array(["a", "b", "c"])}),
+     "state field squirmer_center holds <U1 values"),
+    (dict(arrays={"state.step": np.array(-2)}), "state field step = -2 is negative"),
+    (dict(meta=lambda m: m["bookkeeping"].update(next_output="3")),
+     "bookkeeping field next_output = '3' is not an integer >= 0"),
+    (dict(meta=lambda m: m["bookkeeping"].update(n_rows=1.5)),
+     "bookkeeping field n_rows = 1.5 is not an integer >= 0"),
+    (dict(meta=lambda m: m["bookkeeping"].update(min_gap=float("nan"))),
+     "bookkeeping field min_gap = nan is not a finite number or null"),
+    (dict(meta=lambda m: m["bookkeeping"].update(config_changes=[1])),
+     "bookkeeping field config_changes = [1] is not a list of texts"),
+    (dict(meta=lambda m: m["bookkeeping"]["work"].update(dt_next="x")),
+     "bookkeeping field work.dt_next = 'x' is not a finite number or null"),
+], ids=["t-nan", "centre-nan", "centre-text", "step-negative", "next-output-text",
+        "rows-float", "gap-nan", "changes-ints", "work-text"])
+def test_hand_edited_checkpoints_name_the_field(capsys, tmp_path, finished_run, edit, fragment):
+    run_dir = copy_of(finished_run, tmp_path)
+    path = run_dir / io.CHECKPOINT_FILE
+    _edit_checkpoint(path, **edit)
+    before = tree(run_dir)
+    status, _, err = cli(capsys, "run", "--resume", run_dir, "--set", "run.t_end=0.04", "--quiet")
+    assert_error(status, err, f"checkpoint '{path}' cannot be read", fragment)
+    assert tree(run_dir) == before                               # config.toml not rewritten
+
+
+def test_a_hand_edited_checkpoint_in_a_real_process(tmp_path, finished_run):
+    run_dir = copy_of(finished_run, tmp_path)
+    _edit_checkpoint(run_dir / io.CHECKPOINT_FILE,
+                     meta=lambda m: m["bookkeeping"].update(next_snapshot=None))
+    res = capswim_process("run", "--resume", run_dir, "--quiet")
+    one_line_error(res, "bookkeeping field next_snapshot = None is not an integer >= 0")
+
+
+@pytest.mark.parametrize("row, fragment", [
+    ("garbage", "line 2 has 1 values, its header"),
+    (None, "line 3, column x: 'oops' is not a number"),
+])
+def test_a_bad_row_of_the_time_series_is_found_before_the_resumed_run(tmp_path, finished_run,
+                                                                      row, fragment):
+    run_dir = copy_of(finished_run, tmp_path)
+    ts = run_dir / io.TIMESERIES_FILE
+    lines = ts.read_text().splitlines()
+    if row is None:
+        cells = lines[2].split(",")
+        cells[1] = "oops"
+        lines[2] = ",".join(cells)
+    else:
+        lines[1] = row
+    ts.write_text("\n".join(lines) + "\n")
+    before = tree(run_dir)
+    res = capswim_process("run", "--resume", run_dir, "--set", "run.t_end=0.04", "--quiet")
+    one_line_error(res, f"'{ts}'", fragment, "the run directory is damaged")
+    assert tree(run_dir) == before                               # not run, not rewritten
+
+
+# -- 6. inputs silently ignored or misapplied -----------------------------------------
+
+@pytest.mark.parametrize("text, fragment", [
+    ("capsule.Ca=0.1\nsquirmer.beta = 3", "holds the control character '\\n'"),
+    ("squirmer.beta=3\r", "holds the control character '\\r'"),
+    ("run.t_end=1\x00", "holds the control character '\\x00'"),
+    ("preset.x=1", "preset is not a section but the top-level key"),
+    ("preset.quick=true", "use --preset"),
+])
+def test_overrides_that_would_be_ignored_are_refused(capsys, tmp_path, text, fragment):
+    for command in (["run", *TINY, "--out", tmp_path / "r"],
+                    ["sweep", sweep_file(tmp_path), "--out", tmp_path / "s", "--quiet"],
+                    ["critical", "--low", "0.1", "--high", "0.2", "--out", tmp_path / "c"]):
+        status, _, err = cli(capsys, *command, "--set", text)
+        assert_error(status, err, fragment)
+    assert not any((tmp_path / d).exists() for d in ("r", "s", "c"))
+
+
+def test_an_override_with_a_newline_in_a_real_process(tmp_path):
+    res = capswim_process("run", *TINY, "--set", "capsule.Ca=0.1\nsquirmer.beta = 3",
+                          "--out", tmp_path / "r")
+    one_line_error(res, "bad override", "a newline?", "give each key its own --set")
+
+
+@pytest.mark.parametrize("values, fragment", [
+    ("[1, 1.0]", "squirmer.beta = 1 and squirmer.beta = 1.0"),
+    ("[-1, 2, -1]", "squirmer.beta = -1 and squirmer.beta = -1"),
+    ("{start = 1, stop = 1, num = 3}", "squirmer.beta = 1.0 and squirmer.beta = 1.0"),
+])
+def test_sweep_values_equal_but_for_their_type_are_refused(capsys, tmp_path, values, fragment):
+    path = sweep_file(tmp_path, SWEEP.replace("[-1, 1]", values))
+    status, _, err = cli(capsys, "sweep", path, "--out", tmp_path / "s", "--quiet")
+    assert_error(status, err, "two cases of the sweep are the same run", fragment)
+    assert not (tmp_path / "s").exists()
+    zipped = SWEEP.replace('[vary]\n"squirmer.beta" = [-1, 1]',
+                           '[zip]\n"squirmer.beta" = [1, 1.0]\n"squirmer.B1" = [2, 2]')
+    status, _, err = cli(capsys, "sweep", sweep_file(tmp_path, zipped, "z.toml"),
+                         "--out", tmp_path / "s", "--quiet")
+    assert_error(status, err, "two cases of the sweep are the same run")
+    # true is not 1 (a bool is never a number): no false alarm on a boolean key
+    from capswim.studies.plan import _same_value_key
+    assert _same_value_key(True) != _same_value_key(1)
+
+
+def test_resume_below_the_time_reached_is_refused(tmp_path, finished_run):
+    run_dir = copy_of(finished_run, tmp_path)
+    before = tree(run_dir)
+    res = capswim_process("run", "--resume", run_dir, "--set", "run.t_end=0.01", "--quiet")
+    one_line_error(res, "with run.t_end = 0.01: the run has reached t = 0.02",
+                   "give run.t_end >= 0.02")
+    assert tree(run_dir) == before                               # config.toml still says 0.02
+    toml = run_dir / io.CONFIG_FILE                              # the same by editing the file
+    toml.write_text(toml.read_text().replace("t_end = 0.02", "t_end = 0.015"))
+    res = capswim_process("run", "--resume", run_dir, "--quiet")
+    one_line_error(res, "with run.t_end = 0.015: the run has reached t = 0.02")
+
+
+def test_resume_of_a_run_whose_checkpoint_is_missing_keeps_its_outputs(capsys, tmp_path,
+                                                                    finished_run):
+    run_dir = copy_of(finished_run, tmp_path)
+    (run_dir / io.CHECKPOINT_FILE).unlink()
+    before = tree(run_dir)
+    status, _, err = cli(capsys, "run", "--resume", run_dir, "--quiet")
+    assert_error(status, err, "checkpoint.npz is missing, yet its summary.json records a run "
+                              "(status 'completed' at t = 0.02)", "would discard every output")
+    assert tree(run_dir) == before
+
+
+# -- 7. messages that mislead -----------------------------------------------------------
+
+def test_a_non_finite_load_names_its_real_cause(capsys, tmp_path):
+    """A squirmer node on a capsule node (a hand-moved checkpoint): the repulsion is
+    infinite, and the message says so rather than blaming the 'fit' bending scheme."""
+    from capswim.mesh import icosphere
+
+    out = tmp_path / "r"
+    status, _, err = cli(capsys, "run", *TINY_BOTH, "--out", out)
+    assert status == EXIT_OK, err
+    z = dict(np.load(out / io.CHECKPOINT_FILE))
+    rot = z["state.squirmer_rotation"]
+    body = icosphere(0).nodes[0]                               # squirmer radius 1
+    z["state.squirmer_center"] = z["state.capsule_nodes"][0] - rot @ body
+    with open(out / io.CHECKPOINT_FILE, "wb") as fh:
+        np.savez(fh, **z)
+    res = capswim_process("run", "--resume", out, "--set", "run.t_end=0.04", "--quiet")
+    one_line_error(res, "numerical failure: a squirmer node lies exactly on the membrane",
+                   "the repulsion is infinite there", status=EXIT_NUMERICAL)
+    assert "fit" not in res.stderr
+
+
+def test_a_non_finite_elastic_load_blames_the_scheme_in_use(tmp_path, finished_run):
+    """A membrane blown up to 1e200 (a hand-edited checkpoint): the elastic and bending
+    loads overflow; a cotangent run names its own scheme, never 'fit'."""
+    out = tmp_path / "r"
+    res = capswim_process("run", *TINY_CAPSULE, "--out", out)
+    assert res.returncode == EXIT_OK, res.stderr
+    z = dict(np.load(out / io.CHECKPOINT_FILE))
+    z["state.capsule_nodes"] = z["state.capsule_nodes"] * 1e200
+    with open(out / io.CHECKPOINT_FILE, "wb") as fh:
+        np.savez(fh, **z)
+    res = capswim_process("run", "--resume", out, "--set", "run.t_end=0.04", "--quiet")
+    one_line_error(res, "non-finite membrane load at t = 0.02: the elastic forces",
+                   "capsule.bending_scheme = 'cotangent'", status=EXIT_NUMERICAL)
+    assert "'fit'" not in res.stderr
+
+
+def _server(mode):
+    """A TCP server on 127.0.0.1 that closes each connection at once, or answers garbage."""
+    import socket
+    import threading
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+
+    def serve():
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:
+                return
+            with conn:
+                if mode == "garbage":
+                    with contextlib.suppress(OSError):
+                        conn.sendall(b"HTTP/1.1 200 OK\r\n\r\n" + b"garbage" * 500)
+                        time.sleep(0.5)
+
+    threading.Thread(target=serve, daemon=True).start()
+    return srv
+
+
+@pytest.mark.parametrize("mode, fragment", [
+    ("close", "accepted the connection and closed it without the Dask handshake"),
+    ("garbage", "answered, but not as a Dask scheduler"),
+])
+def test_a_server_that_is_not_a_scheduler_is_named_so(capsys, tmp_path, mode, fragment):
+    srv = _server(mode)
+    try:
+        t0 = time.perf_counter()
+        status, _, err = cli(capsys, "sweep", sweep_file(tmp_path), "--out", tmp_path / "s",
+                             "--scheduler", f"tcp://127.0.0.1:{srv.getsockname()[1]}")
+        elapsed = time.perf_counter() - t0
+    finally:
+        srv.close()
+    assert_error(status, err, fragment)
+    assert "did not answer" not in err and len(err.strip().splitlines()) == 1
+    assert elapsed < 9 and not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize("address, fragment", [
+    ("tls://127.0.0.1:8786", "a tls:// scheduler needs Dask's TLS security settings"),
+    ("wss://127.0.0.1:8786", "a wss:// scheduler needs"),
+    ("inproc://10.0.0.1/1234/1", "an inproc:// address names a scheduler inside one Python process"),
+])
+def test_tls_and_inproc_addresses_end_in_one_line(tmp_path, address, fragment):
+    res = capswim_process("sweep", sweep_file(tmp_path), "--out", tmp_path / "s",
+                          "--scheduler", address)
+    one_line_error(res, fragment)
+    assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--fps", "1e300"], "expected frames per second in [0.01, 1000], got '1e300'"),
+    (["--fps", "1e-300"], "expected frames per second in [0.01, 1000]"),
+    (["--out", "/proc/capswim-movie.mp4"], "--out: cannot write '/proc/capswim-movie.mp4'"),
+    (["--out", "/proc/capswim-movie.gif"], "--out: cannot write '/proc/capswim-movie.gif'"),
+])
+def test_movie_encoder_failures_end_in_one_line(tmp_path, finished_run, args, fragment):
+    run_dir = copy_of(finished_run, tmp_path)
+    res = capswim_process("movie", run_dir, "--quiet", *args)
+    one_line_error(res, fragment)
+    assert not (run_dir / "plots" / "movie.mp4").exists()

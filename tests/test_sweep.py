@@ -625,7 +625,7 @@ def test_sweep_on_an_external_scheduler(tmp_path, reference, dask_cluster):
     ('base = "cheap.toml"\n[vary]\n"capsule.Cb" = [0.1]\n', "unknown key capsule.Cb"),
     ('base = "cheap.toml"\n[vary]\n"capsule.Ca" = []\n', "vary.capsule.Ca: empty list"),
     ('base = "cheap.toml"\n[vary]\n"capsule.Ca" = [0.1, 0.0]\n',
-     "case Ca=0: capsule.Ca = 0.0 is not allowed: expected > 0"),
+     "case Ca=0: capsule.Ca = 0.0 is not allowed: expected in [1e-50, 1e+50]"),
     ('base = "cheap.toml"\n[zip]\n"capsule.Ca" = [0.1, 0.2]\n"flow.shear_rate" = [1.0]\n',
      "unequal length"),
     ('base = "missing.toml"\n[vary]\n"capsule.Ca" = [0.1]\n', "base: cannot read"),

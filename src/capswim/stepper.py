@@ -347,8 +347,12 @@ def _evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = 
         if cap is not None:
             rp = problem.config.repulsion
             with clock.part("repulsion"):
-                rep = contact.repulsion(s_nodes, mesh, alpha1=rp.alpha1, alpha2=rp.alpha2,
-                                        cutoff=rp.cutoff, distance=rp.distance)
+                try:
+                    rep = contact.repulsion(s_nodes, mesh, alpha1=rp.alpha1, alpha2=rp.alpha2,
+                                            cutoff=rp.cutoff, distance=rp.distance)
+                except ValueError as exc:   # a node on the membrane: a state, not an input
+                    raise NumericalError(f"{exc} at t = {t:.6g} (repulsion.alpha1 = "
+                                         f"{rp.alpha1!r})") from None
                 forces = forces + rep.on_capsule
                 parts["repulsion"] = rep.on_capsule
                 force_ext = rep.on_squirmer.sum(axis=0)

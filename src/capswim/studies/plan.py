@@ -295,6 +295,21 @@ def _grid(vary: Mapping[str, Any], zips: list[dict], max_cases: int | None) -> l
 def parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
                 source: Path | str | None = None, preset: str | None = None,
                 sets: Iterable[str] = (), yes: bool = False) -> SweepPlan:
+    """Validate a sweep (the parsed TOML) and build every case's configuration
+    (:func:`_parse_sweep`); a SweepError names the sweep file (``source``) first."""
+    try:
+        return _parse_sweep(data, base_dir=base_dir, source=source, preset=preset, sets=sets,
+                            yes=yes)
+    except SweepError as exc:
+        where = f"sweep file {source}: " if source else ""
+        if where and not str(exc).startswith(where):
+            raise SweepError(where + str(exc)) from None
+        raise
+
+
+def _parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
+                 source: Path | str | None = None, preset: str | None = None,
+                 sets: Iterable[str] = (), yes: bool = False) -> SweepPlan:
     """Validate a sweep (the parsed TOML) and build every case's configuration.
 
     base_dir: folder that a relative ``base`` is read from. preset, sets:
