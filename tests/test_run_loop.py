@@ -75,7 +75,8 @@ def test_run_directory_files_and_contents(tmp_path, with_plots):
     assert result.out_dir == out
     names = {p.name for p in out.iterdir()}
     assert names == {"config.toml", "summary.json", "timeseries.csv", "timeseries_columns.csv",
-                     "snapshots", "capsule.xdmf", "squirmer.xdmf", "checkpoint.npz", "plots", "run.log"}
+                     "snapshots", "capsule.xdmf", "squirmer.xdmf", "checkpoint.npz", "plots", "run.log",
+                     ".capswim.lock"}                 # the writer's lock (capswim.locks), not data
     assert load_config(out / "config.toml") == cfg
     assert (out / "config.toml").read_text() == config_to_toml(cfg)
 

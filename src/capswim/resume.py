@@ -132,7 +132,9 @@ def check_resumable(config: Config, out: Path, bookkeeping: type | None = None) 
     if bookkeeping is not None:
         check_bookkeeping(cp.bookkeeping, bookkeeping, path)
     t = cp.fields.get("t")
-    if _is_number(t) and config.run.t_end < t:
+    # the loop's own tolerance on output and end times (1e-6 dt): t = 1.0000000000000007
+    # after 200 steps of 0.005 has reached t_end = 1.0, no less
+    if _is_number(t) and config.run.t_end < t - 1e-6 * config.run.dt:
         raise io.RunDirectoryError(
             f"cannot resume {str(out)!r} with run.t_end = {config.run.t_end!r}: the run has "
             f"reached t = {t!r} (its {io.CHECKPOINT_FILE}); a resume can extend a run, not "
