@@ -791,8 +791,12 @@ def test_a_sweep_worker_locks_its_case_directory(capsys, tmp_path, dask_client):
     path = sweep_file(tmp_path)
     out = tmp_path / "s"
     sweep = ["sweep", path, "--out", out, "--quiet", "--scheduler", dask_client.scheduler.address]
+    from capswim.studies import load_sweep
+    from capswim.studies.results import write_plan
+
+    write_plan(load_sweep(path), out)                         # the sweep's own directory
     case = out / io.CASES_DIR / "beta=-1"
-    case.mkdir(parents=True)
+    case.mkdir()
     with locks.hold(case, "run directory"):                   # a stray run --out of that case
         status, stdout, err = cli(capsys, *sweep)
     assert status == EXIT_OK and "1 completed, 1 failed" in stdout, err
