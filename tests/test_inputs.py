@@ -1199,6 +1199,13 @@ def test_resume_of_a_run_whose_checkpoint_is_missing_keeps_its_outputs(capsys, t
     assert_error(status, err, "checkpoint.npz is missing, yet its summary.json records a run "
                               "(status 'completed' at t = 0.02)", "would discard every output")
     assert tree(run_dir) == before
+    # a run that failed in its very first rates (no step, no checkpoint) has nothing to lose
+    summary = json.loads((run_dir / io.SUMMARY_FILE).read_text())
+    (run_dir / io.SUMMARY_FILE).write_text(json.dumps({**summary, "status": "failed",
+                                                       "steps": 0, "t_end": 0.0}))
+    status, _, err = cli(capsys, "run", "--resume", run_dir, "--quiet")
+    assert status == EXIT_OK, err
+    assert json.loads((run_dir / io.SUMMARY_FILE).read_text())["steps"] == 2
 
 
 # -- 7. messages that mislead -----------------------------------------------------------
@@ -1305,3 +1312,18 @@ def test_movie_encoder_failures_end_in_one_line(tmp_path, finished_run, args, fr
     res = capswim_process("movie", run_dir, "--quiet", *args)
     one_line_error(res, fragment)
     assert not (run_dir / "plots" / "movie.mp4").exists()
+
+
+def test_retry_failed_restarts_a_failed_case_whose_checkpoint_is_missing(tmp_path, finished_run):
+    """--retry-failed means "from t = 0" for a failed case without a usable checkpoint; the
+    missing-checkpoint refusal of --resume must not fail it for ever."""
+    from capswim.studies.execution import run_case
+
+    case = copy_of(finished_run, tmp_path)
+    (case / io.CHECKPOINT_FILE).unlink()
+    summary = json.loads((case / io.SUMMARY_FILE).read_text())
+    (case / io.SUMMARY_FILE).write_text(json.dumps({**summary, "status": "failed"}))
+    cfg = cfgmod.load_config(case / io.CONFIG_FILE)
+    assert run_case(cfg, str(case))["status"] == "failed"                  # a result, kept
+    rec = run_case(cfg, str(case), retry_failed=True)
+    assert (rec["status"], rec["steps"], rec["reason"]) == ("completed", 2, None), rec

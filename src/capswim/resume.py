@@ -108,7 +108,8 @@ def check_resumable(config: Config, out: Path, bookkeeping: type | None = None) 
     ``out`` with ``config`` that cannot continue the run's data:
 
     - a run whose ``checkpoint.npz`` is missing although its ``summary.json`` says it
-      ran (a resume would discard every output and start again from t = 0);
+      ran (a resume would discard every output and start again from t = 0; a run that
+      failed before its first step has nothing to lose and starts again);
     - a checkpoint that cannot be read, with state fields that are not finite or, given
       the loop's record type ``bookkeeping``, a bookkeeping field of the wrong type;
     - ``run.t_end`` below the time the checkpoint reached (``config.toml`` would then
@@ -119,7 +120,9 @@ def check_resumable(config: Config, out: Path, bookkeeping: type | None = None) 
     path = out / io.CHECKPOINT_FILE
     if not path.exists():
         summary = io.read_json_if_present(out / io.SUMMARY_FILE)
-        if (out / io.SUMMARY_FILE).exists():
+        nothing_to_lose = (isinstance(summary, dict) and summary.get("status") == "failed"
+                           and summary.get("steps") == 0)     # it failed in its first rates
+        if (out / io.SUMMARY_FILE).exists() and not nothing_to_lose:
             said = (f" (status {summary.get('status')!r} at t = {summary.get('t_end')!r})"
                     if isinstance(summary, dict) else "")
             raise io.RunDirectoryError(

@@ -121,6 +121,9 @@ def run_case(config: Any, case_dir: str, *, threads: int = 1,
         return record(done)
     runner = runner or _run_with(make_problem)
     resume = _resumable(case_dir)
+    if resume and retry_failed and not (case_dir / io.CHECKPOINT_FILE).exists() and \
+            (read_summary(case_dir) or {}).get("status") == "failed":
+        io.remove_outputs(case_dir)          # --retry-failed without a checkpoint: from t = 0
     if resume and (case_dir / io.CHECKPOINT_FILE).exists():
         try:
             io.read_checkpoint(case_dir / io.CHECKPOINT_FILE)
