@@ -1327,3 +1327,28 @@ def test_retry_failed_restarts_a_failed_case_whose_checkpoint_is_missing(tmp_pat
     assert run_case(cfg, str(case))["status"] == "failed"                  # a result, kept
     rec = run_case(cfg, str(case), retry_failed=True)
     assert (rec["status"], rec["steps"], rec["reason"]) == ("completed", 2, None), rec
+
+
+def test_critical_refuses_the_folder_of_another_search(capsys, tmp_path):
+    out = tmp_path / "c"
+    out.mkdir()
+    doc = {"parameter": "capsule.Ca", "criterion": "ruptured", "status": "completed",
+           "config": cfgmod.config_to_dict(cfgmod.load_config(
+               overrides=["squirmer.enabled=false", "capsule.Ca=0.1"]))}
+    (out / io.CRITICAL_FILE).write_text(json.dumps(doc))
+    base = ["critical", "--set", "squirmer.enabled=false", "--low", "0.1", "--high", "0.2",
+            "--out", out, "--quiet"]
+    for extra, fragment in [(["--criterion", "damaged"], "another criterion"),
+                            (["--set", "capsule.bending=0.02"], "another configuration"),
+                            (["--param", "squirmer.B1"], "another parameter")]:
+        status, _, err = cli(capsys, *base, *extra)
+        assert_error(status, err, f"'{out}' holds another critical search", fragment)
+    assert sorted(p.name for p in out.iterdir()) == [io.CRITICAL_FILE]
+
+
+def test_a_resume_the_work_bound_refuses_leaves_config_toml_alone(capsys, tmp_path, finished_run):
+    run_dir = copy_of(finished_run, tmp_path)
+    before = tree(run_dir)
+    status, _, err = cli(capsys, "run", "--resume", run_dir, "--set", "run.t_end=1e9", "--quiet")
+    assert_error(status, err, "more than the bound of 1e+08")
+    assert tree(run_dir) == before

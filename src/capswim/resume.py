@@ -142,6 +142,9 @@ def check_resumable(config: Config, out: Path, bookkeeping: type | None = None) 
             f"cannot resume {str(out)!r} with run.t_end = {config.run.t_end!r}: the run has "
             f"reached t = {t!r} (its {io.CHECKPOINT_FILE}); a resume can extend a run, not "
             f"shorten it: give run.t_end >= {t!r}")
+    if _is_number(t):                     # the work bound of the resumed part, before the
+        from .work import check_work      # changed config.toml is written (run.py logs its
+        check_work(config, t_start=t)     # warning later)
     n_rows = cp.bookkeeping.get("n_rows")
     if isinstance(n_rows, int) and not isinstance(n_rows, bool):
         io.check_timeseries_rows(out / io.TIMESERIES_FILE, n_rows)

@@ -347,6 +347,32 @@ def _finished_search(path: Path, *, param: str, criterion: str, low: float, high
         return None                               # an unreadable record: search again
 
 
+def _check_same_search(path: Path, *, param: str, criterion: str, base: Mapping) -> None:
+    """SweepError when ``path`` (a ``critical.json``) records a search of another parameter,
+    criterion or base configuration: one search per folder (other ends or another ``tol``
+    continue it, reusing its runs)."""
+    doc = io.read_json_if_present(path)
+    if not isinstance(doc, dict) or "parameter" not in doc:
+        return
+    def without_param(config):            # the searched value is each run's own
+        config = copy.deepcopy(config) if isinstance(config, dict) else {}
+        section, _, key = str(doc.get("parameter", param)).rpartition(".")
+        if isinstance(config.get(section), dict):
+            config[section].pop(key, None)
+        return config
+
+    same_base = without_param(json.loads(json.dumps(base, default=str))) == \
+        without_param(doc.get("config"))
+    differs = [what for what, same in (("parameter", doc.get("parameter") == param),
+                                       ("criterion", doc.get("criterion", "ruptured") == criterion),
+                                       ("configuration", same_base)) if not same]
+    if differs:
+        raise SweepError(f"{str(path.parent)!r} holds another critical search (its "
+                         f"{io.CRITICAL_FILE} has another {', '.join(differs)}: "
+                         f"{doc.get('parameter')!r}, {doc.get('criterion')!r}); search there "
+                         f"with the same ones, or choose another --out")
+
+
 def _begun_values(out_dir: Path, label: str, job: Callable) -> list[float]:
     """Values of the runs already begun under ``out_dir/runs`` (a name ``<label>=<value>``
     this search would give the value, and the configuration this search would run: ``job``
@@ -460,6 +486,8 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
         for run_dir in sorted((out_dir / io.RUNS_DIR).iterdir()):
             if run_dir.is_dir():
                 check_summary(run_dir)
+    _check_same_search(out_dir / io.CRITICAL_FILE, param=param, criterion=criterion,
+                       base=base_dict)
     done = _finished_search(out_dir / io.CRITICAL_FILE, param=param, criterion=criterion,
                             low=low, high=high, tol=tol, base=base_dict)
     if done is not None:
