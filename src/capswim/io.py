@@ -12,6 +12,7 @@ Layout of a run directory (everything opens without capswim)::
     checkpoint.npz    the state and the loop's bookkeeping, to resume
     plots/            figures made from the files above (capswim.plots)
     run.log           what the run did (start, resume, checkpoints, warnings)
+    .capswim.lock     the writer's lock and pid (capswim.locks): one process writes at a time
 
 Every file that is rewritten is written to a temporary name in the same
 folder and moved into place with ``os.replace``, so a killed run leaves
@@ -50,7 +51,7 @@ __all__ = [
     "atomic_write_text", "write_json", "read_json", "read_json_if_present", "json_safe",
     "create_run_directory",
     "TIMESERIES_COLUMNS", "TimeseriesWriter", "read_timeseries", "read_timeseries_columns",
-    "truncate_timeseries", "check_timeseries_rows",
+    "truncate_timeseries",
     "SnapshotRecord", "snapshot_path", "write_snapshot", "read_snapshot", "list_snapshots",
     "remove_snapshots",
     "save_checkpoint", "load_checkpoint", "read_checkpoint", "Checkpoint", "CheckpointError",
@@ -165,10 +166,6 @@ def _left_by_a_killed_first_write(out: Path) -> bool:
     return [p.name for p in out.iterdir() if p.name != LOCK_FILE] == [_tmp_name(Path(CONFIG_FILE)).name]
 
 
-def _holds_files(out: Path) -> bool:
-    """Whether the folder ``out`` holds anything besides the lock file."""
-    return any(p.name != LOCK_FILE for p in out.iterdir())
-
 
 def create_run_directory(out_dir: str | Path) -> Path:
     """Create a new, empty run directory; refuse an existing non-empty one.
@@ -185,7 +182,7 @@ def create_run_directory(out_dir: str | Path) -> Path:
     if out.exists() and not out.is_dir():
         raise RunDirectoryError(f"output directory {str(out)!r} exists and is not a directory; "
                                 f"choose another --out")
-    if out.is_dir() and _holds_files(out):
+    if out.is_dir() and any(p.name != LOCK_FILE for p in out.iterdir()):    # the lock: not data
         if not _left_by_a_killed_first_write(out):
             raise RunDirectoryError(f"output directory {str(out)!r} exists and is not empty; "
                                     f"use --resume {out} to continue that run, or choose another --out")
@@ -340,36 +337,6 @@ def read_timeseries(path: str | Path) -> dict[str, np.ndarray]:
     except ValueError as exc:
         raise RunDirectoryError(f"{str(path)!r} is not a capswim time series: {exc}") from None
     return {c: data[:, i].copy() for i, c in enumerate(columns)}
-
-
-def check_timeseries_rows(path: str | Path, n_rows: int) -> None:
-    """RunDirectoryError naming the file and the line when one of the first ``n_rows``
-    rows of a time series (those a checkpoint counted) is not a complete row of numbers,
-    or when there are fewer rows; a missing file is left to the caller."""
-    path = Path(path)
-    if not path.is_file():
-        return
-    try:
-        header, body = _timeseries_lines(path)
-    except UnicodeDecodeError as exc:
-        raise RunDirectoryError(f"{str(path)!r} is not a capswim time series: not UTF-8 text "
-                                f"({exc.reason})") from None
-    columns = header.split(",")
-    if len(body) < n_rows:
-        raise RunDirectoryError(f"{str(path)!r} has {len(body)} rows but the checkpoint "
-                                f"counted {n_rows}: the run directory is damaged")
-    for number, line in enumerate(body[:n_rows], start=2):
-        cells = line.split(",")
-        if len(cells) != len(columns):
-            raise RunDirectoryError(f"{str(path)!r} line {number} has {len(cells)} values, its "
-                                    f"header {len(columns)}: the run directory is damaged")
-        for column, cell in zip(columns, cells):
-            try:
-                float(cell)
-            except ValueError:
-                raise RunDirectoryError(f"{str(path)!r} line {number}, column {column}: "
-                                        f"{cell[:40]!r} is not a number: the run directory "
-                                        f"is damaged") from None
 
 
 def truncate_timeseries(path: str | Path, n_rows: int) -> None:
@@ -603,7 +570,6 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
             if kind != "array" and value.shape != ():
                 raise ValueError(f"state field {name} is not a scalar")
             fields[name] = _FROM_KIND[kind](value[()])
-            _check_field(name, kind, fields[name])
         fingerprint = meta.get("fingerprint")
         if fingerprint is not None and not isinstance(fingerprint, dict):
             raise ValueError("malformed fingerprint")
@@ -611,19 +577,6 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
         raise _bad_checkpoint(path, f"not a capswim checkpoint ({type(exc).__name__}: "
                                     f"{_first_line(exc)})") from None
     return Checkpoint(fields, book, fingerprint)
-
-
-def _check_field(name: str, kind: str, value: Any) -> None:
-    """ValueError naming a state field that is not a finite number (or array of them)."""
-    if kind == "float" and not math.isfinite(value):
-        raise ValueError(f"state field {name} = {value!r} is not finite")
-    if kind == "int" and value < 0:
-        raise ValueError(f"state field {name} = {value!r} is negative")
-    if kind == "array":
-        if value.dtype.kind not in "fiu":
-            raise ValueError(f"state field {name} holds {value.dtype} values, not numbers")
-        if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
-            raise ValueError(f"state field {name} holds values that are not finite (NaN or inf)")
 
 
 def load_checkpoint(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:

@@ -28,7 +28,7 @@ try:                                     # POSIX only
 except ImportError:                      # pragma: no cover - Windows
     fcntl = None
 
-__all__ = ["LOCK_FILE", "DirectoryLocked", "hold", "holder"]
+__all__ = ["LOCK_FILE", "DirectoryLocked", "hold", "holder", "taken"]
 
 class DirectoryLocked(RunDirectoryError):
     """Another process writes the directory: ``directory`` and its ``pid`` (None if unknown)."""
@@ -82,3 +82,18 @@ def hold(directory: str | os.PathLike, what: str = "directory") -> Iterator[Path
         yield path
     finally:
         os.close(fd)                     # closing the descriptor releases the lock
+
+
+@contextlib.contextmanager
+def taken(stack: contextlib.ExitStack, directory: str | os.PathLike, what: str = "directory",
+          *, missing_ok: bool = False) -> Iterator[None]:
+    """Take ``directory``'s lock into ``stack`` (held until the stack closes) for the work
+    that follows; the block's own exception closes the stack, releasing the lock at once.
+    ``missing_ok``: a directory that does not exist is not locked (the block says why)."""
+    try:
+        if not (missing_ok and not Path(directory).is_dir()):
+            stack.enter_context(hold(directory, what))
+        yield
+    except BaseException:
+        stack.close()
+        raise

@@ -10,13 +10,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+
+import numpy as np
 from typing import Any, Mapping
 
 from . import io
 from .config import DEFAULTS, Config, ConfigError, config_to_dict, config_to_toml, load_config
 
 __all__ = ["RESUMABLE_KEYS", "config_fingerprint", "fingerprint_changes", "resume_config",
-           "check_resumable", "check_bookkeeping"]
+           "check_resumable", "check_bookkeeping", "check_timeseries_rows", "check_state_fields"]
 
 
 def _config_differences(a: Config, b: Config) -> list[tuple[str, str]]:
@@ -103,6 +105,25 @@ def check_bookkeeping(book: Mapping[str, Any], template: type, path: Path) -> No
                                            f"not a finite number or null")
 
 
+def check_state_fields(fields: Mapping[str, Any], path: Path) -> None:
+    """CheckpointError naming a state field of a checkpoint that is not a finite number (or
+    an array of them), or a negative count (a hand-edited ``checkpoint.npz``)."""
+    for name, value in fields.items():
+        if value is None or isinstance(value, bool):
+            continue
+        if isinstance(value, float) and not math.isfinite(value):
+            raise io.CheckpointError(path, f"state field {name} = {value!r} is not finite")
+        if isinstance(value, int) and value < 0:
+            raise io.CheckpointError(path, f"state field {name} = {value!r} is negative")
+        if isinstance(value, np.ndarray):
+            if value.dtype.kind not in "fiu":
+                raise io.CheckpointError(path, f"state field {name} holds {value.dtype} values, "
+                                               f"not numbers")
+            if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+                raise io.CheckpointError(path, f"state field {name} holds values that are not "
+                                               f"finite (NaN or inf)")
+
+
 def check_resumable(config: Config, out: Path, bookkeeping: type | None = None) -> None:
     """Refuse (RunDirectoryError, before anything is written or computed) a resume of
     ``out`` with ``config`` that cannot continue the run's data:
@@ -132,6 +153,7 @@ def check_resumable(config: Config, out: Path, bookkeeping: type | None = None) 
                 f"{io.SUMMARY_FILE} too (or start a new run with --out)")
         return
     cp = io.read_checkpoint(path)
+    check_state_fields(cp.fields, path)
     if bookkeeping is not None:
         check_bookkeeping(cp.bookkeeping, bookkeeping, path)
     t = cp.fields.get("t")
@@ -147,7 +169,37 @@ def check_resumable(config: Config, out: Path, bookkeeping: type | None = None) 
         check_work(config, t_start=t)     # warning later)
     n_rows = cp.bookkeeping.get("n_rows")
     if isinstance(n_rows, int) and not isinstance(n_rows, bool):
-        io.check_timeseries_rows(out / io.TIMESERIES_FILE, n_rows)
+        check_timeseries_rows(out / io.TIMESERIES_FILE, n_rows)
+
+
+def check_timeseries_rows(path: str | Path, n_rows: int) -> None:
+    """RunDirectoryError naming the file and the line when one of the first ``n_rows``
+    rows of a time series (those a checkpoint counted) is not a complete row of numbers,
+    or when there are fewer rows; a missing file is left to the caller."""
+    path = Path(path)
+    if not path.is_file():
+        return
+    try:
+        header, body = io._timeseries_lines(path)
+    except UnicodeDecodeError as exc:
+        raise io.RunDirectoryError(f"{str(path)!r} is not a capswim time series: not UTF-8 text "
+                                f"({exc.reason})") from None
+    columns = header.split(",")
+    if len(body) < n_rows:
+        raise io.RunDirectoryError(f"{str(path)!r} has {len(body)} rows but the checkpoint "
+                                f"counted {n_rows}: the run directory is damaged")
+    for number, line in enumerate(body[:n_rows], start=2):
+        cells = line.split(",")
+        if len(cells) != len(columns):
+            raise io.RunDirectoryError(f"{str(path)!r} line {number} has {len(cells)} values, its "
+                                    f"header {len(columns)}: the run directory is damaged")
+        for column, cell in zip(columns, cells):
+            try:
+                float(cell)
+            except ValueError:
+                raise io.RunDirectoryError(f"{str(path)!r} line {number}, column {column}: "
+                                        f"{cell[:40]!r} is not a number: the run directory "
+                                        f"is damaged") from None
 
 
 def resume_config(config: Config | None, out: Path, *, bookkeeping: type | None = None) -> Config:

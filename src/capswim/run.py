@@ -537,9 +537,7 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         if out_dir is None:
             raise ValueError("out_dir: required with resume=True (the run directory to continue)")
         out = Path(out_dir)
-        if out.is_dir():
-            lock.enter_context(locks.hold(out, "run directory"))
-        with _released_on_error(lock):
+        with locks.taken(lock, out, "run directory", missing_ok=True):
             cfg = resume_config(None if config is None else _as_config(config), out,
                                 bookkeeping=_Bookkeeping)
     else:
@@ -549,23 +547,12 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         check_backend(cfg.numerics.backend, cfg.numerics.device)    # before the directory exists
         _check_work(cfg)
         out = io.create_run_directory(out_dir if out_dir is not None else _default_out_dir())
-        lock.enter_context(locks.hold(out, "run directory"))
-        with _released_on_error(lock):
+        with locks.taken(lock, out, "run directory"):
             io.create_run_directory(out)     # still empty now that it is ours
             io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
     with lock, run_logger(out) as log, warnings_to(log):
         return _execute(cfg, out, resume=resume, progress=progress, field_protocol=field_protocol,
                         make_problem=make_problem, wall_start=wall_start, log=log)
-
-
-@contextlib.contextmanager
-def _released_on_error(lock: contextlib.ExitStack):
-    """Release ``lock`` when the block raises (bad input found before the run begins)."""
-    try:
-        yield
-    except BaseException:
-        lock.close()
-        raise
 
 
 def _execute(cfg: Config, out: Path, *, resume: bool, progress: bool,

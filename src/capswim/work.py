@@ -79,7 +79,6 @@ def _nodes(level: int) -> int:
 
 def estimate_work(config: Config, *, t_start: float = 0.0) -> WorkEstimate:
     """The estimated steps, peak memory and one-core time of a run from ``t_start`` to ``run.t_end``."""
-    r = config.run
     by_cause = _steps_by_cause(config, t_start=t_start)
     remaining = by_cause.get("run.dt", by_cause.get("run.dt_max"))
     steps = math.ceil(remaining - 1e-6) if remaining < 1e18 else remaining

@@ -17,18 +17,13 @@ environment is set (:func:`_limit_threads`).
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import dataclasses
 import functools
-import json
 import os
-import re
 import logging
 import math
-import socket
 import sys
-import threading
 import time
 import uuid
 import warnings
@@ -41,6 +36,8 @@ import tomli_w
 from .. import io, locks
 from ..errors import SweepError
 from ..timing import LOG_REDRAW_EVERY, stderr_is_terminal
+from .checks import check_cluster_options, check_remote_threads, check_sweep_work
+from .scheduler import connect
 from .plan import Case, SweepPlan
 from .progress import PROGRESS_READ_EVERY, count_running, redraw_due, simulated_progress
 from .results import check_summary, read_summary, record, write_plan, write_results
@@ -180,114 +177,6 @@ def cuda_gpus(configs) -> list[str] | None:
     from .gpus import visible_gpus
 
     return visible_gpus() or None
-
-
-_ADDRESS = re.compile(r"^(?:(?:tcp|tls|ws|wss)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):(\d{1,5})/?$")
-
-
-def _scheduler_address(scheduler: str) -> str:
-    """The address of ``--scheduler``: itself, or the ``address`` of a scheduler JSON file."""
-    if not isinstance(scheduler, str) or not scheduler.strip():
-        raise SweepError(f"--scheduler {scheduler!r}: expected tcp://HOST:PORT or a scheduler "
-                         f"JSON file")
-    if "://" in scheduler or not (scheduler.endswith(".json") or os.sep in scheduler):
-        return scheduler
-    try:
-        info = json.loads(Path(scheduler).read_text(encoding="utf-8"))
-        address = info["address"]
-        if not isinstance(address, str):
-            raise TypeError(address)
-    except OSError as exc:
-        raise SweepError(f"--scheduler {scheduler!r}: cannot read the scheduler file: "
-                         f"{exc.strerror or exc}") from None
-    except (ValueError, KeyError, TypeError):
-        raise SweepError(f"--scheduler {scheduler!r}: not a Dask scheduler file (JSON with "
-                         f"an 'address')") from None
-    return address
-
-
-def _handshake(address: str, timeout: float) -> None:
-    """Open and close one Dask comm to ``address`` (its handshake included), or
-    SweepError after ``timeout`` seconds: a port that accepts but never answers
-    would otherwise keep ``Client()`` waiting for ever. Runs on a daemon thread
-    with its own event loop, so that a hung handshake cannot block the caller."""
-    from distributed.comm import connect as comm_connect
-
-    errors: list[BaseException] = []
-
-    async def attempt():
-        comm = await asyncio.wait_for(comm_connect(address, timeout=timeout), timeout)
-        await comm.close()
-
-    def target():
-        try:
-            asyncio.run(attempt())
-        except BaseException as exc:  # noqa: BLE001 - reported to the caller below
-            errors.append(exc)
-
-    probe = threading.Thread(target=target, name="capswim-scheduler-probe", daemon=True)
-    probe.start()
-    probe.join(timeout + 1.0)
-    if probe.is_alive() or errors:
-        exc = errors[0] if errors and not probe.is_alive() else None
-        raise SweepError(_handshake_failure(address, timeout, exc))
-
-
-def _handshake_failure(address: str, timeout: float, exc: BaseException | None) -> str:
-    """The one line that says how a Dask handshake with ``address`` failed: no answer in
-    time, a connection closed without a word, or an answer that is not Dask's."""
-    from distributed.comm import CommClosedError
-
-    if exc is None or isinstance(exc, (asyncio.TimeoutError, TimeoutError)) or (
-            isinstance(exc, OSError) and "Timed out" in str(exc)):
-        return (f"the Dask scheduler at {address} did not answer within {timeout:g} s "
-                f"(--scheduler-timeout)" + (f": {type(exc).__name__}" if exc else ""))
-    if isinstance(exc, (CommClosedError, ConnectionError, EOFError)):
-        return (f"the server at {address} accepted the connection and closed it without the "
-                f"Dask handshake: is a Dask scheduler listening there? (check the address "
-                f"and port)")
-    text = str(exc).strip().splitlines()
-    return (f"the server at {address} answered, but not as a Dask scheduler "
-            f"({type(exc).__name__}{': ' + text[0][:120] if text else ''}): check the "
-            f"address and port")
-
-
-def connect(scheduler: str, *, timeout: float = 10.0):
-    """A Client on a running scheduler, or SweepError within about ``timeout`` seconds.
-
-    The address is checked first (``tcp://HOST:PORT``, ``HOST:PORT``, or a
-    scheduler JSON file; a malformed one, an unknown host or a refused port
-    fail at once); a port that accepts but never answers fails after
-    ``timeout`` (``--scheduler-timeout``).
-    """
-    from distributed import Client
-
-    address = _scheduler_address(scheduler)
-    scheme = address.split("://", 1)[0] if "://" in address else "tcp"
-    if scheme == "inproc":
-        raise SweepError(f"--scheduler {scheduler!r}: an inproc:// address names a scheduler "
-                         f"inside one Python process, not one capswim can reach; give "
-                         f"tcp://HOST:PORT or a scheduler JSON file")
-    if scheme in ("tls", "wss"):
-        raise SweepError(f"--scheduler {scheduler!r}: a {scheme}:// scheduler needs Dask's TLS "
-                         f"security settings (certificates), which capswim does not take; give a "
-                         f"tcp:// or ws:// address, or run the study from a script with a "
-                         f"distributed.Client of your own (run_sweep(client=...))")
-    m = _ADDRESS.match(address)
-    if m is None or not 0 < int(m.group(2)) < 65536:
-        raise SweepError(f"--scheduler {scheduler!r}: malformed address {address!r}; "
-                         f"expected tcp://HOST:PORT (port 1-65535) or a scheduler JSON file")
-    host, port = m.group(1).strip("[]"), int(m.group(2))
-    try:
-        socket.create_connection((host, port), timeout=min(timeout, 5.0)).close()
-    except OSError as exc:
-        raise SweepError(f"cannot reach the Dask scheduler at {address}: "
-                         f"{exc.strerror or exc}") from None
-    _handshake(address if "://" in address else f"tcp://{address}", timeout)
-    try:
-        return Client(address, timeout=f"{timeout}s")
-    except Exception as exc:  # noqa: BLE001 - whatever the client says, one line
-        raise SweepError(_handshake_failure(address, timeout, exc)) from None
 
 
 @contextlib.contextmanager
@@ -572,61 +461,6 @@ def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: s
                       initial=reused, total=len(plan.cases), threads=threads,
                       runner=runner, retry_failed=retry_failed, make_problem=make_problem)
     return SweepResult(out_dir=out_dir, records=dict(records), reused=reused)
-
-
-def check_cluster_options(*, client, scheduler: str | None, workers: int | None,
-                          threads: int) -> None:
-    """Refuse up front (ConfigError, SweepError) cluster options that cannot be honoured:
-    on a local cluster more ``threads`` per run or ``workers`` (times ``threads``) than
-    this machine's cores (:func:`capswim.work.check_threads`); ``workers`` with an
-    external ``scheduler`` (whose workers are its own: the option would be ignored)."""
-    from ..work import check_threads
-
-    if not (isinstance(threads, int) and threads >= 1):
-        raise SweepError(f"--threads = {threads!r} is not allowed: expected an integer >= 1")
-    if workers is not None and not (isinstance(workers, int) and workers >= 1):
-        raise SweepError(f"--workers = {workers!r} is not allowed: expected an integer >= 1")
-    if scheduler is not None and workers is not None:
-        raise SweepError(f"--workers = {workers} is not allowed with --scheduler: it sizes the "
-                         f"local cluster, and the scheduler's workers are its own (start as many "
-                         f"as you need there)")
-    if client is None and scheduler is None:
-        check_threads(threads, workers)
-
-
-def check_remote_threads(client, threads: int, scheduler: str) -> None:
-    """ConfigError when ``threads`` per run is more than the cores of the smallest worker
-    of an external cluster (every run there would fail as it sets its threads)."""
-    from ..work import check_threads, cores
-
-    try:
-        counts = client.run(cores)
-    except Exception:  # noqa: BLE001 - a cluster that cannot tell: the runs will say
-        return
-    if counts:
-        check_threads(threads, available=min(counts.values()),
-                      where=f"the smallest worker of the Dask scheduler at {scheduler}")
-
-
-def check_sweep_work(plan: SweepPlan) -> None:
-    """ConfigError before anything runs when the work bound (:func:`capswim.work.check_work`,
-    which each run applies) refuses cases of the sweep, naming them (the first three)."""
-    from ..config import ConfigError
-    from ..work import check_work
-
-    refused = {}
-    for case in plan.cases:
-        try:
-            check_work(case.config)
-        except ConfigError as exc:
-            refused.setdefault(str(exc), []).append(case.name)
-    if refused:
-        n = sum(len(v) for v in refused.values())
-        every = "every case" if n == len(plan.cases) else f"{n} of its {len(plan.cases)} cases"
-        lines = [f"case {', '.join(names[:3])}{' ...' if len(names) > 3 else ''}: {msg}"
-                 for msg, names in refused.items()]
-        raise ConfigError(f"the work bound refuses {every} of the sweep, no case was run: "
-                          + "; ".join(lines[:3]))
 
 
 def check_sweep_directory(plan: SweepPlan, out_dir: Path) -> None:
