@@ -1280,13 +1280,14 @@ def test_a_server_that_is_not_a_scheduler_is_named_so(capsys, tmp_path, mode, fr
     try:
         t0 = time.perf_counter()
         status, _, err = cli(capsys, "sweep", sweep_file(tmp_path), "--out", tmp_path / "s",
-                             "--scheduler", f"tcp://127.0.0.1:{srv.getsockname()[1]}")
+                             "--scheduler", f"tcp://127.0.0.1:{srv.getsockname()[1]}",
+                             "--scheduler-timeout", "60")      # room for a busy machine
         elapsed = time.perf_counter() - t0
     finally:
         srv.close()
     assert_error(status, err, fragment)
     assert "did not answer" not in err and len(err.strip().splitlines()) == 1
-    assert elapsed < 9 and not (tmp_path / "s").exists()
+    assert elapsed < 50 and not (tmp_path / "s").exists()      # at once, not at the time-out
 
 
 @pytest.mark.parametrize("address, fragment", [

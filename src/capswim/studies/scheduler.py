@@ -56,7 +56,8 @@ def _handshake(address: str, timeout: float) -> None:
     errors: list[BaseException] = []
 
     async def attempt():
-        comm = await asyncio.wait_for(comm_connect(address, timeout=timeout), timeout)
+        # the outer bound a second later: Dask's own time-out says what its last try met
+        comm = await asyncio.wait_for(comm_connect(address, timeout=timeout), timeout + 1.0)
         await comm.close()
 
     def target():
@@ -67,7 +68,7 @@ def _handshake(address: str, timeout: float) -> None:
 
     probe = threading.Thread(target=target, name="capswim-scheduler-probe", daemon=True)
     probe.start()
-    probe.join(timeout + 1.0)
+    probe.join(timeout + 2.0)
     if probe.is_alive() or errors:
         exc = errors[0] if errors and not probe.is_alive() else None
         raise SweepError(_handshake_failure(address, timeout, exc))
@@ -78,6 +79,9 @@ def _handshake_failure(address: str, timeout: float, exc: BaseException | None) 
     time, a connection closed without a word, or an answer that is not Dask's."""
     from distributed.comm import CommClosedError
 
+    if isinstance(exc, OSError) and "Timed out" in str(exc) and isinstance(
+            exc.__cause__, (CommClosedError, ConnectionError, EOFError)):
+        exc = exc.__cause__                 # every try was accepted, then closed
     if exc is None or isinstance(exc, (asyncio.TimeoutError, TimeoutError)) or (
             isinstance(exc, OSError) and "Timed out" in str(exc)):
         return (f"the Dask scheduler at {address} did not answer within {timeout:g} s "
@@ -119,10 +123,20 @@ def connect(scheduler: str, *, timeout: float = 10.0):
                          f"expected tcp://HOST:PORT (port 1-65535) or a scheduler JSON file")
     host, port = m.group(1).strip("[]"), int(m.group(2))
     try:
-        socket.create_connection((host, port), timeout=min(timeout, 5.0)).close()
+        sock = socket.create_connection((host, port), timeout=min(timeout, 5.0))
     except OSError as exc:
         raise SweepError(f"cannot reach the Dask scheduler at {address}: "
                          f"{exc.strerror or exc}") from None
+    with sock:                 # a server that closes at once: said at once (Dask's own
+        sock.settimeout(0.2)   # connect would retry that until the time-out)
+        try:
+            closed = sock.recv(1) == b""
+        except (TimeoutError, socket.timeout):
+            closed = False     # silent until spoken to, or slow: the handshake decides
+        except OSError:
+            closed = True      # reset by the peer
+    if closed:
+        raise SweepError(_handshake_failure(address, timeout, ConnectionError("closed")))
     _handshake(address if "://" in address else f"tcp://{address}", timeout)
     try:
         return Client(address, timeout=f"{timeout}s")
