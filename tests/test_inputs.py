@@ -1353,3 +1353,20 @@ def test_a_resume_the_work_bound_refuses_leaves_config_toml_alone(capsys, tmp_pa
     status, _, err = cli(capsys, "run", "--resume", run_dir, "--set", "run.t_end=1e9", "--quiet")
     assert_error(status, err, "more than the bound of 1e+08")
     assert tree(run_dir) == before
+
+
+def test_a_sweep_case_with_a_nan_checkpoint_fails_until_retried_from_t0(tmp_path, finished_run):
+    """A case whose checkpoint holds NaN is a failed case naming the file and the field, and
+    --retry-failed restarts it from t = 0 (as for any unreadable checkpoint)."""
+    from capswim.studies.execution import run_case
+
+    case = copy_of(finished_run, tmp_path)
+    summary = json.loads((case / io.SUMMARY_FILE).read_text())
+    (case / io.SUMMARY_FILE).write_text(json.dumps({**summary, "status": "running"}))
+    _edit_checkpoint(case / io.CHECKPOINT_FILE, arrays={"state.t": np.array(float("nan"))})
+    cfg = cfgmod.load_config(case / io.CONFIG_FILE)
+    rec = run_case(cfg, str(case))
+    assert rec["status"] == "failed" and "state field t = nan is not finite" in rec["reason"]
+    assert "--retry-failed to restart this case from t = 0" in rec["reason"]
+    rec = run_case(cfg, str(case), retry_failed=True)
+    assert (rec["status"], rec["steps"]) == ("completed", 2), rec

@@ -123,7 +123,10 @@ def run_case(config: Any, case_dir: str, *, threads: int = 1,
         io.remove_outputs(case_dir)          # --retry-failed without a checkpoint: from t = 0
     if resume and (case_dir / io.CHECKPOINT_FILE).exists():
         try:
-            io.read_checkpoint(case_dir / io.CHECKPOINT_FILE)
+            from ..resume import check_state_fields     # NaN or negative fields: unusable too
+
+            check_state_fields(io.read_checkpoint(case_dir / io.CHECKPOINT_FILE).fields,
+                               case_dir / io.CHECKPOINT_FILE)
         except io.CheckpointError as exc:
             if not retry_failed:
                 return record(read_summary(case_dir), status="failed",
