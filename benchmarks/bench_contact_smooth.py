@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from capswim import io, stepper
+from capswim import checkpoints, io, stepper
 from capswim.config import load_config
 from capswim.flat import Layout
 
@@ -44,7 +44,7 @@ EPS = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
 
 def state_of(run_dir: Path, problem) -> stepper.State:
     """The state of the run directory's checkpoint."""
-    cp = io.read_checkpoint(run_dir / io.CHECKPOINT_FILE)
+    cp = checkpoints.read_checkpoint(run_dir / io.CHECKPOINT_FILE)
     return dataclasses.replace(problem.initial_state(), **cp.fields)
 
 

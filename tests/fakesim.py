@@ -45,7 +45,7 @@ from pathlib import Path
 
 import numpy as np
 
-from capswim import io
+from capswim import checkpoints, io
 from capswim.mesh import icosphere
 
 from capswim.stepper import NumericalError, State
@@ -215,7 +215,7 @@ def make_problem(config, *, field_protocol=None) -> FakeProblem:
 def assert_same_run(a: Path, b: Path):
     """Same time series text, same final state bit for bit, same snapshots and indexes."""
     assert (a / "timeseries.csv").read_text() == (b / "timeseries.csv").read_text()
-    (fa, ba), (fb, bb) = io.load_checkpoint(a / "checkpoint.npz"), io.load_checkpoint(b / "checkpoint.npz")
+    (fa, ba), (fb, bb) = checkpoints.load_checkpoint(a / "checkpoint.npz"), checkpoints.load_checkpoint(b / "checkpoint.npz")
     assert fa.keys() == fb.keys()
     for k in fa:
         if isinstance(fa[k], np.ndarray):

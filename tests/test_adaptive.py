@@ -19,7 +19,7 @@ import pytest
 
 import fakesim
 from fakesim import assert_same_run
-from capswim import adaptive, io, membrane, stepper
+from capswim import adaptive, checkpoints, io, membrane, stepper
 from capswim.config import load_config
 from capswim.flat import Trial
 from capswim.run import run as _run
@@ -181,7 +181,7 @@ def test_a_checkpoint_by_wall_clock_time_resumes_bit_identical(tmp_path, fake, m
     every_step = load_config(overrides=[*over, "run.checkpoint_wall_interval=1e-9"])
     with pytest.raises(fakesim.SimulatedKill):
         run(every_step, tmp_path / "cut", progress=False)
-    fields, book = io.load_checkpoint(tmp_path / "cut" / "checkpoint.npz")
+    fields, book = checkpoints.load_checkpoint(tmp_path / "cut" / "checkpoint.npz")
     assert fields["step"] == kill_at - 1 and 0.5 < fields["t"] < 1.0      # the step before the kill
     assert book["next_checkpoint"] == 1                                   # the grid's, unchanged
     monkeypatch.delenv("FAKESIM_KILL_AT_STEP")

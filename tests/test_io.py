@@ -11,7 +11,7 @@ import meshio
 import numpy as np
 import pytest
 
-from capswim import io, xdmf
+from capswim import checkpoints, io, xdmf
 from capswim.mesh import icosphere
 
 
@@ -232,10 +232,10 @@ def test_checkpoint_round_trips_bit_for_bit(tmp_path):
     rng = np.random.default_rng(11)
     state = _State(t=0.1 + 0.2, step=150, nodes=rng.standard_normal((42, 3)), rotation=None, flag=True)
     book = {"next_output": 7, "t_rupture": None, "min_gap": 1 / 3, "wall_seconds": 12.5}
-    path = io.save_checkpoint(tmp_path / io.CHECKPOINT_FILE, state, book)
-    io.save_checkpoint(path, state, book)                          # overwriting is atomic
+    path = checkpoints.save_checkpoint(tmp_path / io.CHECKPOINT_FILE, state, book)
+    checkpoints.save_checkpoint(path, state, book)                          # overwriting is atomic
     assert leftovers(tmp_path) == []
-    fields, book_back = io.load_checkpoint(path)
+    fields, book_back = checkpoints.load_checkpoint(path)
     back = _State(**fields)
     assert back.t == state.t and type(back.t) is float and back.step == 150 and type(back.step) is int
     assert back.rotation is None and back.flag is True
@@ -247,6 +247,6 @@ def test_checkpoint_refuses_an_unknown_format(tmp_path):
     path = tmp_path / io.CHECKPOINT_FILE
     np.savez(path, meta=np.array(json.dumps({"format": 99})))
     with pytest.raises(io.RunDirectoryError, match="unknown checkpoint format 99"):
-        io.load_checkpoint(path)
+        checkpoints.load_checkpoint(path)
     with pytest.raises(TypeError, match="cannot store a state field of type list"):
-        io.save_checkpoint(path, _State(0.0, 0, [1, 2], None, False), {})
+        checkpoints.save_checkpoint(path, _State(0.0, 0, [1, 2], None, False), {})

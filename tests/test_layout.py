@@ -16,8 +16,9 @@ import pytest
 import capswim
 
 SRC = Path(capswim.__file__).parent
-TOP_FLOOR = ["cli.py", "errors.py", "io.py", "run.py", "session.py", "notes.py", "runlog.py",
-             "resume.py", "xdmf.py", "sweep.py", "study_plots.py", "studies/*.py", "plots/*.py"]
+TOP_FLOOR = ["cli.py", "errors.py", "io.py", "checkpoints.py", "run.py", "session.py", "notes.py",
+             "runlog.py", "resume.py", "xdmf.py", "sweep.py", "study_plots.py", "studies/*.py",
+             "plots/*.py"]
 #: The physics floor and the stepper's: what the top floor builds on, never the other way.
 LOWER_FLOORS = ["mesh.py", "membrane.py", "bending.py", "bending_fit.py", "subdivision.py",
                 "quadrature.py", "squirmer.py", "contact.py", "fields.py", "diagnostics.py",

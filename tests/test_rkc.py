@@ -18,7 +18,7 @@ import pytest
 
 import fakesim
 from fakesim import assert_same_run
-from capswim import adaptive, io, rkc, stepper
+from capswim import adaptive, checkpoints, rkc, stepper
 from capswim.config import load_config
 from capswim.integrators import make_integrator
 from capswim.run import run as _run
@@ -208,7 +208,7 @@ def test_rkc_counts_its_spectral_radius(tmp_path, fake, monkeypatch):
     assert s["rhs_evaluations"] == 1 + spent["trial"] + spent["rho"]
     assert 1 + s["steps"] // rkc.RHO_EVERY <= spent["estimates"] <= s["steps"]
     assert 2 * spent["estimates"] <= spent["rho"] <= 12 * spent["estimates"]
-    _, book = io.load_checkpoint(tmp_path / "r" / "checkpoint.npz")
+    _, book = checkpoints.load_checkpoint(tmp_path / "r" / "checkpoint.npz")
     work = book["work"]                         # the estimate travels with the checkpoint
     stiffness = 40.0                            # FAKESIM_STIFFNESS's default
     assert work["rho"] == pytest.approx(rkc.RHO_SAFETY * stiffness, rel=0.03)

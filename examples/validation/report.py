@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from capswim import io
+from capswim import checkpoints, io
 from capswim.studies import read_results
 from capswim.studies.results import simulated_time
 
@@ -228,7 +228,7 @@ def in_progress_table(out: Path) -> str:
         if s.get("status") in ("completed", "failed") or t is None:
             continue                        # finished, or never started
         try:
-            fields, _ = io.load_checkpoint(run / io.CHECKPOINT_FILE)
+            fields, _ = checkpoints.load_checkpoint(run / io.CHECKPOINT_FILE)
             saved = _fmt(float(fields["t"]), ".4g")
         except Exception:  # noqa: BLE001 - a missing or torn checkpoint: none to resume from
             saved = "none"

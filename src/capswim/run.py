@@ -30,11 +30,11 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from . import io, stepper
+from . import io, locks, stepper
 from .config import Config, check_backend, config_from_dict, config_to_toml, load_config
 from .resume import RESUMABLE_KEYS, config_fingerprint, resume_config
 from .runlog import run_logger, warnings_to
-from .session import Session, check_work
+from .session import Bookkeeping, Session, check_work
 
 __all__ = ["run", "RunResult", "RunFailed", "RESUMABLE_KEYS", "config_fingerprint"]
 
@@ -141,11 +141,14 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
     :class:`~capswim.config.ConfigError` (both ``ValueError``) on bad input.
     """
     wall_start = time.perf_counter()
+    lock = contextlib.ExitStack()        # one writer per run directory (capswim.locks)
     if resume:
         if out_dir is None:
             raise ValueError("out_dir: required with resume=True (the run directory to continue)")
         out = Path(out_dir)
-        cfg = resume_config(None if config is None else _as_config(config), out)
+        with locks.taken(lock, out, "run directory", missing_ok=True):
+            cfg = resume_config(None if config is None else _as_config(config), out,
+                                bookkeeping=Bookkeeping)
     else:
         if config is None:
             raise ValueError("config: required unless resume=True")
@@ -153,8 +156,10 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         check_backend(cfg.numerics.backend, cfg.numerics.device)    # before the directory exists
         check_work(cfg)
         out = io.create_run_directory(out_dir if out_dir is not None else _default_out_dir())
-        io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
-    with run_logger(out) as log, warnings_to(log):
+        with locks.taken(lock, out, "run directory"):
+            io.create_run_directory(out)     # still empty now that it is ours
+            io.atomic_write_text(out / io.CONFIG_FILE, config_to_toml(cfg))
+    with lock, run_logger(out) as log, warnings_to(log):
         return _execute(cfg, out, resume=resume, progress=progress, field_protocol=field_protocol,
                         make_problem=make_problem, wall_start=wall_start, log=log)
 

@@ -50,7 +50,7 @@ from typing import Any, Mapping, Protocol
 import numpy as np
 from tqdm.auto import tqdm
 
-from . import diagnostics, io, xdmf
+from . import checkpoints, diagnostics, io, xdmf
 from .config import Config
 from .integrators import make_integrator
 from .membrane import membrane_state
@@ -250,7 +250,7 @@ class Session:
     def start_resumed(self) -> None:
         initial = self.problem.initial_state()
         path = self.out / io.CHECKPOINT_FILE
-        cp = io.read_checkpoint(path)
+        cp = checkpoints.read_checkpoint(path)
         changes = ([] if cp.fingerprint is None
                    else fingerprint_changes(cp.fingerprint, self.config, self.out))
         self._check_state_fields(initial, cp.fields)
@@ -259,7 +259,7 @@ class Session:
         try:
             book = Bookkeeping(**cp.bookkeeping)
         except TypeError as exc:
-            raise io.CheckpointError(path, f"its bookkeeping is not capswim's ({exc})") from None
+            raise checkpoints.CheckpointError(path, f"its bookkeeping is not capswim's ({exc})") from None
         self.book = dataclasses.replace(book, sessions=book.sessions + 1,
                                         config_changes=(*book.config_changes, *changes))
         self.tally = Tally.restore(self.book.work)
@@ -400,7 +400,7 @@ class Session:
                                             self.tol)))
         self.writer.sync()
         self.checkpoint_wall = time.perf_counter()
-        io.save_checkpoint(self.out / io.CHECKPOINT_FILE, self.state, dataclasses.asdict(self.book),
+        checkpoints.save_checkpoint(self.out / io.CHECKPOINT_FILE, self.state, dataclasses.asdict(self.book),
                            fingerprint=config_fingerprint(self.config))
         self.write_summary("running")
         self.io_seconds += time.perf_counter() - t0

@@ -379,9 +379,11 @@ def evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = N
             forces, w_nh = membrane.membrane_forces(cap.membrane, state.capsule_nodes,
                                                     shear_modulus=cap.shear_modulus, damage=d,
                                                     law=cap.law, skalak_C=cap.skalak_C)
+            parts = {"elastic": forces}          # what a non-finite load is blamed on
             if cap.bending_modulus > 0:
-                forces = forces + bending.bending_forces(mesh, bending_modulus=cap.bending_modulus,
-                                                         scheme=cap.bending_scheme)
+                parts["bending"] = bending.bending_forces(mesh, bending_modulus=cap.bending_modulus,
+                                                          scheme=cap.bending_scheme)
+                forces = forces + parts["bending"]
     if sq is not None:
         rot, centre = state.squirmer_rotation, state.squirmer_center
         s_nodes = sq.lab_nodes(centre, rot)
@@ -390,11 +392,17 @@ def evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = N
         u_ext = problem.flow(s_nodes)
         if cap is not None:
             with clock.part("repulsion"):
-                rep = problem.contact.repulsion(s_nodes, mesh, centre, sq.radius)
+                pair = problem.contact
+                try:
+                    rep = pair.repulsion(s_nodes, mesh, centre, sq.radius)
+                except ValueError as exc:   # a node on the membrane: a state, not an input
+                    raise NumericalError(f"{exc} at t = {t:.6g} (repulsion.alpha1 = "
+                                         f"{pair.alpha1!r})") from None
                 forces = forces + rep.on_capsule
+                parts["repulsion"] = rep.on_capsule
                 force_ext, rep_torque = rep.squirmer_load(s_nodes, centre)
                 torque_ext = torque_ext + rep_torque
-            f_c = _load_density(forces, mesh, t)
+            f_c = _load_density(forces, mesh, t, parts, problem)
             u_ext = u_ext + quadrature.single_layer(
                 mesh, f_c, s_nodes, mu=MU, weights="mixed", settings=problem.settings,
                 reference=cap.reference, clock=clock, precision=problem.precision,
@@ -402,7 +410,7 @@ def evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = N
         with clock.part("squirmer_solve"):
             sol = sq.solve(rot, u_external=u_ext, force=force_ext, torque=torque_ext)
     elif cap is not None:
-        f_c = _load_density(forces, mesh, t)
+        f_c = _load_density(forces, mesh, t, parts, problem)
     u_c = None
     if cap is not None:
         x = state.capsule_nodes
@@ -442,14 +450,34 @@ def _far(problem: Problem, which: str, centre, rot):
     return None if ff is None else getattr(ff, which)(centre, rot)
 
 
-def _load_density(forces: np.ndarray, mesh: Mesh, t: float) -> np.ndarray:
-    """``f_c = F_i / A_i`` with the mixed Voronoi areas (docs/model.md section 2)."""
+def _load_density(forces: np.ndarray, mesh: Mesh, t: float, parts=None,
+                  problem: Problem | None = None) -> np.ndarray:
+    """``f_c = F_i / A_i`` with the mixed Voronoi areas (docs/model.md section 2); a
+    NumericalError naming the part of ``parts`` (name -> nodal forces) that is not finite."""
     f_c = forces / mesh.mixed_areas[:, None]
     if not np.all(np.isfinite(f_c)):
-        raise NumericalError(f"non-finite membrane load at t = {t:.6g} (a degenerate element, or "
-                             f"a kinked membrane where capsule.bending_scheme = 'fit' cannot fit "
-                             f"its surface)")
+        raise NumericalError(f"non-finite membrane load at t = {t:.6g}: "
+                             + _load_cause(parts or {}, problem))
     return f_c
+
+
+def _load_cause(parts, problem: Problem | None) -> str:
+    """Which part of the membrane load is not finite, with the parameters it depends on
+    (named by their configuration keys, as the user set them)."""
+    bad = [name for name, f in parts.items() if not np.all(np.isfinite(f))]
+    if problem is None or problem.capsule is None or not bad:
+        return "a degenerate element (a zero area)"
+    c, pair = problem.capsule, problem.contact
+    why = {"elastic": f"the elastic forces (an element degenerate or inverted; "
+                      f"capsule.Ca = {1.0 / c.shear_modulus:.6g}, capsule.law = {c.law!r})",
+           "bending": f"the bending forces (E_b = {c.bending_modulus!r} mu U0 a_s^2, "
+                      f"capsule.bending_scheme = {c.bending_scheme!r}"
+                      + (", which cannot fit a kinked membrane" if c.bending_scheme == "fit"
+                         else "") + ")",
+           "repulsion": (f"the repulsion (repulsion.alpha1 = {pair.alpha1!r}, repulsion.alpha2 = "
+                         f"{pair.alpha2!r}: a squirmer node on or too near the membrane)"
+                         if pair is not None else "the repulsion")}
+    return "; ".join(why[name] for name in bad)
 
 
 def _remove_volume_change(mesh: Mesh, u: np.ndarray) -> np.ndarray:

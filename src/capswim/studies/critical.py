@@ -22,12 +22,12 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from .. import io
+from .. import io, locks
 from ..errors import BracketError, CriticalRunFailed, SweepError
-from .execution import (RunPool, check_reusable, cuda_gpus, run_cases, n_workers,
-                        open_client)
+from .execution import (RunPool, check_cluster_options, check_remote_threads, check_reusable,
+                        cuda_gpus, run_cases, n_workers, open_client)
 from .plan import Case, round_value, sanitise_name, set_dotted, format_value
-from .results import read_summary
+from .results import check_summary, read_summary
 
 __all__ = ["CRITERIA", "SCHEDULES", "CriticalResult", "critical_search", "eager_search",
            "eager_candidates", "find_critical"]
@@ -347,6 +347,32 @@ def _finished_search(path: Path, *, param: str, criterion: str, low: float, high
         return None                               # an unreadable record: search again
 
 
+def _check_same_search(path: Path, *, param: str, criterion: str, base: Mapping) -> None:
+    """SweepError when ``path`` (a ``critical.json``) records a search of another parameter,
+    criterion or base configuration: one search per folder (other ends or another ``tol``
+    continue it, reusing its runs)."""
+    doc = io.read_json_if_present(path)
+    if not isinstance(doc, dict) or "parameter" not in doc:
+        return
+    def without_param(config):            # the searched value is each run's own
+        config = copy.deepcopy(config) if isinstance(config, dict) else {}
+        section, _, key = str(doc.get("parameter", param)).rpartition(".")
+        if isinstance(config.get(section), dict):
+            config[section].pop(key, None)
+        return config
+
+    same_base = without_param(json.loads(json.dumps(base, default=str))) == \
+        without_param(doc.get("config"))
+    differs = [what for what, same in (("parameter", doc.get("parameter") == param),
+                                       ("criterion", doc.get("criterion", "ruptured") == criterion),
+                                       ("configuration", same_base)) if not same]
+    if differs:
+        raise SweepError(f"{str(path.parent)!r} holds another critical search (its "
+                         f"{io.CRITICAL_FILE} has another {', '.join(differs)}: "
+                         f"{doc.get('parameter')!r}, {doc.get('criterion')!r}); search there "
+                         f"with the same ones, or choose another --out")
+
+
 def _begun_values(out_dir: Path, label: str, job: Callable) -> list[float]:
     """Values of the runs already begun under ``out_dir/runs`` (a name ``<label>=<value>``
     this search would give the value, and the configuration this search would run: ``job``
@@ -362,6 +388,40 @@ def _begun_values(out_dir: Path, label: str, job: Callable) -> list[float]:
         except (ValueError, SweepError):
             continue                      # another value's spelling or configuration
     return found
+
+
+def check_critical_directory(out_dir: Path) -> None:
+    """Refuse to write a critical search into a run directory, a sweep directory or a
+    folder of other files (SweepError); an empty folder, a folder of an earlier search
+    (its ``critical.json``, its ``runs/``) or none at all is fine."""
+    if not out_dir.exists():
+        return
+    if not out_dir.is_dir():
+        raise SweepError(f"critical-search directory {str(out_dir)!r} exists and is not a "
+                         f"directory; choose another --out")
+    names = {p.name for p in out_dir.iterdir()}
+    if io.CONFIG_FILE in names or io.CHECKPOINT_FILE in names:
+        raise SweepError(f"{str(out_dir)!r} is a run directory, not a critical-search "
+                         f"directory; choose another --out")
+    if io.SWEEP_FILE in names or io.CASES_FILE in names or io.CASES_DIR in names:
+        raise SweepError(f"{str(out_dir)!r} is a sweep directory, not a critical-search "
+                         f"directory; choose another --out (a search beside a sweep's cases: "
+                         f"--out <sweep folder>/critical_<name>)")
+    leftovers = names - {io.CRITICAL_FILE, f".{io.CRITICAL_FILE}.tmp", io.RUNS_DIR, io.PLOTS_DIR,
+                         io.LOCK_FILE}
+    if leftovers:
+        raise SweepError(f"{str(out_dir)!r} exists and holds other files "
+                         f"({', '.join(sorted(leftovers)[:3])}), not a critical search; "
+                         f"choose another --out")
+    doc_path = out_dir / io.CRITICAL_FILE
+    doc = io.read_json_if_present(doc_path)
+    if doc_path.exists() and doc is not None and not isinstance(doc, dict):
+        raise SweepError(f"{str(doc_path)!r} is not a capswim critical.json (a JSON "
+                         f"{type(doc).__name__}, expected an object); delete it or choose "
+                         f"another --out")
+    runs = out_dir / io.RUNS_DIR
+    if runs.exists() and not runs.is_dir():
+        raise SweepError(f"{str(runs)!r} is not a directory; choose another --out")
 
 
 def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, high: float,
@@ -403,8 +463,10 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     :class:`CriticalRunFailed` when a run fails (its state is unknown).
     """
     from ..config import config_from_dict, config_to_dict
+    from ..work import check_work
 
     check_bracket(low, high, tol)                 # before any directory or cluster exists
+    check_cluster_options(client=client, scheduler=scheduler, workers=workers, threads=threads)
     check_criterion(criterion)
     check_schedule(schedule)
     out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
@@ -415,8 +477,17 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
         set_dotted(d, param, value)
         return config_from_dict(d, preset=preset)
 
+    check_critical_directory(out_dir)             # never into a run, a sweep or other files
     base_dict = config_to_dict(make(low))
     make(high)                                    # validate both ends before running
+    for end in (low, high):                       # the work bound each run applies, up front
+        check_work(make(end))
+    if (out_dir / io.RUNS_DIR).is_dir():
+        for run_dir in sorted((out_dir / io.RUNS_DIR).iterdir()):
+            if run_dir.is_dir():
+                check_summary(run_dir)
+    _check_same_search(out_dir / io.CRITICAL_FILE, param=param, criterion=criterion,
+                       base=base_dict)
     done = _finished_search(out_dir / io.CRITICAL_FILE, param=param, criterion=criterion,
                             low=low, high=high, tol=tol, base=base_dict)
     if done is not None:
@@ -426,7 +497,8 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
 
     def save(status, message=None):
         path = out_dir / io.CRITICAL_FILE
-        if status == "failed" and (io.read_json_if_present(path) or {}).get("status") == "completed":
+        old = io.read_json_if_present(path)
+        if status == "failed" and isinstance(old, dict) and old.get("status") == "completed":
             return                  # a failed request never hides a finished search
         io.atomic_write_text(path, _critical_json(
             state["result"], param=param, low=low, high=high, tol=tol, status=status,
@@ -485,13 +557,17 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
             return [(values[n], rec["state"]) for n, rec in done.items()]
         return start, finished
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / io.RUNS_DIR).mkdir(exist_ok=True)
     with contextlib.ExitStack() as stack:
+        if client is None and scheduler is not None:     # a bad address: nothing written
+            client = stack.enter_context(open_client(scheduler, timeout=scheduler_timeout))
+            check_remote_threads(client, threads, scheduler)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        stack.enter_context(locks.hold(out_dir, "critical-search directory"))
+        check_critical_directory(out_dir)                # again, now that it is ours
+        (out_dir / io.RUNS_DIR).mkdir(exist_ok=True)
         if client is None:
-            gpus = cuda_gpus([make(low)]) if scheduler is None else None
-            client = stack.enter_context(open_client(scheduler, workers=workers, threads=threads,
-                                                     gpus=gpus, timeout=scheduler_timeout))
+            gpus = cuda_gpus([make(low)])
+            client = stack.enter_context(open_client(workers=workers, threads=threads, gpus=gpus))
         k = parallel if parallel is not None else n_workers(client)
         try:
             if schedule == "rounds":

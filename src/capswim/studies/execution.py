@@ -17,18 +17,13 @@ environment is set (:func:`_limit_threads`).
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import dataclasses
 import functools
-import json
 import os
-import re
 import logging
 import math
-import socket
 import sys
-import threading
 import time
 import uuid
 import warnings
@@ -38,15 +33,18 @@ from typing import Any
 
 import tomli_w
 
-from .. import io
+from .. import checkpoints, io, locks
 from ..errors import SweepError
 from ..timing import LOG_REDRAW_EVERY, stderr_is_terminal
+from .checks import check_cluster_options, check_remote_threads, check_sweep_work
+from .scheduler import connect
 from .plan import Case, SweepPlan
 from .progress import PROGRESS_READ_EVERY, count_running, redraw_due, simulated_progress
-from .results import read_summary, record, write_plan, write_results
+from .results import check_summary, read_summary, record, write_plan, write_results
 from .shutdown import quiet_local_cluster, quiet_worker
 
 __all__ = ["SweepResult", "RunPool", "thread_environment", "run_case", "open_client",
+           "check_cluster_options", "check_remote_threads", "check_sweep_work",
            "cuda_gpus", "n_workers", "run_cases", "check_reusable", "run_sweep"]
 
 if sys.version_info >= (3, 11):
@@ -120,10 +118,16 @@ def run_case(config: Any, case_dir: str, *, threads: int = 1,
         return record(done)
     runner = runner or _run_with(make_problem)
     resume = _resumable(case_dir)
+    if resume and retry_failed and not (case_dir / io.CHECKPOINT_FILE).exists() and \
+            (read_summary(case_dir) or {}).get("status") == "failed":
+        io.remove_outputs(case_dir)          # --retry-failed without a checkpoint: from t = 0
     if resume and (case_dir / io.CHECKPOINT_FILE).exists():
         try:
-            io.read_checkpoint(case_dir / io.CHECKPOINT_FILE)
-        except io.CheckpointError as exc:
+            from ..resume import check_state_fields     # NaN or negative fields: unusable too
+
+            check_state_fields(checkpoints.read_checkpoint(case_dir / io.CHECKPOINT_FILE).fields,
+                               case_dir / io.CHECKPOINT_FILE)
+        except checkpoints.CheckpointError as exc:
             if not retry_failed:
                 return record(read_summary(case_dir), status="failed",
                               reason=f"unreadable checkpoint {str(exc.path)!r} ({exc.why}); "
@@ -176,90 +180,6 @@ def cuda_gpus(configs) -> list[str] | None:
     from .gpus import visible_gpus
 
     return visible_gpus() or None
-
-
-_ADDRESS = re.compile(r"^(?:(?:tcp|tls|ws|wss)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):(\d{1,5})/?$")
-
-
-def _scheduler_address(scheduler: str) -> str:
-    """The address of ``--scheduler``: itself, or the ``address`` of a scheduler JSON file."""
-    if not isinstance(scheduler, str) or not scheduler.strip():
-        raise SweepError(f"--scheduler {scheduler!r}: expected tcp://HOST:PORT or a scheduler "
-                         f"JSON file")
-    if "://" in scheduler or not (scheduler.endswith(".json") or os.sep in scheduler):
-        return scheduler
-    try:
-        info = json.loads(Path(scheduler).read_text(encoding="utf-8"))
-        address = info["address"]
-        if not isinstance(address, str):
-            raise TypeError(address)
-    except OSError as exc:
-        raise SweepError(f"--scheduler {scheduler!r}: cannot read the scheduler file: "
-                         f"{exc.strerror or exc}") from None
-    except (ValueError, KeyError, TypeError):
-        raise SweepError(f"--scheduler {scheduler!r}: not a Dask scheduler file (JSON with "
-                         f"an 'address')") from None
-    return address
-
-
-def _handshake(address: str, timeout: float) -> None:
-    """Open and close one Dask comm to ``address`` (its handshake included), or
-    SweepError after ``timeout`` seconds: a port that accepts but never answers
-    would otherwise keep ``Client()`` waiting for ever. Runs on a daemon thread
-    with its own event loop, so that a hung handshake cannot block the caller."""
-    from distributed.comm import connect as comm_connect
-
-    errors: list[BaseException] = []
-
-    async def attempt():
-        comm = await asyncio.wait_for(comm_connect(address, timeout=timeout), timeout)
-        await comm.close()
-
-    def target():
-        try:
-            asyncio.run(attempt())
-        except BaseException as exc:  # noqa: BLE001 - reported to the caller below
-            errors.append(exc)
-
-    probe = threading.Thread(target=target, name="capswim-scheduler-probe", daemon=True)
-    probe.start()
-    probe.join(timeout + 1.0)
-    if probe.is_alive() or errors:
-        why = (f"{type(errors[0]).__name__}: {errors[0]}" if errors and not probe.is_alive()
-               else "no answer")
-        raise SweepError(f"the Dask scheduler at {address} did not answer within {timeout:g} s "
-                         f"(--scheduler-timeout): {why}")
-
-
-def connect(scheduler: str, *, timeout: float = 10.0):
-    """A Client on a running scheduler, or SweepError within about ``timeout`` seconds.
-
-    The address is checked first (``tcp://HOST:PORT``, ``HOST:PORT``, or a
-    scheduler JSON file; a malformed one, an unknown host or a refused port
-    fail at once); a port that accepts but never answers fails after
-    ``timeout`` (``--scheduler-timeout``).
-    """
-    from distributed import Client
-
-    address = _scheduler_address(scheduler)
-    if not address.startswith("inproc://"):
-        m = _ADDRESS.match(address)
-        if m is None or not 0 < int(m.group(2)) < 65536:
-            raise SweepError(f"--scheduler {scheduler!r}: malformed address {address!r}; "
-                             f"expected tcp://HOST:PORT (port 1-65535) or a scheduler JSON file")
-        host, port = m.group(1).strip("[]"), int(m.group(2))
-        try:
-            socket.create_connection((host, port), timeout=min(timeout, 5.0)).close()
-        except OSError as exc:
-            raise SweepError(f"cannot reach the Dask scheduler at {address}: "
-                             f"{exc.strerror or exc}") from None
-    if "://" not in address or address.startswith("tcp://"):     # tls/ws need security args
-        _handshake(address if "://" in address else f"tcp://{address}", timeout)
-    try:
-        return Client(address, timeout=f"{timeout}s")
-    except (OSError, asyncio.TimeoutError, ValueError) as exc:
-        raise SweepError(f"the Dask scheduler at {address} did not answer within {timeout:g} s "
-                         f"(--scheduler-timeout): {type(exc).__name__}: {exc}") from None
 
 
 @contextlib.contextmanager
@@ -500,13 +420,20 @@ def run_sweep(plan: SweepPlan, out_dir: Path | str, *, client=None, scheduler: s
     :func:`capswim.run.run`; None: the stepper's); ``runner`` replaces
     ``capswim.run.run`` itself (see :func:`run_case`).
     """
+    check_cluster_options(client=client, scheduler=scheduler, workers=workers, threads=threads)
     out_dir = Path(out_dir).resolve()        # workers on other hosts get absolute paths
     check_sweep_directory(plan, out_dir)
     for case in plan.cases:
         check_reusable(case, out_dir / io.CASES_DIR / case.name)
+        check_summary(out_dir / io.CASES_DIR / case.name)
+    check_sweep_work(plan)
     with contextlib.ExitStack() as stack:
         if client is None and scheduler is not None:     # a bad address: nothing written
             client = stack.enter_context(open_client(scheduler, timeout=scheduler_timeout))
+            check_remote_threads(client, threads, scheduler)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        stack.enter_context(locks.hold(out_dir, "sweep directory"))   # one sweep writes here
+        check_sweep_directory(plan, out_dir)             # again, now that it is ours
         write_plan(plan, out_dir)
         records: dict[str, dict] = {}
         jobs = {}
@@ -563,7 +490,8 @@ def check_sweep_directory(plan: SweepPlan, out_dir: Path) -> None:
     if (out_dir / io.CONFIG_FILE).exists() or (out_dir / io.CHECKPOINT_FILE).exists():
         raise SweepError(f"{str(out_dir)!r} is a run directory, not a sweep directory; "
                          f"choose another --out")
-    leftovers = {p.name for p in out_dir.iterdir()} - {io.CASES_DIR, f".{io.SWEEP_FILE}.tmp"}
+    leftovers = {p.name for p in out_dir.iterdir()} - {io.CASES_DIR, f".{io.SWEEP_FILE}.tmp",
+                                                       io.LOCK_FILE}
     if leftovers or any((out_dir / io.CASES_DIR).glob("*")):
         raise SweepError(f"{str(out_dir)!r} exists and holds other files "
                          f"({', '.join(sorted(leftovers)[:3]) or io.CASES_DIR}), not a sweep; "
