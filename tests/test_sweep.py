@@ -714,14 +714,16 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     files = sorted(folder.glob("*.toml"))
     assert {p.name for p in files} == {"sensitivity.toml", "sensitivity_fixed.toml", "fields.toml",
                                        "bending.toml", "tolerance.toml", "stall_fixed.toml",
-                                       "step_53.toml", "contact_43.toml", "contact_53.toml"}
+                                       "step_53.toml", "contact_43.toml", "contact_53.toml",
+                                       "sphere_43.toml", "sphere_stall.toml", "sphere_53.toml"}
     for path in files:
         assert f'"$HERE/{path.name}"' in script, path.name
         plan = studies.load_sweep(path)
         levels = {(c.config.capsule.mesh_level, c.config.squirmer.mesh_level) for c in plan.cases}
-        at_53 = path.name in ("step_53.toml", "contact_53.toml")
+        at_53 = path.name in ("step_53.toml", "contact_53.toml", "sphere_53.toml")
         assert levels == ({(5, 3)} if at_53 else {(4, 3)}), path.name
-        assert {c.config.repulsion.distance for c in plan.cases} >= {"nodes"}
+        laws = {c.config.repulsion.distance for c in plan.cases}
+        assert laws == {"sphere"} if path.name.startswith("sphere_") else laws >= {"nodes"}
         schemes = {c.config.capsule.bending_scheme for c in plan.cases}
         # the campaigns measured with the cotangent scheme (the default) keep it; "bending" compares
         assert schemes == ({"fit", "cotangent"} if path.name == "bending.toml" else {"cotangent"})

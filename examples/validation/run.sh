@@ -16,6 +16,9 @@
 #   sphere_43              (4, 3): the sphere law's first contacts, neutral (Ca 0.1-0.4) and
 #                          puller (0.1-0.2)
 #   ca0_43_sphere          (4, 3): the pusher's Ca_0 with the sphere law, to 0.005
+#   sphere_stall           (4, 3): the neutral stall (Ca = 0.05) with the sphere law by integrator,
+#                          against the fixed reference step
+#   sphere_53              (5, 3): the puller at Ca = 0.15 with the sphere law (hours a run)
 #   sensitivity_fixed      (4, 3): the fixed reference step and half of it (the costly part)
 #   fields                 (4, 3): static field on a pusher at Ca = 0.07, rotating fields
 #   bending                (4, 3): the bending schemes (fit, cotangent) on a pusher and a
@@ -128,6 +131,8 @@ for campaign in "$@"; do
         contact_43) sweep "$HERE/contact_43.toml" contact_43 ;;
         contact_53) sweep "$HERE/contact_53.toml" contact_53 ;;
         sphere_43) sweep "$HERE/sphere_43.toml" sphere_43 ;;
+        sphere_stall) sweep "$HERE/sphere_stall.toml" sphere_stall ;;
+        sphere_53) sweep "$HERE/sphere_53.toml" sphere_53 ;;
         # bracket: the surface distance's (0.18, 0.185] widened (the search checks both ends)
         ca0_43_sphere) ca0 43_sphere 0.005 "-3:0.15:0.22" --preset paper \
                            --set capsule.mesh_level=4 --set repulsion.distance=sphere ;;
