@@ -89,7 +89,12 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="change the run's configuration (e.g. numerics.max_subdivision=0)")
     args = ap.parse_args(argv)
-    config = load_config(args.run_dir / io.CONFIG_FILE, overrides=args.set)
+    if not (args.run_dir / io.CHECKPOINT_FILE).is_file():
+        ap.error(f"{args.run_dir}: not a run directory with a checkpoint ({io.CHECKPOINT_FILE})")
+    try:
+        config = load_config(args.run_dir / io.CONFIG_FILE, overrides=args.set)
+    except ValueError as exc:
+        ap.error(str(exc))
     problem = stepper.make_problem(config)
     state0 = state_of(args.run_dir, problem)
     c, s = config.capsule, config.squirmer
