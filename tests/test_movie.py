@@ -67,8 +67,7 @@ def test_a_gif_where_no_encoder_is_present(run_dir, tmp_path, monkeypatch, capsy
 def test_frames_show_damage_squirmer_and_field(run_dir):
     recs = io.list_snapshots(run_dir)
     before, after = (io.read_snapshot(recs[k].path) for k in (1, -1))
-    centre, half = np.zeros(3), 5.0
-    px = [movie.figure_pixels(movie.frame_figure(s, centre=centre, half=half, e=np.array([1.0, 0, 0]),
+    px = [movie.figure_pixels(movie.frame_figure(s, e=np.array([1.0, 0, 0]),
                                                  b=b, title="t"))
           for s, b in ((before, np.zeros(3)), (after, np.array([0.0, 1.0, 0.0])))]
     assert px[0].shape == px[1].shape == (640, 1120, 3) and px[0].dtype == np.uint8
@@ -134,7 +133,7 @@ def test_frames_show_the_patch_grow_over_the_history(run_dir):
     for rec in recs[:5]:                                        # t = 0, 0.1, ..., 0.4
         snap = io.read_snapshot(rec.path)
         title = movie.frame_title(snap, scale)
-        fig = movie.frame_figure(snap, centre=np.zeros(3), half=5.0, title=title, scale=scale,
+        fig = movie.frame_figure(snap, title=title, scale=scale,
                                  cfg=cfg, ts=ts, views=views)
         surfaces = [a for ax in fig.axes for a in ax.get_children() if a.get_gid() == "surface"]
         assert len(surfaces) == 3
@@ -155,7 +154,7 @@ def test_frame_labels_are_documented(run_dir):
     from figure_runs import undocumented_labels
 
     snap = io.read_snapshot(io.list_snapshots(run_dir)[3].path)
-    fig = movie.frame_figure(snap, centre=np.zeros(3), half=5.0, cfg=run_config(run_dir),
+    fig = movie.frame_figure(snap, cfg=run_config(run_dir),
                              ts=timeseries(run_dir))
     labels = {ax.get_ylabel() for ax in fig.axes}
     assert {r"$d_{max}$", r"surface gap ($a_s$)", r"$y$ ($a_s$)", r"$z$ ($a_s$)"} <= labels

@@ -29,7 +29,7 @@ from .. import io
 __all__ = [
     "STATE_STYLE", "FORMATS", "MAX_LINES", "axis_label", "quantity_label", "symbol", "state_of",
     "new_figure", "save_figure", "colors", "state_handles",
-    "DAMAGE_CMAP", "draw_damage", "damage_colorbar", "damage_of", "view_towards_damage",
+    "damage_of", "view_towards_damage",
     "opposite_view", "cross_section", "field_directions",
     "run_config", "config_value", "timeseries",
 ]
@@ -76,7 +76,6 @@ FORMATS = ("png", "pdf")
 #: At most this many runs get a line (and a legend entry) in a figure of several runs.
 MAX_LINES = 12
 #: Colour map of the element damage d_e, drawn from 0 to 1.
-DAMAGE_CMAP = "inferno_r"
 
 
 def axis_label(key: str) -> str:
@@ -153,36 +152,6 @@ def state_handles(states: Iterable[str]):
 # ---------------------------------------------------------------------------
 # the damage on the membrane
 # ---------------------------------------------------------------------------
-
-def draw_damage(ax, points: np.ndarray, cells: np.ndarray, damage: np.ndarray, **style):
-    """Add the triangles ``points[cells]`` to a 3-d axis, coloured by element damage.
-
-    points (N, 3) in a_s, cells (M, 3), damage (M,) in [0, 1] (colour map
-    :data:`DAMAGE_CMAP`); ``style`` goes to ``Poly3DCollection`` (edge colours,
-    line widths, alpha). Returns the collection.
-    """
-    from matplotlib import colormaps
-    from matplotlib.colors import Normalize
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
-    facecolors = colormaps[DAMAGE_CMAP](Normalize(0.0, 1.0)(damage))
-    coll = Poly3DCollection(points[cells], facecolors=facecolors, **style)
-    ax.add_collection3d(coll)
-    return coll
-
-
-def damage_colorbar(fig, ax, *, label: str = "element damage $d_e$", cax=None):
-    """The colour bar of :func:`draw_damage` (0 to 1) beside ``ax`` (an axis or a list),
-    or in the axis ``cax``."""
-    from matplotlib import colormaps
-    from matplotlib.cm import ScalarMappable
-    from matplotlib.colors import Normalize
-
-    mappable = ScalarMappable(norm=Normalize(0.0, 1.0), cmap=colormaps[DAMAGE_CMAP])
-    if cax is not None:
-        return fig.colorbar(mappable, cax=cax, label=label)
-    return fig.colorbar(mappable, ax=ax, shrink=0.7, label=label)
-
 
 def damage_of(body: Mapping[str, Any]) -> np.ndarray:
     """The element damage ``(M,)`` of a snapshot body (``cell_data/damage``)."""

@@ -27,7 +27,6 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 from matplotlib.figure import Figure
 
@@ -79,20 +78,7 @@ def movie_records(run_dir: str | Path, *, every: int = 1) -> list[io.SnapshotRec
     return records[::every]
 
 
-def _limits(records: Sequence[io.SnapshotRecord]) -> tuple[np.ndarray, float]:
-    """Centre (3,) and half-width of a cube holding every body of every frame (a_s)."""
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    for rec in records:
-        with h5py.File(rec.path, "r") as h5:
-            for body in io.BODIES:
-                if body in h5:
-                    pts = h5[body]["points"][()]
-                    lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
-    return (lo + hi) / 2.0, 0.55 * float((hi - lo).max())
-
-
-def frame_figure(snap: Mapping[str, Any], *, centre: np.ndarray, half: float,
-                 e: np.ndarray | None = None, b: np.ndarray | None = None,
+def frame_figure(snap: Mapping[str, Any], *, e: np.ndarray | None = None, b: np.ndarray | None = None,
                  title: str = "", scale: DamageScale | None = None, cfg: Mapping | None = None,
                  ts: Mapping[str, np.ndarray] | None = None, views: list[View] | None = None) -> Figure:
     """One movie frame: the damage maps of the snapshot (the (x, y) and (y, z) views and the
@@ -106,8 +92,7 @@ def frame_figure(snap: Mapping[str, Any], *, centre: np.ndarray, half: float,
     (default fitted to this snapshot); cfg: the run's configuration (for
     ``w_max / Y_D``); ts: its time series (no history panel without it);
     views: fixed views (default :func:`~capswim.plots.surface.map_views` of
-    this snapshot). ``centre`` and ``half`` are kept for callers (the views
-    are framed on the capsule). Size :data:`FRAME_SIZE`.
+    this snapshot; they are framed on the capsule). Size :data:`FRAME_SIZE`.
     """
     cfg = cfg or {}
     fig = Figure(figsize=FRAME_SIZE, dpi=_DPI, layout="constrained")
@@ -258,7 +243,6 @@ def write_movie(run_dir: str | Path, *, every: int = 1, fps: float | None = None
         path = path.with_suffix(".gif")
         _log.warning("no ffmpeg encoder found (imageio-ffmpeg): writing a GIF instead, %s", path)
     cfg, ts = run_config(run_dir), timeseries(run_dir)
-    centre, half = _limits(records)
     scale = run_scale(records, cfg)
     views = map_views_of(io.read_snapshot(records[-1].path))
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
@@ -269,7 +253,7 @@ def write_movie(run_dir: str | Path, *, every: int = 1, fps: float | None = None
                 snap = io.read_snapshot(rec.path)
                 b = field_directions(cfg, np.array([rec.time]))
                 e = _nearest_rows(ts, rec.time, ("ex", "ey", "ez"))
-                fig = frame_figure(snap, centre=centre, half=half, e=e,
+                fig = frame_figure(snap, e=e,
                                    b=None if b is None else b[0], title=frame_title(snap, scale),
                                    scale=scale, cfg=cfg, ts=ts, views=views)
                 writer.append_data(figure_pixels(fig))
