@@ -1,4 +1,4 @@
-"""The package's layout: no import cycle, a short top floor, old import paths kept.
+"""The package's layout: no import cycle, no upward import, a short top floor, no shims.
 
 Imports inside functions count too (a lazy import hides a cycle, it does not
 remove it); the package's ``__init__`` (the public facade, which imports
@@ -17,8 +17,7 @@ import capswim
 
 SRC = Path(capswim.__file__).parent
 TOP_FLOOR = ["cli.py", "errors.py", "io.py", "checkpoints.py", "run.py", "session.py", "notes.py",
-             "runlog.py", "resume.py", "xdmf.py", "sweep.py", "study_plots.py", "studies/*.py",
-             "plots/*.py"]
+             "runlog.py", "resume.py", "xdmf.py", "studies/*.py", "plots/*.py"]
 #: The physics floor and the stepper's: what the top floor builds on, never the other way.
 LOWER_FLOORS = ["mesh.py", "membrane.py", "bending.py", "bending_fit.py", "subdivision.py",
                 "quadrature.py", "squirmer.py", "contact.py", "fields.py", "diagnostics.py",
@@ -110,20 +109,18 @@ def test_top_floor_modules_are_short():
     assert max(sizes.values()) <= 600, sizes
 
 
-@pytest.mark.parametrize("module", ["capswim.sweep", "capswim.study_plots", "capswim.plots",
-                                    "capswim.studies", "capswim"])
+@pytest.mark.parametrize("module", ["capswim.plots", "capswim.studies", "capswim"])
 def test_public_names_importable_where_users_import_them(module):
     mod = importlib.import_module(module)
     missing = [n for n in mod.__all__ if not hasattr(mod, n)]
     assert not missing
 
 
-def test_old_paths_name_the_same_objects():
-    from capswim import plots, studies, study_plots, sweep
-
-    assert sweep.run_sweep is studies.run_sweep is capswim.run_sweep
-    assert sweep.SweepError is capswim.SweepError
-    assert study_plots.plot_directory is plots.plot_directory
-    assert {"load_sweep", "run_sweep", "find_critical", "critical_search", "read_results",
-            "add_sweep_parser", "add_critical_parser", "RESULT_COLUMNS"} <= set(sweep.__all__)
+def test_the_compatibility_modules_are_gone():
+    """Nothing was released, so no shim keeps an old path (issue 24): one place per name."""
+    for name in ("capswim.sweep", "capswim.study_plots"):
+        with pytest.raises(ModuleNotFoundError):
+            importlib.import_module(name)
+    assert capswim.run_sweep.__module__.startswith("capswim.studies")
+    plots = importlib.import_module("capswim.plots")
     assert {"plot_run", "save_figure", "trajectory_figure"} <= set(plots.__all__)
