@@ -61,8 +61,15 @@ def main(argv=None) -> int:
     ap.add_argument("--window", type=float, default=1.0)
     ap.add_argument("--pairs", default="nodes:adaptive,sphere:adaptive,sphere:rkc")
     args = ap.parse_args(argv)
-    levels = tuple(int(v) for v in args.levels.split(","))
-    pairs = [tuple(p.split(":")) for p in args.pairs.split(",")]
+    try:
+        levels = tuple(int(v) for v in args.levels.split(","))
+        pairs = [tuple(p.split(":")) for p in args.pairs.split(",")]
+        if len(levels) != 2 or any(len(p) != 2 for p in pairs):
+            raise ValueError
+        for law, integrator in pairs:       # the configuration checks the names
+            config_for(levels, args.beta, args.ca, law, integrator)
+    except ValueError as exc:
+        ap.error(f"--levels C,S and --pairs LAW:INTEGRATOR,... ({exc or 'malformed'})")
     starts = {}
     for law in dict.fromkeys(law for law, _ in pairs):
         cfg = config_for(levels, args.beta, args.ca, law, "adaptive")
