@@ -232,6 +232,13 @@ class ControllerState:
     dt_next: float
     err_prev: float = 1.0
 
+    @classmethod
+    def restore(cls, record: Mapping[str, Any], dt_first: float) -> "ControllerState":
+        """From a checkpoint's JSON record (``dt_next`` None or absent: ``dt_first``)."""
+        dt_next = record.get("dt_next")
+        return cls(dt_first if dt_next is None else float(dt_next),
+                   float(record.get("err_prev", 1.0)))
+
 
 def controller_for(run_params, *, order: int = DEFAULT_SCHEME.order_hat) -> Controller:
     """The controller of a ``[run]`` section: first and smallest error-controlled step
@@ -307,9 +314,7 @@ class Adaptive:
         return ControllerState(self.controller.dt_first)
 
     def restore(self, record: Mapping[str, Any]) -> ControllerState:
-        dt_next = record.get("dt_next")
-        return ControllerState(self.controller.dt_first if dt_next is None else float(dt_next),
-                               float(record.get("err_prev", 1.0)))
+        return ControllerState.restore(record, self.controller.dt_first)
 
     def step(self, problem: Steppable, state: State, rates: StageRates, carry: ControllerState,
              *, t_target: float, t_end: float | None = None):

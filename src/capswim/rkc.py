@@ -272,9 +272,8 @@ class Rkc:
         return RkcState(self.controller.dt_first)
 
     def restore(self, record: Mapping[str, Any]) -> RkcState:
-        dt_next, at = record.get("dt_next"), record.get("rho_step")
-        return RkcState(self.controller.dt_first if dt_next is None else float(dt_next),
-                        float(record.get("err_prev", 1.0)),
+        cs, at = ControllerState.restore(record, self.controller.dt_first), record.get("rho_step")
+        return RkcState(cs.dt_next, cs.err_prev,
                         None if record.get("rho") is None else float(record["rho"]),
                         None if at is None else int(at))
 
