@@ -216,6 +216,33 @@ def test_node_to_node_repulsion_on_a_coarse_capsule_is_warned_at_start_and_resum
     assert "repulsion.distance" not in (tmp_path / "surface" / "run.log").read_text()
 
 
+def test_a_python_warning_of_a_run_goes_to_its_log_and_nothing_global_is_swapped(tmp_path):
+    """A warning raised inside a run is written to its run.log; ``warnings.showwarning``
+    stays the process's own while the run goes, and the filters are as they were after it."""
+    import warnings
+
+    seen, filters = [], list(warnings.filters)
+
+    def warning_problem(config, *, field_protocol=None):
+        problem = fakesim.make_problem(config, field_protocol=field_protocol)
+        plain = problem.observe
+
+        def observe(state, rates):
+            seen.append(warnings.showwarning)
+            warnings.warn("a loud step", RuntimeWarning)
+            return plain(state, rates)
+
+        problem.observe = observe
+        return problem
+
+    before = warnings.showwarning
+    real_run(config(), tmp_path / "w", progress=False, make_problem=warning_problem)
+    assert seen and all(show is before for show in seen)
+    assert warnings.filters == filters
+    log = (tmp_path / "w" / "run.log").read_text()
+    assert log.count("RuntimeWarning: a loud step (") == 1, log       # each location once
+
+
 def test_a_plot_failure_is_a_warning_not_a_failed_run(tmp_path, monkeypatch):
     import capswim.plots
 

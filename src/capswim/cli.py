@@ -34,7 +34,6 @@ import argparse
 import math
 import logging
 import sys
-import warnings
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -517,12 +516,6 @@ def _log_to_stderr() -> logging.Handler:
     return handler
 
 
-def _warning_to_log(message, category, filename, lineno, file=None, line=None) -> None:
-    """A Python warning (NumPy's RuntimeWarning of a failing step, ...) goes to run.log, not stderr."""
-    logging.getLogger("capswim.run").info("%s: %s (%s:%s)", category.__name__, message,
-                                          filename, lineno)
-
-
 def _first_line(exc: BaseException) -> str:
     """The first non-empty line of an exception's text (an encoder's adds its command)."""
     lines = [ln for ln in str(exc).strip().splitlines() if ln.strip()]
@@ -549,14 +542,16 @@ def main(argv: Sequence[str] | None = None, *, make_problem: Callable | None = N
     Exit status: 0 success, 2 bad input (one ``capswim: error:`` line: a
     configuration error, a file that cannot be read, written or decoded, an
     unusable directory, an absurd amount of work), 3 numerical failure, 130
-    interrupted. Python warnings go to the run's ``run.log``, not stderr.
+    interrupted. Python warnings go to the run's ``run.log``, not stderr (those
+    raised outside a run to the ``capswim.run`` logger at INFO;
+    :func:`capswim.runlog.warnings_to`).
     """
+    from .runlog import LOGGER_NAME, warnings_to
+
     args = build_parser().parse_args(argv)
     handler = _log_to_stderr()
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("default")
-            warnings.showwarning = _warning_to_log
+        with warnings_to(logging.getLogger(LOGGER_NAME)):   # a run's go to its run.log
             return args.func(args, make_problem=make_problem)
     except _bad_input_errors() as exc:
         print(f"capswim: error: {exc}", file=sys.stderr)

@@ -14,8 +14,11 @@ plotting failure is a warning, never a failed run).
 Logging: each run has its own logger (:func:`capswim.runlog.run_logger`), which writes
 INFO and above to ``run.log`` in the run directory and passes its records on
 to the ``capswim.run`` logger's handlers (the command line shows warnings on
-stderr that way); nothing global is set or changed, so runs in several
-threads of one process keep their logs apart.
+stderr that way); no logger is registered and no handler of another logger
+changes, so runs in several threads of one process keep their logs apart.
+Python warnings raised during the run are recorded in the run's own scope
+(``warnings.catch_warnings``) and written to ``run.log``
+(:func:`capswim.runlog.warnings_to`).
 """
 
 from __future__ import annotations

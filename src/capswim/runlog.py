@@ -1,7 +1,8 @@
 """The log of one run: its own logger writing ``run.log``, and Python warnings routed to it.
 
-Nothing global is set or changed, so runs in several threads of one process
-keep their logs apart (:mod:`capswim.run`).
+No logger is registered and no handler of another logger changes, so runs in
+several threads of one process keep their logs apart (:mod:`capswim.run`);
+the warnings are recorded in the run's own scope (:func:`warnings_to`).
 """
 
 from __future__ import annotations
@@ -41,14 +42,23 @@ def run_logger(out: Path) -> Iterator[logging.Logger]:
 
 
 @contextlib.contextmanager
-def warnings_to(log: logging.Logger) -> Iterator[None]:
-    """Python warnings raised during the run (NumPy's RuntimeWarning of a
-    failing step, ...) go to the run's ``run.log``, not to stderr, so that an
-    exit 3 prints its one-line reason alone."""
-    def show(message, category, filename, lineno, file=None, line=None):
-        log.info("%s: %s (%s:%s)", category.__name__, message, filename, lineno)
+def warnings_to(log: logging.Logger, level: int = logging.INFO) -> Iterator[None]:
+    """Python warnings raised in this scope (NumPy's RuntimeWarning of a
+    failing step, ...) go to ``log`` at ``level``, not to stderr, so that an
+    exit 3 prints its one-line reason alone.
 
-    with warnings.catch_warnings():
+    The warnings are recorded by :func:`warnings.catch_warnings` (each
+    location once, the ``"default"`` action) and written to ``log`` when the
+    scope ends, however it ends; ``warnings.showwarning`` is not replaced and
+    the filters are restored on exit. Like every use of the ``warnings``
+    machinery it is not thread-safe: a warning raised in another thread of
+    the process while this scope is open is recorded here too.
+    """
+    with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("default")
-        warnings.showwarning = show
-        yield
+        try:
+            yield
+        finally:
+            for w in caught:
+                log.log(level, "%s: %s (%s:%s)", w.category.__name__, w.message, w.filename,
+                        w.lineno)
