@@ -317,21 +317,37 @@ def test_a_case_that_compiles_runs_with_threads_numba_threads(tmp_path, threads)
 
 def test_a_pool_launched_earlier_keeps_its_size_and_compilations_work(tmp_path):
     """A worker whose Numba pool runs already (3 threads) when its environment
-    says 1: the task bounds the threads to 1 and later compilations agree with
-    the pool instead of raising RuntimeError."""
+    says 1: as the pool is configured its Numba keeps that size, the task bounds
+    the threads to 1 and later compilations agree with the pool instead of
+    raising RuntimeError."""
     import subprocess
 
     code = ("import os, numba\n"
             "numba.set_num_threads(2)                      # launches the pool of 3\n"
             "os.environ['NUMBA_NUM_THREADS'] = '1'          # as a Nanny's env does\n"
-            "from capswim.studies.execution import _limit_threads\n"
-            "_limit_threads(1)\n"
+            "from capswim.studies.threads import configure_numba_threads\n"
+            "from capswim.studies.execution import limit_threads\n"
+            "configure_numba_threads()\n"
+            "limit_threads(1)\n"
             "numba.njit(lambda x: x + 1)(1)\n"
             "print(numba.get_num_threads(), numba.config.NUMBA_NUM_THREADS)\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env=dict(os.environ, NUMBA_NUM_THREADS="3"), timeout=120, cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert proc.stdout.split() == ["1", "3"]
+
+
+def test_a_task_writes_no_environment_variable(tmp_path, monkeypatch):
+    """run_case (the task) bounds its threads without touching ``os.environ``: the
+    environment is the pool's, set as it is configured."""
+    from capswim.studies.execution import run_case
+
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        monkeypatch.delenv(name, raising=False)
+    before = dict(os.environ)
+    rec = run_case(_plan([0.05]).cases[0].config, str(tmp_path / "c"), threads=1,
+                   runner=fake_run)
+    assert rec["status"] == "completed" and dict(os.environ) == before
 
 
 def test_the_problem_factory_reaches_the_workers(tmp_path, client, no_plots):

@@ -9,10 +9,12 @@ from its checkpoint.
 
 Threads: each case runs with ``threads`` threads (1 by default), set through
 ``NUMBA_NUM_THREADS``/``OMP_NUM_THREADS``/... in the local workers'
-environment and through ``numba.set_num_threads`` inside every task (which
-also bounds the threads on an external Dask cluster). The task re-reads
-Numba's configuration first: a spawned worker imports numba before its
-environment is set (:func:`_limit_threads`).
+environment (given to each worker process as it is spawned) and through
+``numba.set_num_threads`` inside every task (thread-local; it also bounds the
+threads on an external Dask cluster). Each local worker re-reads Numba's
+configuration as it starts, before any task: a spawned worker imports numba
+before its environment is set (:class:`NumbaThreads`). No task writes
+``os.environ``.
 """
 
 from __future__ import annotations
@@ -63,28 +65,11 @@ def thread_environment(threads: int) -> dict[str, str]:
     return {v: str(threads) for v in _THREAD_VARIABLES}
 
 
-def _limit_threads(threads: int) -> None:
-    """Bound this worker process to ``threads`` threads (the first act of every task).
-
-    Numba reads ``NUMBA_NUM_THREADS`` (the size of its thread pool, fixed once
-    the pool is launched) when it is imported, and again before every
-    compilation, which raises RuntimeError if the value differs from the size
-    of a launched pool. A spawned Dask worker re-imports the parent's
-    ``__main__`` (the ``capswim`` script imports capswim.cli, hence numba)
-    before its Nanny sets ``env``: numba's configuration still holds the
-    parent's value (by default the number of cores). So it is re-read here,
-    before ``set_num_threads`` launches the pool; a pool launched earlier keeps
-    its size, and the environment is made to say that size.
-    """
-    for v in _THREAD_VARIABLES[1:]:
-        os.environ.setdefault(v, str(threads))
+def limit_threads(threads: int) -> None:
+    """Bound the calling thread's Numba kernels to ``threads`` threads (the first act of every
+    task; at most the pool's size). Thread-local: no environment variable is written."""
     import numba
 
-    try:
-        numba.config.reload_config()
-    except RuntimeError:                # a pool of another size runs already: it keeps
-        os.environ["NUMBA_NUM_THREADS"] = str(numba.config.NUMBA_NUM_THREADS)  # its size,
-        numba.config.reload_config()    # and later compilations read that size
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
 
 
@@ -110,7 +95,7 @@ def run_case(config: Any, case_dir: str, *, threads: int = 1,
     the run drives, see :func:`capswim.run.run`; None: the stepper's). On a
     Dask cluster both must be picklable (module-level functions).
     """
-    _limit_threads(threads)
+    limit_threads(threads)
     quiet_worker()
     case_dir = Path(case_dir)
     done = _finished(read_summary(case_dir), retry_failed)
@@ -217,6 +202,9 @@ def open_client(scheduler: str | None = None, *, workers: int | None = None,
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, env=thread_environment(threads))
     with quiet_local_cluster(), cluster, Client(cluster) as client:
+        from .threads import NumbaThreads
+
+        client.register_plugin(NumbaThreads())
         if gpus:
             from .gpus import OneGpuPerWorker
 
