@@ -419,12 +419,13 @@ def add_critical_parser(subparsers) -> argparse.ArgumentParser:
 def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = None) -> int:
     """``capswim critical``: 0 when bracketed, 2 on bad input/bracket, 3 on a failed run."""
     from .studies import find_critical, parse_set
-    from .studies.plan import read_toml, set_dotted
+    from .studies.plan import set_dotted
+    from .tomlfile import read_toml
 
     base: dict = {}
     if args.config:
         path = Path(args.config)
-        base = read_toml(path, f"config {path}")
+        base = read_toml(path, f"config {path}", error=SweepError)
     for item in args.sets:
         key, value = parse_set(item)
         set_dotted(base, key, value)

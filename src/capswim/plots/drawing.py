@@ -12,19 +12,14 @@ global state), so plotting works headless and from worker threads.
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
 from .. import io
+from ..tomlfile import read_toml
 
 __all__ = [
     "STATE_STYLE", "FORMATS", "MAX_LINES", "axis_label", "quantity_label", "symbol", "state_of",
@@ -227,8 +222,8 @@ def field_directions(cfg: Mapping, t: np.ndarray) -> np.ndarray | None:
 def run_config(run_dir: Path) -> dict:
     """A run's ``config.toml`` as a nested dict; ``{}`` when it has none (yet)."""
     try:
-        return tomllib.loads((Path(run_dir) / io.CONFIG_FILE).read_text())
-    except (OSError, tomllib.TOMLDecodeError):
+        return read_toml(Path(run_dir) / io.CONFIG_FILE, io.CONFIG_FILE)
+    except ValueError:
         return {}
 
 

@@ -31,17 +31,12 @@ import itertools
 import json
 import math
 import re
-import sys
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
 from ..errors import SweepError
+from ..tomlfile import read_toml
 
 __all__ = ["MAX_CASES", "Case", "SweepPlan", "expand_values", "format_value", "case_names", "parse_set",
            "parse_sweep", "load_sweep", "round_value", "sanitise_name", "set_dotted"]
@@ -344,7 +339,7 @@ def _parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
         if not isinstance(data["base"], str):
             raise SweepError(f"base: expected a path string, got {data['base']!r}")
         base_path = (Path(base_dir) / data["base"]).resolve()
-        base_cfg = read_toml(base_path, str(base_path), prefix="base: ")
+        base_cfg = read_toml(base_path, str(base_path), error=SweepError, prefix="base: ")
     fixed = dict(data.get("fixed", {}))
     for item in sets:
         key, value = parse_set(item)
@@ -393,22 +388,9 @@ def _parse_sweep(data: Mapping[str, Any], *, base_dir: Path | str = ".",
                      cases=tuple(cases), effective=effective)
 
 
-def read_toml(path: Path, label: str, *, prefix: str = "") -> dict:
-    """The TOML file ``path`` as a dict, or SweepError ``{prefix}cannot read
-    {label}: why`` / ``{prefix}{label} is not valid TOML: why`` (one line)."""
-    try:
-        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise SweepError(f"{prefix}cannot read {label}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise SweepError(f"{prefix}cannot read {label}: not UTF-8 text ({exc.reason})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{prefix}{label} is not valid TOML: {exc}") from None
-
-
 def load_sweep(path: Path | str, *, preset: str | None = None,
                sets: Iterable[str] = (), yes: bool = False) -> SweepPlan:
     """Read and validate a sweep file (see :func:`parse_sweep`)."""
     path = Path(path)
-    data = read_toml(path, f"sweep file {path}")
+    data = read_toml(path, f"sweep file {path}", error=SweepError)
     return parse_sweep(data, base_dir=path.parent, source=path, preset=preset, sets=sets, yes=yes)
