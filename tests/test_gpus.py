@@ -34,7 +34,7 @@ def _seen():
 def test_only_cuda_studies_get_gpus(monkeypatch):
     from types import SimpleNamespace
 
-    from capswim.studies.execution import cuda_gpus
+    from capswim.studies.cluster import cuda_gpus
 
     monkeypatch.setenv("CUDA_VISIBLE_DEVICES", "0,1")
     cpu, gpu = (SimpleNamespace(numerics=SimpleNamespace(backend=b)) for b in ("cpu", "cuda"))
@@ -46,7 +46,7 @@ def test_only_cuda_studies_get_gpus(monkeypatch):
 
 @pytest.mark.timeout(240)
 def test_local_workers_each_see_their_own_gpu():
-    from capswim.studies.execution import open_client
+    from capswim.studies.cluster import open_client
 
     with open_client(gpus=["3", "7"]) as client:     # workers default to one per GPU
         seen = client.run(_seen)                      # {worker address: value}

@@ -1318,7 +1318,7 @@ def test_movie_encoder_failures_end_in_one_line(tmp_path, finished_run, args, fr
 def test_retry_failed_restarts_a_failed_case_whose_checkpoint_is_missing(tmp_path, finished_run):
     """--retry-failed means "from t = 0" for a failed case without a usable checkpoint; the
     missing-checkpoint refusal of --resume must not fail it for ever."""
-    from capswim.studies.execution import run_case
+    from capswim.studies.pool import run_case
 
     case = copy_of(finished_run, tmp_path)
     (case / io.CHECKPOINT_FILE).unlink()
@@ -1358,7 +1358,7 @@ def test_a_resume_the_work_bound_refuses_leaves_config_toml_alone(capsys, tmp_pa
 def test_a_sweep_case_with_a_nan_checkpoint_fails_until_retried_from_t0(tmp_path, finished_run):
     """A case whose checkpoint holds NaN is a failed case naming the file and the field, and
     --retry-failed restarts it from t = 0 (as for any unreadable checkpoint)."""
-    from capswim.studies.execution import run_case
+    from capswim.studies.pool import run_case
 
     case = copy_of(finished_run, tmp_path)
     summary = json.loads((case / io.SUMMARY_FILE).read_text())

@@ -1,14 +1,19 @@
-"""The package's layout: no import cycle, no upward import, a short top floor, no shims.
+"""The package's layout: every module on one floor, no import cycle, no upward import, no shims.
 
 Imports inside functions count too (a lazy import hides a cycle, it does not
 remove it); the package's ``__init__`` (the public facade, which imports
-everything) is left out of the graph.
+everything) is left out of the graph. The floors are those of docs/design.md:
+the physics (pure functions of arrays, and the small utilities they share),
+the stepper and its integrators, and the top floor (the configuration, runs,
+studies, plots and the command line). Modules are split by topic, not by
+size: a module over about 500 lines says why in its docstring (docs/design.md).
 """
 
 from __future__ import annotations
 
 import ast
 import importlib
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,13 +21,21 @@ import pytest
 import capswim
 
 SRC = Path(capswim.__file__).parent
-TOP_FLOOR = ["cli.py", "errors.py", "io.py", "checkpoints.py", "run.py", "session.py", "notes.py",
-             "runlog.py", "resume.py", "xdmf.py", "studies/*.py", "plots/*.py"]
-#: The physics floor and the stepper's: what the top floor builds on, never the other way.
-LOWER_FLOORS = ["mesh.py", "membrane.py", "bending.py", "bending_fit.py", "subdivision.py",
-                "quadrature.py", "squirmer.py", "contact.py", "fields.py", "diagnostics.py",
-                "validation.py", "timing.py", "kernels/*.py", "stepper.py", "steppable.py",
-                "flat.py", "adaptive.py", "rkc.py", "integrators.py", "outputs.py"]
+#: Floor 1, the physics: what everything builds on; it imports only itself.
+PHYSICS = ["mesh.py", "membrane.py", "bending.py", "bending_fit.py", "subdivision.py",
+           "quadrature.py", "quadrature/*.py", "squirmer.py", "contact.py", "fields.py",
+           "diagnostics.py", "validation.py", "arguments.py", "timing.py", "tomlfile.py",
+           "kernels/*.py"]
+#: Floor 2, the stepper and the integrators: they build on the physics.
+STEPPER = ["stepper.py", "steppable.py", "flat.py", "adaptive.py", "rkc.py", "integrators.py",
+           "outputs.py"]
+#: Floor 3, the configuration, runs, studies, plots and the command line.
+TOP_FLOOR = ["config.py", "config/*.py", "work.py", "cli.py", "errors.py", "io.py",
+             "checkpoints.py", "locks.py", "run.py", "session.py", "notes.py", "runlog.py",
+             "resume.py", "xdmf.py", "studies/*.py", "plots/*.py"]
+FLOORS = [PHYSICS, STEPPER, TOP_FLOOR]
+#: The floors below the top: what the top floor builds on, never the other way.
+LOWER_FLOORS = PHYSICS + STEPPER
 
 
 def _module_name(path: Path) -> str:
@@ -92,21 +105,48 @@ def _modules(patterns) -> set[str]:
     return {_module_name(p) for pattern in patterns for p in SRC.glob(pattern)}
 
 
+def _floor_of(module: str) -> int:
+    floors = [i for i, patterns in enumerate(FLOORS) if module in _modules(patterns)]
+    assert len(floors) == 1, f"{module} is on floors {floors}: give it one in tests/test_layout.py"
+    return floors[0]
+
+
+def test_every_module_is_on_one_floor():
+    graph = import_graph()
+    assert {_floor_of(m) for m in graph} == {0, 1, 2}
+
+
+def test_no_module_imports_from_a_floor_above_its_own():
+    graph = import_graph()
+    upward = {m: sorted(n for n in graph[m] if _floor_of(n) > _floor_of(m)) for m in graph}
+    upward = {m: ns for m, ns in upward.items() if ns}
+    assert not upward, upward
+
+
 def test_no_physics_or_stepper_module_imports_the_top_floor():
     graph, top = import_graph(), _modules(TOP_FLOOR)
     lower = _modules(LOWER_FLOORS)
     assert len(lower) >= 20 and "capswim.integrators" in lower and "capswim.session" in top
     upward = {m: sorted(graph[m] & top) for m in lower if graph[m] & top}
     assert not upward, upward
-    assert not any(graph[m] & {"capswim.config"} for m in lower - {"capswim.stepper"}), \
-        "only make_problem reads a configuration"
+    assert "capswim.config" in top, "make_problem reads a configuration without importing it"
 
 
-def test_top_floor_modules_are_short():
-    sizes = {str(p.relative_to(SRC)): len(p.read_text().splitlines())
-             for pattern in TOP_FLOOR for p in SRC.glob(pattern)}
-    assert len(sizes) >= 14
-    assert max(sizes.values()) <= 600, sizes
+def test_no_physics_module_imports_the_stepper_floor():
+    graph, stepper = import_graph(), _modules(STEPPER)
+    upward = {m: sorted(graph[m] & stepper) for m in _modules(PHYSICS) if graph[m] & stepper}
+    assert not upward, upward
+
+
+def test_the_floor_checks_catch_a_planted_upward_import(monkeypatch):
+    """The checks above fail on a physics module that imports the run loop."""
+    graph = import_graph()
+    graph["capswim.mesh"] = graph["capswim.mesh"] | {"capswim.session"}
+    monkeypatch.setattr(sys.modules[__name__], "import_graph", lambda: graph)
+    with pytest.raises(AssertionError):
+        test_no_module_imports_from_a_floor_above_its_own()
+    with pytest.raises(AssertionError):
+        test_no_physics_or_stepper_module_imports_the_top_floor()
 
 
 @pytest.mark.parametrize("module", ["capswim.plots", "capswim.studies", "capswim"])

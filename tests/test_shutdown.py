@@ -66,7 +66,7 @@ def test_quiet_local_cluster_drops_the_nannys_kill_message_while_open():
 SCRIPT = textwrap.dedent("""\
     import sys, time
     from pathlib import Path
-    from capswim.studies.execution import open_client, run_case
+    from capswim.studies import open_client, run_case
 
     def busy(config, out_dir, *, resume, progress):
         from tqdm.auto import tqdm

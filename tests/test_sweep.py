@@ -326,7 +326,7 @@ def test_a_pool_launched_earlier_keeps_its_size_and_compilations_work(tmp_path):
             "numba.set_num_threads(2)                      # launches the pool of 3\n"
             "os.environ['NUMBA_NUM_THREADS'] = '1'          # as a Nanny's env does\n"
             "from capswim.studies.threads import configure_numba_threads\n"
-            "from capswim.studies.execution import limit_threads\n"
+            "from capswim.studies.pool import limit_threads\n"
             "configure_numba_threads()\n"
             "limit_threads(1)\n"
             "numba.njit(lambda x: x + 1)(1)\n"
@@ -340,7 +340,7 @@ def test_a_pool_launched_earlier_keeps_its_size_and_compilations_work(tmp_path):
 def test_a_task_writes_no_environment_variable(tmp_path, monkeypatch):
     """run_case (the task) bounds its threads without touching ``os.environ``: the
     environment is the pool's, set as it is configured."""
-    from capswim.studies.execution import run_case
+    from capswim.studies.pool import run_case
 
     for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         monkeypatch.delenv(name, raising=False)

@@ -2,8 +2,12 @@
 
 - :mod:`~capswim.studies.plan`: the sweep file and its plan (values, case
   names, every case's configuration built before any run);
-- :mod:`~capswim.studies.execution`: one run per case on Dask, each in its own
-  run directory, resumable (:func:`run_sweep`, :func:`open_client`);
+- :mod:`~capswim.studies.sweep`: a sweep, every case in its own run directory,
+  resumable (:func:`run_sweep`);
+- :mod:`~capswim.studies.pool`: the run pool, one run per case on Dask,
+  collected as each finishes (:func:`run_case`, :class:`RunPool`);
+- :mod:`~capswim.studies.cluster`: the cluster connection, a local cluster or
+  an external scheduler (:func:`open_client`);
 - :mod:`~capswim.studies.progress`: the progress bar's figures and cadence;
 - :mod:`~capswim.studies.critical`: the search for the critical value,
   eager bisection or k-section (:func:`eager_search`, :func:`critical_search`,
@@ -18,7 +22,9 @@ The command line (``capswim sweep``, ``capswim critical``) is in :mod:`capswim.c
 
 from ..errors import BracketError, CriticalRunFailed, SweepError
 from .critical import CriticalResult, critical_search, eager_search, find_critical
-from .execution import SweepResult, n_workers, open_client, run_case, run_sweep, thread_environment
+from .cluster import n_workers, open_client, thread_environment
+from .pool import run_case
+from .sweep import SweepResult, run_sweep
 from .plan import (Case, SweepPlan, case_names, expand_values, format_value, load_sweep,
                    parse_set, parse_sweep)
 from .results import RESULT_COLUMNS, read_results, read_summary, write_plan

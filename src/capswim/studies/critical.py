@@ -24,8 +24,10 @@ from typing import Any
 
 from .. import io, locks
 from ..errors import BracketError, CriticalRunFailed, SweepError
-from .execution import (RunPool, check_cluster_options, check_remote_threads, check_reusable,
-                        cuda_gpus, run_cases, n_workers, open_client)
+from .checks import check_cluster_options, check_remote_threads
+from .cluster import cuda_gpus, n_workers, open_client
+from .pool import RunPool, run_cases
+from .sweep import check_reusable
 from .plan import Case, round_value, sanitise_name, set_dotted, format_value
 from .results import check_summary, read_summary
 

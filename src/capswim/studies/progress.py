@@ -1,6 +1,6 @@
 """The progress bar of sweeps and critical searches: what it shows, and how often it redraws.
 
-Helpers of :class:`capswim.studies.execution.RunPool`: how many of a study's
+Helpers of :class:`capswim.studies.pool.RunPool`: how many of a study's
 runs are running now, how far the pending ones are in simulated time (read
 from their ``timeseries.csv``), and when to redraw into a log file.
 """

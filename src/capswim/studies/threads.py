@@ -2,7 +2,7 @@
 
 A local worker process is given ``NUMBA_NUM_THREADS`` (and the BLAS and
 OpenMP counts) in its environment as it is spawned
-(:func:`thread_environment`), and each task bounds
+(:func:`capswim.studies.cluster.thread_environment`), and each task bounds
 its own thread with ``numba.set_num_threads``. Between the two, Numba may
 hold a stale count: :class:`NumbaThreads`, registered on the cluster before
 any task runs, makes it read the environment again. Imported only when a
