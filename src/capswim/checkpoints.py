@@ -20,7 +20,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .io import RunDirectoryError, _fsync_dir, _tmp_name
+from .io import RunDirectoryError, _fsync_dir, tmp_name
 
 __all__ = ["save_checkpoint", "read_checkpoint", "load_checkpoint", "Checkpoint",
            "CheckpointError"]
@@ -64,7 +64,7 @@ def save_checkpoint(path: str | Path, state: Any, bookkeeping: Mapping[str, Any]
             "bookkeeping": dict(bookkeeping),
             "fingerprint": None if fingerprint is None else dict(fingerprint)}
     arrays["meta"] = np.array(json.dumps(meta, allow_nan=True))
-    tmp = _tmp_name(path)
+    tmp = tmp_name(path)
     with open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
         fh.flush()

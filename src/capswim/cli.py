@@ -104,6 +104,7 @@ def add_run_parser(subparsers) -> argparse.ArgumentParser:
 
 def _run_config(args: argparse.Namespace):
     """The Config to give :func:`run` (None on a plain --resume)."""
+    from . import io
     from .config import load_config
 
     if args.resume is None:
@@ -111,12 +112,12 @@ def _run_config(args: argparse.Namespace):
     if args.config is None and args.preset is None and not args.overrides:
         return None
     # with --resume, a CONFIG, --preset or --set must agree with DIR/config.toml
-    base = args.config if args.config is not None else Path(args.resume) / "config.toml"
+    base = args.config if args.config is not None else Path(args.resume) / io.CONFIG_FILE
     if not Path(base).is_file():
         from .resume import resume_config
 
         resume_config(None, Path(args.resume))       # says why (killed first write, ...)
-        raise CliError(f"cannot resume {args.resume!r}: it has no config.toml")
+        raise CliError(f"cannot resume {args.resume!r}: it has no {io.CONFIG_FILE}")
     return load_config(base, preset=args.preset, overrides=args.overrides)
 
 
@@ -356,6 +357,7 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
 
 def cmd_sweep(args: argparse.Namespace, *, make_problem: Callable | None = None) -> int:
     """``capswim sweep``: exit 0 when the sweep ran; bad input raises ValueError."""
+    from . import io
     from .studies import load_sweep, run_sweep
 
     plan = load_sweep(args.sweep_file, preset=args.preset, sets=args.sets, yes=args.yes)
@@ -371,7 +373,7 @@ def cmd_sweep(args: argparse.Namespace, *, make_problem: Callable | None = None)
     _print_drift_warnings(result.records)
     n = len(plan.cases)
     print(f"sweep: {n} cases, {result.n_completed} completed, {result.n_failed} failed, "
-          f"{result.reused} reused; results in {out / 'results.csv'}")
+          f"{result.reused} reused; results in {out / io.RESULTS_FILE}")
     return EXIT_OK
 
 
@@ -418,6 +420,7 @@ def add_critical_parser(subparsers) -> argparse.ArgumentParser:
 
 def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = None) -> int:
     """``capswim critical``: 0 when bracketed, 2 on bad input/bracket, 3 on a failed run."""
+    from . import io
     from .studies import find_critical, parse_set
     from .studies.plan import set_dotted
     from .tomlfile import read_toml
@@ -450,7 +453,7 @@ def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = No
           f"{res.low!r} < {args.param.rsplit('.', 1)[-1]}_0 <= "
           f"{res.high!r}, estimate {res.estimate:.6g} (width {res.width:.3g}, "
           f"{len(res.evaluations)} runs, {res.rounds} {steps}); "
-          f"{Path(args.out) / 'critical.json'}")
+          f"{Path(args.out) / io.CRITICAL_FILE}")
     return EXIT_OK
 
 

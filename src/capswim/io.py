@@ -44,9 +44,9 @@ import numpy as np
 __all__ = [
     "RunDirectoryError",
     "CONFIG_FILE", "SUMMARY_FILE", "TIMESERIES_FILE", "TIMESERIES_COLUMNS_FILE", "CHECKPOINT_FILE",
-    "SNAPSHOT_DIR", "PLOTS_DIR", "LOG_FILE", "LOCK_FILE", "BODIES",
+    "SNAPSHOT_DIR", "SNAPSHOT_NAME", "PLOTS_DIR", "LOG_FILE", "LOCK_FILE", "BODIES", "XDMF_FILES",
     "SWEEP_FILE", "CASES_FILE", "RESULTS_FILE", "CRITICAL_FILE", "CASES_DIR", "RUNS_DIR",
-    "atomic_write_text", "write_json", "read_json", "read_json_if_present", "json_safe",
+    "tmp_name", "atomic_write_text", "write_json", "read_json", "read_json_if_present", "json_safe",
     "create_run_directory",
     "TIMESERIES_COLUMNS", "TimeseriesWriter", "read_timeseries", "read_timeseries_columns",
     "truncate_timeseries",
@@ -70,6 +70,10 @@ PLOTS_DIR = "plots"
 LOG_FILE = "run.log"
 LOCK_FILE = ".capswim.lock"        # the writer's lock (capswim.locks): never part of the data
 BODIES = ("capsule", "squirmer")
+#: ParaView's index of each body's snapshots (capswim.xdmf).
+XDMF_FILES = {body: f"{body}.xdmf" for body in BODIES}
+#: The name of snapshot ``k`` in :data:`SNAPSHOT_DIR`.
+SNAPSHOT_NAME = "snap_{:06d}.h5"
 
 # the files of the studies' directories (capswim.studies), around run directories
 SWEEP_FILE = "sweep.toml"          # the effective sweep
@@ -79,14 +83,15 @@ CRITICAL_FILE = "critical.json"    # a critical search: bracket, estimate, runs
 CASES_DIR = "cases"                # a sweep's run directories, one per case
 RUNS_DIR = "runs"                  # a critical search's run directories
 
-_SNAPSHOT_NAME = re.compile(r"^snap_(\d{6})\.h5$")
+_SNAPSHOT_NAME = re.compile("^{}(\\d{{6}}){}$".format(*map(re.escape, SNAPSHOT_NAME.split("{:06d}"))))
 
 
 # ---------------------------------------------------------------------------
 # atomic files
 # ---------------------------------------------------------------------------
 
-def _tmp_name(path: Path) -> Path:
+def tmp_name(path: Path) -> Path:
+    """Where :func:`atomic_write_text` (and the checkpoint) writes ``path`` before the rename."""
     return path.with_name(f".{path.name}.tmp")
 
 
@@ -107,7 +112,7 @@ def _fsync_dir(folder: Path) -> None:
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
     path = Path(path)
-    tmp = _tmp_name(path)
+    tmp = tmp_name(path)
     with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
         fh.write(text)
         fh.flush()
@@ -159,7 +164,7 @@ def read_json_if_present(path: str | Path) -> Any:
 def _left_by_a_killed_first_write(out: Path) -> bool:
     """Only the temporary ``.config.toml.tmp`` of a run killed during its very first write
     (and the lock file, which never counts)."""
-    return [p.name for p in out.iterdir() if p.name != LOCK_FILE] == [_tmp_name(Path(CONFIG_FILE)).name]
+    return [p.name for p in out.iterdir() if p.name != LOCK_FILE] == [tmp_name(Path(CONFIG_FILE)).name]
 
 
 
@@ -182,7 +187,7 @@ def create_run_directory(out_dir: str | Path) -> Path:
         if not _left_by_a_killed_first_write(out):
             raise RunDirectoryError(f"output directory {str(out)!r} exists and is not empty; "
                                     f"use --resume {out} to continue that run, or choose another --out")
-        _tmp_name(out / CONFIG_FILE).unlink()
+        tmp_name(out / CONFIG_FILE).unlink()
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".capswim-write-test.tmp"
@@ -365,7 +370,7 @@ _UNITS = {"points": "a_s", "velocity": "U0", "load": "mu U0 / a_s (force per are
 
 
 def snapshot_path(run_dir: str | Path, index: int) -> Path:
-    return Path(run_dir) / SNAPSHOT_DIR / f"snap_{index:06d}.h5"
+    return Path(run_dir) / SNAPSHOT_DIR / SNAPSHOT_NAME.format(index)
 
 
 def write_snapshot(run_dir: str | Path, index: int, *, time: float, step: int,
@@ -377,7 +382,7 @@ def write_snapshot(run_dir: str | Path, index: int, *, time: float, step: int,
     """
     path = snapshot_path(run_dir, index)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _tmp_name(path)
+    tmp = tmp_name(path)
     with h5py.File(tmp, "w") as h5:
         h5.attrs["time"] = float(time)
         h5.attrs["step"] = int(step)
@@ -454,7 +459,7 @@ def remove_outputs(run_dir: str | Path) -> None:
     """Delete everything a run wrote except ``config.toml`` (restart of a run killed before its first checkpoint)."""
     run_dir = Path(run_dir)
     for name in (SUMMARY_FILE, TIMESERIES_FILE, TIMESERIES_COLUMNS_FILE, CHECKPOINT_FILE,
-                 "capsule.xdmf", "squirmer.xdmf"):
+                 *XDMF_FILES.values()):
         (run_dir / name).unlink(missing_ok=True)
     for folder in (SNAPSHOT_DIR, PLOTS_DIR):
         shutil.rmtree(run_dir / folder, ignore_errors=True)

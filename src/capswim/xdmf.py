@@ -26,8 +26,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from .io import (_SNAPSHOT_NAME, BODIES, SNAPSHOT_DIR, SnapshotRecord, atomic_write_text,
-                 list_snapshots, snapshot_path)
+from .io import (_SNAPSHOT_NAME, BODIES, SNAPSHOT_DIR, XDMF_FILES, SnapshotRecord,
+                 atomic_write_text, list_snapshots, snapshot_path)
 
 __all__ = ["write_xdmf", "append_xdmf", "sync_xdmf", "xdmf_text"]
 
@@ -118,9 +118,9 @@ def write_xdmf(run_dir: str | Path) -> list[Path]:
                     ref = rec.path.relative_to(run_dir).as_posix()
                     _xdmf_grid(collection, body, rec, h5[body], ref)
         if len(collection):
-            written.append(atomic_write_text(run_dir / f"{body}.xdmf", xdmf_text(root)))
-        elif (run_dir / f"{body}.xdmf").exists():
-            (run_dir / f"{body}.xdmf").unlink()
+            written.append(atomic_write_text(run_dir / XDMF_FILES[body], xdmf_text(root)))
+        elif (run_dir / XDMF_FILES[body]).exists():
+            (run_dir / XDMF_FILES[body]).unlink()
     return written
 
 
@@ -174,7 +174,7 @@ def append_xdmf(run_dir: str | Path, index: int) -> list[Path]:
         for body in BODIES:
             if body not in h5:
                 continue
-            target = run_dir / f"{body}.xdmf"
+            target = run_dir / XDMF_FILES[body]
             if target.exists():
                 text = target.read_text()
             elif index == 0:
@@ -207,7 +207,7 @@ def sync_xdmf(run_dir: str | Path, n_snapshots: int) -> list[Path]:
         return write_xdmf(run_dir)                        # removes any index left
     with h5py.File(snapshot_path(run_dir, files[0]), "r") as h5:
         bodies = [body for body in BODIES if body in h5]
-    found = {body: _read_index(run_dir / f"{body}.xdmf", body) for body in BODIES}
+    found = {body: _read_index(run_dir / XDMF_FILES[body], body) for body in BODIES}
     for body in BODIES:
         kept = None if found[body] is None else [k for k in found[body][2] if k < n_snapshots]
         if (body in bodies) != (kept is not None) or (kept is not None and kept != files):
@@ -220,5 +220,5 @@ def sync_xdmf(run_dir: str | Path, n_snapshots: int) -> list[Path]:
         for grid, k in zip(collection.findall("Grid"), grids):
             if k >= n_snapshots:
                 collection.remove(grid)
-        written.append(atomic_write_text(run_dir / f"{body}.xdmf", xdmf_text(root)))
+        written.append(atomic_write_text(run_dir / XDMF_FILES[body], xdmf_text(root)))
     return written

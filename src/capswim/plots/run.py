@@ -297,4 +297,4 @@ def damage_fields(run_dir: Path | str, *, times: Sequence[float], out_dir: Path 
     (default ``out_dir``: ``<run_dir>/plots``); the paths written."""
     run_dir = Path(run_dir)
     fig = damage_fields_figure(run_dir, times=times, strict=strict)
-    return save_figure(fig, Path(Path(out_dir) if out_dir else run_dir / "plots") / stem, formats)
+    return save_figure(fig, Path(Path(out_dir) if out_dir else run_dir / io.PLOTS_DIR) / stem, formats)

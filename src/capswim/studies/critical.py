@@ -409,7 +409,7 @@ def check_critical_directory(out_dir: Path) -> None:
         raise SweepError(f"{str(out_dir)!r} is a sweep directory, not a critical-search "
                          f"directory; choose another --out (a search beside a sweep's cases: "
                          f"--out <sweep folder>/critical_<name>)")
-    leftovers = names - {io.CRITICAL_FILE, f".{io.CRITICAL_FILE}.tmp", io.RUNS_DIR, io.PLOTS_DIR,
+    leftovers = names - {io.CRITICAL_FILE, io.tmp_name(Path(io.CRITICAL_FILE)).name, io.RUNS_DIR, io.PLOTS_DIR,
                          io.LOCK_FILE}
     if leftovers:
         raise SweepError(f"{str(out_dir)!r} exists and holds other files "
@@ -418,7 +418,7 @@ def check_critical_directory(out_dir: Path) -> None:
     doc_path = out_dir / io.CRITICAL_FILE
     doc = io.read_json_if_present(doc_path)
     if doc_path.exists() and doc is not None and not isinstance(doc, dict):
-        raise SweepError(f"{str(doc_path)!r} is not a capswim critical.json (a JSON "
+        raise SweepError(f"{str(doc_path)!r} is not a capswim {io.CRITICAL_FILE} (a JSON "
                          f"{type(doc).__name__}, expected an object); delete it or choose "
                          f"another --out")
     runs = out_dir / io.RUNS_DIR

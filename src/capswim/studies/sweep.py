@@ -60,7 +60,7 @@ def check_reusable(case: Case, case_dir: Path) -> None:
     try:
         old = config_to_dict(load_config(path))
     except ValueError as exc:
-        raise SweepError(f"{case_dir}: unreadable config.toml ({exc}); "
+        raise SweepError(f"{case_dir}: unreadable {io.CONFIG_FILE} ({exc}); "
                          "use another output directory") from None
     new = config_to_dict(case.config)
     old.pop("preset", None), new.pop("preset", None)   # the values decide, not the preset's name
@@ -152,7 +152,7 @@ def check_sweep_directory(plan: SweepPlan, out_dir: Path) -> None:
     if (out_dir / io.CONFIG_FILE).exists() or (out_dir / io.CHECKPOINT_FILE).exists():
         raise SweepError(f"{str(out_dir)!r} is a run directory, not a sweep directory; "
                          f"choose another --out")
-    leftovers = {p.name for p in out_dir.iterdir()} - {io.CASES_DIR, f".{io.SWEEP_FILE}.tmp",
+    leftovers = {p.name for p in out_dir.iterdir()} - {io.CASES_DIR, io.tmp_name(Path(io.SWEEP_FILE)).name,
                                                        io.LOCK_FILE}
     if leftovers or any((out_dir / io.CASES_DIR).glob("*")):
         raise SweepError(f"{str(out_dir)!r} exists and holds other files "
