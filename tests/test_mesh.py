@@ -167,3 +167,28 @@ def test_volume_gradient_is_the_exact_derivative_of_the_enclosed_volume():
     assert np.abs(g.sum(axis=0)).max() < 1e-12 * np.abs(g).max()
     assert np.einsum("nd,nd->", g, nodes) == pytest.approx(3 * enclosed_volume(nodes, mesh.faces),
                                                            rel=1e-12)
+
+
+def test_what_other_modules_build_once_lives_on_the_topology():
+    """One cache mechanism: stencils and rings are kept in the topology's own store (shared by
+    a mesh's deformed copies, gone with it), not in module-level dictionaries."""
+    import ast
+    from pathlib import Path
+
+    import capswim
+    from capswim.bending_fit import padded_two_ring, two_ring
+    from capswim.subdivision import loop_stencil
+
+    mesh = icosphere(2)
+    moved = mesh.with_nodes(mesh.nodes * 1.1)
+    assert two_ring(moved.topology) is two_ring(mesh.topology)
+    assert loop_stencil(moved.topology) is loop_stencil(mesh.topology)
+    padded_two_ring(mesh.topology)
+    assert {("two_ring",), ("ring_weights",), ("padded_two_ring",), ("loop_stencil", 3)} \
+        <= set(mesh.topology.derived)
+    assert two_ring(icosphere(2).topology) is not two_ring(mesh.topology)
+    for path in Path(capswim.__file__).parent.rglob("*.py"):
+        names = {n.id if isinstance(n, ast.Name) else n.attr
+                 for n in ast.walk(ast.parse(path.read_text()))
+                 if isinstance(n, (ast.Name, ast.Attribute))}
+        assert "WeakKeyDictionary" not in names, path

@@ -63,7 +63,6 @@ step at levels (4, 3) and (5, 3) (docs/model.md section 10.4).
 
 from __future__ import annotations
 
-import weakref
 
 import numba
 import numpy as np
@@ -88,8 +87,6 @@ MIN_NEIGHBOURS = len(HEIGHT_POWERS) + 1
 #: second ring still fixes what the one-ring alone leaves free. Any positive weight keeps the
 #: fits exact on polynomials, so the convergence of section 10.4 stays.
 SECOND_RING_WEIGHT = 0.01
-_CACHE: "weakref.WeakKeyDictionary[Topology, tuple]" = weakref.WeakKeyDictionary()
-_WEIGHTS: "weakref.WeakKeyDictionary[Topology, np.ndarray]" = weakref.WeakKeyDictionary()
 
 
 # ---------------------------------------------------------------------------
@@ -102,23 +99,23 @@ def two_ring(topology: Topology) -> tuple[np.ndarray, np.ndarray]:
     Raises ValueError where a two-ring holds fewer than :data:`MIN_NEIGHBOURS`
     nodes (a mesh too coarse for the quartic fit: the icosahedron itself).
     """
-    if topology not in _CACHE:
-        _CACHE[topology] = _build_two_ring(topology)
-    return _CACHE[topology]
+    return topology.derive(("two_ring",), lambda: _build_two_ring(topology))
 
 
 def ring_weights(topology: Topology) -> np.ndarray:
     """Least-squares weights aligned with :func:`two_ring`'s ``idx``: 1 on the one-ring,
     :data:`SECOND_RING_WEIGHT` on the second ring (cached per topology)."""
-    if topology not in _WEIGHTS:
-        ptr, idx = two_ring(topology)
-        p1, nb1 = topology.neighbors_ptr, topology.neighbors
-        wts = np.full(len(idx), SECOND_RING_WEIGHT)
-        for i in range(topology.n_nodes):
-            ring = idx[ptr[i]:ptr[i + 1]]
-            wts[ptr[i]:ptr[i + 1]][np.isin(ring, nb1[p1[i]:p1[i + 1]])] = 1.0
-        _WEIGHTS[topology] = wts
-    return _WEIGHTS[topology]
+    return topology.derive(("ring_weights",), lambda: _build_ring_weights(topology))
+
+
+def _build_ring_weights(topology: Topology) -> np.ndarray:
+    ptr, idx = two_ring(topology)
+    p1, nb1 = topology.neighbors_ptr, topology.neighbors
+    wts = np.full(len(idx), SECOND_RING_WEIGHT)
+    for i in range(topology.n_nodes):
+        ring = idx[ptr[i]:ptr[i + 1]]
+        wts[ptr[i]:ptr[i + 1]][np.isin(ring, nb1[p1[i]:p1[i + 1]])] = 1.0
+    return wts
 
 
 def _build_two_ring(topology: Topology) -> tuple[np.ndarray, np.ndarray]:
@@ -276,7 +273,6 @@ MAX_CHORD_SLOPE = 2.0 + 3.0 ** 0.5           # tan 75 deg
 #: alias, leaves them scalar. Measured at level 5 on one thread: 26, 13, 10, 8.9 and 9.0 ms
 #: for 4, 8, 16, 32 and 64 nodes a batch (one node at a time: 23 ms).
 LANES = 32
-_PADDED: "weakref.WeakKeyDictionary[Topology, tuple]" = weakref.WeakKeyDictionary()
 
 
 def padded_two_ring(topology: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -287,17 +283,19 @@ def padded_two_ring(topology: Topology) -> tuple[np.ndarray, np.ndarray, np.ndar
     padding, which then adds nothing to a fit) and ``counts (N,)`` (the true
     ring sizes, as floats).
     """
-    if topology not in _PADDED:
-        ptr, idx = two_ring(topology)
-        wts = ring_weights(topology)
-        sizes = np.diff(ptr)
-        ring = np.repeat(np.arange(topology.n_nodes), sizes.max()).reshape(topology.n_nodes, -1)
-        weights = np.zeros(ring.shape)
-        for i in range(topology.n_nodes):
-            ring[i, :sizes[i]] = idx[ptr[i]:ptr[i + 1]]
-            weights[i, :sizes[i]] = wts[ptr[i]:ptr[i + 1]]
-        _PADDED[topology] = (ring.astype(np.int64), weights, sizes.astype(np.float64))
-    return _PADDED[topology]
+    return topology.derive(("padded_two_ring",), lambda: _build_padded_two_ring(topology))
+
+
+def _build_padded_two_ring(topology: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ptr, idx = two_ring(topology)
+    wts = ring_weights(topology)
+    sizes = np.diff(ptr)
+    ring = np.repeat(np.arange(topology.n_nodes), sizes.max()).reshape(topology.n_nodes, -1)
+    weights = np.zeros(ring.shape)
+    for i in range(topology.n_nodes):
+        ring[i, :sizes[i]] = idx[ptr[i]:ptr[i + 1]]
+        weights[i, :sizes[i]] = wts[ptr[i]:ptr[i + 1]]
+    return ring.astype(np.int64), weights, sizes.astype(np.float64)
 
 
 _JIT = dict(cache=True, fastmath={"contract"})

@@ -10,6 +10,12 @@ Conventions (docs/model.md sections 1-2, docs/design.md):
   is a thin frozen wrapper that caches them. Topology depends on ``faces``
   only and is shared between a reference mesh and its deformed copies
   (:meth:`Mesh.with_nodes`).
+- One cache mechanism: what is computed once from a frozen mesh or topology
+  lives on that object, as a lazy attribute (``functools.cached_property``:
+  its own geometry and connectivity) or, for what other modules build from
+  it (stencils, neighbour lists), in its :meth:`~Derived.derive` store, keyed
+  by ``(what, parameters)``. Nothing is cached in module-level state, so an
+  entry lives exactly as long as its mesh.
 """
 
 from __future__ import annotations
@@ -221,8 +227,25 @@ def enclosed_volume(nodes: np.ndarray, faces: np.ndarray) -> float:
 # topology
 # ---------------------------------------------------------------------------
 
+class Derived:
+    """The store of what other modules build once from a frozen object (a mesh, a topology)."""
+
+    @cached_property
+    def derived(self) -> dict:
+        """The entries built so far, keyed by ``(what, parameters)``."""
+        return {}
+
+    def derive(self, key: tuple, build):
+        """The entry ``key``, built by ``build()`` the first time it is asked for. The
+        object is frozen, so an entry stays valid as long as the object lives."""
+        store = self.derived
+        if key not in store:
+            store[key] = build()
+        return store[key]
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
-class Topology:
+class Topology(Derived):
     """Connectivity of a triangle mesh, built once from ``faces``.
 
     Attributes
@@ -348,7 +371,7 @@ class Topology:
 # ---------------------------------------------------------------------------
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class Mesh:
+class Mesh(Derived):
     """A closed triangulated surface: positions plus shared topology.
 
     Parameters
@@ -398,13 +421,6 @@ class Mesh:
     @property
     def n_faces(self) -> int:
         return len(self.faces)
-
-    @cached_property
-    def derived(self) -> dict:
-        """Store for what other modules build once from this mesh's geometry
-        (quadrature's neighbour lists), keyed by ``(what, parameters)``. The
-        mesh is frozen, so an entry stays valid as long as the mesh lives."""
-        return {}
 
     # geometry (cached) -----------------------------------------------------
     @cached_property

@@ -28,7 +28,6 @@ the single layer use.
 from __future__ import annotations
 
 import dataclasses
-import weakref
 
 import numpy as np
 
@@ -333,9 +332,6 @@ class LoopStencil:
     points: np.ndarray
 
 
-_CACHE: "weakref.WeakKeyDictionary[Topology, dict]" = weakref.WeakKeyDictionary()
-
-
 def loop_stencil(topology: Topology, *, order: int = 3) -> LoopStencil:
     """The :class:`LoopStencil` of a closed mesh for the ``order``-point rule (cached per topology).
 
@@ -344,10 +340,7 @@ def loop_stencil(topology: Topology, *, order: int = 3) -> LoopStencil:
     """
     if order not in QUADRATURE_RULES:
         raise ValueError(f"order must be one of {sorted(QUADRATURE_RULES)}, got {order!r}")
-    cache = _CACHE.setdefault(topology, {})
-    if order not in cache:
-        cache[order] = _build_stencil(topology, order)
-    return cache[order]
+    return topology.derive(("loop_stencil", order), lambda: _build_stencil(topology, order))
 
 
 def _build_stencil(topology: Topology, order: int) -> LoopStencil:
