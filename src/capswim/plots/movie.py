@@ -31,10 +31,11 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .. import io
+from ..membrane import membrane_state
 from .drawing import (config_value, damage_of, field_directions, quantity_label, run_config,
                       timeseries)
 from .surface import (VIEWS, DamageScale, View, damage_scale, damage_scale_bar, draw_arrow,
-                      draw_damage_maps, map_views, run_scale, state_at, w_ratio_of)
+                      draw_damage_maps, map_views, run_scale, w_ratio_of)
 
 __all__ = ["write_movie", "frame_figure", "frame_title", "map_views_of", "figure_pixels",
            "ffmpeg_available", "movie_records", "default_fps", "FRAME_SIZE", "MOVIE_FILE"]
@@ -211,8 +212,9 @@ def frame_title(snap: Mapping[str, Any], scale: DamageScale) -> str:
     if "capsule" not in snap:
         return title
     d = damage_of(snap["capsule"])
-    return (f"{title}: {state_at(float(d.max(initial=0.0)), scale.rupture)}, d_max = "
-            f"{float(d.max(initial=0.0)):.3g}, {int((d > 0).sum())} elements damaged")
+    d_max = float(d.max(initial=0.0))
+    return (f"{title}: {membrane_state(d_max, rupture_damage=scale.rupture)}, d_max = "
+            f"{d_max:.3g}, {int((d > 0).sum())} elements damaged")
 
 
 def default_fps(frames: int) -> float:

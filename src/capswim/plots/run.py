@@ -19,10 +19,11 @@ from matplotlib.figure import Figure
 
 from .. import io
 from ..config import load_config
+from ..membrane import membrane_state
 from .drawing import (FORMATS, colors, cross_section, damage_of, field_directions, quantity_label,
                       run_config, save_figure, timeseries)
 from .surface import (damage_scale_bar, draw_damage_maps, map_views, orientation_at, run_scale,
-                      state_at, w_ratio_of)
+                      w_ratio_of)
 
 __all__ = ["plot_run", "trajectory_figure", "damage_figure", "capsule_figure", "damage_fields",
            "damage_fields_figure"]
@@ -198,7 +199,7 @@ def capsule_figure(run_dir: str | Path, *, snapshot: int = -1) -> Figure:
 def _map_title(snap: dict, scale, cfg: dict) -> str:
     """Time, state, d_max and damaged elements; undamaged: how close to the onset it came."""
     d = damage_of(snap["capsule"])
-    state = state_at(float(d.max(initial=0.0)), scale.rupture)
+    state = membrane_state(float(d.max(initial=0.0)), rupture_damage=scale.rupture)
     title = (f"Capsule at t = {snap['time']:.4g} a_s/U0: {state}, $d_{{max}}$ = "
              f"{float(d.max(initial=0.0)):.3g}, {int((d > 0).sum())} of {d.size} elements damaged")
     ratio = w_ratio_of(snap["capsule"], cfg)

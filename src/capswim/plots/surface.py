@@ -29,7 +29,7 @@ import numpy as np
 
 __all__ = ["DamageScale", "damage_scale", "VIEWS", "View", "oblique_view", "draw_view",
            "damage_scale_bar", "w_ratio_of", "patch_edges", "UNDAMAGED_GREYS", "map_views",
-           "draw_damage_maps", "run_scale", "orientation_at", "state_at", "draw_arrow"]
+           "draw_damage_maps", "run_scale", "orientation_at", "draw_arrow"]
 
 #: Colours of an undamaged element at ``w_max / Y_D`` = 0 (a neutral light grey) and just
 #: below 1 (a darker blue-grey): blue never exceeds red in them, and red exceeds blue by far
@@ -369,7 +369,3 @@ def orientation_at(ts: Mapping[str, np.ndarray] | None, t: float) -> np.ndarray 
     e = np.array([ts[n][k] for n in ("ex", "ey", "ez")], dtype=float)
     return e if np.all(np.isfinite(e)) else None
 
-
-def state_at(d_max: float, rupture: float) -> str:
-    """undamaged / damaged / ruptured for a largest damage ``d_max``."""
-    return "ruptured" if d_max >= rupture else "damaged" if d_max > 0 else "undamaged"
