@@ -465,3 +465,20 @@ def test_the_last_fixed_step_lands_on_t_end(tmp_path, t_end, steps):
     assert ts["t"][-1] == pytest.approx(t_end, rel=1e-12, abs=1e-15)
     speed = (ts["x"][-1] - ts["x"][0]) / t_end            # U0 = 1 at this mesh within 5 %
     assert 0.9 < speed < 1.1
+
+
+def test_the_integrators_record_is_named_so_and_stored_as_before():
+    """"work" means the cost estimate alone (capswim.work): the loop's record of its
+    integrator is ``Bookkeeping.integrator``, which checkpoints keep under their key
+    ``work`` so that runs checkpointed before resume."""
+    import dataclasses
+
+    from capswim.session import Bookkeeping
+
+    assert "work" not in {f.name for f in dataclasses.fields(Bookkeeping)}
+    book = Bookkeeping(integrator={"rhs_evaluations": 3, "dt_next": None}, config_changes=("a",))
+    stored = book.stored()
+    assert stored["work"] == {"rhs_evaluations": 3, "dt_next": None} and "integrator" not in stored
+    assert Bookkeeping.from_stored(stored) == book
+    with pytest.raises(TypeError):
+        Bookkeeping.from_stored({**stored, "unknown": 1})

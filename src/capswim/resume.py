@@ -91,18 +91,22 @@ _BOOK_TYPES = {
 def check_bookkeeping(book: Mapping[str, Any], template: type, path: Path) -> None:
     """CheckpointError naming the field of a checkpoint's bookkeeping whose value has not
     the type the loop's record ``template`` (a dataclass) declares, or whose number is
-    not finite; the integrator's record (``work``) holds numbers or nulls."""
+    not finite; a table (the integrator's record, stored as ``work``) holds numbers or
+    nulls. Fields are named as the checkpoint stores them (a field's ``stored_as``)."""
     for f in dataclasses.fields(template):
-        if f.name not in book:
+        name = f.metadata.get("stored_as", f.name)
+        if name not in book:
             continue
         rule = _BOOK_TYPES.get(str(f.type))
-        if rule is not None and not rule[1](book[f.name]):
-            raise checkpoints.CheckpointError(path, f"its bookkeeping field {f.name} = "
-                                           f"{book[f.name]!r} is not {rule[0]}")
-    for key, value in (book.get("work") or {}).items():
-        if not (value is None or _is_number(value)):
-            raise checkpoints.CheckpointError(path, f"its bookkeeping field work.{key} = {value!r} is "
-                                           f"not a finite number or null")
+        if rule is not None and not rule[1](book[name]):
+            raise checkpoints.CheckpointError(path, f"its bookkeeping field {name} = "
+                                           f"{book[name]!r} is not {rule[0]}")
+        if str(f.type) != "dict":
+            continue
+        for key, value in book[name].items():
+            if not (value is None or _is_number(value)):
+                raise checkpoints.CheckpointError(path, f"its bookkeeping field {name}.{key} = "
+                                               f"{value!r} is not a finite number or null")
 
 
 def check_state_fields(fields: Mapping[str, Any], path: Path) -> None:

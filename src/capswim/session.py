@@ -88,10 +88,11 @@ class Bookkeeping:
     row / snapshot; ``t_rupture``: first time ``d_max >= rupture_damage``;
     ``min_gap``, ``min_surface_gap``, ``volume_first``, ``volume_last``: from the rows;
     ``wall_seconds``: wall time of the run up to this record; ``sessions``:
-    how many times the run was started or resumed; ``work``: the loop's
-    :class:`Tally` and the integrator's carried record, as one JSON object;
-    ``config_changes``: the changes of :data:`RESUMABLE_KEYS` made between
-    sessions ("key: old -> new").
+    how many times the run was started or resumed; ``integrator``: the loop's
+    :class:`Tally` and the integrator's carried record, as one JSON object
+    (stored in the checkpoint under its older name ``work``: a field's
+    ``stored_as``, :meth:`stored`, :meth:`from_stored`); ``config_changes``:
+    the changes of :data:`RESUMABLE_KEYS` made between sessions ("key: old -> new").
     """
 
     next_output: int = 0
@@ -108,13 +109,29 @@ class Bookkeeping:
     volume_last: float | None = None
     wall_seconds: float = 0.0
     sessions: int = 1
-    work: dict = dataclasses.field(default_factory=dict)
+    integrator: dict = dataclasses.field(default_factory=dict, metadata={"stored_as": "work"})
     config_changes: tuple = ()
+
+    def stored(self) -> dict[str, Any]:
+        """The record as ``checkpoint.npz`` stores it (each field under its stored name)."""
+        return {stored_name(f): v for f, v in zip(dataclasses.fields(self),
+                                                  dataclasses.astuple(self))}
+
+    @classmethod
+    def from_stored(cls, book: Mapping[str, Any]) -> "Bookkeeping":
+        """The record of a checkpoint's ``bookkeeping`` (TypeError on a field it does not have)."""
+        names = {stored_name(f): f.name for f in dataclasses.fields(cls)}
+        return cls(**{names.get(k, k): v for k, v in book.items()})
+
+
+def stored_name(field: dataclasses.Field) -> str:
+    """The name a bookkeeping field has in ``checkpoint.npz``."""
+    return field.metadata.get("stored_as", field.name)
 
 
 @dataclasses.dataclass(frozen=True)
 class Tally:
-    """The integrator's work so far, summed from its step records: ``rhs_evaluations``
+    """The integrator's counts so far, summed from its step records: ``rhs_evaluations``
     (the initial rates included), ``steps_rejected``, the smallest step ``dt_min`` and
     the step ``last_dt`` that reached the current state (None before the first)."""
 
@@ -237,7 +254,7 @@ class Session:
         self.state = self.problem.initial_state()
         self._set(self.state, self.problem.rates(self.state))
         self.carry = self.integrator.init(self.problem, self.state, self.rates)
-        self.book = Bookkeeping(work=self._work())
+        self.book = Bookkeeping(integrator=self._integrator_record())
         row = dict(self.problem.observe(self.state, self.rates))
         self.writer = io.TimeseriesWriter(self.out / io.TIMESERIES_FILE, columns=_columns(row))
         self._write_row(row)
@@ -257,13 +274,13 @@ class Session:
         self.state = dataclasses.replace(initial, **cp.fields)
         self._set(self.state, self.problem.rates(self.state))
         try:
-            book = Bookkeeping(**cp.bookkeeping)
+            book = Bookkeeping.from_stored(cp.bookkeeping)
         except TypeError as exc:
             raise checkpoints.CheckpointError(path, f"its bookkeeping is not capswim's ({exc})") from None
         self.book = dataclasses.replace(book, sessions=book.sessions + 1,
                                         config_changes=(*book.config_changes, *changes))
-        self.tally = Tally.restore(self.book.work)
-        self.carry = self.integrator.restore(self.book.work)
+        self.tally = Tally.restore(self.book.integrator)
+        self.carry = self.integrator.restore(self.book.integrator)
         if any("interval" in change.split(":")[0] for change in changes):
             self._renumber_outputs()
         if changes:
@@ -327,10 +344,10 @@ class Session:
             self.problem, self.state, self.rates, self.carry, t_target=t_target, t_end=r.t_end)
         self.tally = self.tally.add(rec)
         self._set(state, rates)
-        self.book = dataclasses.replace(self.book, work=self._work())
+        self.book = dataclasses.replace(self.book, integrator=self._integrator_record())
 
-    def _work(self) -> dict:
-        """The bookkeeping's ``work``: the tally and the integrator's record, one JSON object."""
+    def _integrator_record(self) -> dict:
+        """The bookkeeping's ``integrator``: the tally and the integrator's record, one JSON object."""
         return {**dataclasses.asdict(self.tally), **dataclasses.asdict(self.carry)}
 
     def _step_size(self) -> float:
@@ -400,7 +417,7 @@ class Session:
                                             self.tol)))
         self.writer.sync()
         self.checkpoint_wall = time.perf_counter()
-        checkpoints.save_checkpoint(self.out / io.CHECKPOINT_FILE, self.state, dataclasses.asdict(self.book),
+        checkpoints.save_checkpoint(self.out / io.CHECKPOINT_FILE, self.state, self.book.stored(),
                            fingerprint=config_fingerprint(self.config))
         self.write_summary("running")
         self.io_seconds += time.perf_counter() - t0

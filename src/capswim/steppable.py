@@ -46,7 +46,7 @@ class Steppable(Protocol):
     ``dt``: the fixed step ``run.dt``; ``squirmer_radius``: ``a_s`` (0
     without a squirmer), the lever of the orientation's error. Every method
     raises :class:`capswim.stepper.NumericalError` on a state or step it
-    refuses, and times its work into ``clock``.
+    refuses, and adds the wall seconds it takes to ``clock``.
     """
 
     dt: float
@@ -67,7 +67,7 @@ class Steppable(Protocol):
 
 @dataclasses.dataclass(frozen=True)
 class StepRecord:
-    """The work of one accepted step: its size ``dt``, the ``rejected`` trials before it,
+    """What one accepted step took: its size ``dt``, the ``rejected`` trials before it,
     the right-hand sides ``rhs`` spent (a spectral radius estimate's included), and whether
     it was accepted as jump-dominated (:mod:`capswim.adaptive`)."""
 
