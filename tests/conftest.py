@@ -18,7 +18,7 @@
 Markers (pyproject.toml): ``e2e`` for the slow end-to-end tests (a fresh
 virtual environment, the paper preset, SIGKILL of real processes, real
 sweeps): selected by default and by CI, left out of a quick local run with
-``-m "not slow and not e2e"``; ``slow`` for the long validation, run on
+``-m "not slow and not e2e"``; ``slow`` for the long refinement studies, run on
 demand with ``-m slow``.
 """
 

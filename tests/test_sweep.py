@@ -1,4 +1,4 @@
-"""Sweeps on Dask: the plan (values, names, validation) and its execution.
+"""Sweeps on Dask: the plan (values, names, its checks) and its execution.
 
 The execution tests use a stand-in runner (cheap, deterministic, counts its
 calls) on a local cluster of two worker processes; the end-to-end tests at

@@ -1,4 +1,4 @@
-"""Slow validation runs (``pytest -m slow``): refinement studies beyond the default suite.
+"""Slow refinement studies (``pytest -m slow``), beyond the default suite.
 
 - a capsule in simple shear at Ca_shear = 0.02 on levels 2, 3, 4: the Taylor
   deformation approaches the small-deformation theory monotonically and the
