@@ -164,7 +164,7 @@ def test_toml_is_fully_resolved():
     assert d["preset"] == "quick"
     assert set(d) == {"preset", "capsule", "squirmer", "repulsion", "field", "flow", "run", "numerics"}
     assert d["run"]["dt"] == 5e-3 and d["capsule"]["mesh_level"] == 3
-    assert "position" not in d["squirmer"] and len(d["capsule"]) == 11 and len(d["numerics"]) == 8
+    assert "position" not in d["squirmer"] and len(d["capsule"]) == 13 and len(d["numerics"]) == 9
 
 
 # ---------------------------------------------------------------------------

@@ -32,6 +32,10 @@
 #                          against the fixed reference step
 #   step_53                (5, 3): a pusher's first sliding contact (Ca = 0.15) to t = 6,
 #                          adaptive against the fixed reference step
+#   audit_43               (4, 3): the pusher's Ca_0 (to 0.005) with each open choice of the
+#                          reference description changed alone from the paper preset, and the
+#                          onset of damage for the baseline and the leading choices; one choice:
+#                          audit_43_<choice> (names in AUDIT below; docs/validation.md 5)
 #
 # Every campaign but "bending" uses capsule.bending_scheme = "cotangent" (the default, with
 # which they were measured; the critical searches set it explicitly); "bending" compares it
@@ -43,7 +47,7 @@ set -euo pipefail
 OUT=${OUT:-runs/validation}
 WORKERS=${WORKERS:-1}
 THREADS=${THREADS:-1}
-HERE=$(cd "$(dirname "$0")" && pwd)
+HERE=${VALIDATION_DIR:-$(cd "$(dirname "$0")" && pwd)}   # (a copy run elsewhere sets it)
 EXAMPLES=$(dirname "$HERE")
 CLUSTER=(--workers "$WORKERS" --threads "$THREADS")
 
@@ -102,7 +106,53 @@ theta() {
     done
 }
 
-[ $# -ge 1 ] || { sed -n '2,35p' "$0"; exit 2; }
+# The audit (docs/validation.md 5): NAME:LOW:HIGH:OVERRIDES (";"-separated), each choice
+# changed alone from the paper preset at levels (4, 3), the pusher at theta = 30 deg. The
+# brackets are around the baseline's (0.175, 0.1825], widened where a choice may move Ca_0
+# far (the search checks both ends and says which to move). "onset_*" search the onset of
+# damage instead (--criterion damaged; a run stops at its first damage).
+AUDIT=(
+    base:0.175:0.19:
+    force_elastic:0.15:0.3:repulsion.force_unit=elastic
+    bending_ac:0.15:0.4:capsule.bending_length=capsule
+    gauss:0.15:0.22:numerics.off_surface=gauss
+    pairs_all:0.15:0.3:repulsion.pairs=all
+    damage_nodes:0.16:0.24:capsule.damage_at=nodes
+    alpha1_half:0.15:0.21:repulsion.alpha1=500
+    alpha1_double:0.16:0.22:repulsion.alpha1=2000
+    bending_zero:0.13:0.2:capsule.bending=0
+    bending_half:0.15:0.2:capsule.bending=0.005
+    pairs_capsule:0.16:0.21:repulsion.pairs=capsule
+    pairs_both:0.16:0.21:repulsion.pairs=both
+    fit:0.16:0.21:capsule.bending_scheme=fit
+    volume_correction:0.16:0.21:numerics.volume_correction=true
+    onset_base:0.06:0.175:
+    # the reference's fixed step: about 50 times the adaptive cost (a run below the
+    # threshold some 8 core-hours), so last
+    midpoint:0.175:0.1825:run.integrator=midpoint
+)
+
+audit() {             # audit CHOICE|all
+    local item name low high sets extra found=no
+    for item in "${AUDIT[@]}"; do
+        IFS=: read -r name low high sets <<< "$item"
+        [ "$1" = all ] || [ "$1" = "$name" ] || continue
+        found=yes
+        extra=(--preset paper --set capsule.mesh_level=4 --set squirmer.beta=-3)
+        IFS=';' read -ra sets <<< "$sets"
+        for item in "${sets[@]}"; do extra+=(--set "$item"); done
+        if [[ $name == onset_* ]]; then
+            extra+=(--criterion damaged --set run.stop_on_damage=true)
+        fi
+        critical "audit_43_$name" "$EXAMPLES/08_critical.toml" "$low" "$high" 0.005 "${extra[@]}"
+    done
+    if [ $found = no ]; then
+        echo "unknown audit choice '$1'; allowed: ${AUDIT[*]%%:*}" >&2
+        exit 2
+    fi
+}
+
+[ $# -ge 1 ] || { sed -n '2,40p' "$0"; exit 2; }
 for campaign in "$@"; do
     case $campaign in
         shear3) shear 3 0.1 0.5 0.3 1.0 ;;
@@ -142,6 +192,8 @@ for campaign in "$@"; do
         tolerance) sweep "$HERE/tolerance.toml" tolerance ;;
         stall_fixed) sweep "$HERE/stall_fixed.toml" stall_fixed ;;
         step_53) sweep "$HERE/step_53.toml" step_53 ;;
+        audit_43) audit all ;;
+        audit_43_*) audit "${campaign#audit_43_}" ;;
         # a later --set wins: the fit scheme instead of the campaigns' cotangent
         ca0_32_fit) critical ca0_32_fit_beta-3 "$EXAMPLES/08_critical.toml" 0.13 0.21 0.01 \
                         --set squirmer.beta=-3 --set capsule.bending_scheme=fit ;;

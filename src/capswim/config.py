@@ -93,13 +93,18 @@ class CapsuleParams:
     """The elastic capsule (docs/model.md section 2).
 
     ``radius`` a_c of the stress-free sphere (a_s); ``mesh_level`` L of the
-    icosphere; ``Ca = mu U0 / G_s``; ``bending = E_b / (G_s a_s^2)``;
+    icosphere; ``Ca = mu U0 / G_s``; ``bending = E_b / (G_s l^2)`` with the
+    length ``l`` named by ``bending_length``: "squirmer" (``a_s``, the default)
+    or "capsule" (``a_c``);
     ``bending_scheme``: "cotangent" (the default), "fit" or "subdivision"
     (docs/model.md section 2.5);
     ``law``: "neo-hookean" or "skalak", with the Skalak area-dilatation
     parameter ``skalak_C``;
     ``damage_threshold = Y_D / G_s``; ``damage_hardening = Y_C / G_s``;
-    ``rupture_damage``: the state is "ruptured" once ``d_max`` reaches it.
+    ``rupture_damage``: the state is "ruptured" once ``d_max`` reaches it;
+    ``damage_at``: where the damage law is evaluated, "elements" (each P1 element from its
+    own energy, the default) or "nodes" (each node from the area-weighted energy of its
+    elements; docs/model.md section 2.3).
     """
 
     enabled: bool
@@ -113,6 +118,8 @@ class CapsuleParams:
     damage_threshold: float
     damage_hardening: float
     rupture_damage: float
+    bending_length: str = "squirmer"
+    damage_at: str = "elements"
 
     @property
     def shear_modulus(self) -> float:
@@ -121,8 +128,10 @@ class CapsuleParams:
 
     @property
     def bending_modulus(self) -> float:
-        """E_b = bending * G_s * a_s^2 = bending / Ca (a_s = 1 is the length unit)."""
-        return self.bending / self.Ca
+        """E_b = bending * G_s * l^2: ``bending / Ca`` with ``l = a_s = 1`` (the length
+        unit), ``bending * a_c^2 / Ca`` with ``bending_length = "capsule"``."""
+        length = self.radius if self.bending_length == "capsule" else 1.0
+        return self.bending * length ** 2 / self.Ca
 
     @property
     def damage_threshold_energy(self) -> float:
@@ -175,13 +184,25 @@ class RepulsionParams:
     ``cutoff`` (a_s) are skipped; ``distance`` is "surface" (squirmer node to
     the nearest point of the capsule surface), "nodes" (node to node) or
     "sphere" (capsule node to the squirmer's exact sphere, the force a
-    pressure ``F(r) / A_ref``; continuous in every position).
+    pressure ``F(r) / A_ref``; continuous in every position); ``pairs`` (with
+    "nodes" only) which node pairs: "squirmer" (each squirmer node with its
+    nearest capsule node, the default), "capsule", "both" or "all" (every
+    pair within the cut-off); ``force_unit`` the unit of ``alpha1``:
+    "viscous" (``mu U0``, the default) or "elastic" (``G_s``: the law's
+    strength is ``alpha1 / Ca`` in code units).
     """
 
     alpha1: float
     alpha2: float
     cutoff: float
     distance: str
+    pairs: str = "squirmer"
+    force_unit: str = "viscous"
+
+    def strength(self, Ca: float) -> float:
+        """The law's ``alpha1`` in code units (``mu U0``): ``alpha1``, or ``alpha1 / Ca``
+        with ``force_unit = "elastic"`` (``alpha1`` in ``G_s = mu U0 / Ca``)."""
+        return self.alpha1 / Ca if self.force_unit == "elastic" else self.alpha1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -224,7 +245,8 @@ class RunParams:
     every ``checkpoint_interval`` and also after every
     ``checkpoint_wall_interval`` seconds of wall-clock time (a long contact
     can take hours per unit of simulated time); ``stop_on_rupture`` stops the run at the
-    first step where ``d_max >= capsule.rupture_damage``. ``integrator``:
+    first step where ``d_max >= capsule.rupture_damage``, ``stop_on_damage`` at the first
+    step where ``d_max > 0`` (an onset search needs no more). ``integrator``:
     ``"midpoint"`` (fixed ``dt``), ``"adaptive"`` (embedded Runge-Kutta pair
     with error control, docs/model.md section 7) or ``"rkc"`` (Runge-Kutta-
     Chebyshev with the same error control, section 7.8); ``tolerance`` the local
@@ -242,6 +264,7 @@ class RunParams:
     tolerance: float = 1e-3
     dt_max: float | None = None
     checkpoint_wall_interval: float = 600.0
+    stop_on_damage: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -259,7 +282,11 @@ class NumericsParams:
     ``"mixed"`` (the far-field Stokeslet sums in float32 with float64
     accumulation, everything else float64); ``backend``: where the far-field
     Stokeslet sums run (``"cpu"`` or ``"cuda"``, :mod:`capswim.kernels.far_field`);
-    ``device``: the CUDA device index of the ``"cuda"`` backend.
+    ``device``: the CUDA device index of the ``"cuda"`` backend;
+    ``off_surface``: the quadrature of the interactions between the bodies
+    (capsule on squirmer, squirmer on capsule), ``"corrected"`` (near-singular
+    subdivision, the default) or ``"gauss"`` (the plain 7-point Gauss rule on
+    every element, no near-singular treatment).
     """
 
     backend: str
@@ -270,6 +297,7 @@ class NumericsParams:
     singular_points: int
     max_subdivision: int
     volume_correction: bool
+    off_surface: str = "corrected"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -398,6 +426,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "damage_threshold": _NONNEGATIVE,
         "damage_hardening": _POSITIVE,
         "rupture_damage": _float("in (0, 1]", lambda v: 0 < v <= 1),
+        "bending_length": _choice("squirmer", "capsule"),
+        "damage_at": _choice("elements", "nodes"),
     },
     "squirmer": {
         "enabled": _BOOL,
@@ -416,6 +446,8 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "alpha2": _POSITIVE,
         "cutoff": _LENGTH,
         "distance": _choice("surface", "nodes", "sphere"),
+        "pairs": _choice("squirmer", "capsule", "both", "all"),
+        "force_unit": _choice("viscous", "elastic"),
     },
     "field": {
         "kind": _choice("none", "static", "rotating"),
@@ -440,6 +472,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "dt_max": _Key("float", f"in [{_LO:g}, {_HI:g}] (or unset: no cap)",
                        lambda v: _LO <= v <= _HI, optional=True),
         "checkpoint_wall_interval": _POSITIVE,
+        "stop_on_damage": _BOOL,
     },
     "numerics": {
         "backend": _choice("cpu", "cuda"),
@@ -450,6 +483,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "singular_points": _int_range(*SINGULAR_POINTS_RANGE),
         "max_subdivision": _int_range(*MAX_SUBDIVISION_RANGE),
         "volume_correction": _BOOL,
+        "off_surface": _choice("corrected", "gauss"),
     },
 }
 
@@ -459,19 +493,21 @@ DEFAULTS: dict[str, dict[str, Any]] = {
         "enabled": True, "radius": 4.0, "Ca": 0.15, "bending": 0.01,
         "bending_scheme": "cotangent", "law": "neo-hookean", "skalak_C": 1.0,
         "damage_threshold": 0.2, "damage_hardening": 2.0, "rupture_damage": 0.9,
+        "bending_length": "squirmer", "damage_at": "elements",
     },
     "squirmer": {
         "enabled": True, "radius": 1.0, "B1": 1.5, "beta": -3.0, "theta_deg": 30.0,
         "position": None, "orientation": [1.0, 0.0, 0.0],
     },
-    "repulsion": {"alpha1": 1000.0, "alpha2": 50.0, "cutoff": 0.5},
+    "repulsion": {"alpha1": 1000.0, "alpha2": 50.0, "cutoff": 0.5, "pairs": "squirmer",
+                  "force_unit": "viscous"},
     "field": {
         "kind": "none", "amplitude": 30.0, "direction": [0.8660254037844386, 0.5, 0.0],
         "t_on": 15.0, "omega": 1.0,
     },
     "flow": {"kind": "none", "shear_rate": 1.0},
     "run": {"stop_on_rupture": True, "integrator": "midpoint", "tolerance": 1e-3,
-            "dt_max": None, "checkpoint_wall_interval": 600.0},
+            "dt_max": None, "checkpoint_wall_interval": 600.0, "stop_on_damage": False},
     "numerics": {
         "backend": "cpu", "precision": "float64", "device": 0,
         **{f.name: f.default for f in dataclasses.fields(QuadratureSettings)
@@ -643,6 +679,12 @@ def _check_consistency(config: Config) -> None:
                           f"capsule.bending_scheme = {c.bending_scheme!r}: expected >= 1 "
                           f"({_LEVEL_ONE[c.bending_scheme]}), or capsule.bending_scheme = "
                           f"'cotangent'")
+    rp = config.repulsion
+    if rp.pairs != "squirmer" and rp.distance != "nodes":
+        raise ConfigError(f"repulsion.pairs = {rp.pairs!r} is not allowed with repulsion.distance "
+                          f"= {rp.distance!r}: the node pairs are a choice of the node-to-node "
+                          f"law only; set repulsion.distance = 'nodes' or repulsion.pairs = "
+                          f"'squirmer'")
     if not (c.enabled or s.enabled):
         raise ConfigError("capsule.enabled = false and squirmer.enabled = false: "
                           "at least one of the capsule and the squirmer must be enabled")

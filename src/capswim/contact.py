@@ -79,6 +79,8 @@ __all__ = [
     "NODE_DISTANCE_EDGE_RATIO",
     "node_edge_ratio",
     "Contact",
+    "PAIRS",
+    "node_pairs",
     "repulsion",
     "repulsion_magnitude",
     "force_and_torque",
@@ -512,8 +514,61 @@ def sphere_repulsion(capsule_mesh: Mesh, center, radius: float, *, alpha1: float
                      (-forces.sum(axis=0), moment))
 
 
+#: The values of ``Contact.pairs`` (``repulsion.pairs``): which node pairs the node-to-node
+#: law forms (docs/model.md section 5).
+PAIRS = ("squirmer", "capsule", "both", "all")
+
+
+def node_pairs(squirmer_nodes: np.ndarray, capsule_nodes: np.ndarray, cutoff: float,
+               pairs: str = "squirmer") -> tuple[np.ndarray, np.ndarray, float]:
+    """The pairs ``(k, i)`` of squirmer node ``k`` and capsule node ``i`` that the
+    node-to-node law forms, each at most once, with separation ``<= cutoff``.
+
+    ``pairs``: ``"squirmer"`` each squirmer node with its nearest capsule node (the
+    reference work's reading), ``"capsule"`` each capsule node with its nearest squirmer
+    node, ``"both"`` the union of the two, ``"all"`` every pair within the cut-off.
+
+    Parameters
+    ----------
+    squirmer_nodes : (K, 3) float64, capsule_nodes : (N, 3) float64 (``a_s``)
+    cutoff : float > 0 (inf allowed; ``"all"`` needs it finite)
+
+    Returns
+    -------
+    k, i : (P,) int64 the pairs (sorted by ``k``, then ``i``)
+    min_gap : float, the smallest node-to-node distance, also beyond the cut-off
+    """
+    bound = cutoff * (1.0 + 1e-12) + 1e-300
+    to_capsule = cKDTree(capsule_nodes)
+    r_s, near_s = to_capsule.query(squirmer_nodes, distance_upper_bound=bound)
+    hit = r_s <= cutoff
+    min_gap = (float(r_s[hit].min()) if hit.any()
+               else float(cKDTree(squirmer_nodes).query(capsule_nodes)[0].min()))
+    chosen = []
+    if pairs in ("squirmer", "both"):
+        k = np.flatnonzero(hit)
+        chosen.append((k, near_s[k]))
+    if pairs in ("capsule", "both"):
+        r_c, near_c = cKDTree(squirmer_nodes).query(capsule_nodes, distance_upper_bound=bound)
+        i = np.flatnonzero(r_c <= cutoff)
+        chosen.append((near_c[i], i))
+    if pairs == "all":
+        if not np.isfinite(cutoff):
+            raise ValueError("pairs='all' needs a finite cutoff")
+        lists = cKDTree(squirmer_nodes).query_ball_tree(to_capsule, cutoff)
+        k = np.repeat(np.arange(len(lists)), [len(li) for li in lists])
+        i = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=len(k))
+        chosen.append((k, i))
+    if not chosen:
+        raise ValueError(f"pairs must be one of {PAIRS}, got {pairs!r}")
+    k = np.concatenate([c[0] for c in chosen]).astype(np.int64)
+    i = np.concatenate([c[1] for c in chosen]).astype(np.int64)
+    key = np.unique(k * len(capsule_nodes) + i)          # each pair once, sorted
+    return key // len(capsule_nodes), key % len(capsule_nodes), min_gap
+
+
 def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: float,
-              cutoff: float, distance: str = "surface") -> Repulsion:
+              cutoff: float, distance: str = "surface", pairs: str = "squirmer") -> Repulsion:
     """Short-range repulsion between the squirmer's nodes and the capsule (docs/model.md section 5).
 
     ``F_k = alpha1 alpha2 exp(-alpha2 r) / (1 - exp(-alpha2 r)) d``,
@@ -522,7 +577,9 @@ def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: floa
     corners of the nearest triangle by the barycentric weights of the closest
     point ``p`` (``distance="surface"``). Pairs with ``r > cutoff`` are
     skipped. Newton's third law and the balance of moments hold exactly
-    (module docstring).
+    (module docstring). With ``distance="nodes"``, ``pairs`` chooses the node
+    pairs (:func:`node_pairs`; each pair ``(k, i)`` gets the force of the law,
+    ``+F`` on ``k``, ``-F`` on ``i``).
 
     Parameters
     ----------
@@ -539,6 +596,9 @@ def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: floa
         Largest separation that gets a force (``a_s``).
     distance : {"surface", "nodes"}, keyword-only
         How the separation is measured.
+    pairs : one of :data:`PAIRS`, keyword-only
+        Which node pairs ``distance="nodes"`` forms; ``"surface"`` takes only
+        ``"squirmer"`` (its pairs are squirmer node and nearest surface point).
 
     Returns
     -------
@@ -557,43 +617,45 @@ def repulsion(squirmer_nodes, capsule_mesh: Mesh, *, alpha1: float, alpha2: floa
     cutoff = positive("cutoff", cutoff, allow_inf=True)
     if distance not in ("surface", "nodes"):
         raise ValueError(f"distance must be 'surface' or 'nodes', got {distance!r}")
+    if pairs not in PAIRS or (distance == "surface" and pairs != "squirmer"):
+        raise ValueError(f"pairs must be one of {PAIRS} with distance='nodes' and 'squirmer' "
+                         f"with distance='surface', got {pairs!r} with {distance!r}")
     on_squirmer = np.zeros_like(x)
     on_capsule = np.zeros((mesh.n_nodes, 3))
     if len(x) == 0:
         return Repulsion(on_squirmer, on_capsule, np.inf, 0)
 
     if distance == "nodes":
-        r_all, near = cKDTree(mesh.nodes).query(
-            x, distance_upper_bound=cutoff * (1.0 + 1e-12) + 1e-300)
-        hit = r_all <= cutoff
-        near = np.where(hit, near, 0).astype(np.int64)
-        # exact closest pair, queried from the capsule side (fast when far)
-        min_gap = (float(r_all[hit].min()) if hit.any()
-                   else float(cKDTree(x).query(mesh.nodes)[0].min()))
-        p = mesh.nodes[near[hit]]
-    else:
-        r_all, face, bary, p_all = nearest_points_on_surface(x, mesh, max_distance=cutoff)
-        hit = np.isfinite(r_all)
-        min_gap = (float(r_all[hit].min()) if hit.any()
-                   else _min_gap_surface(x, mesh, _face_radius(mesh)))
-        p = p_all[hit]
+        k, i, min_gap = node_pairs(x, mesh.nodes, cutoff, pairs)
+        if alpha1 == 0.0:
+            return Repulsion(on_squirmer, on_capsule, min_gap, 0)
+        if min_gap == 0.0:
+            raise ValueError("a squirmer node lies exactly on the membrane (r = 0): "
+                             "the repulsion is infinite there")
+        d = x[k] - mesh.nodes[i]
+        forces = repulsion_magnitude(np.linalg.norm(d, axis=1), alpha1=alpha1,
+                                     alpha2=alpha2)[:, None] * d
+        np.add.at(on_squirmer, k, forces)
+        np.add.at(on_capsule, i, -forces)
+        return Repulsion(on_squirmer, on_capsule, min_gap, int(len(np.unique(k))))
 
+    r_all, face, bary, p_all = nearest_points_on_surface(x, mesh, max_distance=cutoff)
+    hit = np.isfinite(r_all)
+    min_gap = (float(r_all[hit].min()) if hit.any()
+               else _min_gap_surface(x, mesh, _face_radius(mesh)))
     if alpha1 == 0.0:               # no repulsion: only the gap is measured
         return Repulsion(on_squirmer, on_capsule, min_gap, 0)
     if min_gap == 0.0:
         raise ValueError("a squirmer node lies exactly on the membrane (r = 0): "
                          "the repulsion is infinite there")
-    d = x[hit] - p
+    d = x[hit] - p_all[hit]
     r = np.linalg.norm(d, axis=1)
     forces = repulsion_magnitude(r, alpha1=alpha1, alpha2=alpha2)[:, None] * d
     on_squirmer[hit] = forces
-    if distance == "nodes":
-        np.add.at(on_capsule, near[hit], -forces)
-    else:
-        corners = mesh.faces[face[hit]]                       # (P, 3)
-        w = bary[hit]                                         # (P, 3)
-        for a in range(3):
-            np.add.at(on_capsule, corners[:, a], -w[:, a, None] * forces)
+    corners = mesh.faces[face[hit]]                       # (P, 3)
+    w = bary[hit]                                         # (P, 3)
+    for a in range(3):
+        np.add.at(on_capsule, corners[:, a], -w[:, a, None] * forces)
     return Repulsion(on_squirmer, on_capsule, min_gap, int(hit.sum()))
 
 
@@ -605,16 +667,21 @@ DISTANCES = ("surface", "nodes", "sphere")
 class Contact:
     """The repulsion between the squirmer and the membrane, as a component of a problem
     (docs/model.md section 5): strength ``alpha1`` (``mu U0``), inverse range ``alpha2``
-    (``1/a_s``), ``cutoff`` (``a_s``) and the law ``distance`` (:data:`DISTANCES`)."""
+    (``1/a_s``), ``cutoff`` (``a_s``), the law ``distance`` (:data:`DISTANCES`) and, for
+    ``"nodes"``, the node pairs it forms, ``pairs`` (:data:`PAIRS`)."""
 
     alpha1: float
     alpha2: float
     cutoff: float
     distance: str
+    pairs: str = "squirmer"
 
     def __post_init__(self):
         if self.distance not in DISTANCES:
             raise ValueError(f"distance must be one of {DISTANCES}, got {self.distance!r}")
+        if self.pairs not in PAIRS or (self.distance != "nodes" and self.pairs != "squirmer"):
+            raise ValueError(f"pairs must be one of {PAIRS} with distance 'nodes', else "
+                             f"'squirmer'; got {self.pairs!r} with {self.distance!r}")
 
     def repulsion(self, squirmer_nodes, capsule_mesh: Mesh, center, radius: float) -> Repulsion:
         """The repulsion by this component's law: :func:`sphere_repulsion` on the exact sphere
@@ -623,7 +690,7 @@ class Contact:
             return sphere_repulsion(capsule_mesh, center, radius, alpha1=self.alpha1,
                                     alpha2=self.alpha2, cutoff=self.cutoff)
         return repulsion(squirmer_nodes, capsule_mesh, alpha1=self.alpha1, alpha2=self.alpha2,
-                         cutoff=self.cutoff, distance=self.distance)
+                         cutoff=self.cutoff, distance=self.distance, pairs=self.pairs)
 
 
 def force_and_torque(forces, points, center):

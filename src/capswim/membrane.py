@@ -77,6 +77,8 @@ __all__ = [
     "principal_stretches",
     "update_history",
     "damage",
+    "nodal_energy",
+    "element_mean",
     "membrane_state",
     "PARALLEL_MIN_FACES",
 ]
@@ -483,7 +485,8 @@ def principal_stretches(reference, nodes) -> np.ndarray:
 # ---------------------------------------------------------------------------
 
 def update_history(w_max, w_nh) -> np.ndarray:
-    """New history ``max(w_max, w_nh)``, ``(M,)``: the largest undamaged energy seen so far.
+    """New history ``max(w_max, w_nh)``, ``(M,)`` (or ``(N,)`` at the nodes): the largest
+    undamaged energy seen so far.
 
     Called once per accepted time step (docs/model.md section 7); never decreases.
     """
@@ -517,6 +520,32 @@ def damage(w_max, *, threshold, hardening) -> np.ndarray:
         if value < 0 or (value == 0 and not low_ok):
             raise ValueError(f"{name} must be {'>= 0' if low_ok else '> 0'}, got {value!r}")
     return np.clip((w_max - float(threshold)) / float(hardening), 0.0, 1.0)
+
+
+def nodal_energy(reference: MembraneReference, w) -> np.ndarray:
+    """Area-weighted energy of each node's elements, ``W_i = sum_e A0_e w_e / sum_e A0_e``
+    over the elements ``e`` that have node ``i`` as a corner, ``(N,)`` (docs/model.md
+    section 2.3, ``capsule.damage_at = "nodes"``).
+
+    reference : MembraneReference; w : (M,) energy per reference area.
+    """
+    ref = _as_reference(reference)
+    w = np.asarray(w, dtype=np.float64)
+    if w.shape != (ref.n_faces,):
+        raise ValueError(f"w must have shape ({ref.n_faces},), got {w.shape}")
+    a = ref.area0[ref.node_face]                             # (3M,) in node order
+    sums = np.add.reduceat(a * w[ref.node_face], ref.node_ptr[:-1])
+    return sums / np.add.reduceat(a, ref.node_ptr[:-1])
+
+
+def element_mean(reference: MembraneReference, nodal) -> np.ndarray:
+    """The mean of each element's three corner values, ``(M,)``: the element damage of
+    ``capsule.damage_at = "nodes"`` (the P1 interpolant's mean over the element)."""
+    ref = _as_reference(reference)
+    nodal = np.asarray(nodal, dtype=np.float64)
+    if nodal.shape != (ref.n_nodes,):
+        raise ValueError(f"nodal values must have shape ({ref.n_nodes},), got {nodal.shape}")
+    return nodal[ref.faces].mean(axis=1)
 
 
 def membrane_state(d_max, *, rupture_damage=0.9) -> str:

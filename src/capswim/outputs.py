@@ -41,7 +41,8 @@ def observe(problem, state, rates) -> dict[str, float]:
         mesh = rates.capsule_mesh
         d12, incl = diagnostics.taylor_deformation(mesh)
         c = mesh.centroid
-        row.update(d_max=diagnostics.max_damage(rates.damage), w_max=float(state.w_max.max()),
+        row.update(d_max=diagnostics.max_damage(cap.local_damage(state.w_max)),
+                   w_max=float(state.w_max.max()),
                    min_gap=rates.min_gap, volume=mesh.volume, area=mesh.area, D12=d12,
                    cx=c[0], cy=c[1], cz=c[2], inclination_deg=incl,
                    volume_change=diagnostics.volume_drift(mesh, cap.volume0),
@@ -67,12 +68,17 @@ def _surface_gap(problem, state, rates) -> float:
 def snapshot(problem, state, rates) -> dict:
     """Surface fields at ``state`` for ParaView (see the run directory docs)."""
     snap = {}
-    if problem.capsule is not None:
+    cap = problem.capsule
+    if cap is not None:
+        point_data = {"velocity": rates.capsule_velocity, "load": rates.capsule_load}
+        w_max = state.w_max
+        if cap.damage_at == "nodes":     # the history at the nodes; per element, its mean
+            point_data.update(damage=cap.local_damage(w_max), w_max=w_max)
+            w_max = cap.per_element(w_max)
         snap["capsule"] = {
-            "points": state.capsule_nodes.copy(), "cells": problem.capsule.reference.faces,
-            "cell_data": {"damage": rates.damage, "strain_energy": rates.w_nh,
-                          "w_max": state.w_max},
-            "point_data": {"velocity": rates.capsule_velocity, "load": rates.capsule_load},
+            "points": state.capsule_nodes.copy(), "cells": cap.reference.faces,
+            "cell_data": {"damage": rates.damage, "strain_energy": rates.w_nh, "w_max": w_max},
+            "point_data": point_data,
         }
     sq = problem.squirmer
     if sq is not None:

@@ -83,6 +83,9 @@ GAUSS7_WEIGHTS = np.array([0.225] + [0.1323941527885062] * 3 + [0.12593918054482
 SINGULAR_POINTS_RANGE = (2, 32)
 MAX_SUBDIVISION_RANGE = (0, 12)
 
+#: The rules at off-surface targets (``QuadratureSettings.off_surface``).
+OFF_SURFACE_RULES = ("corrected", "gauss")
+
 
 @dataclasses.dataclass(frozen=True)
 class QuadratureSettings:
@@ -100,6 +103,11 @@ class QuadratureSettings:
         Depth limit of the adaptive subdivision.
     subdivision_ratio : float
         A piece is a leaf once its size is below this times its distance.
+    off_surface : {"corrected", "gauss"}
+        The rule at off-surface targets (:func:`target_correction`): the
+        near-singular triangles by adaptive subdivision (``"corrected"``), or
+        every triangle by the plain 7-point Gauss rule, with no near-singular
+        treatment (``"gauss"``: the subdivision depth is 0).
     """
 
     near_field_radius: float = 2.0
@@ -107,6 +115,12 @@ class QuadratureSettings:
     singular_points: int = 8
     max_subdivision: int = 8
     subdivision_ratio: float = 1.0
+    off_surface: str = "corrected"
+
+    @property
+    def off_surface_depth(self) -> int:
+        """The subdivision depth at off-surface targets: 0 for the plain Gauss rule."""
+        return 0 if self.off_surface == "gauss" else int(self.max_subdivision)
 
     def __post_init__(self):
         for name in ("near_field_radius", "near_singular_radius"):
@@ -119,6 +133,9 @@ class QuadratureSettings:
                 raise ValueError(f"{name} must be in {lo}..{hi}, got {getattr(self, name)!r}")
         if not (np.isfinite(self.subdivision_ratio) and self.subdivision_ratio > 0):
             raise ValueError(f"subdivision_ratio must be > 0, got {self.subdivision_ratio!r}")
+        if self.off_surface not in OFF_SURFACE_RULES:
+            raise ValueError(f"off_surface must be one of {OFF_SURFACE_RULES}, "
+                             f"got {self.off_surface!r}")
 
 
 def corner_shares(mesh: Mesh, weights: str) -> np.ndarray:
@@ -786,7 +803,7 @@ def target_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, targe
     active = np.flatnonzero(counts)
     return _target_correction_kernel(
         targets, mesh.nodes, mesh.faces, density, shares, ptr, near, GAUSS7_BARY, GAUSS7_WEIGHTS,
-        float(settings.subdivision_ratio), int(settings.max_subdivision), active,
+        float(settings.subdivision_ratio), settings.off_surface_depth, active,
         3 * int(counts.max()), 8 * numba.get_num_threads())
 
 
@@ -800,7 +817,7 @@ def target_correction_direct(mesh: Mesh, density: np.ndarray, shares: np.ndarray
     ptr, near = pairs
     return _target_correction_simple(targets, mesh.nodes, mesh.faces, density, shares, ptr, near,
                                      GAUSS7_BARY, GAUSS7_WEIGHTS, float(settings.subdivision_ratio),
-                                     int(settings.max_subdivision))
+                                     settings.off_surface_depth)
 
 
 # ---------------------------------------------------------------------------

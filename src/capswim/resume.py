@@ -39,7 +39,8 @@ def _config_differences(a: Config, b: Config) -> list[tuple[str, str]]:
 #: The keys a resume may change (in ``DIR/config.toml``): they decide when the
 #: run stops and what it writes, not the states its steps go through.
 RESUMABLE_KEYS = ("run.t_end", "run.output_interval", "run.snapshot_interval",
-                  "run.checkpoint_interval", "run.checkpoint_wall_interval", "run.stop_on_rupture")
+                  "run.checkpoint_interval", "run.checkpoint_wall_interval", "run.stop_on_rupture",
+                  "run.stop_on_damage")
 
 
 def config_fingerprint(config: Config) -> dict[str, Any]:

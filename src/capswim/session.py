@@ -300,8 +300,10 @@ class Session:
 
     # -- the loop ------------------------------------------------------------
     def _done(self) -> bool:
-        stopped = self.book.t_rupture is not None and self.config.run.stop_on_rupture
-        return stopped or self.state.t >= self.config.run.t_end - self.tol
+        r = self.config.run
+        stopped = ((self.book.t_rupture is not None and r.stop_on_rupture)
+                   or (r.stop_on_damage and self.problem.d_max(self.state) > 0.0))
+        return stopped or self.state.t >= r.t_end - self.tol
 
     def advance(self) -> None:
         """Step until ``t_end`` or rupture, with the outputs that fall due."""

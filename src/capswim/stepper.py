@@ -81,7 +81,8 @@ class State:
     t : float                      simulated time (a_s / U0), ``step * dt``
     step : int                     accepted steps so far
     capsule_nodes : (N, 3) | None  membrane node positions
-    w_max : (M,) | None            damage history: largest undamaged energy per reference area
+    w_max : (M,) | (N,) | None     damage history: largest undamaged energy per reference area
+                                   (per node with capsule.damage_at = "nodes")
     squirmer_center : (3,) | None  x_g
     squirmer_rotation : (3, 3) | None  body -> lab rotation, e = rotation[:, 0]
     """
@@ -155,6 +156,10 @@ class Capsule:
     law, skalak_C                     the membrane law and the Skalak area parameter
     bending_scheme                    the discretisation of the bending force
     damage_threshold, damage_hardening  ``Y_D``, ``Y_C`` (energies per area)
+    damage_at                         where the damage law is evaluated: "elements" (the
+                                      history ``w_max`` is ``(M,)``) or "nodes" (``(N,)``,
+                                      from the area-weighted energy of each node's
+                                      elements; an element's damage the mean of its corners')
     """
 
     reference: Mesh
@@ -167,6 +172,7 @@ class Capsule:
     bending_scheme: str
     damage_threshold: float
     damage_hardening: float
+    damage_at: str = "elements"
 
     @property
     def volume0(self) -> float:
@@ -178,10 +184,30 @@ class Capsule:
         """Reference mean edge: the mesh size of the checks and the near-singular radius."""
         return self.reference.mean_edge_length
 
-    def damage(self, w_max: np.ndarray) -> np.ndarray:
-        """Element damage ``d_e (M,)`` from the history ``w_max`` (docs/model.md section 2)."""
+    @property
+    def history_size(self) -> int:
+        """Length of the history ``w_max``: one per element, or one per node."""
+        return self.reference.n_nodes if self.damage_at == "nodes" else self.reference.n_faces
+
+    def history(self, w_nh: np.ndarray) -> np.ndarray:
+        """The energy the history follows, from the element energies ``w_nh (M,)``: the
+        elements' own, or each node's area-weighted mean (docs/model.md section 2.3)."""
+        return membrane.nodal_energy(self.membrane, w_nh) if self.damage_at == "nodes" else w_nh
+
+    def local_damage(self, w_max: np.ndarray) -> np.ndarray:
+        """The damage law on the history: ``(M,)`` per element or ``(N,)`` per node."""
         return membrane.damage(w_max, threshold=self.damage_threshold,
                                hardening=self.damage_hardening)
+
+    def damage(self, w_max: np.ndarray) -> np.ndarray:
+        """Element damage ``d_e (M,)`` from the history ``w_max`` (docs/model.md section 2):
+        the law per element, or the mean of the element's corners' damage."""
+        d = self.local_damage(w_max)
+        return self.per_element(d) if self.damage_at == "nodes" else d
+
+    def per_element(self, nodal: np.ndarray) -> np.ndarray:
+        """The mean of each element's corner values ``(N,) -> (M,)``."""
+        return membrane.element_mean(self.membrane, nodal)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -264,7 +290,8 @@ def make_problem(config, *, field_protocol=None) -> Problem:
     num = config.numerics
     settings = quadrature.QuadratureSettings(
         near_field_radius=num.near_field_radius, near_singular_radius=num.near_singular_radius,
-        singular_points=num.singular_points, max_subdivision=num.max_subdivision)
+        singular_points=num.singular_points, max_subdivision=num.max_subdivision,
+        off_surface=num.off_surface)
     cap, sq = config.capsule, config.squirmer
     capsule = squirmer = None
     if cap.enabled:
@@ -275,7 +302,7 @@ def make_problem(config, *, field_protocol=None) -> Problem:
             shear_modulus=cap.shear_modulus, bending_modulus=cap.bending_modulus,
             law=cap.law, skalak_C=cap.skalak_C, bending_scheme=cap.bending_scheme,
             damage_threshold=cap.damage_threshold_energy,
-            damage_hardening=cap.damage_hardening_energy)
+            damage_hardening=cap.damage_hardening_energy, damage_at=cap.damage_at)
     if sq.enabled:
         squirmer = make_squirmer(sq.mesh_level, sq.radius, B1=sq.B1, beta=sq.beta, mu=MU,
                                  settings=settings)
@@ -283,9 +310,9 @@ def make_problem(config, *, field_protocol=None) -> Problem:
     far_field = make_far_field(num.backend, precision=num.precision, device=num.device,
                                rigid_nodes=squirmer.body_mesh.nodes if squirmer is not None else None)
     rp = config.repulsion
-    pair = (contact.Contact(alpha1=rp.alpha1, alpha2=rp.alpha2, cutoff=rp.cutoff,
-                            distance=rp.distance) if capsule is not None and squirmer is not None
-            else None)
+    pair = (contact.Contact(alpha1=rp.strength(cap.Ca), alpha2=rp.alpha2, cutoff=rp.cutoff,
+                            distance=rp.distance, pairs=rp.pairs)
+            if capsule is not None and squirmer is not None else None)
     return Problem(capsule=capsule, squirmer=squirmer, contact=pair,
                    start_position=(np.asarray(config.initial_position(), dtype=float)
                                    if squirmer is not None else None),
@@ -301,7 +328,7 @@ def initial_state(problem: Problem) -> State:
     """The state at t = 0: undeformed capsule, squirmer at its start pose."""
     cap = problem.capsule
     nodes = cap.reference.nodes.copy() if cap is not None else None
-    w_max = np.zeros(cap.reference.n_faces) if cap is not None else None
+    w_max = np.zeros(cap.history_size) if cap is not None else None
     if problem.squirmer is not None:
         centre = problem.start_position.copy()
         rot = rotation_from_orientation(problem.start_orientation)
@@ -311,10 +338,11 @@ def initial_state(problem: Problem) -> State:
 
 
 def d_max(problem: Problem, state: State) -> float:
-    """Largest element damage of the state (0 without a capsule)."""
+    """Largest damage of the state, per element or per node as the law is evaluated
+    (``capsule.damage_at``; 0 without a capsule)."""
     if problem.capsule is None:
         return 0.0
-    return diagnostics.max_damage(problem.capsule.damage(state.w_max))
+    return diagnostics.max_damage(problem.capsule.local_damage(state.w_max))
 
 
 # ---------------------------------------------------------------------------
@@ -542,7 +570,7 @@ def step(problem, state: State, rates, *, dt: float | None = None):
 def with_history(problem: Problem, state: State, w_max: np.ndarray | None, clock: Clock) -> State:
     """``state`` with the history ``max(w_max, w_NH(its nodes))`` (no capsule: unchanged).
 
-    w_max : (M,) energy per reference area, the history before the step
+    w_max : (M,) or (N,) energy per reference area, the history before the step
     (docs/model.md section 2: it never decreases). Raises NumericalError on
     non-finite positions or energies.
     """
@@ -557,7 +585,7 @@ def with_history(problem: Problem, state: State, w_max: np.ndarray | None, clock
                                            skalak_C=cap.skalak_C)
     if not np.all(np.isfinite(w_nh)):
         raise NumericalError(f"non-finite membrane energy at t = {state.t:.6g}")
-    return dataclasses.replace(state, w_max=membrane.update_history(w_max, w_nh))
+    return dataclasses.replace(state, w_max=membrane.update_history(w_max, cap.history(w_nh)))
 
 
 def check_step_size(problem: Problem, state: State, u_c, dt: float) -> None:
