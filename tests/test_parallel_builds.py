@@ -77,7 +77,7 @@ def test_self_correction_against_the_dense_matrix(monkeypatch):
     assert 10 * len(plan.near_faces) + 8 * len(plan.ring_faces) >= cpu.PARALLEL_MIN_WORK
     f = np.random.default_rng(22).normal(size=(m.n_nodes, 3))
     call = lambda: single_layer(m, f, weights="mixed", plan=plan, settings=settings)  # noqa: E731
-    par, ser = both_builds(monkeypatch, quadrature._self_correction_kernel, call)
+    par, ser = both_builds(monkeypatch, quadrature.singular._self_correction_kernel, call)
     np.testing.assert_allclose(par, ser, rtol=0, atol=1e-14 * np.abs(ser).max())
     matrix = single_layer_matrix(m, weights="mixed", plan=plan, settings=settings)
     twin = (matrix @ f.ravel()).reshape(-1, 3)
@@ -91,7 +91,7 @@ def test_face_quadrature_and_the_on_surface_operator_at_level_5(monkeypatch):
     U = np.array([1.0, 0.5, -0.2])
     f = np.tile(1.5 * U, (m.n_nodes, 1))
     call = lambda: single_layer(m, f)             # noqa: E731
-    par, ser = both_builds(monkeypatch, quadrature._face_quadrature, call)
+    par, ser = both_builds(monkeypatch, quadrature.rules._face_quadrature, call)
     np.testing.assert_allclose(par, ser, rtol=0, atol=1e-14 * np.abs(ser).max())  # fastmath builds
     err = np.linalg.norm(par - U, axis=1).max() / np.linalg.norm(U)
     assert 1e-6 < err < 2e-3, err                 # level 5: the mesh's own error, not zero
@@ -109,7 +109,7 @@ def test_target_correction_near_the_surface(monkeypatch):
     assert 40 * len(near) >= cpu.PARALLEL_MIN_WORK
     U = np.array([1.0, 0.5, -0.2])
     f = np.tile(1.5 * U, (m.n_nodes, 1))
-    par, ser = both_builds(monkeypatch, quadrature._target_correction_kernel,
+    par, ser = both_builds(monkeypatch, quadrature.near_singular._target_correction_kernel,
                            lambda: single_layer(m, f, x))
     np.testing.assert_allclose(par, ser, rtol=0, atol=1e-14 * np.abs(ser).max())  # fastmath builds
     err = np.linalg.norm(par - U, axis=1).max() / np.linalg.norm(U)

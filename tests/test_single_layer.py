@@ -277,7 +277,8 @@ def _polar_reference(p0, p1, p2, f0, f1, f2):
 
 
 def test_duffy_rule_against_an_independent_polar_integral():
-    from capswim.quadrature import _duffy, _gauss_legendre01
+    from capswim.quadrature.rules import _gauss_legendre01
+    from capswim.quadrature.singular import _duffy
     rng = np.random.default_rng(10)
     gv, gw = _gauss_legendre01(8)
     for _ in range(5):
