@@ -51,16 +51,17 @@ _TEX = {r"\dot\gamma": "gammadot", r"\mu": "mu", r"\beta": "beta", r"\theta": "t
 PLAIN_LABELS = {"round of the search (0: end points)", "batch started in (0: end points)", ""}
 
 
-def config_rows() -> dict[str, str]:
-    """``{"section.key": meaning}`` from the key tables of docs/config.md."""
+def config_rows() -> dict[str, tuple[str, list[str]]]:
+    """``{"section.key": (meaning, units)}`` from the key tables of docs/config.md (columns
+    key, meaning, type, unit, default, allowed; ``units`` the code spans of the unit cell)."""
     rows, section = {}, None
     for line in CONFIG_DOC.read_text().splitlines():
         head = re.match(r"## `\[(\w+)\]`", line)
         if head:
             section = head.group(1)
-        row = re.match(r"\| `(\w+)` \| (.*?) \| ", line)
+        row = re.match(r"\| `(\w+)` \| (.*?) \| [^|]* \| ([^|]*) \| ", line)
         if section and row:
-            rows[f"{section}.{row.group(1)}"] = row.group(2)
+            rows[f"{section}.{row.group(1)}"] = (row.group(2), re.findall(r"`([^`]*)`", row.group(3)))
     return rows
 
 
@@ -77,14 +78,14 @@ def split_label(label: str) -> tuple[str, str | None]:
     return (m.group(1), m.group(2)) if m else (label, None)
 
 
-def config_label_problem(key: str, label: str, rows: dict[str, str]) -> str | None:
+def config_label_problem(key: str, label: str, rows: dict[str, tuple]) -> str | None:
     """What is wrong with ``label`` as the axis label of the configuration key ``key``
     against its row of docs/config.md; None when it agrees (same unit, or none for both;
     its symbol or expression in the row, or the key's own name)."""
     if key not in rows:
         return f"{key}: no row in docs/config.md"
-    meaning = rows[key]
-    units = [plain(u) for u in re.findall(r"in `([^`]*)`", meaning)]
+    meaning, units = rows[key]
+    units = [plain(u) for u in units]
     quantity, unit = split_label(label)
     if unit is None and units:
         return f"{key}: label {label!r} has no unit, docs/config.md gives {units}"

@@ -366,3 +366,70 @@ def test_a_huge_bad_value_is_quoted_cut():
     message = str(err.value)
     assert len(message) < 300 and "(100002 characters)" in message, message[:400]
     assert "expected one of 'cotangent', 'fit', 'subdivision'" in message
+
+
+# ---------------------------------------------------------------------------
+# one table for every key (issue 24, item 3)
+# ---------------------------------------------------------------------------
+
+def test_the_tables_of_docs_config_are_the_key_tables():
+    """docs/config.md's key and preset tables are what the key table renders, to the
+    character; after a change of the table, rewrite them with
+    ``python -m capswim.config.reference docs/config.md``."""
+    from capswim.config.reference import with_tables
+
+    text = DOC.read_text(encoding="utf-8")
+    assert with_tables(text) == text
+
+
+def test_the_docs_check_fails_on_any_difference():
+    from capswim.config.reference import with_tables
+
+    text = DOC.read_text(encoding="utf-8")
+    for old, new in [("| 0.15 |", "| 0.16 |"), ("| `a_s` |", "| `a_c` |"),
+                     ("| `capsule.mesh_level` | 3 ", "| `capsule.mesh_level` | 4 "),
+                     ("| integer | – | preset |", "| number | – | preset |")]:
+        assert old in text, old
+        assert with_tables(text.replace(old, new, 1)) != text.replace(old, new, 1)
+    with pytest.raises(ValueError, match="no heading"):
+        with_tables(text.replace("## `[flow]`", "## flow"))
+
+
+def test_the_dataclasses_schema_defaults_and_presets_come_from_the_key_table():
+    from capswim import config as cfg
+    from capswim.config.params import SECTION_CLASSES
+
+    assert cfg.SECTIONS == ("capsule", "squirmer", "repulsion", "field", "flow", "run", "numerics")
+    for section, cls in SECTION_CLASSES.items():
+        rows = [k for k in cfg.KEYS if k.section == section]
+        fields = dataclasses.fields(cls)
+        assert [f.name for f in fields] == [k.name for k in rows] == list(cfg.SCHEMA[section])
+        assert all(f.default is dataclasses.MISSING for f in fields)   # the defaults: the table's
+        for k in rows:
+            assert cfg.SCHEMA[section][k.name] is k.rule
+            if k.default is cfg.PRESET:
+                assert k.name not in cfg.DEFAULTS[section]
+                assert {p: PRESETS[p][section][k.name] for p in cfg.PRESET_NAMES} == k.presets
+            else:
+                assert cfg.DEFAULTS[section][k.name] == k.default and not k.presets
+    assert len({k.dotted for k in cfg.KEYS}) == len(cfg.KEYS)
+
+
+def test_the_defaults_the_physics_owns_are_taken_from_it():
+    from capswim.membrane import RUPTURE_DAMAGE, membrane_state
+    from capswim.quadrature import QuadratureSettings
+
+    q = QuadratureSettings()
+    assert DEFAULTS["capsule"]["rupture_damage"] == RUPTURE_DAMAGE == 0.9
+    assert membrane_state(RUPTURE_DAMAGE) == "ruptured"
+    for name in ("near_field_radius", "near_singular_radius", "singular_points",
+                 "max_subdivision", "off_surface"):
+        assert DEFAULTS["numerics"][name] == getattr(q, name), name
+
+
+def test_a_configuration_pickles_by_reference():
+    import pickle
+
+    c = load_config(preset="paper", overrides=["squirmer.position=[0, 1, 0]"])
+    assert pickle.loads(pickle.dumps(c)) == c
+    assert type(c.capsule).__module__ == "capswim.config.params"

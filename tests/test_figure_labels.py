@@ -20,8 +20,8 @@ from figure_runs import (CONFIG_DOC, config_label_problem, config_rows, quantity
 def test_the_config_tables_are_read():
     rows = config_rows()
     assert len(rows) > 40
-    assert rows["capsule.bending"] == "bending modulus `E_b / (G_s a_s^2)`"
-    assert rows["field.amplitude"].startswith("`A_m`, in `mu a_s^2 U0`")
+    assert rows["capsule.bending"] == ("bending modulus `E_b / (G_s a_s^2)`", [])
+    assert rows["field.amplitude"] == ("`A_m` (paper: 30 static, 40 rotating)", ["mu a_s^2 U0"])
 
 
 @pytest.mark.parametrize("key", sorted(drawing._LABELS))

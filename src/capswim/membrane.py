@@ -80,12 +80,16 @@ __all__ = [
     "nodal_energy",
     "element_mean",
     "membrane_state",
+    "RUPTURE_DAMAGE",
     "PARALLEL_MIN_FACES",
 ]
 
 
 #: Constitutive laws of the membrane (docs/model.md section 2).
 LAWS = ("neo-hookean", "skalak")
+#: The damage ``d_max`` at which a membrane counts as ruptured unless told otherwise
+#: (the default of ``capsule.rupture_damage``, which the key table takes from here).
+RUPTURE_DAMAGE = 0.9
 
 
 # ---------------------------------------------------------------------------
@@ -548,7 +552,7 @@ def element_mean(reference: MembraneReference, nodal) -> np.ndarray:
     return nodal[ref.faces].mean(axis=1)
 
 
-def membrane_state(d_max, *, rupture_damage=0.9) -> str:
+def membrane_state(d_max, *, rupture_damage=RUPTURE_DAMAGE) -> str:
     """``"undamaged"`` (d_max = 0), ``"damaged"`` (0 < d_max < rupture) or ``"ruptured"``.
 
     docs/model.md section 7; ``d_max = max_e d_e`` in [0, 1], ``rupture_damage`` in (0, 1].

@@ -26,7 +26,7 @@ __all__ = [
     "new_figure", "save_figure", "colors", "state_handles",
     "damage_of", "view_towards_damage",
     "opposite_view", "cross_section", "field_directions",
-    "run_config", "config_value", "timeseries",
+    "run_config", "config_value", "rupture_level", "timeseries",
 ]
 
 #: Marker, colour and legend text of each final state (and of runs without one).
@@ -234,6 +234,15 @@ def config_value(cfg: Mapping, key: str) -> Any:
             return None
         cfg = cfg[part]
     return cfg
+
+
+def rupture_level(cfg: Mapping) -> float:
+    """A run's ``capsule.rupture_damage`` (``cfg`` its config.toml as a dict), or the key's
+    default where the file does not say."""
+    from ..config import DEFAULTS
+
+    value = config_value(cfg, "capsule.rupture_damage")
+    return float(DEFAULTS["capsule"]["rupture_damage"] if value is None else value)
 
 
 def timeseries(run_dir: Path) -> dict[str, np.ndarray] | None:

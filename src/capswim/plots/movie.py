@@ -32,7 +32,7 @@ from matplotlib.figure import Figure
 
 from .. import io
 from ..membrane import membrane_state
-from .drawing import (config_value, damage_of, field_directions, quantity_label, run_config,
+from .drawing import (damage_of, field_directions, quantity_label, run_config, rupture_level,
                       timeseries)
 from .surface import (VIEWS, DamageScale, View, damage_scale, damage_scale_bar, draw_arrow,
                       draw_damage_maps, map_views, run_scale, w_ratio_of)
@@ -101,7 +101,7 @@ def frame_figure(snap: Mapping[str, Any], *, e: np.ndarray | None = None, b: np.
     axes = [fig.add_subplot(grid[0, k]) for k in range(3)]
     if scale is None:
         d0 = damage_of(snap["capsule"]).max(initial=0.0) if "capsule" in snap else 0.0
-        scale = damage_scale(float(d0), float(config_value(cfg, "capsule.rupture_damage") or 0.9))
+        scale = damage_scale(float(d0), rupture_level(cfg))
     if "capsule" in snap or "squirmer" in snap:
         draw_damage_maps(axes, snap, cfg, scale, e, views)
         ratio = "capsule" in snap and w_ratio_of(snap["capsule"], cfg) is not None

@@ -33,9 +33,8 @@ import numpy as np
 from .. import io
 from ..studies.results import RESULT_COLUMNS, read_results
 from .drawing import (FORMATS, MAX_LINES, STATE_STYLE, axis_label, colors, config_value,
-                      new_figure, quantity_label, run_config, save_figure, state_handles,
-                      state_of, symbol,
-                      timeseries, field_directions)
+                      field_directions, new_figure, quantity_label, rupture_level, run_config,
+                      save_figure, state_handles, state_of, symbol, timeseries)
 from .run import damage_fields, plot_run
 
 __all__ = ["phase_points", "phase_diagram", "critical_marks", "damage_histories", "trajectories",
@@ -309,7 +308,7 @@ def damage_histories(run_dirs: Sequence[Path | str], *, labels: Sequence[str] | 
         if ts is None or "d_max" not in ts:
             continue
         ax.plot(ts["t"], ts["d_max"], color=color, label=label)
-        levels.add(config_value(run_config(run), "capsule.rupture_damage") or 0.9)
+        levels.add(rupture_level(run_config(run)))
         summary = io.read_json_if_present(run / io.SUMMARY_FILE) or {}
         if summary.get("t_rupture") is not None:
             ax.plot([summary["t_rupture"]], [summary.get("d_max") or ts["d_max"][-1]],
@@ -440,7 +439,7 @@ def final_damage_maps(run_dirs: Sequence[Path | str], *, labels: Sequence[str] |
         return []
     cfgs = [run_config(run) for run, _, _ in rows]
     top = max(float(np.max(_damage(snap), initial=0.0)) for _, _, snap in rows)
-    scale = damage_scale(top, float(config_value(cfgs[0], "capsule.rupture_damage") or 0.9))
+    scale = damage_scale(top, rupture_level(cfgs[0]))
     fig = Figure(figsize=(11.5, 3.5 * len(rows) + 0.4), layout="constrained")
     axes = fig.subplots(len(rows), 3, squeeze=False)
     for ax_row, (run, label, snap), cfg in zip(axes, rows, cfgs):

@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from ..membrane import RUPTURE_DAMAGE
+
 __all__ = ["DamageScale", "damage_scale", "VIEWS", "View", "oblique_view", "draw_view",
            "damage_scale_bar", "w_ratio_of", "patch_edges", "UNDAMAGED_GREYS", "map_views",
            "draw_damage_maps", "run_scale", "orientation_at", "draw_arrow"]
@@ -50,7 +52,7 @@ class DamageScale:
     """
 
     d_top: float
-    rupture: float = 0.9
+    rupture: float = RUPTURE_DAMAGE
 
     def scalar(self, d: np.ndarray, ratio: np.ndarray | None) -> np.ndarray:
         """``s`` of each element (undamaged without a ratio: ``s = -1``, the lightest grey)."""
@@ -83,7 +85,7 @@ def _nice_ceil(x: float) -> float:
     return 10.0 ** (k + 1)  # pragma: no cover
 
 
-def damage_scale(d_max: float, rupture: float = 0.9) -> DamageScale:
+def damage_scale(d_max: float, rupture: float = RUPTURE_DAMAGE) -> DamageScale:
     """The scale fitted to a run of largest damage ``d_max``: ``d_top`` a round number
     >= d_max (1 at most; the rupture level for an undamaged run)."""
     if not d_max > 0:
@@ -351,13 +353,13 @@ def run_scale(records, cfg: Mapping) -> DamageScale:
     """The :func:`damage_scale` of a run: fitted to the largest damage of its last
     snapshot (damage never heals), rupture level from its configuration."""
     from .. import io
-    from .drawing import config_value, damage_of
+    from .drawing import damage_of, rupture_level
 
     d_max = 0.0
     if records:
         body = io.read_snapshot(records[-1].path).get("capsule")
         d_max = float(damage_of(body).max(initial=0.0)) if body is not None else 0.0
-    return damage_scale(d_max, float(config_value(cfg, "capsule.rupture_damage") or 0.9))
+    return damage_scale(d_max, rupture_level(cfg))
 
 
 def orientation_at(ts: Mapping[str, np.ndarray] | None, t: float) -> np.ndarray | None:
