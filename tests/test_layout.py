@@ -24,7 +24,7 @@ SRC = Path(capswim.__file__).parent
 #: Floor 1, the physics: what everything builds on; it imports only itself.
 PHYSICS = ["mesh.py", "membrane.py", "bending.py", "bending_fit.py", "subdivision.py",
            "quadrature.py", "quadrature/*.py", "squirmer.py", "contact.py", "fields.py",
-           "diagnostics.py", "validation.py", "arguments.py", "timing.py", "tomlfile.py",
+           "diagnostics.py", "arguments.py", "timing.py", "tomlfile.py",
            "kernels/*.py"]
 #: Floor 2, the stepper and the integrators: they build on the physics.
 STEPPER = ["stepper.py", "steppable.py", "flat.py", "adaptive.py", "rkc.py", "integrators.py",

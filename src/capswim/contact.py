@@ -65,7 +65,7 @@ from scipy.spatial import cKDTree
 
 from .kernels.cpu import dual_kernel
 from .mesh import Mesh
-from .validation import check_mesh, check_points, positive, real
+from .arguments import check_mesh, check_points, positive, real
 from .quadrature import near_pairs
 
 __all__ = [

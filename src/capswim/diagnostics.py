@@ -30,7 +30,7 @@ import numpy as np
 
 from .contact import min_surface_distance
 from .mesh import Mesh
-from .validation import check_mesh, positive
+from .arguments import check_mesh, positive
 
 __all__ = [
     "volume_moments",

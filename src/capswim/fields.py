@@ -30,7 +30,7 @@ from typing import Callable
 
 import numpy as np
 
-from .validation import real
+from .arguments import real
 
 __all__ = [
     "NoField",

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..kernels import stokeslet_sum
 from ..mesh import Mesh
-from ..validation import check_mesh
+from ..arguments import check_mesh
 from .near_singular import target_correction
 from .neighbours import SelfPlan, near_pairs, self_plan
 from .rules import corner_shares, nodal_weights
