@@ -82,7 +82,7 @@ def kernel_rates(level: int, rounds: int) -> dict[str, float]:
     return {p: pairs / best[p] for p in PRECISIONS}
 
 
-@dual_kernel(work=lambda sx, *_: sx.shape[0] ** 2,
+@dual_kernel(pairs=lambda sx, *_: sx.shape[0] ** 2,
              fastmath={"reassoc", "contract", "arcp", "nsz"}, boundscheck=False)
 def _root_bound(sx, sy, sz, one, eps, out):
     """The far-field kernel stripped to its distance and ``1/sqrt`` (``one``, ``eps``

@@ -1,7 +1,7 @@
 """Every kernel's parallel build against its serial build and its simple twin.
 
-Each case is sized above :data:`capswim.kernels.cpu.PARALLEL_MIN_WORK` by
-the kernel's own work estimate, and first checks that the dispatcher really
+Each case is sized above :data:`capswim.kernels.cpu.PARALLEL_MIN_PAIRS` by
+the kernel's own size in pairs, and first checks that the dispatcher really
 picks the parallel build there (a spy on it). The serial result comes from
 the same public call with the parallel build swapped for the serial one.
 The twins: the direct NumPy Stokeslet sum, the dense single-layer matrix,
@@ -35,13 +35,13 @@ def both_builds(monkeypatch, kernel, call):
     return a, b
 
 
-def test_dispatcher_picks_by_the_work_estimate():
+def test_dispatcher_picks_by_the_size_in_pairs():
     k = cpu._stokeslet_soa
     small, large = np.zeros(100), np.zeros(30_000)
     assert k.build_for(small, *[small] * 5, small) is k.serial
     assert k.build_for(large, *[large] * 5, small) is k.parallel      # 3e6 pairs
-    assert k.work(large, *[large] * 5, small) == 3_000_000
-    assert membrane.PARALLEL_MIN_FACES * membrane._WORK_PER_FACE >= cpu.PARALLEL_MIN_WORK
+    assert k.pairs(large, *[large] * 5, small) == 3_000_000
+    assert membrane.PARALLEL_MIN_FACES * membrane._PAIRS_PER_FACE >= cpu.PARALLEL_MIN_PAIRS
 
 
 def test_stokeslet_sum(monkeypatch):
@@ -74,7 +74,7 @@ def test_self_correction_against_the_dense_matrix(monkeypatch):
     m = icosphere(4)
     settings = QuadratureSettings(near_field_radius=4.0)
     plan = self_plan(m, near_field_radius=4.0)
-    assert 10 * len(plan.near_faces) + 8 * len(plan.ring_faces) >= cpu.PARALLEL_MIN_WORK
+    assert 10 * len(plan.near_faces) + 8 * len(plan.ring_faces) >= cpu.PARALLEL_MIN_PAIRS
     f = np.random.default_rng(22).normal(size=(m.n_nodes, 3))
     call = lambda: single_layer(m, f, weights="mixed", plan=plan, settings=settings)  # noqa: E731
     par, ser = both_builds(monkeypatch, quadrature.singular._self_correction_kernel, call)
@@ -106,7 +106,7 @@ def test_target_correction_near_the_surface(monkeypatch):
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     x = d * (1 - 0.1 * h)
     ptr, near = quadrature.near_pairs(m, x, 3.0 * h)
-    assert 40 * len(near) >= cpu.PARALLEL_MIN_WORK
+    assert 40 * len(near) >= cpu.PARALLEL_MIN_PAIRS
     U = np.array([1.0, 0.5, -0.2])
     f = np.tile(1.5 * U, (m.n_nodes, 1))
     par, ser = both_builds(monkeypatch, quadrature.near_singular._target_correction_kernel,

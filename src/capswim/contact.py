@@ -162,7 +162,7 @@ def closest_point_on_triangle(p, a, b, c):
     return bary[0] * a + bary[1] * b + bary[2] * c, bary
 
 
-@dual_kernel(work=lambda points, nodes, faces, ptr, cand, *_: 8 * cand.shape[0],
+@dual_kernel(pairs=lambda points, nodes, faces, ptr, cand, *_: 8 * cand.shape[0],
              cache=True, fastmath=False)
 def _nearest_over_candidates(points, nodes, faces, ptr, cand, max_distance,
                              dist, face, bary, closest):
@@ -373,7 +373,7 @@ def repulsion_magnitude(r, *, alpha1: float, alpha2: float):
     return alpha1 * alpha2 / np.expm1(alpha2 * np.asarray(r, dtype=np.float64))
 
 
-@dual_kernel(work=lambda points, nodes, faces, *_: points.shape[0] * faces.shape[0],
+@dual_kernel(pairs=lambda points, nodes, faces, *_: points.shape[0] * faces.shape[0],
              cache=True, fastmath=False)
 def _min_distance_pruned(points, nodes, faces, centroids, rho, upper, out):
     """``out[k] = min(upper, distance of points[k] to the faces)``, skipping
@@ -726,7 +726,7 @@ def force_and_torque(forces, points, center):
 # winding number (penetration test)
 # ---------------------------------------------------------------------------
 
-@dual_kernel(work=lambda points, nodes, faces, out: 4 * points.shape[0] * faces.shape[0],
+@dual_kernel(pairs=lambda points, nodes, faces, out: 4 * points.shape[0] * faces.shape[0],
              cache=True, fastmath=False)
 def _winding(points, nodes, faces, out):
     """Sum of signed solid angles / (4 pi), Van Oosterom & Strackee (1983).

@@ -64,7 +64,7 @@ from numbers import Real
 import numba
 import numpy as np
 
-from .kernels.cpu import PARALLEL_MIN_WORK, dual_kernel
+from .kernels.cpu import PARALLEL_MIN_PAIRS, dual_kernel
 from .mesh import Mesh
 
 __all__ = [
@@ -305,14 +305,14 @@ def membrane_forces_direct(reference, nodes, *, shear_modulus, damage=None,
 # the Numba fast path
 # ---------------------------------------------------------------------------
 
-#: Work of one element in pair-interaction equivalents (the dispatcher's unit).
-_WORK_PER_FACE = 32
+#: Size of one element in pair-interaction equivalents (the dispatcher's unit).
+_PAIRS_PER_FACE = 32
 
 #: Elements from which the parallel build runs (derived from the dispatcher's
 #: threshold). Below it the serial one is faster: at level 5 (20 480 faces)
 #: the serial pass takes ~0.6 ms, while waking threads costs ~0.05 ms on an
 #: idle machine and ~10 ms on a loaded one (measured: 2 shared cores, OpenMP).
-PARALLEL_MIN_FACES = -(-PARALLEL_MIN_WORK // _WORK_PER_FACE)
+PARALLEL_MIN_FACES = -(-PARALLEL_MIN_PAIRS // _PAIRS_PER_FACE)
 
 
 @numba.njit(cache=True, fastmath=False, inline="always")
@@ -389,7 +389,7 @@ def _node_gather(corner, node_ptr, node_face, node_corner, out, n):
     out[n, 2] = s2
 
 
-@dual_kernel(work=lambda nodes, faces, *_: _WORK_PER_FACE * faces.shape[0],
+@dual_kernel(pairs=lambda nodes, faces, *_: _PAIRS_PER_FACE * faces.shape[0],
              cache=True, fastmath=False)
 def _forces_kernel(nodes, faces, inv_edge, area0, damage, g, law, c_sk,
                    node_ptr, node_face, node_corner, corner, w, out):

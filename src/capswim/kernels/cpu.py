@@ -29,7 +29,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["stokeslet_sum", "stokeslet_sum_direct", "dual_kernel", "PARALLEL_MIN_WORK",
+__all__ = ["stokeslet_sum", "stokeslet_sum_direct", "dual_kernel", "PARALLEL_MIN_PAIRS",
            "PRECISIONS", "MIXED_BLOCK"]
 
 #: The precisions of the far-field sums (``numerics.precision``).
@@ -42,29 +42,29 @@ MIXED_BLOCK = 256
 
 _FASTMATH = {"reassoc", "contract", "arcp", "nsz"}
 
-#: Work (pair interactions) below which a kernel runs on one thread: waking
+#: Pair interactions (a call's size) below which a kernel runs on one thread: waking
 #: the thread pool costs tens of microseconds on an idle machine and whole
 #: scheduler time slices on a busy one, more than a small sum itself.
-PARALLEL_MIN_WORK = 2_000_000
+PARALLEL_MIN_PAIRS = 2_000_000
 
 
 class dual_kernel:
     """A Numba kernel compiled twice, on one thread and on all cores: the one
     serial/parallel dispatcher of every kernel that has both builds.
 
-    Declared as ``@dual_kernel(work=estimate, **numba_options)`` on the
-    kernel's Python source, where ``estimate(*args)`` is the work of a call
+    Declared as ``@dual_kernel(pairs=estimate, **numba_options)`` on the
+    kernel's Python source, where ``estimate(*args)`` is the size of a call
     in pair-interaction equivalents (one Stokeslet pair, about 20 flops).
-    ``kernel(*args)`` runs the parallel build when that work is at least
-    :data:`PARALLEL_MIN_WORK`, else the serial one; both compute the same
+    ``kernel(*args)`` runs the parallel build when that size is at least
+    :data:`PARALLEL_MIN_PAIRS`, else the serial one; both compute the same
     thing (``prange`` is ``range`` in the serial build).
     ``kernel.build_for(*args)`` is the build a call would run;
     ``kernel.serial`` and ``kernel.parallel`` are the builds themselves, with
     distinct names so that Numba's on-disk cache keeps them apart.
     """
 
-    def __init__(self, *, work, **options):
-        self.work = work
+    def __init__(self, *, pairs, **options):
+        self.pairs = pairs
         self.options = options
         self.serial = self.parallel = None
 
@@ -76,8 +76,8 @@ class dual_kernel:
         return self.build_for(*args)(*args)
 
     def build_for(self, *args):
-        """The build that a call with ``args`` runs (by the work estimate)."""
-        return self.parallel if self.work(*args) >= PARALLEL_MIN_WORK else self.serial
+        """The build that a call with ``args`` runs (by its size in pairs)."""
+        return self.parallel if self.pairs(*args) >= PARALLEL_MIN_PAIRS else self.serial
 
     def _build(self, fn):
         import types
@@ -94,7 +94,7 @@ class dual_kernel:
         self.__doc__ = fn.__doc__
 
 
-@dual_kernel(work=lambda sx, sy, sz, fx, fy, fz, tx, *_: sx.shape[0] * tx.shape[0],
+@dual_kernel(pairs=lambda sx, sy, sz, fx, fy, fz, tx, *_: sx.shape[0] * tx.shape[0],
              fastmath=_FASTMATH, cache=True, boundscheck=False)
 def _stokeslet_soa(sx, sy, sz, fx, fy, fz, tx, ty, tz, ux, uy, uz):
     n = sx.shape[0]
@@ -122,7 +122,7 @@ def _stokeslet_soa(sx, sy, sz, fx, fy, fz, tx, ty, tz, ux, uy, uz):
         uz[k] = az
 
 
-@dual_kernel(work=lambda sx, sy, sz, fx, fy, fz, tx, *_: sx.shape[0] * tx.shape[0],
+@dual_kernel(pairs=lambda sx, sy, sz, fx, fy, fz, tx, *_: sx.shape[0] * tx.shape[0],
              fastmath=_FASTMATH, cache=True, boundscheck=False)
 def _stokeslet_soa_mixed(sx, sy, sz, fx, fy, fz, tx, ty, tz, ux, uy, uz):
     """float32 pair terms, float32 sums over blocks of MIXED_BLOCK sources,

@@ -101,7 +101,7 @@ def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth, stack, dep
     return ax, ay, az
 
 
-@dual_kernel(work=lambda targets, nodes, faces, f, shares, ptr, near_faces, *_:
+@dual_kernel(pairs=lambda targets, nodes, faces, f, shares, ptr, near_faces, *_:
              40 * near_faces.shape[0],             # ~ a few pieces of 7 points per pair
              cache=True, fastmath=_FASTMATH, error_model="numpy")
 def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,

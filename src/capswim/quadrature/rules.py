@@ -48,7 +48,7 @@ GAUSS7_WEIGHTS = np.array([0.225] + [0.1323941527885062] * 3 + [0.12593918054482
 _NQ = 8
 
 
-@dual_kernel(work=lambda nodes, faces, *_: 100 * faces.shape[0], cache=True)
+@dual_kernel(pairs=lambda nodes, faces, *_: 100 * faces.shape[0], cache=True)
 def _face_quadrature(nodes, faces, f, areas, bary, wts):
     """Per face: 7-point positions ``xq (M, 3, 8)`` and weighted densities
     ``fq = w_q A_t f(y_q) (M, 3, 8)``, padded with a zero-weight eighth point."""

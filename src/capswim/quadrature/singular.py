@@ -50,13 +50,13 @@ def _duffy(x, p1, p2, f0, f1, f2, area, gv, gw):
 
 
 
-def _self_correction_work(nodes, faces, f, shares, areas, ring_ptr, ring_faces, ring_corner,
+def _self_correction_pairs(nodes, faces, f, shares, areas, ring_ptr, ring_faces, ring_corner,
                           near_ptr, near_faces, xq, fq, gv, *_):
     """~ ten pair equivalents per near face (7 points), one per Duffy point of a ring face."""
     return 10 * near_faces.shape[0] + gv.shape[0] * ring_faces.shape[0]
 
 
-@dual_kernel(work=_self_correction_work, cache=True, fastmath=_FASTMATH, error_model="numpy")
+@dual_kernel(pairs=_self_correction_pairs, cache=True, fastmath=_FASTMATH, error_model="numpy")
 def _self_correction_kernel(nodes, faces, f, shares, areas, ring_ptr, ring_faces, ring_corner,
                             near_ptr, near_faces, xq, fq, gv, gw, max_touch, nchunks):
     """Per node: Duffy on the one-ring, 7-point on the near faces, minus the
