@@ -47,7 +47,7 @@ def config(levels, scheme=None, **run_over):
 
 
 def time_steps(levels, steps, scheme=None):
-    """Wall seconds per step and per part (the steps' ``Rates.timing``, summed)."""
+    """Wall seconds per step and per part (the steps' ``Evaluation.timing``, summed)."""
     problem = make_problem(config(levels, scheme))
     state = problem.initial_state()
     state, r = step(problem, state, rates(problem, state))     # warm-up (compilation, caches)

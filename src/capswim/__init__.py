@@ -33,7 +33,7 @@ from .mesh import Mesh, Topology, icosphere
 from .quadrature import QuadratureSettings, single_layer
 from .run import RunFailed, RunResult, run
 from .squirmer import Squirmer, make_squirmer
-from .stepper import NumericalError, Problem, Rates, State, make_problem
+from .stepper import Evaluation, NumericalError, Problem, State, make_problem
 from .studies import (BracketError, SweepError, critical_search, find_critical, load_sweep,
                       run_sweep)
 
@@ -49,7 +49,7 @@ __all__ = [
     "step_out_frequency", "NoFlow", "ShearFlow",
     "taylor_deformation", "max_damage",
     "Config", "ConfigError", "load_config", "config_from_dict", "config_to_toml",
-    "run", "RunResult", "RunFailed", "make_problem", "Problem", "Rates", "State", "NumericalError",
+    "run", "RunResult", "RunFailed", "make_problem", "Problem", "Evaluation", "State", "NumericalError",
     "load_sweep", "run_sweep", "find_critical", "critical_search", "SweepError", "BracketError",
 ]
 

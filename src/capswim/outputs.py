@@ -2,9 +2,10 @@
 
 Pure functions of a :class:`capswim.stepper.Problem`, a
 :class:`capswim.stepper.State` and the state's
-:class:`capswim.stepper.Rates` (the velocities, loads and damage evaluated
+:class:`capswim.stepper.Evaluation` (the velocities, loads and damage evaluated
 at that state, with the state's capsule mesh, whose cached geometry the
-diagnostics reuse). The row's columns are :data:`capswim.io.TIMESERIES_COLUMNS`
+diagnostics reuse; the arguments are named ``rates``, as the integrators name
+what they are given). The row's columns are :data:`capswim.io.TIMESERIES_COLUMNS`
 (docs/model.md sections 7 and 10); the snapshot is what
 :func:`capswim.io.write_snapshot` writes.
 """

@@ -4,8 +4,10 @@ A pure stepper: :func:`make_problem` builds a frozen :class:`Problem` once
 (reference meshes, near-field plans, the factorised squirmer, field, flow,
 numerical settings; the capsule and the squirmer are optional components),
 :func:`rates` evaluates the velocities at a :class:`State` into a frozen
-:class:`Rates`, and :func:`step` returns the new state with its own rates,
-which serve its output row and the next step (no cache anywhere).
+:class:`Evaluation` (the rates of the state's coordinates, and the loads,
+energies, damage, gap and wall time their evaluation found), and :func:`step`
+returns the new state with its own evaluation, which serves its output row and
+the next step (no cache anywhere).
 
 docs/model.md sections 3-7 and docs/design.md "One step, from state to state". One evaluation of the
 velocities at a state (a Runge-Kutta stage):
@@ -53,7 +55,7 @@ from .outputs import observe, snapshot
 from .squirmer import Squirmer, make_squirmer
 from .timing import Clock
 
-__all__ = ["State", "Rates", "Problem", "Capsule", "NumericalError", "make_problem", "rates",
+__all__ = ["State", "Evaluation", "Problem", "Capsule", "NumericalError", "make_problem", "rates",
            "step", "initial_state", "observe", "snapshot", "d_max", "evaluate", "with_history",
            "check_step_size", "check_state", "rotation_from_orientation", "rotation_exponential"]
 
@@ -245,10 +247,10 @@ class Problem:
     def initial_state(self) -> State:
         return initial_state(self)
 
-    def rates(self, state: State) -> "Rates":
+    def rates(self, state: State) -> "Evaluation":
         return rates(self, state)
 
-    def step(self, state: State, rates: "Rates", *, dt: float | None = None):
+    def step(self, state: State, rates: "Evaluation", *, dt: float | None = None):
         return step(self, state, rates, dt=dt)
 
     # -- the Steppable protocol of the integrators (capswim.integrators) --------
@@ -257,24 +259,24 @@ class Problem:
         """``a_s`` (0 without a squirmer): the lever of the orientation's error."""
         return self.squirmer.radius if self.squirmer is not None else 0.0
 
-    def stage_rates(self, state: State, clock: Clock) -> "Rates":
+    def stage_rates(self, state: State, clock: Clock) -> "Evaluation":
         return evaluate(self, state, clock)
 
-    def checked_rates(self, state: State, dt: float, clock: Clock) -> "Rates":
+    def checked_rates(self, state: State, dt: float, clock: Clock) -> "Evaluation":
         with clock.part("checks"):
             mesh = check_state(self, state, dt)
         return evaluate(self, state, clock, mesh)
 
-    def check_step(self, state: State, rates: "Rates", dt: float) -> None:
+    def check_step(self, state: State, rates: "Evaluation", dt: float) -> None:
         check_step_size(self, state, rates.capsule_velocity, dt)
 
     def with_history(self, state: State, w_max: np.ndarray | None, clock: Clock) -> State:
         return with_history(self, state, w_max, clock)
 
-    def observe(self, state: State, rates: "Rates") -> dict[str, float]:
+    def observe(self, state: State, rates: "Evaluation") -> dict[str, float]:
         return observe(self, state, rates)
 
-    def snapshot(self, state: State, rates: "Rates") -> dict:
+    def snapshot(self, state: State, rates: "Evaluation") -> dict:
         return snapshot(self, state, rates)
 
     def d_max(self, state: State) -> float:
@@ -350,8 +352,14 @@ def d_max(problem: Problem, state: State) -> float:
 # ---------------------------------------------------------------------------
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class Rates:
-    """The velocities at one state and what their evaluation found.
+class Evaluation:
+    """One evaluation of the right-hand side at a state: the rates and what computing them found.
+
+    The rates (what an integrator reads, :class:`capswim.steppable.StageRates`)
+    are ``capsule_velocity``, ``U`` and ``Omega``; the loads ``capsule_load``,
+    ``squirmer_density``, ``repulsion_force``, ``multiplier``; the membrane's
+    ``w_nh``, ``damage`` and surface ``capsule_mesh``; the contact's
+    ``min_gap``; and ``timing``, the wall time the evaluation took.
 
     capsule_velocity : (N, 3) | None   dx/dt of the membrane nodes
     U, Omega : (3,) | None             squirmer translational and angular velocity
@@ -365,9 +373,8 @@ class Rates:
     squirmer_density : (K, 3) | None   f_s
     capsule_mesh : Mesh | None         the state's capsule surface (its cached
                                        geometry serves the checks and the outputs)
-    timing : Mapping[str, float]       wall seconds per part of the work that
-                                       produced these rates (for :func:`step`,
-                                       the whole step)
+    timing : Mapping[str, float]       wall seconds per part of the evaluation
+                                       (for :func:`step`, of the whole step)
     """
 
     capsule_velocity: np.ndarray | None = None
@@ -385,12 +392,12 @@ class Rates:
     timing: Mapping[str, float] = dataclasses.field(default_factory=dict)
 
 
-def rates(problem: Problem, state: State) -> Rates:
+def rates(problem: Problem, state: State) -> Evaluation:
     """Velocities at ``state`` (one Runge-Kutta stage, module docstring), timed by part."""
     return evaluate(problem, state, Clock())
 
 
-def evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = None) -> Rates:
+def evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = None) -> Evaluation:
     """Velocities at ``state`` (one Runge-Kutta stage, module docstring), timed into ``clock``.
 
     ``mesh`` (optional) is the state's capsule surface when the caller has
@@ -461,7 +468,7 @@ def evaluate(problem: Problem, state: State, clock: Clock, mesh: Mesh | None = N
             raise NumericalError(f"non-finite squirmer velocity at t = {t:.6g}")
         r_body = sq.body_mesh.nodes @ rot.T
         s_vel = sol.U + np.cross(sol.Omega, r_body) + sq.slip @ rot.T
-    return Rates(
+    return Evaluation(
         capsule_velocity=u_c, U=sol.U if sol is not None else None,
         Omega=sol.Omega if sol is not None else None, capsule_load=f_c, w_nh=w_nh, damage=d,
         min_gap=float(rep.min_gap) if rep is not None else float("nan"),
@@ -529,7 +536,7 @@ def _remove_volume_change(mesh: Mesh, u: np.ndarray) -> np.ndarray:
 # the step
 # ---------------------------------------------------------------------------
 
-def _advance(state: State, h: float, r: Rates, t_new: float, step_new: int) -> State:
+def _advance(state: State, h: float, r: Evaluation, t_new: float, step_new: int) -> State:
     nodes = state.capsule_nodes + h * r.capsule_velocity if state.capsule_nodes is not None else None
     if state.squirmer_center is not None:
         centre = state.squirmer_center + h * r.U
