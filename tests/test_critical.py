@@ -168,7 +168,7 @@ def eager(cluster, low=0.05, high=0.15, **kwargs):
 
 
 def test_eager_candidates_split_the_widest_gap_the_runs_in_progress_leave():
-    from capswim.studies.critical import eager_candidates
+    from capswim.studies.search import eager_candidates
 
     # of equal gaps the upper one first: there a value not needed in the end is a rupture,
     # which stops early

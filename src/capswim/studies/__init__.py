@@ -9,9 +9,10 @@
 - :mod:`~capswim.studies.cluster`: the cluster connection, a local cluster or
   an external scheduler (:func:`open_client`);
 - :mod:`~capswim.studies.progress`: the progress bar's figures and cadence;
-- :mod:`~capswim.studies.critical`: the search for the critical value,
-  eager bisection or k-section (:func:`eager_search`, :func:`critical_search`,
-  :func:`find_critical`);
+- :mod:`~capswim.studies.search`: the search for a threshold alone, eager
+  bisection or k-section (:func:`eager_search`, :func:`critical_search`);
+- :mod:`~capswim.studies.critical`: a search's runs on Dask, its folder and
+  ``critical.json`` (:func:`find_critical`);
 - :mod:`~capswim.studies.gpus`: one GPU per local worker for cases on the
   CUDA backend;
 - :mod:`~capswim.studies.results`: the sweep directory's tables
@@ -21,7 +22,8 @@ The command line (``capswim sweep``, ``capswim critical``) is in :mod:`capswim.c
 """
 
 from ..errors import BracketError, CriticalRunFailed, SweepError
-from .critical import CriticalResult, critical_search, eager_search, find_critical
+from .critical import find_critical
+from .search import CriticalResult, critical_search, eager_search
 from .cluster import n_workers, open_client, thread_environment
 from .pool import run_case
 from .sweep import SweepResult, run_sweep

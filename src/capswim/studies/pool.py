@@ -131,7 +131,7 @@ class RunPool:
     """Runs handed to a Dask client one at a time and collected as each finishes.
 
     :func:`run_cases` submits a whole batch; the eager critical search
-    (:func:`capswim.studies.critical.eager_search`) submits a run whenever a
+    (:func:`capswim.studies.search.eager_search`) submits a run whenever a
     worker is free. A run whose directory holds a finished run is not sent to
     the cluster: its record is ready at once, so runs reused together are
     collected together. The progress bar counts finished runs against ``total``
