@@ -36,6 +36,8 @@ TOP_FLOOR = ["config.py", "config/*.py", "work.py", "cli.py", "errors.py", "io.p
 FLOORS = [PHYSICS, STEPPER, TOP_FLOOR]
 #: The floors below the top: what the top floor builds on, never the other way.
 LOWER_FLOORS = PHYSICS + STEPPER
+#: Past this many lines a module's docstring says why it is one module (docs/design.md).
+LONG_MODULE = 520
 
 
 def _module_name(path: Path) -> str:
@@ -147,6 +149,18 @@ def test_the_floor_checks_catch_a_planted_upward_import(monkeypatch):
         test_no_module_imports_from_a_floor_above_its_own()
     with pytest.raises(AssertionError):
         test_no_physics_or_stepper_module_imports_the_top_floor()
+
+
+def test_a_long_module_says_why_it_is_one():
+    """Rooms by topic, not by size: past about 500 lines a module's docstring has a
+    paragraph that starts "One module:" and says why its topic is not split."""
+    unexplained = {}
+    for path in sorted(SRC.rglob("*.py")):
+        text = path.read_text()
+        doc = ast.get_docstring(ast.parse(text)) or ""
+        if len(text.splitlines()) > LONG_MODULE and "One module:" not in doc:
+            unexplained[str(path.relative_to(SRC))] = len(text.splitlines())
+    assert not unexplained, unexplained
 
 
 @pytest.mark.parametrize("module", ["capswim.plots", "capswim.studies", "capswim"])

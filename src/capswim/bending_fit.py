@@ -59,6 +59,9 @@ known. :func:`fit_forces_direct` is its NumPy twin
 (``numpy.linalg.lstsq`` per node). Cost at level 5: about 8 times the elastic
 kernel (2.2 times less than fitting one node at a time), 2-4 % of a coupled
 step at levels (4, 3) and (5, 3) (docs/model.md section 10.4).
+
+One module: one bending scheme, its two-ring stencil, the fits and the
+batched kernel with its NumPy twin; none of it serves another scheme.
 """
 
 from __future__ import annotations

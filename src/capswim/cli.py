@@ -26,6 +26,10 @@ input by raising one of the errors in :func:`_bad_input_errors` (the error
 classes live in :mod:`capswim.errors`, below the modules that raise them).
 The library is imported inside the handlers, so ``--help`` and
 ``--version`` stay fast.
+
+One module: every command's parser beside its handler, so that an option and
+what is done with it read together; the handlers are thin (the work is the
+library's, called as from Python).
 """
 
 from __future__ import annotations

@@ -52,6 +52,11 @@ false alarms.
 
 Units: lengths by the squirmer radius ``a_s``; ``alpha1`` in force per
 length (``mu U0``), ``alpha2`` in inverse length, forces in ``mu U0 a_s``.
+
+One module: the closest-point searches, the three repulsion laws and the
+contact component share the geometry of one pair of surfaces; their split into
+searches and laws is left until the contact work of issue 25, which reworks
+the laws here, has landed.
 """
 
 from __future__ import annotations

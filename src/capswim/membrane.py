@@ -54,6 +54,11 @@ node -> (face, corner) list, race-free), parallel from
 choice is :class:`capswim.kernels.cpu.dual_kernel`'s, as for every kernel);
 :func:`membrane_forces_direct` is its vectorised NumPy twin with the same
 signature, used by the tests.
+
+One module: the P1 element's mechanics (the two laws' stresses and energies,
+the damage law and its history) are one computation, done element by element
+in one kernel, and its NumPy twin is kept beside it so that the two are read
+and changed together.
 """
 
 from __future__ import annotations

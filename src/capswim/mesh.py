@@ -16,6 +16,10 @@ Conventions (docs/model.md sections 1-2, docs/design.md):
   it (stencils, neighbour lists), in its :meth:`~Derived.derive` store, keyed
   by ``(what, parameters)``. Nothing is cached in module-level state, so an
   entry lives exactly as long as its mesh.
+
+One module: the :class:`Mesh`, its :class:`Topology`, the geometry kernels
+they cache and the icosphere that builds them are one concept, which every
+other module takes as given.
 """
 
 from __future__ import annotations

@@ -39,6 +39,13 @@ step and of a candidate state). :func:`step` itself is written against that
 protocol, so the midpoint rule steps any problem that implements it.
 
 Units: lengths ``a_s``, velocities ``U0``, ``mu = 1``; ``G_s = 1/Ca``.
+
+One module: the problem, one evaluation of its right-hand side and the
+midpoint step are docs/model.md section 7.1 read in order, and the safety
+checks belong to the step; the integrators and the loop are apart
+(:mod:`capswim.steppable`, :mod:`capswim.session`). A split of the problem's
+construction from its evaluation is left until the contact work built on
+this seam (issue 25) has landed.
 """
 
 from __future__ import annotations

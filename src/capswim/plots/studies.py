@@ -19,6 +19,10 @@ on what ``DIR`` is:
   against the searched parameter with the bracket, and their ``d_max(t)``.
 
 Units: see :mod:`capswim.plots.drawing`.
+
+One module: the figures of a study folder (a sweep's phase diagrams,
+histories, trajectories and damage maps, a search's states) share their
+reading of ``results.csv``, ``critical.json`` and the cases' directories.
 """
 
 from __future__ import annotations
