@@ -178,3 +178,14 @@ def test_the_compatibility_modules_are_gone():
     assert capswim.run_sweep.__module__.startswith("capswim.studies")
     plots = importlib.import_module("capswim.plots")
     assert {"plot_run", "save_figure", "trajectory_figure"} <= set(plots.__all__)
+
+
+def test_the_design_module_map_lists_every_module_once():
+    """docs/design.md's module map has one line a module (its path under src/capswim)."""
+    import re
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "design.md").read_text()
+    listed = re.findall(r"^    ([\w/]+\.py)\s", text, re.M)
+    modules = {str(p.relative_to(SRC)) for p in SRC.rglob("*.py") if p.name != "__init__.py"}
+    assert len(listed) == len(set(listed)), "a module listed twice"
+    assert set(listed) == modules, (sorted(modules - set(listed)), sorted(set(listed) - modules))
