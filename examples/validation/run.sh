@@ -126,9 +126,10 @@ AUDIT=(
     pairs_both:0.16:0.21:repulsion.pairs=both
     fit:0.16:0.21:capsule.bending_scheme=fit
     volume_correction:0.16:0.21:numerics.volume_correction=true
-    # the radius of the near-singular treatment doubled: in a pressed contact the velocities
-    # depend on it (docs/validation.md 5, "The near-singular radius")
-    radius6:0.15:0.24:numerics.near_singular_radius=6
+    # the radius of the near-singular treatment tripled: in a pressed contact the velocities
+    # depend on it and converge only by about 9 edges (docs/validation.md 5, "The near-singular
+    # radius")
+    radius9:0.15:0.24:numerics.near_singular_radius=9
     onset_base:0.06:0.175:
     # the reference's fixed step: about 50 times the adaptive cost (a run below the
     # threshold some 8 core-hours), so last
