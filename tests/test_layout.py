@@ -23,14 +23,14 @@ import capswim
 SRC = Path(capswim.__file__).parent
 #: Floor 1, the physics: what everything builds on; it imports only itself.
 PHYSICS = ["mesh.py", "membrane.py", "bending.py", "bending_fit.py", "subdivision.py",
-           "quadrature.py", "quadrature/*.py", "squirmer.py", "contact.py", "fields.py",
+           "quadrature/*.py", "squirmer.py", "contact.py", "fields.py",
            "diagnostics.py", "arguments.py", "timing.py", "tomlfile.py",
            "kernels/*.py"]
 #: Floor 2, the stepper and the integrators: they build on the physics.
 STEPPER = ["stepper.py", "steppable.py", "flat.py", "adaptive.py", "rkc.py", "integrators.py",
            "outputs.py"]
 #: Floor 3, the configuration, runs, studies, plots and the command line.
-TOP_FLOOR = ["config.py", "config/*.py", "work.py", "cli.py", "errors.py", "io.py",
+TOP_FLOOR = ["config/*.py", "work.py", "cli.py", "errors.py", "io.py",
              "checkpoints.py", "locks.py", "run.py", "session.py", "notes.py", "runlog.py",
              "resume.py", "xdmf.py", "studies/*.py", "plots/*.py"]
 FLOORS = [PHYSICS, STEPPER, TOP_FLOOR]
