@@ -743,11 +743,13 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     assert none.returncode == 2 and "Campaigns:" in none.stdout
     bad = subprocess.run(["bash", str(folder / "run.sh"), "shear9"], capture_output=True, text=True)
     assert bad.returncode == 2 and "unknown campaign 'shear9'" in bad.stderr
-    # the report of campaigns not run yet lists every table, each case "not run"
+    # the report of campaigns not run yet lists every table, without rows, each case named
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 19 and report.stdout.count("| not run |") == 30
+    assert report.stdout.count("### ") == 23 and report.stdout.count("\nno data: ") == 21
+    assert report.stdout.count("<!-- report: ") == report.stdout.count("<!-- /report -->") == 21
+    assert "no data: kind=none_Ca=0.07_amplitude=30_t_on=15_omega=1; kind=static_" in report.stdout
     assert report.stdout.endswith("### Runs in progress\n\nnone\n\n")
     # OUT that is a file: exit 2 and one line
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "run.sh")],
@@ -763,7 +765,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(tmp_path)],
                             capture_output=True, text=True)
     assert "| ca0_x/runs/Ca=0.1 | 2.5 | none | - | - |" in report.stdout
-    assert "Ca=0.2" not in report.stdout                           # never started
+    assert "ca0_x/runs/Ca=0.2" not in report.stdout                # never started
     # a search folder without its record: the bracket of its finished runs, unfinished ones named
     import json
     single = tmp_path / "ca0_43_beta0" / "runs"
@@ -781,7 +783,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
     assert ("| beta = 0 | (0.05, 0.065] (not finished: 0.0575) (single runs) | 4 | 8 | 5.37 | "
-            "0.128 | 0.97 | - |") in report.stdout
+            "0.128 | 0.97 | no snapshot |") in report.stdout
     # the clearance campaign's table has min_surface_gap beside min_gap ("-" where not recorded)
     plan = studies.load_sweep(folder / "contact_43.toml")
     studies.write_plan(plan, tmp_path / "contact_43")
@@ -797,16 +799,19 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     assert "| t_end | min_gap | min_surface_gap | volume drift |" in report.stdout
     assert f"| {plan.cases[0].name} | ruptured | 0.94 | 4.78 | 4.78 | 0.085 | 0.0014 | -" in report.stdout
     assert f"| {plan.cases[1].name} | ruptured | 0.94 | 4.78 | 4.78 | 0.085 | - | -" in report.stdout
-    assert f"| {plan.cases[2].name} | not run |" in report.stdout
-    # a torn or foreign case table is named, not a traceback; rows without a case name are left out
-    (tmp_path / "contact_53").mkdir()
-    for content, says in ((b"name,x\n\xff\xfe,1\n", "unreadable: "), (b"a,b\n1,2\n", "| case |")):
-        (tmp_path / "contact_53" / io.CASES_FILE).write_bytes(content)
-        report = subprocess.run([sys.executable, str(folder / "report.py"), str(tmp_path)],
-                                capture_output=True, text=True)
-        assert report.returncode == 0, report.stderr
-        section = report.stdout.split("### The contact model at levels (5, 3)")[1].split("###")[0]
-        assert says in section
+    section = report.stdout.split("### The squirmer's clearance")[1].split("###")[0]
+    assert f"\nno data: {plan.cases[2].name}; {plan.cases[3].name}; " in section
+    # a torn or foreign summary: the case is named as having no data, not a traceback
+    plan = studies.load_sweep(folder / "contact_53.toml")
+    studies.write_plan(plan, tmp_path / "contact_53")
+    for case, content in zip(plan.cases, (b"\xff\xfe{", b"[1, 2]")):
+        (tmp_path / "contact_53" / "cases" / case.name).mkdir()
+        (tmp_path / "contact_53" / "cases" / case.name / io.SUMMARY_FILE).write_bytes(content)
+    report = subprocess.run([sys.executable, str(folder / "report.py"), str(tmp_path)],
+                            capture_output=True, text=True)
+    assert report.returncode == 0, report.stderr
+    section = report.stdout.split("### The contact model at levels (5, 3)")[1].split("###")[0]
+    assert section.endswith(f"\nno data: {plan.cases[0].name}; {plan.cases[1].name}\n\n")
     # the longest flat stretch of a damage history that grew again after it
     sys.path.insert(0, str(folder))
     try:

@@ -1,33 +1,56 @@
-"""The tables of docs/validation.md from the campaigns of examples/validation/run.sh.
+"""The tables of docs/validation.md, from the data kept in the repository or from live runs.
 
-    python examples/validation/report.py [OUT]        (OUT: default runs/validation)
+    python examples/validation/report.py          (the kept data: examples/validation/results)
+    python examples/validation/report.py OUT      (the campaigns' run folders, e.g. runs/validation)
+    python examples/validation/report.py --site RUN_DIR      (the record keep.sh keeps: below)
 
-Prints Markdown: the shear benchmark's thresholds per level, Ca_0 per level and
-mode with the rupture time, smallest gap and rupture site of the lowest
-rupture, the theta dependence, and the rows of the sweeps (sensitivity,
-fields, bending). A campaign not run yet is listed as missing; one still running shows
-what has finished (a search folder without its record: the bracket of its finished runs),
-and the last table lists the runs in progress with the times of their last row and of their
-checkpoint; the one before lists the finished runs whose damage
-grew again after staying flat for 10 time units or more. Where the rupture starts: the
-centroid of the most damaged element of the last snapshot, as an angle seen from the
-capsule's centroid, from the squirmer's centre (coupled runs) or from the vorticity axis z
-(shear).
+Prints Markdown, one table per campaign of examples/validation/run.sh (the shear benchmark's
+thresholds per level, Ca_0 per level and mode with the rupture time, smallest gap and rupture
+site of the lowest rupture, the theta dependence, the rows of the sweeps, the sphere law's
+first contacts and its integrators against the fixed reference step). Each table stands
+between the markers ``<!-- report: NAME -->`` and ``<!-- /report -->`` that frame it in
+docs/validation.md, where tests/test_validation_tables.py compares the two. A row whose runs
+are not there is left out of its table and named below it; the docs keep such a row only
+marked ``(no data kept)``.
+
+The kept data (``examples/validation/results/<campaign>/``, written by ``results/keep.sh``):
+a sweep's cases as ``<case>/``, a critical search as ``critical.json`` and ``runs/<run>/``,
+each run with ``summary.json``, ``config.toml``, ``timeseries.csv.gz`` and, where its membrane
+was damaged, ``damage_site.json``. A campaigns folder of live runs has a sweep's cases under
+``cases/<case>/`` and the runs' snapshots; given one, the report adds the finished runs whose
+damage grew again after staying flat and the runs in progress (where their rows and their
+checkpoints are).
+
+Where the rupture starts: the centroid of the most damaged element of the last snapshot, as
+an angle seen from the capsule's centroid, from the squirmer's centre (coupled runs) or from
+the vorticity axis z (shear); ``--site RUN_DIR`` prints it as the JSON that keep.sh keeps
+(``{"angle_deg": ..., "from": "squirmer" or "z axis", "t": ...}``, nothing where the last
+snapshot has no damage), since snapshots are not kept.
 """
 
 from __future__ import annotations
 
-import csv
+import dataclasses
+import gzip
+import io as _io
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
 from capswim import checkpoints, io
-from capswim.studies import read_results
+from capswim.errors import SweepError
+from capswim.studies import load_sweep
 from capswim.studies.results import simulated_time
+
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results"                 # the kept data (no argument)
+EXAMPLES = HERE.parent
+SITE_FILE = "damage_site.json"             # the most damaged element, kept instead of snapshots
+NO_DATA = "(no data kept)"                 # how docs/validation.md marks a row without data
 
 
 def _summary(run_dir: Path) -> dict:
@@ -35,36 +58,136 @@ def _summary(run_dir: Path) -> dict:
     return s if isinstance(s, dict) else {}          # missing, torn or not a table: none
 
 
-def damage_site(run_dir: Path) -> str:
-    """Angle of the most damaged element: from the squirmer (coupled), from z (shear)."""
+def timeseries(run_dir: Path) -> np.ndarray | None:
+    """A run's time series (``timeseries.csv`` or the kept ``timeseries.csv.gz``) as a
+    structured array with one field per column, or None where it has neither (or no row)."""
+    plain, packed = run_dir / io.TIMESERIES_FILE, run_dir / (io.TIMESERIES_FILE + ".gz")
+    try:
+        if plain.is_file():
+            text = plain.read_text(encoding="utf-8")
+        elif packed.is_file():
+            text = gzip.decompress(packed.read_bytes()).decode("utf-8")
+        else:
+            return None
+        data = np.genfromtxt(_io.StringIO(text), delimiter=",", names=True)
+    except (OSError, ValueError, EOFError, gzip.BadGzipFile):
+        return None
+    return np.atleast_1d(data) if data.dtype.names else None
+
+
+# ---------------------------------------------------------------------------
+# where the membrane is most damaged
+# ---------------------------------------------------------------------------
+
+def site_record(run_dir: Path) -> dict | None:
+    """The most damaged element of a run's last snapshot: ``{"angle_deg": degrees, "from":
+    "squirmer" or "z axis", "t": the snapshot's time in a_s/U0}``, the angle seen from the
+    capsule's centroid between the element's centroid and the squirmer's centre (coupled runs)
+    or the z axis (a capsule alone, folded to 0-90 deg); None where the run has no snapshot or
+    no damage. Raises ValueError for a snapshot that cannot be read."""
     try:
         records = io.list_snapshots(run_dir)
         if not records:
-            return "-"
+            return None
         snap = io.read_snapshot(records[-1].path)
-    except (OSError, KeyError, ValueError):          # a torn or foreign snapshot file
-        return "unreadable snapshot"
+    except (OSError, KeyError, ValueError) as exc:       # a torn or foreign snapshot file
+        raise ValueError(f"unreadable snapshot in {run_dir}: {exc}") from None
     cap = snap.get("capsule")
     if cap is None or float(np.max(cap["cell_data"]["damage"])) <= 0.0:
-        return "-"
+        return None
     points, cells = np.asarray(cap["points"]), np.asarray(cap["cells"])
     site = points[cells[int(np.argmax(cap["cell_data"]["damage"]))]].mean(axis=0)
     r = site - points.mean(axis=0)
     if "squirmer" in snap:
-        towards = np.asarray(snap["squirmer"]["points"]).mean(axis=0) - points.mean(axis=0)
-        what = "from the squirmer"
+        towards, what = np.asarray(snap["squirmer"]["points"]).mean(axis=0) - points.mean(axis=0), \
+            "squirmer"
     else:
-        towards, what = np.array([0.0, 0.0, 1.0]), "from the z axis"
-    c = (r @ towards) / (np.linalg.norm(r) * np.linalg.norm(towards))
-    if "squirmer" not in snap:
+        towards, what = np.array([0.0, 0.0, 1.0]), "z axis"
+    c = float((r @ towards) / (np.linalg.norm(r) * np.linalg.norm(towards)))
+    if what == "z axis":
         c = abs(c)                   # the two ends of the vorticity axis are alike
-    return f"{math.degrees(math.acos(max(-1.0, min(1.0, c)))):.0f} deg {what}"
+    return {"angle_deg": math.degrees(math.acos(max(-1.0, min(1.0, c)))), "from": what,
+            "t": records[-1].time}
 
+
+def damage_site(run_dir: Path) -> str:
+    """The column "most damaged element": "-" for a membrane without damage, else the angle
+    from the kept ``damage_site.json`` or from the last snapshot, "no snapshot" where neither
+    is there."""
+    d_max = _summary(run_dir).get("d_max")
+    if isinstance(d_max, (int, float)) and d_max <= 0.0:
+        return "-"
+    rec = io.read_json_if_present(run_dir / SITE_FILE)
+    if not isinstance(rec, dict):
+        try:
+            if not io.list_snapshots(run_dir):
+                return "no snapshot"
+            rec = site_record(run_dir)
+        except (OSError, ValueError):                # a torn or foreign snapshot file
+            return "unreadable snapshot"
+        if rec is None:
+            return "-"
+    return f"{rec['angle_deg']:.0f} deg from the {rec['from']}"
+
+
+# ---------------------------------------------------------------------------
+# formatting and the table blocks
+# ---------------------------------------------------------------------------
 
 def _fmt(v, spec=".3g") -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-"
     return format(v, spec) if isinstance(v, (int, float)) else str(v)
+
+
+def _sci(v: float) -> str:
+    """Two significant digits in the docs' exponent form: 3.5e-6."""
+    mant, exp = f"{v:.1e}".split("e")
+    return f"{mant}e{int(exp)}"
+
+
+def _exp(v: float) -> str:
+    """One significant digit in exponent form: 1e-3."""
+    mant, exp = f"{v:.0e}".split("e")
+    return f"{mant}e{int(exp)}"
+
+
+def _count(n: int) -> str:
+    """An integer with thin groups of three, as the docs write them: 48 001."""
+    return f"{n:,}".replace(",", " ")
+
+
+@dataclasses.dataclass
+class Table:
+    """One table: ``head`` the column names, ``rows`` the cells, ``missing`` the rows left
+    out (no data), named below the table."""
+
+    name: str
+    title: str
+    head: list[str]
+    rows: list[list[str]]
+    missing: list[str] = dataclasses.field(default_factory=list)
+    note: str = ""
+
+    def markdown(self) -> str:
+        lines = [f"### {self.title}", "", f"<!-- report: {self.name} -->",
+                 "| " + " | ".join(self.head) + " |", "|" + "---|" * len(self.head)]
+        lines += ["| " + " | ".join(r) + " |" for r in self.rows]
+        lines.append("<!-- /report -->")
+        if self.note:
+            lines += ["", self.note]
+        if self.missing:
+            lines += ["", "no data: " + "; ".join(self.missing)]
+        return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------
+# critical searches
+# ---------------------------------------------------------------------------
+
+def _wall(summaries) -> float:
+    return sum(w for s in summaries
+               if isinstance(w := s.get("wall_seconds"), (int, float)) and math.isfinite(w))
 
 
 def runs_row(folder: Path) -> list[str] | None:
@@ -95,8 +218,7 @@ def runs_row(folder: Path) -> list[str] | None:
         shown += " (not finished: " + ", ".join(f"{v:.4g}" for v in open_runs) + ")"
     first = done.get(hi, {}) if hi is not None else {}
     site = damage_site(runs[hi][0]) if hi is not None else "-"
-    wall = sum(w for _, s in runs.values()
-               if isinstance(w := s.get("wall_seconds"), (int, float)) and math.isfinite(w))
+    wall = _wall(s for _, s in runs.values())
     return [shown + " (single runs)", str(len(runs)), f"{wall / 60:.0f}",
             _fmt(first.get("t_rupture")), _fmt(first.get("min_gap")), _fmt(first.get("d_max")),
             site]
@@ -105,12 +227,13 @@ def runs_row(folder: Path) -> list[str] | None:
 def critical_row(folder: Path) -> list[str] | None:
     """Bracket, runs, core time; t_rupture, min_gap and site of the lowest rupture."""
     doc = io.read_json_if_present(folder / io.CRITICAL_FILE)
-    if doc is None:
+    if not isinstance(doc, dict):
         return runs_row(folder)
-    runs = doc.get("runs", [])
-    wall = sum(_summary(folder / io.RUNS_DIR / r["name"]).get("wall_seconds") or 0 for r in runs)
+    runs = [r for r in doc.get("runs", []) if isinstance(r, dict) and isinstance(r.get("name"), str)]
+    wall = _wall(_summary(folder / io.RUNS_DIR / r["name"]) for r in runs)
     bracket = doc.get("bracket")
-    hi = [r for r in runs if bracket and r.get("capsule.Ca") == bracket[1]]
+    param = doc.get("parameter", "capsule.Ca")
+    hi = [r for r in runs if bracket and r.get(param) == bracket[1]]
     first = _summary(folder / io.RUNS_DIR / hi[0]["name"]) if hi else {}
     site = damage_site(folder / io.RUNS_DIR / hi[0]["name"]) if hi else "-"
     shown = f"({bracket[0]:.4g}, {bracket[1]:.4g}]" if bracket else "-"
@@ -121,57 +244,182 @@ def critical_row(folder: Path) -> list[str] | None:
             _fmt(first.get("min_gap")), _fmt(first.get("d_max")), site]
 
 
-def table(title: str, head: list[str], rows: list[list[str]]) -> str:
-    lines = [f"### {title}", "", "| " + " | ".join(head) + " |",
-             "|" + "---|" * len(head)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
-
-
-CRIT_HEAD = ["bracket", "runs", "core-min", "t at the high end", "min_gap", "d_max",
+CRIT_HEAD = ["case", "bracket", "runs", "core-min", "t at the high end", "min_gap", "d_max",
              "most damaged element"]
 
 
-def critical_table(out: Path, title: str, names: list[tuple[str, str]]) -> str:
-    rows = []
-    for label, name in names:
-        row = critical_row(out / name)
-        rows.append([label] + (row if row else ["not run"] + ["-"] * 6))
-    return table(title, ["case"] + CRIT_HEAD, rows)
+def critical_table(name: str, title: str, folders: list[tuple[str, str]]) -> Callable:
+    """A table of critical searches, one row per ``(label, campaign folder)``."""
+    def build(root: Path) -> Table:
+        table = Table(name, title, CRIT_HEAD, [])
+        for label, folder in folders:
+            row = critical_row(root / folder)
+            if row is None:
+                table.missing.append(label)
+            else:
+                table.rows.append([label] + row)
+        return table
+    return build
 
 
-def sweep_table(out: Path, name: str, title: str, *, clearance: bool = False) -> str:
+# ---------------------------------------------------------------------------
+# sweeps
+# ---------------------------------------------------------------------------
+
+def case_dir(folder: Path, case: str) -> Path:
+    """A sweep case's run folder: ``cases/<case>`` in a sweep's own folder, ``<case>`` in the
+    kept data."""
+    live = folder / io.CASES_DIR / case
+    return live if live.is_dir() or (folder / io.SWEEP_FILE).is_file() else folder / case
+
+
+def sweep_cases(campaign: str):
+    """The cases of ``examples/validation/<campaign>.toml``, in the sweep's order."""
+    return load_sweep(HERE / f"{campaign}.toml").cases
+
+
+def sweep_row(name: str, run: Path, *, clearance: bool) -> list[str]:
+    s = _summary(run)
+    state = s.get("state") if s.get("status") == "completed" else \
+        f"{s.get('status')}, stopped at t = {_fmt(s.get('t_end'))}"
+    gaps = [_fmt(s.get("min_gap"), ".3f")]
+    gaps += [_fmt(s.get("min_surface_gap"), ".4f")] if clearance else []
+    return [name, _fmt(state), _fmt(s.get("d_max"), ".4g"), _fmt(s.get("t_rupture")),
+            _fmt(s.get("t_end")), *gaps, _fmt(s.get("volume_drift"), ".2e"),
+            _fmt(s.get("rhs_evaluations")), _fmt((s.get("wall_seconds") or 0) / 60, ".1f"),
+            damage_site(run)]
+
+
+def sweep_table(name: str, title: str, *, clearance: bool = False) -> Callable:
     """A sweep's cases, one row each; with ``clearance``, ``min_surface_gap`` beside ``min_gap``
     (the clearance of the squirmer's sphere, recorded since the tenth session)."""
-    folder = out / name
-    if not (folder / io.CASES_FILE).exists():
-        return f"### {title}\n\nnot run\n"
-    try:
-        results = read_results(folder)
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:     # a torn or foreign table
-        return f"### {title}\n\nunreadable: {folder} ({type(exc).__name__}: {str(exc)[:80]})\n"
-    rows = []
-    for r in results:
-        if not isinstance(r.get("name"), str) or not r["name"]:
-            continue                                            # a row without a case name
-        run = folder / "cases" / r["name"]
-        s = _summary(run)
-        if not s:
-            rows.append([r["name"], "not run"] + ["-"] * 8)
-            continue
-        state = s.get("state") if s.get("status") == "completed" else \
-            f"{s.get('status')}, stopped at t = {_fmt(s.get('t_end'))}"
-        gaps = [_fmt(s.get("min_gap"), ".3f")]
-        gaps += [_fmt(s.get("min_surface_gap"), ".4f")] if clearance else []
-        rows.append([r["name"], _fmt(state), _fmt(s.get("d_max"), ".4g"),
-                     _fmt(s.get("t_rupture")), _fmt(s.get("t_end")), *gaps,
-                     _fmt(s.get("volume_drift"), ".2e"), _fmt(s.get("rhs_evaluations")),
-                     _fmt((s.get("wall_seconds") or 0) / 60, ".1f"), damage_site(run)])
     gap_columns = ["min_gap", "min_surface_gap"] if clearance else ["min_gap"]
-    return table(title, ["case", "state", "d_max", "t_rupture", "t_end", *gap_columns,
-                         "volume drift", "right-hand sides", "wall min", "most damaged element"],
-                 rows)
+    head = ["case", "state", "d_max", "t_rupture", "t_end", *gap_columns, "volume drift",
+            "right-hand sides", "wall min", "most damaged element"]
 
+    def build(root: Path) -> Table:
+        table = Table(name, title, head, [])
+        folder = root / name
+        for case in sweep_cases(name):
+            run = case_dir(folder, case.name)
+            if _summary(run):
+                table.rows.append(sweep_row(case.name, run, clearance=clearance))
+            else:
+                table.missing.append(case.name)
+        return table
+    return build
+
+
+SWIMMER = {-3.0: "pusher", 0.0: "neutral", 3.0: "puller"}
+
+
+def outcome(s: dict) -> str:
+    """A run's end in words: "ruptures at t = 4.32", "damaged, `d_max` 0.208 at t = 10"."""
+    if s.get("state") == "ruptured":
+        return f"ruptures at t = {_fmt(s.get('t_rupture'))}"
+    stop = "" if s.get("status") == "completed" else " (stopped)"
+    if s.get("state") == "damaged":
+        return f"damaged, `d_max` {_fmt(s.get('d_max'))} at t = {_fmt(s.get('t_end'))}{stop}"
+    return f"{_fmt(s.get('state'))} to t = {_fmt(s.get('t_end'))}{stop}"
+
+
+def sphere_43(root: Path) -> Table:
+    """The sphere law's first contacts at (4, 3): per case its outcome and ``min_gap`` (with
+    this law the smallest distance of a capsule node to the sphere, a_s)."""
+    table = Table("sphere_43", "The sphere law's first contacts at levels (4, 3)",
+                  ["swimmer, Ca", "(4, 3), sphere", "clearance (sphere)"], [])
+    for case in sweep_cases("sphere_43"):
+        label = f"{SWIMMER[case.config.squirmer.beta]}, {case.config.capsule.Ca:g}"
+        s = _summary(case_dir(root / "sphere_43", case.name))
+        if s:
+            table.rows.append([label, outcome(s), _fmt(s.get("min_gap"), ".3f")])
+        else:
+            table.missing.append(label)
+    return table
+
+
+def _deviations(run: np.ndarray, ref: np.ndarray, radius: float) -> tuple[float, float, float]:
+    """Largest deviations of a time series from the reference's at the same output times:
+    the squirmer's path over ``radius`` (a_c), ``w_max`` over the reference's largest ``w_max``,
+    and ``surface_gap`` (a_s). ValueError where the output times differ."""
+    if run.shape != ref.shape or not np.allclose(run["t"], ref["t"], rtol=0, atol=1e-9):
+        raise ValueError("the runs have other output times")
+    path = np.sqrt(sum((run[k] - ref[k]) ** 2 for k in ("x", "y", "z"))).max() / radius
+    w = np.abs(run["w_max"] - ref["w_max"]).max() / np.abs(ref["w_max"]).max()
+    gap = np.abs(run["surface_gap"] - ref["surface_gap"]).max()
+    return float(path), float(w), float(gap)
+
+
+INTEGRATOR = {"adaptive": "adaptive (Bogacki-Shampine 3(2), {tol})", "rkc": "rkc ({tol})"}
+
+
+def sphere_stall(root: Path) -> Table:
+    """The error-controlled integrators of campaign sphere_stall against its fixed-step case
+    (the midpoint rule), output time by output time."""
+    table = Table("sphere_stall", "The sphere law's stall: error-controlled steps against the "
+                  "fixed reference step", ["integrator", "right-hand sides",
+                  "squirmer path, max deviation / `a_c`", "`w_max`: max deviation / max",
+                  "clearance (`surface_gap`): max deviation"], [])
+    cases = {c.config.run.integrator: c for c in sweep_cases("sphere_stall")}
+    ref = timeseries(case_dir(root / "sphere_stall", cases.pop("midpoint").name))
+    for integrator, case in cases.items():
+        run = case_dir(root / "sphere_stall", case.name)
+        data, s = timeseries(run), _summary(run)
+        if ref is None or data is None or s.get("status") != "completed":
+            table.missing.append(case.name)
+            continue
+        path, w, gap = _deviations(data, ref, case.config.capsule.radius)
+        label = INTEGRATOR[integrator].format(tol=_exp(case.config.run.tolerance))
+        table.rows.append([label, _count(int(s["rhs_evaluations"])), _sci(path),
+                           f"{100 * w:.2g} %", _sci(gap)])
+    return table
+
+
+# ---------------------------------------------------------------------------
+# every table, in the order of docs/validation.md
+# ---------------------------------------------------------------------------
+
+def _levels(level: str, tag: str = "", label: str = "") -> list[tuple[str, str]]:
+    return [(f"beta = {b}{label}", f"ca0_{level}{tag}_beta{b}") for b in (-3, 0, 3)]
+
+
+TABLES: list[Callable[[Path], Table]] = [
+    critical_table("shear", "Capsule in shear: onset of damage and rupture (Ca_shear)",
+                   [(f"{what}, level {L}", f"shear_{what}_L{L}")
+                    for L in (3, 4, 5) for what in ("onset", "rupture")]),
+    critical_table("ca0_32", "Ca_0 at levels (3, 2), theta = 30 deg", _levels("32")),
+    critical_table("ca0_32_vc", "Ca_0 at levels (3, 2) with the volume correction",
+                   _levels("32", "_vc", ", corrected")),
+    critical_table("ca0_43", "Ca_0 at levels (4, 3), theta = 30 deg", _levels("43")),
+    critical_table("ca0_53", "Ca_0 at levels (5, 3), theta = 30 deg", _levels("53")),
+    critical_table("ca0_43_vc", "Ca_0 at levels (4, 3) with the volume correction",
+                   _levels("43", "_vc", ", corrected")[1:]),
+    critical_table("theta_43", "Ca_0 against theta at levels (4, 3)",
+                   [(f"beta = {b}, theta = {t}",
+                     f"ca0_43_beta{b}" if t == 30 else f"theta_43_beta{b}_theta{t}")
+                    for b in (-3, 0, 3) for t in (10, 30, 45)]),
+    sweep_table("fields", "Magnetic fields at levels (4, 3)"),
+    sweep_table("sensitivity", "Sensitivity at levels (4, 3)"),
+    sweep_table("tolerance", "The adaptive tolerance 1e-2 at levels (4, 3)"),
+    sweep_table("contact_43", "The squirmer's clearance at levels (4, 3)", clearance=True),
+    sweep_table("contact_53", "The contact model at levels (5, 3)", clearance=True),
+    sphere_43,
+    sweep_table("sphere_53", "The sphere law at levels (5, 3)", clearance=True),
+    critical_table("ca0_43_sphere", "The pusher's Ca_0 with the sphere law at levels (4, 3)",
+                   [("beta = -3, sphere", "ca0_43_sphere_beta-3")]),
+    sphere_stall,
+    sweep_table("bending", "Bending schemes and modulus at levels (4, 3)"),
+    critical_table("ca0_32_fit", "Ca_0 of the pusher at levels (3, 2) with the fit bending scheme",
+                   [("beta = -3, fit", "ca0_32_fit_beta-3")]),
+    sweep_table("sensitivity_fixed", "The fixed step at levels (4, 3)"),
+    sweep_table("stall_fixed", "A head-on stall at levels (4, 3): adaptive and fixed step"),
+    sweep_table("step_53", "A first contact at levels (5, 3): adaptive and fixed step"),
+]
+
+
+# ---------------------------------------------------------------------------
+# live campaigns only: late damage, runs in progress
+# ---------------------------------------------------------------------------
 
 #: Time units the damage history must stay flat for :func:`late_damage_table` to list a run.
 PLATEAU = 10.0
@@ -192,6 +440,13 @@ def longest_plateau(t: np.ndarray, w: np.ndarray, *, rel: float = 1e-3) -> tuple
     return best
 
 
+def _plain_table(title: str, head: list[str], rows: list[list[str]]) -> str:
+    if not rows:
+        return f"### {title}\n\nnone\n"
+    lines = [f"### {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows]) + "\n"
+
+
 def late_damage_table(out: Path) -> str:
     """Every finished run whose damage history stayed flat for at least :data:`PLATEAU` time
     units and then grew again by 1 % or more: why a flat damage history is no reason to stop a
@@ -199,24 +454,18 @@ def late_damage_table(out: Path) -> str:
     rows = []
     for run in sorted(p.parent for p in out.glob("*/*/*/" + io.SUMMARY_FILE)):
         s = _summary(run)
-        if s.get("status") != "completed":
-            continue
-        try:
-            d = np.genfromtxt(run / io.TIMESERIES_FILE, delimiter=",", names=True)
-            t, w = np.atleast_1d(d["t"]), np.atleast_1d(d["w_max"])
-        except Exception:  # noqa: BLE001 - no rows or no damage column: nothing to show
-            continue
-        start, end, growth = longest_plateau(t, w)
+        data = timeseries(run) if s.get("status") == "completed" else None
+        if data is None or "w_max" not in data.dtype.names:
+            continue                     # unfinished, or no rows or no damage column
+        start, end, growth = longest_plateau(data["t"], data["w_max"])
         if not (end - start >= PLATEAU and growth >= 1.01):
             continue
         rows.append([str(run.relative_to(out)), str(s.get("state", "-")),
-                     f"{start:.1f}-{end:.1f}", _fmt(growth, ".3g"), _fmt(float(t[-1]), ".4g"),
-                     _fmt(s.get("volume_drift"), ".2e")])
-    title = f"Damage that grew again after staying flat for {PLATEAU:g} time units or more"
-    if not rows:
-        return f"### {title}\n\nnone\n"
-    return table(title, ["run", "state", "w_max flat from t to t", "w_max grew after by",
-                         "t_end", "volume drift"], rows)
+                     f"{start:.1f}-{end:.1f}", _fmt(growth, ".3g"),
+                     _fmt(float(data["t"][-1]), ".4g"), _fmt(s.get("volume_drift"), ".2e")])
+    return _plain_table(f"Damage that grew again after staying flat for {PLATEAU:g} time units "
+                        f"or more", ["run", "state", "w_max flat from t to t",
+                                     "w_max grew after by", "t_end", "volume drift"], rows)
 
 
 def in_progress_table(out: Path) -> str:
@@ -234,51 +483,50 @@ def in_progress_table(out: Path) -> str:
             saved = "none"
         rows.append([str(run.relative_to(out)), _fmt(t, ".4g"), saved,
                      _fmt(s.get("d_max"), ".3g"), _fmt(s.get("volume_drift"), ".2e")])
-    if not rows:
-        return "### Runs in progress\n\nnone\n"
-    return table("Runs in progress", ["run", "last row at t", "checkpoint at t", "d_max",
-                                      "volume drift"], rows)
+    return _plain_table("Runs in progress", ["run", "last row at t", "checkpoint at t", "d_max",
+                                             "volume drift"], rows)
+
+
+# ---------------------------------------------------------------------------
+
+def report(root: Path, *, live: bool) -> str:
+    """Every table from ``root`` (the kept data, or a campaigns folder of live runs with
+    ``live``, which adds the late-damage and in-progress tables)."""
+    parts = [build(root).markdown() for build in TABLES]
+    if live:
+        parts += [late_damage_table(root), in_progress_table(root)]
+    return "\n".join(parts)
+
+
+def _error(message: str) -> int:
+    print(f"report.py: {message}", file=sys.stderr)
+    return 2
 
 
 def main(argv: list[str]) -> int:
-    out = Path(argv[0] if argv else "runs/validation")
+    if argv[:1] == ["--site"]:
+        if len(argv) != 2 or not Path(argv[1]).is_dir():
+            return _error("--site takes one run directory")
+        try:
+            rec = site_record(Path(argv[1]))
+        except ValueError as exc:
+            return _error(str(exc))
+        if rec is not None:
+            print(json.dumps(rec))
+        return 0
+    if len(argv) > 1 or (argv and argv[0].startswith("-")):
+        return _error("usage: report.py [OUT] | --site RUN_DIR")
+    root = Path(argv[0]) if argv else RESULTS
     try:
-        if out.exists() and not out.is_dir():
+        if root.exists() and not root.is_dir():
             raise OSError("not a directory")
     except OSError as exc:                         # a file, or a name the system refuses
-        print(f"report.py: OUT must be a campaigns directory (or one not made yet): "
-              f"{str(out)[:80]!r}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
-    parts = [critical_table(out, "Capsule in shear: onset of damage and rupture (Ca_shear)",
-                            [(f"{what}, level {L}", f"shear_{what}_L{L}")
-                             for L in (3, 4, 5) for what in ("onset", "rupture")])]
-    for level in ("32", "43", "53"):
-        parts.append(critical_table(out, f"Ca_0 at levels ({level[0]}, {level[1]}), theta = 30 deg",
-                                    [(f"beta = {b}", f"ca0_{level}_beta{b}") for b in (-3, 0, 3)]))
-    parts.append(critical_table(out, "Ca_0 against theta at levels (4, 3)",
-                                [(f"beta = {b}, theta = {t}",
-                                  f"ca0_43_beta{b}" if t == 30 else f"theta_43_beta{b}_theta{t}")
-                                 for b in (-3, 0, 3) for t in (10, 30, 45)]))
-    parts.append(sweep_table(out, "sensitivity", "Sensitivity at levels (4, 3)"))
-    parts.append(sweep_table(out, "contact_43", "The squirmer's clearance at levels (4, 3)",
-                             clearance=True))
-    parts.append(sweep_table(out, "contact_53", "The contact model at levels (5, 3)",
-                             clearance=True))
-    parts.append(sweep_table(out, "sensitivity_fixed", "The fixed step at levels (4, 3)"))
-    parts.append(sweep_table(out, "tolerance", "The adaptive tolerance 1e-2 at levels (4, 3)"))
-    parts.append(sweep_table(out, "stall_fixed", "A head-on stall at levels (4, 3): adaptive and fixed step"))
-    parts.append(sweep_table(out, "step_53", "A first contact at levels (5, 3): adaptive and fixed step"))
-    parts.append(sweep_table(out, "fields", "Magnetic fields at levels (4, 3)"))
-    parts.append(sweep_table(out, "bending", "Bending schemes and modulus at levels (4, 3)"))
-    parts.append(critical_table(out, "Ca_0 of the pusher at levels (3, 2) with the fit bending scheme",
-                                [("beta = -3, fit", "ca0_32_fit_beta-3")]))
-    parts.append(critical_table(out, "Ca_0 at levels (3, 2) with the volume correction",
-                                [(f"beta = {b}, corrected", f"ca0_32_vc_beta{b}") for b in (-3, 0, 3)]))
-    parts.append(critical_table(out, "Ca_0 at levels (4, 3) with the volume correction",
-                                [(f"beta = {b}, corrected", f"ca0_43_vc_beta{b}") for b in (0, 3)]))
-    parts.append(late_damage_table(out))
-    parts.append(in_progress_table(out))
-    print("\n".join(parts))
+        return _error(f"OUT must be a campaigns directory (or one not made yet): "
+                      f"{str(root)[:80]!r}: {exc.strerror or exc}")
+    try:
+        print(report(root, live=bool(argv)))
+    except (SweepError, ValueError) as exc:        # a sweep file or a kept run that cannot be read
+        return _error(str(exc))
     return 0
 
 

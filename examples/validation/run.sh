@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # The validation campaigns of docs/validation.md, each a capswim sweep or critical search.
-# Every command resumes: run it again and finished runs are reused.
+# Every command resumes: run it again and finished runs are reused. The runs committed under
+# examples/validation/results (kept with results/keep.sh) are reused too: before a campaign,
+# seed.py copies its finished kept runs into OUT (those OUT lacks), and capswim reads them
+# instead of running them (RESULTS= runs everything anew).
 #
 #   bash examples/validation/run.sh CAMPAIGN...     (from the repository root)
 #
@@ -38,18 +41,31 @@
 # with "fit" (docs/validation.md).
 #
 # Environment: OUT (default runs/validation), WORKERS (Dask workers, default 1; a critical
-# search then runs WORKERS values at a time), THREADS (Numba threads per run, default 1).
+# search then runs WORKERS values at a time), THREADS (Numba threads per run, default 1),
+# RESULTS (the committed runs to reuse, default examples/validation/results; empty: none),
+# PYTHON (default python).
 set -euo pipefail
 OUT=${OUT:-runs/validation}
 WORKERS=${WORKERS:-1}
 THREADS=${THREADS:-1}
 HERE=$(cd "$(dirname "$0")" && pwd)
 EXAMPLES=$(dirname "$HERE")
+RESULTS=${RESULTS-$HERE/results}
+PYTHON=${PYTHON:-python}
 CLUSTER=(--workers "$WORKERS" --threads "$THREADS")
+
+seed() {              # seed OUT_NAME [SWEEP_FILE]: the committed runs into OUT (seed.py)
+    [ -n "$RESULTS" ] || return 0
+    local code=0
+    "$PYTHON" "$HERE/seed.py" "$RESULTS" "$OUT" "$@" || code=$?
+    [ "$code" -eq 0 ] || failed "$1" "$code"
+    return "$code"
+}
 
 critical() {          # critical OUT_NAME CONFIG LOW HIGH TOL [capswim critical options...]
     local name=$1 config=$2 low=$3 high=$4 tol=$5
     shift 5
+    seed "$name" || return 0
     capswim critical "$config" --low "$low" --high "$high" --tol "$tol" \
         --out "$OUT/$name" "${CLUSTER[@]}" --set capsule.bending_scheme=cotangent "$@" \
         || failed "$name" $?
@@ -63,6 +79,7 @@ failed() {            # failed NAME EXIT: report it, go on with the others, exit
 }
 
 sweep() {             # sweep SWEEP_FILE OUT_NAME
+    seed "$2" "$1" || return 0
     capswim sweep "$1" --out "$OUT/$2" "${CLUSTER[@]}" || failed "$2" $?
 }
 
@@ -102,7 +119,7 @@ theta() {
     done
 }
 
-[ $# -ge 1 ] || { sed -n '2,35p' "$0"; exit 2; }
+[ $# -ge 1 ] || { sed -n '2,38p' "$0"; exit 2; }
 for campaign in "$@"; do
     case $campaign in
         shear3) shear 3 0.1 0.5 0.3 1.0 ;;
