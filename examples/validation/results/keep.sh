@@ -39,7 +39,9 @@ keep_run() {          # keep_run RUN_DIR DEST: the run's files into DEST (writte
                            { held = $0 } END { if (NR > 1 && last != NR) print held }' \
             "$run/timeseries.csv" | gzip -9 -n > "$tmp/timeseries.csv.gz"
     fi
-    "$python" "$here/../report.py" --site "$run" > "$tmp/damage_site.json"
+    if ! "$python" "$here/../report.py" --site "$run" > "$tmp/damage_site.json"; then
+        echo "keep.sh: $run: its damage site is not kept (see above)" >&2
+    fi
     [ -s "$tmp/damage_site.json" ] || rm "$tmp/damage_site.json"
     rm -rf "$dest"; mv "$tmp" "$dest"
 }
