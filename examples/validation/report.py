@@ -99,10 +99,10 @@ def site_record(run_dir: Path) -> dict | None:
     site = points[cells[int(np.argmax(cap["cell_data"]["damage"]))]].mean(axis=0)
     r = site - points.mean(axis=0)
     if "squirmer" in snap:
-        towards, what = np.asarray(snap["squirmer"]["points"]).mean(axis=0) - points.mean(axis=0), \
-            "squirmer"
+        what = "squirmer"
+        towards = np.asarray(snap["squirmer"]["points"]).mean(axis=0) - points.mean(axis=0)
     else:
-        towards, what = np.array([0.0, 0.0, 1.0]), "z axis"
+        what, towards = "z axis", np.array([0.0, 0.0, 1.0])
     c = float((r @ towards) / (np.linalg.norm(r) * np.linalg.norm(towards)))
     if what == "z axis":
         c = abs(c)                   # the two ends of the vorticity axis are alike
@@ -229,7 +229,8 @@ def critical_row(folder: Path) -> list[str] | None:
     doc = io.read_json_if_present(folder / io.CRITICAL_FILE)
     if not isinstance(doc, dict):
         return runs_row(folder)
-    runs = [r for r in doc.get("runs", []) if isinstance(r, dict) and isinstance(r.get("name"), str)]
+    runs = [r for r in doc.get("runs", [])
+            if isinstance(r, dict) and isinstance(r.get("name"), str)]
     wall = _wall(_summary(folder / io.RUNS_DIR / r["name"]) for r in runs)
     bracket = doc.get("bracket")
     param = doc.get("parameter", "capsule.Ca")

@@ -23,7 +23,9 @@ here=$(cd "$(dirname "$0")" && pwd)
 root=${RESULTS:-$here}
 every=${EVERY:-1}
 python=${PYTHON:-python}
-[[ $every =~ ^[1-9][0-9]*$ ]] || { echo "keep.sh: EVERY must be a positive integer, not '$every'" >&2; exit 2; }
+if ! [[ $every =~ ^[1-9][0-9]*$ ]]; then
+    echo "keep.sh: EVERY must be a positive integer, not '$every'" >&2; exit 2
+fi
 
 keep_run() {          # keep_run RUN_DIR DEST: the run's files into DEST (written beside, then moved)
     local run=$1 dest=$2 tmp
