@@ -135,6 +135,18 @@ def test_the_comparison_fails_when_one_number_of_the_docs_changes(printed):
     assert any("docs/validation.md lacks" in d for d in differences("", printed))
 
 
+def test_no_kept_file_is_ignored_by_git():
+    """The kept data must reach a fresh clone: .gitignore's ``runs/`` (live run folders) must
+    not hide a kept critical search's ``runs/``."""
+    if not (REPO / ".git").exists():
+        pytest.skip("not a git checkout")
+    files = [str(p.relative_to(REPO)) for p in (VALIDATION / "results").rglob("*") if p.is_file()]
+    assert any("/runs/" in f for f in files)
+    res = subprocess.run(["git", "check-ignore", "--no-index", "--stdin"], cwd=REPO, text=True,
+                         input="\n".join(files), capture_output=True)
+    assert res.returncode == 1 and res.stdout == "", f"ignored by git: {res.stdout[:300]}"
+
+
 def test_report_py_bad_arguments_exit_2_with_one_line(tmp_path):
     for args in (["--site"], ["--site", str(tmp_path / "none")], ["a", "b"], ["--bogus"],
                  [str(KEEP)]):
