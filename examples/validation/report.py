@@ -30,6 +30,7 @@ snapshot has no damage), since snapshots are not kept.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import gzip
 import io as _io
@@ -377,6 +378,146 @@ def sphere_stall(root: Path) -> Table:
 
 
 # ---------------------------------------------------------------------------
+# the audit of the open choices, the shear benchmark, the near-singular radius
+# ---------------------------------------------------------------------------
+
+def audit_choices() -> list[tuple[str, str]]:
+    """``(name, overrides)`` of the audit's choices, read from run.sh's AUDIT array (one home)."""
+    text = (HERE / "run.sh").read_text(encoding="utf-8")
+    block = text.split("AUDIT=(", 1)[1].split("\n)", 1)[0]
+    items = [ln.strip() for ln in block.splitlines() if ln.strip() and not ln.strip().startswith("#")]
+    return [(it.split(":")[0], it.split(":", 3)[3]) for it in items]
+
+
+def _bracket(folder: Path) -> tuple[str, dict]:
+    """A search's bracket in words and the summary of its lowest rupture (or onset)."""
+    row = critical_row(folder)
+    if row is None:
+        return "not run", {}
+    doc = io.read_json_if_present(folder / io.CRITICAL_FILE)
+    hi = {}
+    if isinstance(doc, dict) and doc.get("bracket"):
+        hi = _summary(folder / io.RUNS_DIR / f"Ca={doc['bracket'][1]!r}")
+    return row[0], hi
+
+
+def audit_43(root: Path) -> Table:
+    """The pusher's Ca_0 at (4, 3) with each open choice changed alone (campaign audit_43):
+    the bracket, the rupture time and smallest clearance of the lowest rupture, and the onset
+    bracket where it was searched."""
+    table = Table("audit_43", "The open choices: the pusher's Ca_0 at levels (4, 3)",
+                  ["choice", "changed from the paper preset", "Ca_0", "t_rupture at the high end",
+                   "smallest clearance there", "onset of damage"], [])
+    for name, sets in audit_choices():
+        if name.startswith("onset_"):
+            continue
+        folder = root / f"audit_43_{name}"
+        shown, hi = _bracket(folder)
+        if shown == "not run":
+            table.missing.append(name)
+            continue
+        onset = root / f"audit_43_onset_{name}"
+        onset_shown = _bracket(onset)[0] if onset.is_dir() else "-"
+        table.rows.append([name, f"`{sets}`" if sets else "(none)", shown,
+                           _fmt(hi.get("t_rupture")), _fmt(hi.get("min_surface_gap"), ".3f"),
+                           onset_shown])
+    return table
+
+
+#: Steady Taylor deformation of a neo-Hookean capsule in shear (viscosity ratio 1, no
+#: bending): Doddi & Bagchi (2008), as digitised from their D(t) curves in the Basilisk
+#: sandbox of D. Huet (tests/lagrangian_caps/data/nh_shear_3d/bagchi_ca*.csv, the last
+#: point), at their Ca = mu gammadot a / E_s with E_s = 3 G_s, so Ca_shear = 3 Ca.
+PUBLISHED_D12 = {0.0375: 0.083, 0.075: 0.163, 0.15: 0.279, 0.3: 0.392, 0.6: 0.496}
+#: The time of the comparison: gammadot t = 8 (shear_rate 0.25 in the campaigns).
+SHEAR_T = 32.0
+
+
+def _d12_at(run: Path, t: float) -> tuple[float, float] | None:
+    """``(D12, volume change)`` at the row nearest ``t``, or None without a time series
+    reaching it."""
+    ts = timeseries(run)
+    if ts is None or ts["t"][-1] < t - 1e-9:
+        return None
+    i = int(np.argmin(np.abs(ts["t"] - t)))
+    return float(ts["D12"][i]), float(ts["volume_change"][i])
+
+
+def _d12_cell(run: Path, t: float = SHEAR_T) -> str:
+    got = _d12_at(run, t)
+    return "-" if got is None else f"{got[0]:.3f} ({100 * got[1]:+.1f} %)"
+
+
+def shear_d12(root: Path) -> Table:
+    """D12 at gammadot t = 8 against the published steady values, by level, with the volume
+    correction off and on (the volume change in brackets)."""
+    head = ["Ca_shear", "published"] + [f"level {L}{c}" for L in (3, 4, 5)
+                                        for c in ("", ", corrected")]
+    table = Table("shear_d12", "The Taylor deformation D12 at gammadot t = 8", head, [])
+    for ca in (0.0375, 0.075, 0.15, 0.3, 0.6, 1.2):
+        row = [f"{ca:g}", _fmt(PUBLISHED_D12.get(ca))]
+        for level in (3, 4, 5):
+            for vc in ("false", "true"):
+                case = f"mesh_level={level}_volume_correction={vc}_Ca={ca:g}"
+                run = case_dir(root / "shear_d12", case)
+                if not _summary(run):
+                    run = case_dir(root / "shear_d12_conv",
+                                   f"Ca={ca:g}_mesh_level={level}_volume_correction={vc}"
+                                   f"_tolerance=0.001_t_end=32")
+                row.append(_d12_cell(run))
+        if all(c == "-" for c in row[2:]):
+            table.missing.append(f"Ca_shear = {ca:g}")
+        else:
+            table.rows.append(row)
+    return table
+
+
+def shear_d12_conv(root: Path) -> Table:
+    """The level-4 step and span checks of shear_d12_conv: D12 at gammadot t = 8 and 16."""
+    table = Table("shear_d12_conv", "D12 in the step and the span at level 4",
+                  ["case", "D12 at gammadot t = 8", "D12 at gammadot t = 16",
+                   "largest D12 (at t)", "right-hand sides"], [])
+    for case in sweep_cases("shear_d12_conv"):
+        run = case_dir(root / "shear_d12_conv", case.name)
+        ts = timeseries(run)
+        if ts is None or not _summary(run):
+            table.missing.append(case.name)
+            continue
+        k = int(np.argmax(ts["D12"]))
+        table.rows.append([case.name, _d12_cell(run), _d12_cell(run, 2 * SHEAR_T),
+                           f"{ts['D12'][k]:.3f} ({ts['t'][k]:.1f})",
+                           _fmt(_summary(run).get("rhs_evaluations"))])
+    return table
+
+
+RADIUS_STATES = {"stall_43": "neutral stall, Ca 0.05, (4, 3), sphere law",
+                 "stall_53": "puller stall, Ca 0.15, (5, 3), sphere law",
+                 "pusher_43": "pusher sliding, Ca 0.175, (4, 3), node law"}
+
+
+def radius(root: Path) -> Table:
+    """The rates at three contact states against numerics.near_singular_radius (radius.py):
+    the largest error of a capsule node's velocity relative to the largest speed, and the
+    squirmer's velocity error, against every face by subdivision."""
+    table = Table("radius", "The near-singular radius in contact",
+                  ["state (t)", "radius (edges)", "max node velocity error / max speed",
+                   "squirmer velocity error", "wall s per evaluation"], [])
+    for name, label in RADIUS_STATES.items():
+        path = root / "radius" / f"{name}.csv"
+        if not path.is_file():
+            table.missing.append(label)
+            continue
+        with path.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        ref = float(rows[-1]["max_u"])
+        for r in rows[:-1]:
+            table.rows.append([f"{label} ({float(r['t']):g})", f"{float(r['radius']):g}",
+                               f"{float(r['max_du']) / ref:.3f}", f"{float(r['dU']):.2g}",
+                               f"{float(r['wall_s']):.2f}"])
+    return table
+
+
+# ---------------------------------------------------------------------------
 # every table, in the order of docs/validation.md
 # ---------------------------------------------------------------------------
 
@@ -388,6 +529,8 @@ TABLES: list[Callable[[Path], Table]] = [
     critical_table("shear", "Capsule in shear: onset of damage and rupture (Ca_shear)",
                    [(f"{what}, level {L}", f"shear_{what}_L{L}")
                     for L in (3, 4, 5) for what in ("onset", "rupture")]),
+    shear_d12,
+    shear_d12_conv,
     critical_table("ca0_32", "Ca_0 at levels (3, 2), theta = 30 deg", _levels("32")),
     critical_table("ca0_32_vc", "Ca_0 at levels (3, 2) with the volume correction",
                    _levels("32", "_vc", ", corrected")),
@@ -409,6 +552,8 @@ TABLES: list[Callable[[Path], Table]] = [
     critical_table("ca0_43_sphere", "The pusher's Ca_0 with the sphere law at levels (4, 3)",
                    [("beta = -3, sphere", "ca0_43_sphere_beta-3")]),
     sphere_stall,
+    radius,
+    audit_43,
     sweep_table("bending", "Bending schemes and modulus at levels (4, 3)"),
     critical_table("ca0_32_fit", "Ca_0 of the pusher at levels (3, 2) with the fit bending scheme",
                    [("beta = -3, fit", "ca0_32_fit_beta-3")]),
