@@ -544,8 +544,11 @@ def node_pairs(squirmer_nodes: np.ndarray, capsule_nodes: np.ndarray, cutoff: fl
     hit = r_s <= cutoff
     min_gap = (float(r_s[hit].min()) if hit.any()
                else float(cKDTree(squirmer_nodes).query(capsule_nodes)[0].min()))
+    if pairs == "squirmer":                    # each k once, in order: nothing to merge
+        k = np.flatnonzero(hit)
+        return k, near_s[k].astype(np.int64), min_gap
     chosen = []
-    if pairs in ("squirmer", "both"):
+    if pairs == "both":
         k = np.flatnonzero(hit)
         chosen.append((k, near_s[k]))
     if pairs in ("capsule", "both"):
