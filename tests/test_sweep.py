@@ -731,10 +731,18 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     assert {p.name for p in files} == {"sensitivity.toml", "sensitivity_fixed.toml", "fields.toml",
                                        "bending.toml", "tolerance.toml", "stall_fixed.toml",
                                        "step_53.toml", "contact_43.toml", "contact_53.toml",
-                                       "sphere_43.toml", "sphere_stall.toml", "sphere_53.toml"}
+                                       "sphere_43.toml", "sphere_stall.toml", "sphere_53.toml",
+                                       "shear_d12.toml", "shear_d12_conv.toml"}
     for path in files:
         assert f'"$HERE/{path.name}"' in script, path.name
         plan = studies.load_sweep(path)
+        if path.name.startswith("shear_"):          # the capsule alone: elastic, no bending
+            assert all(not c.config.squirmer.enabled and c.config.flow.kind == "shear"
+                       and c.config.capsule.bending == 0 and c.config.capsule.damage_threshold >= 1e50
+                       for c in plan.cases), path.name
+            levels = {c.config.capsule.mesh_level for c in plan.cases}
+            assert levels == ({3, 4} if path.name == "shear_d12.toml" else {4, 5}), path.name
+            continue
         levels = {(c.config.capsule.mesh_level, c.config.squirmer.mesh_level) for c in plan.cases}
         at_53 = path.name in ("step_53.toml", "contact_53.toml", "sphere_53.toml")
         assert levels == ({(5, 3)} if at_53 else {(4, 3)}), path.name
@@ -763,8 +771,8 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 23 and report.stdout.count("\nno data: ") == 21
-    assert report.stdout.count("<!-- report: ") == report.stdout.count("<!-- /report -->") == 21
+    assert report.stdout.count("### ") == 27 and report.stdout.count("\nno data: ") == 25
+    assert report.stdout.count("<!-- report: ") == report.stdout.count("<!-- /report -->") == 25
     assert "no data: kind=none_Ca=0.07_amplitude=30_t_on=15_omega=1; kind=static_" in report.stdout
     assert report.stdout.endswith("### Runs in progress\n\nnone\n\n")
     # OUT that is a file: exit 2 and one line

@@ -35,6 +35,10 @@
 #                          against the fixed reference step
 #   step_53                (5, 3): a pusher's first sliding contact (Ca = 0.15) to t = 6,
 #                          adaptive against the fixed reference step
+#   shear_d12              the neo-Hookean capsule in shear: D12 at gammadot t = 8 against the
+#                          published values, levels 3 and 4, the volume correction off and on
+#   shear_d12_conv         its convergence at Ca_shear = 0.15 and 0.6: level 5, tolerance 1e-4,
+#                          the span doubled
 #   audit_43               (4, 3): the pusher's Ca_0 (to 0.005) with each open choice of the
 #                          reference description changed alone from the paper preset, and the
 #                          onset of damage for the baseline and the leading choices; one choice:
@@ -213,6 +217,8 @@ for campaign in "$@"; do
         tolerance) sweep "$HERE/tolerance.toml" tolerance ;;
         stall_fixed) sweep "$HERE/stall_fixed.toml" stall_fixed ;;
         step_53) sweep "$HERE/step_53.toml" step_53 ;;
+        shear_d12) sweep "$HERE/shear_d12.toml" shear_d12 ;;
+        shear_d12_conv) sweep "$HERE/shear_d12_conv.toml" shear_d12_conv ;;
         audit_43) audit all ;;
         audit_43_*) audit "${campaign#audit_43_}" ;;
         # a later --set wins: the fit scheme instead of the campaigns' cotangent
