@@ -49,7 +49,7 @@ def main(argv: list[str]) -> int:
         print(__doc__, file=sys.stderr)
         return 2
     run_dir, out = Path(argv[0]), Path(argv[1])
-    radii = tuple(float(a) for a in argv[2:]) or RADII
+    radii = tuple(float(a) for a in argv[2:]) or RADII   # ValueError: a radius that is no number
     config = load_config(run_dir / io.CONFIG_FILE)
     problem = stepper.make_problem(config)
     state = state_of(run_dir, problem)
@@ -77,4 +77,8 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    try:
+        sys.exit(main(sys.argv[1:]))
+    except (OSError, ValueError, KeyError) as exc:   # no run there, a torn checkpoint, a bad config
+        print(f"radius.py: {exc}", file=sys.stderr)
+        sys.exit(2)

@@ -38,8 +38,10 @@ def section_radii(points: np.ndarray, faces: np.ndarray, z: float) -> np.ndarray
 
 def measure(run_dir: Path) -> dict:
     """Both deformation parameters at the run's last snapshot."""
-    record = io.list_snapshots(run_dir)[-1]
-    snap = io.read_snapshot(record.path)
+    records = io.list_snapshots(run_dir)
+    if not records:
+        raise ValueError("no snapshot (not a run directory, or none written yet)")
+    snap = io.read_snapshot(records[-1].path)
     cap = snap["capsule"]
     points, faces = np.asarray(cap["points"]), np.asarray(cap["cells"])
     centroid = Mesh(points, faces).centroid
@@ -51,5 +53,12 @@ def measure(run_dir: Path) -> dict:
 
 
 if __name__ == "__main__":
+    if len(sys.argv) < 2:
+        print(__doc__, file=sys.stderr)
+        sys.exit(2)
     for arg in sys.argv[1:]:
-        print(json.dumps(measure(Path(arg))))
+        try:
+            print(json.dumps(measure(Path(arg))))
+        except (OSError, ValueError, KeyError, IndexError) as exc:   # no run or no snapshot there
+            print(f"shear_profile.py: {arg}: {exc}", file=sys.stderr)
+            sys.exit(2)
