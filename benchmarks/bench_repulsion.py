@@ -13,13 +13,14 @@ reference pairs must give the same forces to rounding (checked).
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from capswim import contact
 from capswim.mesh import icosphere
+
+from bench_membrane import best_time   # the benchmarks' timing rule (this folder is on the path)
 
 ALPHA1, ALPHA2, CUTOFF = 1000.0, 50.0, 0.5
 
@@ -38,20 +39,12 @@ def previous(x: np.ndarray, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return on_s, on_c
 
 
-def best_of(fn, repeat: int) -> float:
-    """The smallest wall time of ``repeat`` calls (s)."""
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=20)
+    ap.add_argument("--repeat", type=int, default=20, help="timed calls per variant (1-10000)")
     args = ap.parse_args()
+    if not 1 <= args.repeat <= 10_000:
+        ap.error(f"--repeat must be in 1..10000, got {args.repeat}")
     capsule = icosphere(5, 4.0)
     x = icosphere(3, 1.0).nodes + np.array([0.0123, 2.95, 0.0071])
     on_s, on_c = previous(x, capsule.nodes)
@@ -59,12 +52,12 @@ def main() -> None:
                             distance="nodes")
     assert np.allclose(rep.on_squirmer, on_s, rtol=1e-14, atol=0)
     assert np.allclose(rep.on_capsule, on_c, rtol=1e-14, atol=0)
-    ref = best_of(lambda: previous(x, capsule.nodes), args.repeat)
+    ref = best_time(lambda: previous(x, capsule.nodes), args.repeat)
     print(f"capsule {capsule.n_nodes} nodes, squirmer {len(x)} nodes, gap 0.05")
     print(f"{'pairs':10s} {'ms':>8s} {'/ previous':>11s} {'pairs formed':>13s}")
     print(f"{'previous':10s} {1e3 * ref:8.2f} {1.0:11.2f}")
     for pairs in contact.PAIRS:
-        t = best_of(lambda: contact.repulsion(x, capsule, alpha1=ALPHA1, alpha2=ALPHA2,
+        t = best_time(lambda: contact.repulsion(x, capsule, alpha1=ALPHA1, alpha2=ALPHA2,
                                               cutoff=CUTOFF, distance="nodes", pairs=pairs),
                     args.repeat)
         n = len(contact.node_pairs(x, capsule.nodes, CUTOFF, pairs)[0])
