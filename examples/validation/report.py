@@ -490,6 +490,37 @@ def shear_d12_conv(root: Path) -> Table:
     return table
 
 
+#: D12(gammadot t) at Ca_shear = 0.6 (their Ca = 0.2) from the same sandbox, rounded to
+#: three digits: Eggleton & Popel (1998), immersed boundary (eggleton1998_ca_0.2.csv, its
+#: five points to gammadot t = 1.3), and Doddi & Bagchi (2008), front tracking
+#: (bagchi2008_ca_0.2.csv, interpolated linearly at those times and later ones).
+PUBLISHED_D12_T = {0.49: (0.221, 0.222), 0.692: (0.289, 0.294), 0.891: (0.344, 0.348),
+                   1.093: (0.389, 0.392), 1.293: (0.423, 0.424), 2.0: (None, 0.481),
+                   2.5: (None, 0.494), 3.0: (None, 0.497), 4.0: (None, 0.495),
+                   6.0: (None, 0.493), 8.0: (None, 0.497)}
+
+
+def shear_d12_transient(root: Path) -> Table:
+    """D12 against gammadot t at Ca_shear = 0.6 (the volume correction on, levels 4 and 5)
+    beside the published transients, to show where the two part."""
+    runs = {4: case_dir(root / "shear_d12", "mesh_level=4_volume_correction=true_Ca=0.6"),
+            5: case_dir(root / "shear_d12_conv", "Ca=0.6_mesh_level=5_volume_correction=true"
+                        "_tolerance=0.001_t_end=32")}
+    series = {L: timeseries(r) for L, r in runs.items()}
+    table = Table("shear_d12_transient", "D12(t) at Ca_shear = 0.6 against the published transients",
+                  ["gammadot t", "Eggleton & Popel 1998", "Doddi & Bagchi 2008",
+                   "level 4, corrected", "level 5, corrected"], [])
+    for L, ts in series.items():
+        if ts is None:
+            table.missing.append(f"level {L}")
+    if table.missing:
+        return table
+    for g, (ep, db) in PUBLISHED_D12_T.items():
+        ours = [f"{np.interp(g / 0.25, ts['t'], ts['D12']):.3f}" for ts in series.values()]
+        table.rows.append([f"{g:g}", _fmt(ep), _fmt(db)] + ours)
+    return table
+
+
 RADIUS_STATES = {"stall_43": "neutral stall, Ca 0.05, (4, 3), sphere law",
                  "stall_53": "puller stall, Ca 0.15, (5, 3), sphere law",
                  "pusher_43": "pusher sliding, Ca 0.175, (4, 3), node law"}
@@ -531,6 +562,7 @@ TABLES: list[Callable[[Path], Table]] = [
                     for L in (3, 4, 5) for what in ("onset", "rupture")]),
     shear_d12,
     shear_d12_conv,
+    shear_d12_transient,
     critical_table("ca0_32", "Ca_0 at levels (3, 2), theta = 30 deg", _levels("32")),
     critical_table("ca0_32_vc", "Ca_0 at levels (3, 2) with the volume correction",
                    _levels("32", "_vc", ", corrected")),

@@ -137,16 +137,16 @@ AUDIT=(
     force_elastic:0.15:0.3:repulsion.force_unit=elastic
     bending_ac:0.15:0.4:capsule.bending_length=capsule
     gauss:0.15:0.22:numerics.off_surface=gauss
-    pairs_all:0.15:0.3:repulsion.pairs=all
+    pairs_all:0.17:0.2:repulsion.pairs=all
     damage_nodes:0.16:0.24:capsule.damage_at=nodes
-    alpha1_half:0.15:0.21:repulsion.alpha1=500
-    alpha1_double:0.16:0.22:repulsion.alpha1=2000
-    bending_zero:0.13:0.2:capsule.bending=0
-    bending_half:0.15:0.2:capsule.bending=0.005
-    pairs_capsule:0.16:0.21:repulsion.pairs=capsule
-    pairs_both:0.16:0.21:repulsion.pairs=both
-    fit:0.16:0.21:capsule.bending_scheme=fit
-    volume_correction:0.16:0.21:numerics.volume_correction=true
+    alpha1_half:0.16:0.19:repulsion.alpha1=500
+    alpha1_double:0.17:0.2:repulsion.alpha1=2000
+    bending_zero:0.145:0.18:capsule.bending=0
+    bending_half:0.155:0.185:capsule.bending=0.005
+    pairs_capsule:0.17:0.2:repulsion.pairs=capsule
+    pairs_both:0.17:0.2:repulsion.pairs=both
+    fit:0.17:0.2:capsule.bending_scheme=fit
+    volume_correction:0.1725:0.1875:numerics.volume_correction=true
     # the radius of the near-singular treatment tripled: in a pressed contact the velocities
     # depend on it and converge only by about 9 edges (docs/validation.md 5, "The near-singular
     # radius")
