@@ -43,6 +43,8 @@
 #                          reference description changed alone from the paper preset, and the
 #                          onset of damage for the baseline and the leading choices; one choice:
 #                          audit_43_<choice> (names in AUDIT below; docs/validation.md 5)
+#   audit_53               (5, 3): the choice that moves Ca_0 most at (4, 3), the bending
+#                          length, over the first contacts (Ca 0.21 and 0.25 to t = 20)
 #
 # Every campaign but "bending" uses capsule.bending_scheme = "cotangent" (the default, with
 # which they were measured; the critical searches set it explicitly); "bending" compares it
@@ -220,6 +222,7 @@ for campaign in "$@"; do
         shear_d12) sweep "$HERE/shear_d12.toml" shear_d12 ;;
         shear_d12_conv) sweep "$HERE/shear_d12_conv.toml" shear_d12_conv ;;
         audit_43) audit all ;;
+        audit_53) sweep "$HERE/audit_53.toml" audit_53 ;;
         audit_43_*) audit "${campaign#audit_43_}" ;;
         # a later --set wins: the fit scheme instead of the campaigns' cotangent
         ca0_32_fit) critical ca0_32_fit_beta-3 "$EXAMPLES/08_critical.toml" 0.13 0.21 0.01 \
