@@ -401,10 +401,24 @@ def _bracket(folder: Path) -> tuple[str, dict]:
     return row[0], hi
 
 
+def _onset_of_runs(folder: Path) -> str:
+    """The onset of damage as far as a rupture search's own runs bracket it: above its
+    highest undamaged value below the lowest damaged (or ruptured) one, at most that."""
+    doc = io.read_json_if_present(folder / io.CRITICAL_FILE)
+    runs = doc.get("runs", []) if isinstance(doc, dict) else []
+    hit = [r["capsule.Ca"] for r in runs if r.get("state") in ("damaged", "ruptured")]
+    if not hit:
+        return "-"
+    high = min(hit)
+    below = [r["capsule.Ca"] for r in runs if r.get("state") == "undamaged" and r["capsule.Ca"] < high]
+    where = f"({max(below):.4g}, {high:.4g}]" if below else f"<= {high:.4g}"
+    return f"{where} (its runs)"
+
+
 def audit_43(root: Path) -> Table:
     """The pusher's Ca_0 at (4, 3) with each open choice changed alone (campaign audit_43):
     the bracket, the rupture time and smallest clearance of the lowest rupture, and the onset
-    bracket where it was searched."""
+    bracket where it was searched (else as far as the search's own runs bracket it)."""
     table = Table("audit_43", "The open choices: the pusher's Ca_0 at levels (4, 3)",
                   ["choice", "changed from the paper preset", "Ca_0", "t_rupture at the high end",
                    "smallest clearance there", "onset of damage"], [])
@@ -417,7 +431,7 @@ def audit_43(root: Path) -> Table:
             table.missing.append(name)
             continue
         onset = root / f"audit_43_onset_{name}"
-        onset_shown = _bracket(onset)[0] if onset.is_dir() else "-"
+        onset_shown = _bracket(onset)[0] if onset.is_dir() else _onset_of_runs(folder)
         table.rows.append([name, f"`{sets}`" if sets else "(none)", shown,
                            _fmt(hi.get("t_rupture")), _fmt(hi.get("min_surface_gap"), ".3f"),
                            onset_shown])
@@ -429,8 +443,10 @@ def audit_43(root: Path) -> Table:
 #: sandbox of D. Huet (tests/lagrangian_caps/data/nh_shear_3d/bagchi_ca*.csv, the last
 #: point), at their Ca = mu gammadot a / E_s with E_s = 3 G_s, so Ca_shear = 3 Ca.
 PUBLISHED_D12 = {0.0375: 0.083, 0.075: 0.163, 0.15: 0.279, 0.3: 0.392, 0.6: 0.496}
-#: The time of the comparison: gammadot t = 8 (shear_rate 0.25 in the campaigns).
-SHEAR_T = 32.0
+#: The shear rate of the campaigns (``shear_rate``, 1 / time unit) and the time of the
+#: comparison, gammadot t = 8.
+SHEAR_RATE = 0.25
+SHEAR_T = 8.0 / SHEAR_RATE
 
 
 def _d12_at(run: Path, t: float) -> tuple[float, float] | None:
@@ -516,7 +532,7 @@ def shear_d12_transient(root: Path) -> Table:
     if table.missing:
         return table
     for g, (ep, db) in PUBLISHED_D12_T.items():
-        ours = [f"{np.interp(g / 0.25, ts['t'], ts['D12']):.3f}" for ts in series.values()]
+        ours = [f"{np.interp(g / SHEAR_RATE, ts['t'], ts['D12']):.3f}" for ts in series.values()]
         table.rows.append([f"{g:g}", _fmt(ep), _fmt(db)] + ours)
     return table
 
@@ -586,6 +602,7 @@ TABLES: list[Callable[[Path], Table]] = [
     sphere_stall,
     radius,
     audit_43,
+    sweep_table("audit_53", "The bending length at levels (5, 3): the first contacts"),
     sweep_table("bending", "Bending schemes and modulus at levels (4, 3)"),
     critical_table("ca0_32_fit", "Ca_0 of the pusher at levels (3, 2) with the fit bending scheme",
                    [("beta = -3, fit", "ca0_32_fit_beta-3")]),
