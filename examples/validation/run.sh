@@ -44,7 +44,7 @@
 #                          onset of damage for the baseline and the leading choices; one choice:
 #                          audit_43_<choice> (names in AUDIT below; docs/validation.md 5)
 #   audit_53               (5, 3): the choice that moves Ca_0 most at (4, 3), the bending
-#                          length, over the first contacts (Ca 0.21 and 0.25 to t = 20)
+#                          length, over the first contacts (Ca 0.21 and 0.25 to t = 8)
 #
 # Every campaign but "bending" uses capsule.bending_scheme = "cotangent" (the default, with
 # which they were measured; the critical searches set it explicitly); "bending" compares it
