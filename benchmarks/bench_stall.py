@@ -13,6 +13,20 @@ and the repulsion at the window's end.
 
     python benchmarks/bench_stall.py [--levels 4,3] [--beta 0] [--ca 0.05]
         [--t-start 6] [--window 1] [--pairs nodes:adaptive,sphere:adaptive,sphere:rkc]
+
+With ``--from RUN_DIR`` every integrator starts from that run's checkpoint state
+instead, with the run's own configuration (its law, levels and precision; only
+``run.integrator`` changes), and steps ``--window`` from there, all in one process:
+
+    python benchmarks/bench_stall.py --from RUN_DIR [--window 0.5]
+        [--integrators adaptive,rkc,stiff] [--reference-tolerance 1e-5]
+
+Printed per integrator: right-hand sides per unit time, the mean step, the
+rejected steps, wall seconds per unit time and their ratio to ``adaptive`` (the
+reference: the first of ``--integrators``), and the largest difference of the
+capsule's nodes (over ``a_c``) and of the squirmer's centre (``a_s``) from the
+reference's at the window's end; with ``--reference-tolerance``, also from an
+adaptive run at that tighter tolerance (run first, not timed against).
 """
 
 from __future__ import annotations
@@ -24,7 +38,9 @@ import time
 
 import numpy as np
 
-from capswim import stepper
+from pathlib import Path
+
+from capswim import checkpoints, io, stepper
 from capswim.config import load_config
 from capswim.integrators import make_integrator
 
@@ -41,15 +57,71 @@ def advance(problem, config, state, rates, t1: float) -> dict:
     method = make_integrator(config.run)
     carry = method.init(problem, state, rates)
     every = config.run.output_interval
-    rhs = steps = 0
+    rhs = steps = rejected = 0
     t0 = time.perf_counter()
     while state.t < t1 - 1e-9:
         target = min((np.floor(state.t / every + 1e-6) + 1) * every, t1)
         state, rates, carry, rec = method.step(problem, state, rates, carry, t_target=target,
                                                t_end=t1)
-        rhs, steps = rhs + rec.rhs, steps + 1
-    return {"state": state, "rates": rates, "rhs": rhs, "steps": steps,
+        rhs, steps, rejected = rhs + rec.rhs, steps + 1, rejected + rec.rejected
+    return {"state": state, "rates": rates, "rhs": rhs, "steps": steps, "rejected": rejected,
             "wall": time.perf_counter() - t0}
+
+
+def with_run(config, **changes):
+    """``config`` with ``[run]`` keys changed."""
+    return dataclasses.replace(config, run=dataclasses.replace(config.run, **changes))
+
+
+def from_run(run_dir: Path, window: float, integrators: list[str],
+             reference_tolerance: float | None) -> int:
+    """``--from``: every integrator from the run's checkpoint state, one process (docstring)."""
+    config = load_config(run_dir / io.CONFIG_FILE)
+    problem = stepper.make_problem(config)
+    cp = checkpoints.read_checkpoint(run_dir / io.CHECKPOINT_FILE)
+    s0 = dataclasses.replace(problem.initial_state(), **cp.fields)
+    t0 = time.perf_counter()
+    r0 = problem.rates(s0)
+    one = time.perf_counter() - t0
+    t1 = s0.t + window
+    a_c, a_s = config.capsule.radius, config.squirmer.radius
+    print(f"# {run_dir}: levels ({config.capsule.mesh_level}, {config.squirmer.mesh_level}), "
+          f"law {config.repulsion.distance}, precision {config.numerics.precision}, "
+          f"tolerance {config.run.tolerance:g}, window t = {s0.t:.4g} to {t1:.4g}; "
+          f"one right-hand side {one:.2f} s", flush=True)
+    ref = None
+    if reference_tolerance is not None:
+        ref = advance(problem, with_run(config, integrator="adaptive",
+                                        tolerance=reference_tolerance), s0, r0, t1)
+        print(f"# reference: adaptive at tolerance {reference_tolerance:g}, {ref['rhs']} "
+              f"right-hand sides, {ref['steps']} steps, {ref['rejected']} rejected, "
+              f"{ref['wall']:.0f} s", flush=True)
+    rows, base = [], None
+    for name in integrators:
+        out = advance(problem, with_run(config, integrator=name), s0, r0, t1)
+        base = out if base is None else base
+        rows.append((name, out))
+        print(f"# {name}: {out['rhs']} right-hand sides, {out['steps']} steps, "
+              f"{out['rejected']} rejected, {out['wall']:.0f} s", flush=True)
+
+    def apart(a, b):
+        return (np.abs(a["state"].capsule_nodes - b["state"].capsule_nodes).max() / a_c,
+                np.abs(a["state"].squirmer_center - b["state"].squirmer_center).max() / a_s)
+
+    print("| integrator | rhs per unit t | mean step | rejected | wall s per unit t "
+          f"| wall / {integrators[0]} | nodes vs {integrators[0]} / a_c | centre vs "
+          f"{integrators[0]} / a_s" + (" | nodes vs tight / a_c | centre vs tight / a_s |"
+                                        if ref is not None else " |"))
+    print("|---|---|---|---|---|---|---|---|" + ("---|---|" if ref is not None else ""))
+    for name, out in rows:
+        dn, dc = apart(out, base)
+        cells = [name, f"{out['rhs'] / window:.0f}", f"{window / out['steps']:.3g}",
+                 f"{out['rejected']}", f"{out['wall'] / window:.1f}",
+                 f"{out['wall'] / base['wall']:.3f}", f"{dn:.2e}", f"{dc:.2e}"]
+        if ref is not None:
+            cells += [f"{v:.2e}" for v in apart(out, ref)]
+        print("| " + " | ".join(cells) + " |", flush=True)
+    return 0
 
 
 def main(argv=None) -> int:
@@ -60,7 +132,23 @@ def main(argv=None) -> int:
     ap.add_argument("--t-start", type=float, default=6.0)
     ap.add_argument("--window", type=float, default=1.0)
     ap.add_argument("--pairs", default="nodes:adaptive,sphere:adaptive,sphere:rkc")
+    ap.add_argument("--from", dest="run_dir", type=Path, default=None,
+                    help="start every integrator from this run's checkpoint (its configuration)")
+    ap.add_argument("--integrators", default="adaptive,rkc,stiff",
+                    help="with --from: the integrators, the first the reference")
+    ap.add_argument("--reference-tolerance", type=float, default=None,
+                    help="with --from: also an adaptive run at this tighter tolerance")
     args = ap.parse_args(argv)
+    if args.run_dir is not None:
+        names = args.integrators.split(",")
+        if not (args.run_dir / io.CHECKPOINT_FILE).is_file():
+            ap.error(f"--from {args.run_dir}: no {io.CHECKPOINT_FILE} there")
+        try:
+            for name in names:
+                load_config(args.run_dir / io.CONFIG_FILE, overrides=[f"run.integrator={name}"])
+        except ValueError as exc:
+            ap.error(f"--integrators: {exc}")
+        return from_run(args.run_dir, args.window, names, args.reference_tolerance)
     try:
         levels = tuple(int(v) for v in args.levels.split(","))
         pairs = [tuple(p.split(":")) for p in args.pairs.split(",")]
