@@ -19,7 +19,7 @@ instead, with the run's own configuration (its law, levels and precision; only
 ``run.integrator`` changes), and steps ``--window`` from there, all in one process:
 
     python benchmarks/bench_stall.py --from RUN_DIR [--window 0.5]
-        [--integrators adaptive,rkc,stiff] [--reference-tolerance 1e-5]
+        [--integrators adaptive,rkc] [--reference-tolerance 1e-5]
 
 Printed per integrator: right-hand sides per unit time, the mean step, the
 rejected steps, wall seconds per unit time and their ratio to ``adaptive`` (the
@@ -134,7 +134,7 @@ def main(argv=None) -> int:
     ap.add_argument("--pairs", default="nodes:adaptive,sphere:adaptive,sphere:rkc")
     ap.add_argument("--from", dest="run_dir", type=Path, default=None,
                     help="start every integrator from this run's checkpoint (its configuration)")
-    ap.add_argument("--integrators", default="adaptive,rkc,stiff",
+    ap.add_argument("--integrators", default="adaptive,rkc",
                     help="with --from: the integrators, the first the reference")
     ap.add_argument("--reference-tolerance", type=float, default=None,
                     help="with --from: also an adaptive run at this tighter tolerance")
