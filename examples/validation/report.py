@@ -395,10 +395,14 @@ def _bracket(folder: Path) -> tuple[str, dict]:
     if row is None:
         return "not run", {}
     doc = io.read_json_if_present(folder / io.CRITICAL_FILE)
-    hi = {}
     if isinstance(doc, dict) and doc.get("bracket"):
-        hi = _summary(folder / io.RUNS_DIR / f"Ca={doc['bracket'][1]!r}")
-    return row[0], hi
+        return row[0], _summary(folder / io.RUNS_DIR / f"Ca={doc['bracket'][1]!r}")
+    ruptured = {}                                          # single runs: the lowest rupture
+    for path in (folder / io.RUNS_DIR).glob("Ca=*"):
+        s = _summary(path)
+        if s.get("status") == "completed" and s.get("state") == "ruptured":
+            ruptured[float(path.name.split("=", 1)[1])] = s
+    return row[0], ruptured[min(ruptured)] if ruptured else {}
 
 
 def _onset_of_runs(folder: Path) -> str:
