@@ -18,6 +18,8 @@ HERE = Path(__file__).resolve().parent.parent / "examples" / "validation"
 
 
 def _script(name: str):
+    if str(HERE) not in sys.path:           # the scripts import each other, as when run
+        sys.path.insert(0, str(HERE))
     spec = importlib.util.spec_from_file_location(name, HERE / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)

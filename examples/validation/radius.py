@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io as _io
 import sys
 import time
 from pathlib import Path
@@ -33,6 +34,16 @@ def state_of(run_dir: Path, problem) -> stepper.State:
     """The state of the run directory's checkpoint."""
     cp = checkpoints.read_checkpoint(run_dir / io.CHECKPOINT_FILE)
     return dataclasses.replace(problem.initial_state(), **cp.fields)
+
+
+def write_rows(out: Path, rows: list[dict]) -> None:
+    """The rows as CSV at ``out``, written atomically (its folder made)."""
+    text = _io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    io.atomic_write_text(out, text.getvalue())
 
 
 def rates_at(problem, state, radius: float):
@@ -66,13 +77,7 @@ def main(argv: list[str]) -> int:
             "dU": float(np.linalg.norm(U - U_ref)), "wall_s": wall})
         print({k: (round(v, 6) if isinstance(v, float) else v) for k, v in rows[-1].items()},
               flush=True)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    with tmp.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    tmp.replace(out)
+    write_rows(out, rows)
     return 0
 
 

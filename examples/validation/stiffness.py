@@ -32,19 +32,14 @@ from pathlib import Path
 
 import numpy as np
 
-from capswim import checkpoints, io, stepper
+from capswim import io, stepper
 from capswim.config import load_config
+from radius import state_of, write_rows   # this folder's: the same checkpoint, the same CSV
 
 EPS = 1e-5
 #: The real-axis stability limit of Bogacki-Shampine 3(2): |h lambda| <= 2.51.
 BS3_LIMIT = 2.51
 POWER_ITERATIONS = 30
-
-
-def state_of(run_dir: Path, problem) -> stepper.State:
-    """The state of the run directory's checkpoint."""
-    cp = checkpoints.read_checkpoint(run_dir / io.CHECKPOINT_FILE)
-    return dataclasses.replace(problem.initial_state(), **cp.fields)
 
 
 def moved(state: stepper.State, node: int | None, delta: np.ndarray) -> stepper.State:
@@ -130,8 +125,8 @@ def main(argv: list[str]) -> int:
         rows.append({"levels": label, "t": at.t, "block": what,
                      "node": "" if node is None else int(node),
                      "gap": "" if node is None else float(gap[node]),
-                     "re": lam.real, "im": lam.imag, "abs": abs(lam),
-                     "change": change, "bs3_step": BS3_LIMIT / abs(lam), "run_step": step})
+                     "re": float(lam.real), "im": float(lam.imag), "abs": float(abs(lam)),
+                     "change": change, "bs3_step": float(BS3_LIMIT / abs(lam)), "run_step": step})
         print({k: (round(v, 6) if isinstance(v, float) else v) for k, v in rows[-1].items()},
               flush=True)
 
@@ -144,13 +139,7 @@ def main(argv: list[str]) -> int:
     if initial:
         start = problem.initial_state()
         row("whole", None, *whole(problem, start), at=start)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    with tmp.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-    tmp.replace(out)
+    write_rows(out, rows)
     return 0
 
 
