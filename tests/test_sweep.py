@@ -732,7 +732,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
                                        "bending.toml", "tolerance.toml", "stall_fixed.toml",
                                        "step_53.toml", "contact_43.toml", "contact_53.toml",
                                        "sphere_43.toml", "sphere_stall.toml", "sphere_53.toml",
-                                       "shear_d12.toml", "shear_d12_conv.toml"}
+                                       "shear_d12.toml", "shear_d12_conv.toml", "audit_53.toml"}
     for path in files:
         assert f'"$HERE/{path.name}"' in script, path.name
         plan = studies.load_sweep(path)
@@ -744,7 +744,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
             assert levels == ({3, 4} if path.name == "shear_d12.toml" else {4, 5}), path.name
             continue
         levels = {(c.config.capsule.mesh_level, c.config.squirmer.mesh_level) for c in plan.cases}
-        at_53 = path.name in ("step_53.toml", "contact_53.toml", "sphere_53.toml")
+        at_53 = path.name in ("step_53.toml", "contact_53.toml", "sphere_53.toml", "audit_53.toml")
         assert levels == ({(5, 3)} if at_53 else {(4, 3)}), path.name
         laws = {c.config.repulsion.distance for c in plan.cases}
         assert laws == {"sphere"} if path.name.startswith("sphere_") else laws >= {"nodes"}
@@ -757,6 +757,11 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     stall = studies.load_sweep(folder / "stall_fixed.toml").cases      # campaign ca0_43's 0.05 run
     assert {c.config.run.integrator for c in stall} == {"adaptive", "midpoint"}
     assert {(c.config.capsule.Ca, c.config.squirmer.beta, c.config.run.dt) for c in stall} == {(0.05, 0.0, 5e-4)}
+    audit = studies.load_sweep(folder / "audit_53.toml").cases   # the runs of capswim critical
+    assert {(c.config.run.integrator, c.config.run.output_interval, c.config.run.stop_on_rupture,
+             c.config.numerics.precision) for c in audit} == {("adaptive", 0.2, True, "mixed")}
+    assert {(c.config.capsule.bending_length, c.config.capsule.Ca) for c in audit} == {
+        (b, ca) for b in ("squirmer", "capsule") for ca in (0.21, 0.25)}
     paper = studies.load_sweep(folder / "step_53.toml").cases         # as campaign ca0_53: mixed
     assert {c.config.run.integrator for c in paper} == {"adaptive", "midpoint"}
     assert {(c.config.capsule.Ca, c.config.squirmer.beta, c.config.run.dt,
@@ -771,8 +776,8 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 27 and report.stdout.count("\nno data: ") == 25
-    assert report.stdout.count("<!-- report: ") == report.stdout.count("<!-- /report -->") == 25
+    assert report.stdout.count("### ") == 29 and report.stdout.count("\nno data: ") == 27
+    assert report.stdout.count("<!-- report: ") == report.stdout.count("<!-- /report -->") == 27
     assert "no data: kind=none_Ca=0.07_amplitude=30_t_on=15_omega=1; kind=static_" in report.stdout
     assert report.stdout.endswith("### Runs in progress\n\nnone\n\n")
     # OUT that is a file: exit 2 and one line
