@@ -35,10 +35,9 @@ import argparse
 import dataclasses
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
-
-from pathlib import Path
 
 from capswim import checkpoints, io, stepper
 from capswim.config import load_config
@@ -139,6 +138,10 @@ def main(argv=None) -> int:
     ap.add_argument("--reference-tolerance", type=float, default=None,
                     help="with --from: also an adaptive run at this tighter tolerance")
     args = ap.parse_args(argv)
+    if not (np.isfinite(args.window) and args.window > 0):
+        ap.error(f"--window must be a positive number of time units, got {args.window!r}")
+    if args.reference_tolerance is not None and not 0 < args.reference_tolerance < 1:
+        ap.error(f"--reference-tolerance must be in (0, 1), got {args.reference_tolerance!r}")
     if args.run_dir is not None:
         names = args.integrators.split(",")
         if not (args.run_dir / io.CHECKPOINT_FILE).is_file():
