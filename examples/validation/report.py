@@ -325,19 +325,22 @@ def outcome(s: dict) -> str:
     return f"{_fmt(s.get('state'))} to t = {_fmt(s.get('t_end'))}{stop}"
 
 
-def sphere_43(root: Path) -> Table:
-    """The sphere law's first contacts at (4, 3): per case its outcome and ``min_gap`` (with
-    this law the smallest distance of a capsule node to the sphere, a_s)."""
-    table = Table("sphere_43", "The sphere law's first contacts at levels (4, 3)",
-                  ["swimmer, Ca", "(4, 3), sphere", "clearance (sphere)"], [])
-    for case in sweep_cases("sphere_43"):
-        label = f"{SWIMMER[case.config.squirmer.beta]}, {case.config.capsule.Ca:g}"
-        s = _summary(case_dir(root / "sphere_43", case.name))
-        if s:
-            table.rows.append([label, outcome(s), _fmt(s.get("min_gap"), ".3f")])
-        else:
-            table.missing.append(label)
-    return table
+def sphere_contacts(name: str, levels: str):
+    """The table builder of a campaign of the sphere law's first contacts at ``levels``
+    ("(4, 3)"): per case its outcome and ``min_gap`` (with this law the smallest distance of a
+    capsule node to the sphere, a_s)."""
+    def build(root: Path) -> Table:
+        table = Table(name, f"The sphere law's first contacts at levels {levels}",
+                      ["swimmer, Ca", f"{levels}, sphere", "clearance (sphere)"], [])
+        for case in sweep_cases(name):
+            label = f"{SWIMMER[case.config.squirmer.beta]}, {case.config.capsule.Ca:g}"
+            s = _summary(case_dir(root / name, case.name))
+            if s:
+                table.rows.append([label, outcome(s), _fmt(s.get("min_gap"), ".3f")])
+            else:
+                table.missing.append(label)
+        return table
+    return build
 
 
 def _deviations(run: np.ndarray, ref: np.ndarray, radius: float) -> tuple[float, float, float]:
@@ -599,8 +602,9 @@ TABLES: list[Callable[[Path], Table]] = [
     sweep_table("tolerance", "The adaptive tolerance 1e-2 at levels (4, 3)"),
     sweep_table("contact_43", "The squirmer's clearance at levels (4, 3)", clearance=True),
     sweep_table("contact_53", "The contact model at levels (5, 3)", clearance=True),
-    sphere_43,
+    sphere_contacts("sphere_43", "(4, 3)"),
     sweep_table("sphere_53", "The sphere law at levels (5, 3)", clearance=True),
+    sphere_contacts("sphere_53_contacts", "(5, 3)"),
     critical_table("ca0_43_sphere", "The pusher's Ca_0 with the sphere law at levels (4, 3)",
                    [("beta = -3, sphere", "ca0_43_sphere_beta-3")]),
     sphere_stall,

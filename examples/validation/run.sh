@@ -22,6 +22,8 @@
 #   sphere_stall           (4, 3): the neutral stall (Ca = 0.05) with the sphere law by integrator,
 #                          against the fixed reference step
 #   sphere_53              (5, 3): the puller at Ca = 0.15 with the sphere law (hours a run)
+#   sphere_53_contacts     (5, 3): the sphere law's first contacts, neutral (Ca 0.1-0.4) and
+#                          puller (0.1, 0.2)
 #   sensitivity_fixed      (4, 3): the fixed reference step and half of it (the costly part)
 #   fields                 (4, 3): static field on a pusher at Ca = 0.07, rotating fields
 #   bending                (4, 3): the bending schemes (fit, cotangent) on a pusher and a
@@ -210,6 +212,7 @@ for campaign in "$@"; do
         sphere_43) sweep "$HERE/sphere_43.toml" sphere_43 ;;
         sphere_stall) sweep "$HERE/sphere_stall.toml" sphere_stall ;;
         sphere_53) sweep "$HERE/sphere_53.toml" sphere_53 ;;
+        sphere_53_contacts) sweep "$HERE/sphere_53_contacts.toml" sphere_53_contacts ;;
         # bracket: the surface distance's (0.18, 0.185] widened (the search checks both ends)
         ca0_43_sphere) ca0 43_sphere 0.005 "-3:0.15:0.22" --preset paper \
                            --set capsule.mesh_level=4 --set repulsion.distance=sphere ;;
