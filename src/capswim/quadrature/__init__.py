@@ -41,17 +41,18 @@ module is their facade: the names other modules use are imported from here.
 
 from .layer import single_layer
 from .matrix import single_layer_matrix
-from .near_singular import target_correction, target_correction_direct
+from .near_singular import blend_weights, target_correction, target_correction_direct
 from .neighbours import SelfPlan, near_pairs, self_plan
 from .rules import GAUSS7_BARY, GAUSS7_WEIGHTS, corner_shares, nodal_weights
-from .settings import (MAX_SUBDIVISION_RANGE, OFF_SURFACE_RULES, SINGULAR_POINTS_RANGE,
-                       QuadratureSettings)
+from .settings import (MAX_SUBDIVISION_RANGE, NEAR_SINGULAR_BLEND_RANGE, OFF_SURFACE_RULES,
+                       SINGULAR_POINTS_RANGE, QuadratureSettings)
 from .singular import self_correction
 
 __all__ = [
     "QuadratureSettings",
     "SINGULAR_POINTS_RANGE",
     "MAX_SUBDIVISION_RANGE",
+    "NEAR_SINGULAR_BLEND_RANGE",
     "OFF_SURFACE_RULES",
     "SelfPlan",
     "self_plan",
@@ -60,6 +61,7 @@ __all__ = [
     "self_correction",
     "target_correction",
     "target_correction_direct",
+    "blend_weights",
     "near_pairs",
     "single_layer",
     "single_layer_matrix",

@@ -82,7 +82,8 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
     reference : Mesh, optional
         The same surface (same faces) in the geometry that sizes the near
         field: the on-surface lists are built from it and the near-singular
-        radius is ``near_singular_radius`` times its mean edge. Pass a
+        radius (and the radius ``near_singular_blend`` blends across) is
+        ``near_singular_radius`` times its mean edge. Pass a
         deforming body's reference mesh (the lists are then Lagrangian and
         the radii do not follow the deformation); default ``mesh`` itself.
     clock : capswim.timing.Clock, optional
@@ -126,7 +127,9 @@ def single_layer(mesh: Mesh, density, targets=None, *, mu: float = 1.0,
         u = (stokeslet_sum(mesh.nodes, forces, targets, mu=mu, precision=precision)
              if far_field is None else far_field(mesh.nodes, forces, targets, mu=mu))
     with _part(clock, "corrections"):
+        radius = settings.near_singular_radius * sized.mean_edge_length
         if pairs is None:
-            pairs = near_pairs(mesh, targets, settings.near_singular_radius * sized.mean_edge_length)
-        corr = target_correction(mesh, density, shares, targets, settings, pairs)
+            pairs = near_pairs(mesh, targets, radius)
+        # the blend's radius is the list's (docs/model.md section 4.6)
+        corr = target_correction(mesh, density, shares, targets, settings, pairs, radius=radius)
     return u + corr / (8.0 * np.pi * mu)

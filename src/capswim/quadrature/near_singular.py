@@ -5,7 +5,9 @@ For a target within ``near_singular_radius`` mean edges of a triangle
 until each piece is smaller than ``subdivision_ratio`` times its distance to
 the target, then the 7-point rule on each piece (``"gauss"``: the 7-point
 rule on the triangle itself); minus the point forces the triangle gave the
-far field. :func:`target_correction` and its simple twin
+far field; with ``near_singular_blend > 0`` that whole difference times the
+face's weight (:func:`blend_weights`), which falls smoothly to 0 at the
+radius. :func:`target_correction` and its simple twin
 :func:`target_correction_direct` agree to rounding. Velocities times ``8 pi mu``.
 """
 
@@ -20,7 +22,7 @@ from .neighbours import near_pairs
 from .rules import _FASTMATH, _NQ, GAUSS7_BARY, GAUSS7_WEIGHTS, _jf_safe
 from .settings import QuadratureSettings
 
-__all__ = ["target_correction", "target_correction_direct"]
+__all__ = ["target_correction", "target_correction_direct", "blend_weights"]
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
@@ -274,35 +276,115 @@ def _target_correction_simple(targets, nodes, faces, f, shares, ptr, near_faces,
     return out
 
 
+def blend_weights(distance, radius: float, blend: float) -> np.ndarray:
+    """The weight of each listed face's correction (docs/model.md section 4.6).
+
+    ``distance (P,)``: each pair's target-to-centroid distance ``d``;
+    ``radius``: the lists' radius ``R`` (length units); ``blend``: ``b`` in
+    ``[0, 1)``. With ``b = 0`` every weight is 1 (every listed face fully
+    corrected: the reference rule); with ``b > 0`` the C1 smoothstep
+
+        w = 1 for d <= R (1 - b),   w = 0 for d >= R,
+        w = s^2 (3 - 2 s),  s = (R - d) / (b R)  between them,
+
+    so that a face's correction has faded out when it leaves the list.
+    Returns ``(P,)`` float64.
+    """
+    d = np.asarray(distance, dtype=np.float64)
+    if blend == 0:
+        return np.ones_like(d)
+    s = np.clip((radius - d) / (blend * radius), 0.0, 1.0)
+    return s * s * (3.0 - 2.0 * s)
+
+
+def _pair_weights(mesh: Mesh, targets: np.ndarray, pairs, radius: float,
+                  blend: float) -> np.ndarray:
+    """``(P,)`` :func:`blend_weights` of the CSR ``pairs``, by the distance from
+    each target to its listed faces' centroids (those :func:`near_pairs` compares)."""
+    ptr, near = pairs
+    owner = np.repeat(np.arange(len(targets)), np.diff(ptr))
+    d = np.linalg.norm(targets[owner] - mesh.face_centroids[near], axis=1)
+    return blend_weights(d, radius, blend)
+
+
+def _sub_lists(pairs, keep: np.ndarray):
+    """The CSR lists of the pairs where ``keep (P,)`` holds (order kept)."""
+    ptr, near = pairs
+    k = len(ptr) - 1
+    owner = np.repeat(np.arange(k), np.diff(ptr))
+    sub = np.zeros(k + 1, dtype=np.int64)
+    np.cumsum(np.bincount(owner[keep], minlength=k), out=sub[1:])
+    return sub, near[keep]
+
+
+def _band_sources(mesh: Mesh, density: np.ndarray, shares: np.ndarray, faces: np.ndarray,
+                  weights: np.ndarray):
+    """The band's pairs as faces of their own: ``faces (P,)`` of ``mesh``, each copied
+    with its three corners, the copy's density times the pair's weight ``weights (P,)``.
+
+    The correction is linear in the density, so a copy's whole correction (its
+    integral and its shares' point forces) is the weight times the face's.
+    Returns ``nodes (3P, 3)``, ``faces (P, 3)``, ``density (3P, 3)``, ``shares (P, 3)``.
+    """
+    corners = mesh.faces[faces]
+    p = len(faces)
+    nodes = mesh.nodes[corners].reshape(3 * p, 3)
+    dens = (density[corners] * weights[:, None, None]).reshape(3 * p, 3)
+    return nodes, np.arange(3 * p, dtype=np.int64).reshape(p, 3), dens, shares[faces]
+
+
+def _blended(kernel, mesh: Mesh, density, shares, targets, settings, pairs, radius):
+    """``kernel(nodes, faces, density, shares, ptr, near)`` summed over the lists with
+    each face's correction weighted (:func:`blend_weights`): the faces of weight 1
+    as they stand (at ``near_singular_blend = 0`` all of them: the reference rule,
+    bit for bit), those of weight in (0, 1) as weighted copies (:func:`_band_sources`),
+    those of weight 0 not at all."""
+    if radius is None:
+        radius = settings.near_singular_radius * mesh.mean_edge_length
+    if pairs is None:
+        pairs = near_pairs(mesh, targets, radius)
+    blend = float(settings.near_singular_blend)
+    if blend == 0:
+        return kernel(mesh.nodes, mesh.faces, density, shares, *pairs)
+    w = _pair_weights(mesh, targets, pairs, float(radius), blend)
+    band = (w > 0) & (w < 1)
+    out = kernel(mesh.nodes, mesh.faces, density, shares, *_sub_lists(pairs, w == 1))
+    ptr, near = _sub_lists(pairs, band)
+    nodes, faces, dens, sh = _band_sources(mesh, density, shares, near, w[band])
+    return out + kernel(nodes, faces, dens, sh, ptr, np.arange(len(near), dtype=np.int64))
+
 
 def target_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, targets: np.ndarray,
-                      settings: QuadratureSettings, pairs=None) -> np.ndarray:
+                      settings: QuadratureSettings, pairs=None, *,
+                      radius: float | None = None) -> np.ndarray:
     """Near-singular correction at off-surface ``targets (K, 3)``, times ``8 pi mu``.
 
-    ``pairs`` (optional): the lists of :func:`near_pairs`. Equals
+    ``pairs`` (optional): the lists of :func:`near_pairs`, built at ``radius``
+    (length units; default ``settings.near_singular_radius`` times the mean
+    edge of ``mesh``), the radius ``R`` across which ``settings.near_singular_blend``
+    blends each face's correction out (:func:`blend_weights`). Equals
     :func:`target_correction_direct` to rounding.
     """
-    if pairs is None:
-        pairs = near_pairs(mesh, targets, settings.near_singular_radius * mesh.mean_edge_length)
-    ptr, near = pairs
-    if len(near) == 0:
-        return np.zeros((len(targets), 3))
-    counts = np.diff(ptr)
-    active = np.flatnonzero(counts)
-    return _target_correction_kernel(
-        targets, mesh.nodes, mesh.faces, density, shares, ptr, near, GAUSS7_BARY, GAUSS7_WEIGHTS,
-        float(settings.subdivision_ratio), settings.off_surface_depth, active,
-        3 * int(counts.max()), 8 * numba.get_num_threads())
+    def kernel(nodes, faces, f, sh, ptr, near):
+        if len(near) == 0:
+            return np.zeros((len(targets), 3))
+        counts = np.diff(ptr)
+        return _target_correction_kernel(
+            targets, nodes, faces, f, sh, ptr, near, GAUSS7_BARY, GAUSS7_WEIGHTS,
+            float(settings.subdivision_ratio), settings.off_surface_depth,
+            np.flatnonzero(counts), 3 * int(counts.max()), 8 * numba.get_num_threads())
+
+    return _blended(kernel, mesh, density, shares, targets, settings, pairs, radius)
 
 
 def target_correction_direct(mesh: Mesh, density: np.ndarray, shares: np.ndarray,
                              targets: np.ndarray, settings: QuadratureSettings,
-                             pairs=None) -> np.ndarray:
+                             pairs=None, *, radius: float | None = None) -> np.ndarray:
     """Simple twin of :func:`target_correction` (same signature and result):
     every listed face by adaptive subdivision, one thread."""
-    if pairs is None:
-        pairs = near_pairs(mesh, targets, settings.near_singular_radius * mesh.mean_edge_length)
-    ptr, near = pairs
-    return _target_correction_simple(targets, mesh.nodes, mesh.faces, density, shares, ptr, near,
-                                     GAUSS7_BARY, GAUSS7_WEIGHTS, float(settings.subdivision_ratio),
-                                     settings.off_surface_depth)
+    def kernel(nodes, faces, f, sh, ptr, near):
+        return _target_correction_simple(targets, nodes, faces, f, sh, ptr, near, GAUSS7_BARY,
+                                         GAUSS7_WEIGHTS, float(settings.subdivision_ratio),
+                                         settings.off_surface_depth)
+
+    return _blended(kernel, mesh, density, shares, targets, settings, pairs, radius)

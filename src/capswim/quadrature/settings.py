@@ -2,7 +2,7 @@
 
 :class:`QuadratureSettings` holds its own defaults and the ranges it allows
 (:data:`SINGULAR_POINTS_RANGE`, :data:`MAX_SUBDIVISION_RANGE`,
-:data:`OFF_SURFACE_RULES`), which the configuration takes from here. Radii are
+:data:`NEAR_SINGULAR_BLEND_RANGE`, :data:`OFF_SURFACE_RULES`), which the configuration takes from here. Radii are
 in mean edge lengths of the surface that sizes the near field.
 """
 
@@ -13,12 +13,15 @@ import dataclasses
 import numpy as np
 
 __all__ = ["QuadratureSettings", "SINGULAR_POINTS_RANGE", "MAX_SUBDIVISION_RANGE",
-           "OFF_SURFACE_RULES"]
+           "NEAR_SINGULAR_BLEND_RANGE", "OFF_SURFACE_RULES"]
 
 #: The allowed ranges of ``singular_points`` and ``max_subdivision`` (the
 #: configuration's ``[numerics]`` takes them, and the defaults, from here).
 SINGULAR_POINTS_RANGE = (2, 32)
 MAX_SUBDIVISION_RANGE = (0, 12)
+#: The allowed range of ``near_singular_blend``: ``lo <= b < hi`` (half open:
+#: ``b = 1`` would blend from the target itself, and ``b = 0`` is no blend).
+NEAR_SINGULAR_BLEND_RANGE = (0.0, 1.0)
 
 #: The rules at off-surface targets (``QuadratureSettings.off_surface``).
 OFF_SURFACE_RULES = ("corrected", "gauss")
@@ -34,6 +37,12 @@ class QuadratureSettings:
     near_singular_radius : float
         Radius, in mean edge lengths, of the triangles around an off-surface
         target that are integrated by adaptive subdivision.
+    near_singular_blend : float
+        Fraction ``b`` in ``[0, 1)`` of that radius ``R`` over which each
+        triangle's correction is blended out (docs/model.md section 4.6):
+        weight 1 for a centroid distance ``d <= R (1 - b)``, 0 at ``d >= R``,
+        the C1 smoothstep ``s^2 (3 - 2 s)``, ``s = (R - d) / (b R)``, between
+        them; 0 (the default): every listed triangle fully corrected.
     singular_points : int
         Gauss-Legendre points along the angular direction of the Duffy rule.
     max_subdivision : int
@@ -49,6 +58,7 @@ class QuadratureSettings:
 
     near_field_radius: float = 2.0
     near_singular_radius: float = 3.0
+    near_singular_blend: float = 0.0
     singular_points: int = 8
     max_subdivision: int = 8
     subdivision_ratio: float = 1.0
@@ -64,6 +74,10 @@ class QuadratureSettings:
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        b, (lo, hi) = self.near_singular_blend, NEAR_SINGULAR_BLEND_RANGE
+        if not (np.isfinite(b) and lo <= b < hi):
+            raise ValueError(f"near_singular_blend must be a finite number in [{lo:g}, {hi:g}), "
+                             f"got {b!r}")
         for name, (lo, hi) in (("singular_points", SINGULAR_POINTS_RANGE),
                                ("max_subdivision", MAX_SUBDIVISION_RANGE)):
             if not (lo <= int(getattr(self, name)) <= hi):
