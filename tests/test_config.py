@@ -46,7 +46,8 @@ def test_defaults_are_the_reference_setting():
     assert c.field.kind == "none" and c.flow.kind == "none" and c.run.stop_on_rupture is True
     assert c.numerics == dataclasses.replace(
         c.numerics, backend="cpu", precision="float64", device=0, near_field_radius=2.0,
-        near_singular_radius=3.0, singular_points=8, max_subdivision=8, volume_correction=False)
+        near_singular_radius=3.0, near_singular_blend=0.0, singular_points=8, max_subdivision=8,
+        volume_correction=False)
     # the quick preset
     assert (c.capsule.mesh_level, c.squirmer.mesh_level) == (3, 2)
     assert (c.run.dt, c.run.t_end, c.run.output_interval, c.run.snapshot_interval,
@@ -164,7 +165,7 @@ def test_toml_is_fully_resolved():
     assert d["preset"] == "quick"
     assert set(d) == {"preset", "capsule", "squirmer", "repulsion", "field", "flow", "run", "numerics"}
     assert d["run"]["dt"] == 5e-3 and d["capsule"]["mesh_level"] == 3
-    assert "position" not in d["squirmer"] and len(d["capsule"]) == 13 and len(d["numerics"]) == 9
+    assert "position" not in d["squirmer"] and len(d["capsule"]) == 13 and len(d["numerics"]) == 10
 
 
 # ---------------------------------------------------------------------------
@@ -223,6 +224,10 @@ def test_toml_is_fully_resolved():
     ("numerics.singular_points=33", r"numerics\.singular_points = 33 is not allowed"),
     ("numerics.max_subdivision=13", r"numerics\.max_subdivision = 13 is not allowed: expected an integer in \[0, 12\]"),
     ("numerics.near_field_radius=0", r"numerics\.near_field_radius = 0 is not allowed: expected in \[1e-50, 1e\+50\]"),
+    ("numerics.near_singular_blend=1.0", r"numerics\.near_singular_blend = 1\.0 is not allowed: expected in \[0, 1\)"),
+    ("numerics.near_singular_blend=-0.1", r"numerics\.near_singular_blend = -0\.1 is not allowed: expected in \[0, 1\)"),
+    ('numerics.near_singular_blend="x"', r"numerics\.near_singular_blend = 'x' is not allowed: expected a finite number in \[0, 1\)"),
+    ("numerics.near_singular_blend=nan", r"numerics\.near_singular_blend = nan is not allowed: expected a finite number in \[0, 1\)"),
     ("numerics.volume_correction=yes", r"numerics\.volume_correction = 'yes' is not allowed: expected true or false"),
     # consistency across keys
     ("squirmer.radius=4", r"squirmer\.radius = 4\.0 is not allowed: expected < capsule\.radius = 4\.0"),
@@ -249,7 +254,8 @@ def test_bad_input_is_named(override, message):
     "capsule.mesh_level=0", "capsule.mesh_level=7", "squirmer.theta_deg=46",
     "squirmer.theta_deg=-46", "squirmer.beta=-5", "repulsion.alpha1=0", "field.amplitude=0",
     "numerics.singular_points=2", "numerics.singular_points=32", "numerics.max_subdivision=0",
-    "numerics.max_subdivision=12", "run.output_interval=5e-3", "flow.shear_rate=0",
+    "numerics.max_subdivision=12", "numerics.near_singular_blend=0",
+    "numerics.near_singular_blend=0.999", "run.output_interval=5e-3", "flow.shear_rate=0",
     "squirmer.position=[0, 0, 2.9]", "capsule.enabled=false",
     'capsule.bending_scheme="subdivision"', 'capsule.law="skalak"', "capsule.skalak_C=1e-3",
 ])
@@ -422,8 +428,8 @@ def test_the_defaults_the_physics_owns_are_taken_from_it():
     q = QuadratureSettings()
     assert DEFAULTS["capsule"]["rupture_damage"] == RUPTURE_DAMAGE == 0.9
     assert membrane_state(RUPTURE_DAMAGE) == "ruptured"
-    for name in ("near_field_radius", "near_singular_radius", "singular_points",
-                 "max_subdivision", "off_surface"):
+    for name in ("near_field_radius", "near_singular_radius", "near_singular_blend",
+                 "singular_points", "max_subdivision", "off_surface"):
         assert DEFAULTS["numerics"][name] == getattr(q, name), name
 
 

@@ -299,8 +299,8 @@ def make_problem(config, *, field_protocol=None) -> Problem:
     num = config.numerics
     settings = quadrature.QuadratureSettings(
         near_field_radius=num.near_field_radius, near_singular_radius=num.near_singular_radius,
-        singular_points=num.singular_points, max_subdivision=num.max_subdivision,
-        off_surface=num.off_surface)
+        near_singular_blend=num.near_singular_blend, singular_points=num.singular_points,
+        max_subdivision=num.max_subdivision, off_surface=num.off_surface)
     cap, sq = config.capsule, config.squirmer
     capsule = squirmer = None
     if cap.enabled:

@@ -26,7 +26,8 @@ from collections.abc import Mapping
 from typing import Any, Callable
 
 from ..membrane import RUPTURE_DAMAGE
-from ..quadrature import MAX_SUBDIVISION_RANGE, SINGULAR_POINTS_RANGE, QuadratureSettings
+from ..quadrature import (MAX_SUBDIVISION_RANGE, NEAR_SINGULAR_BLEND_RANGE, SINGULAR_POINTS_RANGE,
+                          QuadratureSettings)
 
 __all__ = ["Rule", "Key", "PRESET", "KEYS", "SECTIONS", "SCHEMA", "DEFAULTS", "SCALE_RANGE",
            "LENGTH_RANGE", "VECTOR_LENGTH_RANGE", "keys_of"]
@@ -78,13 +79,16 @@ class Rule:
         return f"{name} or unset" if self.optional else name
 
 
-def number_range(lo: float, hi: float, *, lo_open: bool = False, unset: str | None = None) -> Rule:
-    """A finite number in ``[lo, hi]`` (``(lo, hi]`` with ``lo_open``); ``unset``: it may
-    be unset, which means that."""
-    bracket = "(" if lo_open else "["
-    allowed = f"in {bracket}{lo:g}, {hi:g}]"
-    doc = f"in {bracket}{compact(lo)}, {compact(hi)}]"
-    check = (lambda v: lo < v <= hi) if lo_open else (lambda v: lo <= v <= hi)
+def number_range(lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False,
+                 unset: str | None = None) -> Rule:
+    """A finite number in ``[lo, hi]`` (``(lo, ...`` with ``lo_open``, ``..., hi)`` with
+    ``hi_open``); ``unset``: it may be unset, which means that."""
+    left, right = "(" if lo_open else "[", ")" if hi_open else "]"
+    allowed = f"in {left}{lo:g}, {hi:g}{right}"
+    doc = f"in {left}{compact(lo)}, {compact(hi)}{right}"
+
+    def check(v):
+        return (lo < v if lo_open else lo <= v) and (v < hi if hi_open else v <= hi)
     if unset is not None:
         allowed += f" (or unset: {unset})"
     return Rule("float", allowed, doc, check, optional=unset is not None)
@@ -342,6 +346,13 @@ KEYS: tuple[Key, ...] = (
     Key("numerics", "near_singular_radius", POSITIVE, _QUADRATURE.near_singular_radius, "h",
         "triangles subdivided adaptively around an off-surface target, within this many mean "
         "edge lengths `h`"),
+    Key("numerics", "near_singular_blend", number_range(*NEAR_SINGULAR_BLEND_RANGE, hi_open=True),
+        _QUADRATURE.near_singular_blend, "",
+        "the fraction `b` of `near_singular_radius` `R` over which each triangle's near-singular "
+        "correction is blended out: weight 1 for a centroid distance `d <= R (1 - b)`, 0 at "
+        "`R`, the smoothstep `s^2 (3 - 2 s)`, `s = (R - d) / (b R)`, between (a right-hand side "
+        "continuous in the positions; docs/model.md section 4.6); 0: every triangle within `R` "
+        "fully corrected, the reference rule"),
     Key("numerics", "singular_points", integer_range(*SINGULAR_POINTS_RANGE),
         _QUADRATURE.singular_points, "", "angular Gauss points of the singular (Duffy) rule"),
     Key("numerics", "max_subdivision", integer_range(*MAX_SUBDIVISION_RANGE),
