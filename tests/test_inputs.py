@@ -849,9 +849,10 @@ def test_critical_with_a_bad_scheduler_leaves_nothing_behind(tmp_path):
 # -- 3. values the checks accept must run: the documented ranges, at their edges -----
 
 def _documented_ranges() -> dict[str, tuple]:
-    """``section.key -> (lo, hi, lo_open)`` of every float key whose "allowed" cell in
-    docs/config.md is a range (``in [a, b]``, ``in (a, b]``), or ``(-inf, inf, False)``
-    for "finite"; read from the document, the oracle of the test below."""
+    """``section.key -> (lo, hi, lo_open, hi_open)`` of every float key whose "allowed"
+    cell in docs/config.md is a range (``in [a, b]``, ``in (a, b]``, ``in [a, b)``), or
+    ``(-inf, inf, False, False)`` for "finite"; read from the document, the oracle of the
+    test below."""
     text = (Path(__file__).resolve().parents[1] / "docs" / "config.md").read_text()
     out, section = {}, None
     for line in text.splitlines():
@@ -865,11 +866,12 @@ def _documented_ranges() -> dict[str, tuple]:
         key, allowed = f"{section}.{m.group(1)}", m.group(2).strip()
         if key not in _FLOAT_KEYS:
             continue
-        r = re.match(r"^in ([\[(])(-?[\d.e+-]+), (-?[\d.e+-]+)\]", allowed)
+        r = re.match(r"^in ([\[(])(-?[\d.e+-]+), (-?[\d.e+-]+)([\])])", allowed)
         if r:
-            out[key] = (float(r.group(2)), float(r.group(3)), r.group(1) == "(")
+            out[key] = (float(r.group(2)), float(r.group(3)), r.group(1) == "(",
+                        r.group(4) == ")")
         elif allowed == "finite":
-            out[key] = (-math.inf, math.inf, False)
+            out[key] = (-math.inf, math.inf, False, False)
     return out
 
 
@@ -881,15 +883,18 @@ _RANGES = _documented_ranges()
 _TINIEST, _LARGEST = 5e-324, 1.7976931348623157e308
 
 
-def _edges(lo, hi, lo_open):
-    """Values at and just beyond the ends of a range, and the extreme floats."""
+def _edges(lo, hi, lo_open, hi_open):
+    """Values at and just beyond the ends of a range (and just inside an open upper
+    end), and the extreme floats."""
     values = {lo, hi, math.nextafter(lo, -math.inf), math.nextafter(hi, math.inf),
               _TINIEST, -_TINIEST, _LARGEST, -_LARGEST, 0.0}
+    if hi_open:
+        values.add(math.nextafter(hi, -math.inf))
     return sorted(v for v in values if math.isfinite(v))
 
 
-def _inside(v, lo, hi, lo_open):
-    return (lo < v if lo_open else lo <= v) and v <= hi
+def _inside(v, lo, hi, lo_open, hi_open):
+    return (lo < v if lo_open else lo <= v) and (v < hi if hi_open else v <= hi)
 
 
 def _case(key, v, inside=True):
@@ -899,6 +904,8 @@ def _case(key, v, inside=True):
     base = {"capsule": TINY_CAPSULE, "squirmer": TINY, "repulsion": TINY_BOTH,
             "field": TINY, "flow": TINY_CAPSULE, "run": TINY_CAPSULE,
             "numerics": TINY_CAPSULE}[section]
+    if key == "numerics.near_singular_blend":     # it acts between the bodies
+        base = TINY_BOTH
     sets = [f"{key}={v!r}"]
     if key.startswith("field."):
         sets += ["field.kind=rotating", "field.t_on=0"]
@@ -920,15 +927,16 @@ def _case(key, v, inside=True):
     return base, sets
 
 
-_EDGE_CASES = [(k, v) for k, (lo, hi, lo_open) in sorted(_RANGES.items())
-               if k not in _CROSS_CHECKED for v in _edges(lo, hi, lo_open)]
+_EDGE_CASES = [(k, v) for k, bounds in sorted(_RANGES.items())
+               if k not in _CROSS_CHECKED for v in _edges(*bounds)]
 
 
 def test_the_documented_ranges_cover_every_float_key():
     assert set(_RANGES) | _CROSS_CHECKED >= _FLOAT_KEYS - {"squirmer.position"}, \
         _FLOAT_KEYS - set(_RANGES)
-    assert _RANGES["capsule.Ca"] == (1e-50, 1e50, False)
-    assert _RANGES["capsule.rupture_damage"] == (0.0, 1.0, True)
+    assert _RANGES["capsule.Ca"] == (1e-50, 1e50, False, False)
+    assert _RANGES["capsule.rupture_damage"] == (0.0, 1.0, True, False)
+    assert _RANGES["numerics.near_singular_blend"] == (0.0, 1.0, False, True)
 
 
 @settings(max_examples=200, deadline=60_000, derandomize=True, database=None,
@@ -939,8 +947,8 @@ def test_values_at_the_edges_of_every_documented_range(case):
     reason (exit 3) or meets the work bound (exit 2 with the estimate); outside it is exit
     2 naming the key. Never a traceback (issue 27: Ca = 5e-324, bending = 1e308, ...)."""
     key, v = case
-    lo, hi, lo_open = _RANGES[key]
-    base, sets = _case(key, v, _inside(v, lo, hi, lo_open))
+    bounds = _RANGES[key]
+    base, sets = _case(key, v, _inside(v, *bounds))
     with tempfile.TemporaryDirectory() as tmp:
         argv = ["run", *base, "--out", str(Path(tmp) / "r")]
         for text in sets:
@@ -952,7 +960,7 @@ def test_values_at_the_edges_of_every_documented_range(case):
     text = err.getvalue().strip()
     assert "Traceback" not in text, (argv, text)
     last = text.splitlines()[-1] if text else ""
-    if _inside(v, lo, hi, lo_open):
+    if _inside(v, *bounds):
         assert status in (EXIT_OK, EXIT_NUMERICAL) or (
             status == EXIT_BAD_INPUT and "more than the bound of 1e+08" in last), (argv, last)
         if status == EXIT_NUMERICAL:

@@ -293,7 +293,8 @@ def blend_weights(distance, radius: float, blend: float) -> np.ndarray:
     d = np.asarray(distance, dtype=np.float64)
     if blend == 0:
         return np.ones_like(d)
-    s = np.clip((radius - d) / (blend * radius), 0.0, 1.0)
+    with np.errstate(over="ignore"):           # a tiny b: s overflows to inf, clipped to 1
+        s = np.clip((1.0 - d / radius) / blend, 0.0, 1.0)
     return s * s * (3.0 - 2.0 * s)
 
 
