@@ -63,19 +63,20 @@ def test_the_weight_is_the_c1_smoothstep_across_the_outer_fraction_of_the_radius
 
 @pytest.mark.parametrize("weights", ["barycentric", "mixed"])
 def test_blend_0_is_the_kernel_call_of_the_reference_rule_bit_for_bit(weights):
-    """The unblended lists go to the kernels as before the key existed (the call below
-    is the one target_correction made then): the same floats, not just close ones."""
+    """The unblended lists go to the kernels' build without weights (None), the
+    kernels as before the key existed with the weighting pruned away: the same
+    floats, not just close ones."""
     m, f, x = wobbly_sphere()
     settings = q.QuadratureSettings(near_singular_blend=0.0)
     shares = q.corner_shares(m, weights)
     ptr, near = q.near_pairs(m, x, settings.near_singular_radius * m.mean_edge_length)
     counts = np.diff(ptr)
     fast = near_singular._target_correction_kernel(
-        x, m.nodes, m.faces, f, shares, ptr, near, q.GAUSS7_BARY, q.GAUSS7_WEIGHTS,
+        x, m.nodes, m.faces, f, shares, ptr, near, None, q.GAUSS7_BARY, q.GAUSS7_WEIGHTS,
         float(settings.subdivision_ratio), settings.off_surface_depth, np.flatnonzero(counts),
         3 * int(counts.max()), 8 * numba.get_num_threads())
     simple = near_singular._target_correction_simple(
-        x, m.nodes, m.faces, f, shares, ptr, near, q.GAUSS7_BARY, q.GAUSS7_WEIGHTS,
+        x, m.nodes, m.faces, f, shares, ptr, near, None, q.GAUSS7_BARY, q.GAUSS7_WEIGHTS,
         float(settings.subdivision_ratio), settings.off_surface_depth)
     np.testing.assert_array_equal(q.target_correction(m, f, shares, x, settings), fast)
     np.testing.assert_array_equal(q.target_correction(m, f, shares, x, q.QuadratureSettings()),

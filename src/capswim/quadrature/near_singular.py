@@ -5,10 +5,10 @@ For a target within ``near_singular_radius`` mean edges of a triangle
 until each piece is smaller than ``subdivision_ratio`` times its distance to
 the target, then the 7-point rule on each piece (``"gauss"``: the 7-point
 rule on the triangle itself); minus the point forces the triangle gave the
-far field; with ``near_singular_blend > 0`` that whole difference times the
-face's weight (:func:`blend_weights`), which falls smoothly to 0 at the
-radius. :func:`target_correction` and its simple twin
-:func:`target_correction_direct` agree to rounding. Velocities times ``8 pi mu``.
+far field; the whole difference times the face's weight (:func:`blend_weights`,
+``near_singular_blend``; 1 by default). :func:`target_correction` and its
+simple twin :func:`target_correction_direct` agree to rounding. Velocities
+times ``8 pi mu``.
 """
 
 from __future__ import annotations
@@ -106,7 +106,7 @@ def _adaptive(x, p0, p1, p2, f0, f1, f2, bary, wts, ratio, max_depth, stack, dep
 @dual_kernel(pairs=lambda targets, nodes, faces, f, shares, ptr, near_faces, *_:
              40 * near_faces.shape[0],             # ~ a few pieces of 7 points per pair
              cache=True, fastmath=_FASTMATH, error_model="numpy")
-def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
+def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces, near_weights,
                               bary, wts, ratio, max_depth, active, max_touch, nchunks):
     """Per listed target: the faces that are leaves as they stand (longest edge
     within ``ratio`` times the distance to their nearest corner or centroid,
@@ -115,7 +115,11 @@ def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
     source node first (each node's share summed over the listed faces it is a
     corner of), so each is evaluated once. ``active`` holds the targets with
     listed faces, dealt out cyclically to ``nchunks`` chunks: those close to
-    the surface, which need deep subdivision, tend to be consecutive."""
+    the surface, which need deep subdivision, tend to be consecutive. Each
+    pair's whole correction (its integral and its shares) is scaled by its
+    weight ``near_weights[m]`` (:func:`blend_weights`); a pair of weight 0 is
+    skipped. ``near_weights = None``: every weight 1, a build of its own in
+    which Numba prunes the weighting away (the unblended rule, bit for bit)."""
     k = targets.shape[0]
     n = nodes.shape[0]
     out = np.zeros((k, 3))
@@ -156,6 +160,9 @@ def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
                 accz[q] = 0.0
             nt = 0
             for m in range(ptr[i], ptr[i + 1]):
+                wm = 1.0 if near_weights is None else near_weights[m]   # model.md 4.6
+                if wm == 0.0:
+                    continue
                 t = near_faces[m]
                 a0, a1, a2 = faces[t, 0], faces[t, 1], faces[t, 2]
                 size2 = 0.0
@@ -182,7 +189,7 @@ def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
                     cx = (p1[1] - p0[1]) * (p2[2] - p0[2]) - (p1[2] - p0[2]) * (p2[1] - p0[1])
                     cy = (p1[2] - p0[2]) * (p2[0] - p0[0]) - (p1[0] - p0[0]) * (p2[2] - p0[2])
                     cz = (p1[0] - p0[0]) * (p2[1] - p0[1]) - (p1[1] - p0[1]) * (p2[0] - p0[0])
-                    area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
+                    area = wm * (0.5 * np.sqrt(cx * cx + cy * cy + cz * cz))
                     for q in range(_NQ):          # independent lanes: vectorised
                         l0 = qb[0, q]
                         l1 = qb[1, q]
@@ -206,9 +213,9 @@ def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
                     sx, sy, sz = _adaptive(targets[i], nodes[a0], nodes[a1], nodes[a2], f[a0],
                                            f[a1], f[a2], bary, wts, ratio, max_depth, stack,
                                            depth, pts, b)
-                    ax += sx
-                    ay += sy
-                    az += sz
+                    ax += wm * sx
+                    ay += wm * sy
+                    az += wm * sz
                 for a in range(3):
                     j = faces[t, a]
                     if stamp[j] != i:
@@ -216,7 +223,7 @@ def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
                         coef[j] = 0.0
                         touched[nt] = j
                         nt += 1
-                    coef[j] += shares[t, a]
+                    coef[j] += wm * shares[t, a]
             for q in range(_NQ):
                 ax += accx[q]
                 ay += accy[q]
@@ -236,10 +243,11 @@ def _target_correction_kernel(targets, nodes, faces, f, shares, ptr, near_faces,
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH)
-def _target_correction_simple(targets, nodes, faces, f, shares, ptr, near_faces,
+def _target_correction_simple(targets, nodes, faces, f, shares, ptr, near_faces, near_weights,
                               bary, wts, ratio, max_depth):
     """Simple twin of :func:`_target_correction_kernel`: every listed face by
-    :func:`_adaptive`, every corner's point force subtracted on its own."""
+    :func:`_adaptive`, every corner's point force subtracted on its own, each
+    pair's integral and shares scaled by its weight ``near_weights[m]`` (None: 1)."""
     k = targets.shape[0]
     out = np.zeros((k, 3))
     cap = 4 * max_depth + 8
@@ -255,18 +263,21 @@ def _target_correction_simple(targets, nodes, faces, f, shares, ptr, near_faces,
         ay = 0.0
         az = 0.0
         for m in range(ptr[i], ptr[i + 1]):
+            wm = 1.0 if near_weights is None else near_weights[m]
+            if wm == 0.0:
+                continue
             t = near_faces[m]
             a0, a1, a2 = faces[t, 0], faces[t, 1], faces[t, 2]
             sx, sy, sz = _adaptive(x, nodes[a0], nodes[a1], nodes[a2], f[a0], f[a1], f[a2],
                                    bary, wts, ratio, max_depth, stack, depth, pts, b)
-            ax += sx
-            ay += sy
-            az += sz
+            ax += wm * sx
+            ay += wm * sy
+            az += wm * sz
             for a in range(3):
                 j = faces[t, a]
+                c = wm * shares[t, a]
                 jx, jy, jz = _jf_safe(x[0] - nodes[j, 0], x[1] - nodes[j, 1], x[2] - nodes[j, 2],
-                                      shares[t, a] * f[j, 0], shares[t, a] * f[j, 1],
-                                      shares[t, a] * f[j, 2])
+                                      c * f[j, 0], c * f[j, 1], c * f[j, 2])
                 ax -= jx
                 ay -= jy
                 az -= jz
@@ -298,61 +309,28 @@ def blend_weights(distance, radius: float, blend: float) -> np.ndarray:
     return s * s * (3.0 - 2.0 * s)
 
 
-def _pair_weights(mesh: Mesh, targets: np.ndarray, pairs, radius: float,
-                  blend: float) -> np.ndarray:
-    """``(P,)`` :func:`blend_weights` of the CSR ``pairs``, by the distance from
-    each target to its listed faces' centroids (those :func:`near_pairs` compares)."""
+def _pair_weights(mesh: Mesh, targets: np.ndarray, pairs, radius: float, blend: float):
+    """``(P,)`` :func:`blend_weights` of the CSR ``pairs``, by the distance from each
+    target to its listed faces' centroids (those :func:`near_pairs` compares); None
+    for ``blend = 0``: every weight 1, which the kernels' build for None skips."""
+    if blend == 0:
+        return None
     ptr, near = pairs
     owner = np.repeat(np.arange(len(targets)), np.diff(ptr))
     d = np.linalg.norm(targets[owner] - mesh.face_centroids[near], axis=1)
     return blend_weights(d, radius, blend)
 
 
-def _sub_lists(pairs, keep: np.ndarray):
-    """The CSR lists of the pairs where ``keep (P,)`` holds (order kept)."""
-    ptr, near = pairs
-    k = len(ptr) - 1
-    owner = np.repeat(np.arange(k), np.diff(ptr))
-    sub = np.zeros(k + 1, dtype=np.int64)
-    np.cumsum(np.bincount(owner[keep], minlength=k), out=sub[1:])
-    return sub, near[keep]
-
-
-def _band_sources(mesh: Mesh, density: np.ndarray, shares: np.ndarray, faces: np.ndarray,
-                  weights: np.ndarray):
-    """The band's pairs as faces of their own: ``faces (P,)`` of ``mesh``, each copied
-    with its three corners, the copy's density times the pair's weight ``weights (P,)``.
-
-    The correction is linear in the density, so a copy's whole correction (its
-    integral and its shares' point forces) is the weight times the face's.
-    Returns ``nodes (3P, 3)``, ``faces (P, 3)``, ``density (3P, 3)``, ``shares (P, 3)``.
-    """
-    corners = mesh.faces[faces]
-    p = len(faces)
-    nodes = mesh.nodes[corners].reshape(3 * p, 3)
-    dens = (density[corners] * weights[:, None, None]).reshape(3 * p, 3)
-    return nodes, np.arange(3 * p, dtype=np.int64).reshape(p, 3), dens, shares[faces]
-
-
-def _blended(kernel, mesh: Mesh, density, shares, targets, settings, pairs, radius):
-    """``kernel(nodes, faces, density, shares, ptr, near)`` summed over the lists with
-    each face's correction weighted (:func:`blend_weights`): the faces of weight 1
-    as they stand (at ``near_singular_blend = 0`` all of them: the reference rule,
-    bit for bit), those of weight in (0, 1) as weighted copies (:func:`_band_sources`),
-    those of weight 0 not at all."""
+def _lists_and_weights(mesh: Mesh, targets: np.ndarray, settings: QuadratureSettings, pairs,
+                       radius: float | None):
+    """The lists (built when ``pairs`` is None) at ``radius`` (default
+    ``near_singular_radius`` mean edges of ``mesh``) and their weights."""
     if radius is None:
         radius = settings.near_singular_radius * mesh.mean_edge_length
     if pairs is None:
         pairs = near_pairs(mesh, targets, radius)
-    blend = float(settings.near_singular_blend)
-    if blend == 0:
-        return kernel(mesh.nodes, mesh.faces, density, shares, *pairs)
-    w = _pair_weights(mesh, targets, pairs, float(radius), blend)
-    band = (w > 0) & (w < 1)
-    out = kernel(mesh.nodes, mesh.faces, density, shares, *_sub_lists(pairs, w == 1))
-    ptr, near = _sub_lists(pairs, band)
-    nodes, faces, dens, sh = _band_sources(mesh, density, shares, near, w[band])
-    return out + kernel(nodes, faces, dens, sh, ptr, np.arange(len(near), dtype=np.int64))
+    return pairs, _pair_weights(mesh, targets, pairs, float(radius),
+                                float(settings.near_singular_blend))
 
 
 def target_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, targets: np.ndarray,
@@ -366,16 +344,15 @@ def target_correction(mesh: Mesh, density: np.ndarray, shares: np.ndarray, targe
     blends each face's correction out (:func:`blend_weights`). Equals
     :func:`target_correction_direct` to rounding.
     """
-    def kernel(nodes, faces, f, sh, ptr, near):
-        if len(near) == 0:
-            return np.zeros((len(targets), 3))
-        counts = np.diff(ptr)
-        return _target_correction_kernel(
-            targets, nodes, faces, f, sh, ptr, near, GAUSS7_BARY, GAUSS7_WEIGHTS,
-            float(settings.subdivision_ratio), settings.off_surface_depth,
-            np.flatnonzero(counts), 3 * int(counts.max()), 8 * numba.get_num_threads())
-
-    return _blended(kernel, mesh, density, shares, targets, settings, pairs, radius)
+    (ptr, near), weights = _lists_and_weights(mesh, targets, settings, pairs, radius)
+    if len(near) == 0:
+        return np.zeros((len(targets), 3))
+    counts = np.diff(ptr)
+    active = np.flatnonzero(counts)
+    return _target_correction_kernel(
+        targets, mesh.nodes, mesh.faces, density, shares, ptr, near, weights, GAUSS7_BARY,
+        GAUSS7_WEIGHTS, float(settings.subdivision_ratio), settings.off_surface_depth, active,
+        3 * int(counts.max()), 8 * numba.get_num_threads())
 
 
 def target_correction_direct(mesh: Mesh, density: np.ndarray, shares: np.ndarray,
@@ -383,9 +360,7 @@ def target_correction_direct(mesh: Mesh, density: np.ndarray, shares: np.ndarray
                              pairs=None, *, radius: float | None = None) -> np.ndarray:
     """Simple twin of :func:`target_correction` (same signature and result):
     every listed face by adaptive subdivision, one thread."""
-    def kernel(nodes, faces, f, sh, ptr, near):
-        return _target_correction_simple(targets, nodes, faces, f, sh, ptr, near, GAUSS7_BARY,
-                                         GAUSS7_WEIGHTS, float(settings.subdivision_ratio),
-                                         settings.off_surface_depth)
-
-    return _blended(kernel, mesh, density, shares, targets, settings, pairs, radius)
+    (ptr, near), weights = _lists_and_weights(mesh, targets, settings, pairs, radius)
+    return _target_correction_simple(targets, mesh.nodes, mesh.faces, density, shares, ptr, near,
+                                     weights, GAUSS7_BARY, GAUSS7_WEIGHTS,
+                                     float(settings.subdivision_ratio), settings.off_surface_depth)
