@@ -216,8 +216,9 @@ def test_a_bad_blend_is_named_with_its_range(value, shown):
     with pytest.raises(ConfigError, match=rf"numerics\.near_singular_blend = {shown} is not "
                                           rf"allowed: expected .*in \[0, 1\)"):
         load_config(overrides=[f"numerics.near_singular_blend={value}"])
+    bad = float(value) if value != '"x"' else np.nan
     with pytest.raises(ValueError, match=r"near_singular_blend must be a finite number in \[0, 1\)"):
-        q.QuadratureSettings(near_singular_blend=float(value) if value != '"x"' else np.nan)
+        q.QuadratureSettings(near_singular_blend=bad)
 
 
 def test_a_bad_blend_on_the_command_line_exits_2(capsys, tmp_path, monkeypatch):

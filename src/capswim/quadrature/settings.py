@@ -2,8 +2,9 @@
 
 :class:`QuadratureSettings` holds its own defaults and the ranges it allows
 (:data:`SINGULAR_POINTS_RANGE`, :data:`MAX_SUBDIVISION_RANGE`,
-:data:`NEAR_SINGULAR_BLEND_RANGE`, :data:`OFF_SURFACE_RULES`), which the configuration takes from here. Radii are
-in mean edge lengths of the surface that sizes the near field.
+:data:`NEAR_SINGULAR_BLEND_RANGE`, :data:`OFF_SURFACE_RULES`), which the
+configuration takes from here. Radii are in mean edge lengths of the surface
+that sizes the near field.
 """
 
 from __future__ import annotations
