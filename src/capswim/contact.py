@@ -62,6 +62,7 @@ the laws here, has landed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 
 import numba
@@ -72,6 +73,7 @@ from .kernels.cpu import dual_kernel
 from .mesh import Mesh
 from .arguments import check_mesh, check_points, positive, real
 from .quadrature import near_pairs
+from .quadrature.rules import GAUSS7_BARY, GAUSS7_WEIGHTS
 
 __all__ = [
     "Repulsion",
@@ -81,6 +83,11 @@ __all__ = [
     "sphere_repulsion",
     "sphere_repulsion_magnitude",
     "SPHERE_REFERENCE_AREA",
+    "SPHERE_LOADS",
+    "SPHERE_LOAD_SUBDIVISION",
+    "subdivided_rule",
+    "sphere_load_faces",
+    "consistent_sphere_forces",
     "NODE_DISTANCE_EDGE_RATIO",
     "node_edge_ratio",
     "Contact",
@@ -479,20 +486,25 @@ def sphere_repulsion_magnitude(r, *, alpha1: float, alpha2: float):
 
 
 def sphere_repulsion(capsule_mesh: Mesh, center, radius: float, *, alpha1: float,
-                     alpha2: float, cutoff: float) -> Repulsion:
-    """The sphere law: repulsion between the capsule's nodes and the squirmer's exact sphere.
+                     alpha2: float, cutoff: float, load: str = "nodal") -> Repulsion:
+    """The sphere law: repulsion between the capsule and the squirmer's exact sphere.
 
-    Module docstring and docs/model.md section 5: node ``i`` gets
+    Module docstring and docs/model.md section 5. ``load="nodal"``: node ``i`` gets
     ``A_i F(r_i) / A_ref n_i``, ``r_i = |x_i - x_g| - a_s``, ``n_i`` the
     sphere's outward normal at its nearest point; nodes with ``r_i > cutoff``
-    get nothing. The squirmer gets minus the sum, with the moment of the
-    reactions (applied at ``x_g + a_s n_i``) about ``x_g``, zero to rounding.
+    get nothing. ``load="consistent"``: the pressure ``F(r) / A_ref`` integrated
+    over the flat triangles against the hat functions
+    (:func:`consistent_sphere_forces`). The squirmer gets minus the sum, with the
+    moment of the reactions (applied at ``x_g + a_s n``) about ``x_g``, zero to rounding.
 
     capsule_mesh : Mesh (N nodes); center : (3,) ``x_g``; radius : ``a_s`` > 0;
-    alpha1 >= 0 (``mu U0``), alpha2 > 0 (``1/a_s``), cutoff > 0 (``a_s``).
-    Returns a :class:`Repulsion` whose ``min_gap`` is ``min_i r_i`` and
-    whose ``on_squirmer`` is ``(0, 3)`` (see ``sphere_load``).
+    alpha1 >= 0 (``mu U0``), alpha2 > 0 (``1/a_s``), cutoff > 0 (``a_s``); load : one
+    of :data:`SPHERE_LOADS`.
+    Returns a :class:`Repulsion` whose ``min_gap`` is ``min_i r_i`` over the nodes
+    (either load) and whose ``on_squirmer`` is ``(0, 3)`` (see ``sphere_load``).
     """
+    if load not in SPHERE_LOADS:
+        raise ValueError(f"load must be one of {SPHERE_LOADS}, got {load!r}")
     mesh = check_mesh("capsule_mesh", capsule_mesh)
     alpha1 = real("alpha1", alpha1, nonnegative=True)
     alpha2 = positive("alpha2", alpha2)
@@ -508,6 +520,11 @@ def sphere_repulsion(capsule_mesh: Mesh, center, radius: float, *, alpha1: float
     hit = r <= cutoff
     on_capsule = np.zeros((mesh.n_nodes, 3))
     zero = np.zeros(3)
+    if load == "consistent" and alpha1 != 0.0:
+        on_capsule, moment, loaded = consistent_sphere_forces(
+            mesh, center, radius, alpha1=alpha1, alpha2=alpha2, cutoff=cutoff)
+        return Repulsion(np.zeros((0, 3)), on_capsule, float(r.min()), loaded,
+                         (-on_capsule.sum(axis=0), moment))
     if alpha1 == 0.0 or not hit.any():
         return Repulsion(np.zeros((0, 3)), on_capsule, float(r.min()), 0, (zero, zero.copy()))
     n = rel[hit] / dist[hit, None]
@@ -517,6 +534,96 @@ def sphere_repulsion(capsule_mesh: Mesh, center, radius: float, *, alpha1: float
     moment = np.cross(radius * n, -forces).sum(axis=0)
     return Repulsion(np.zeros((0, 3)), on_capsule, float(r.min()), int(hit.sum()),
                      (-forces.sum(axis=0), moment))
+
+
+#: The values of ``Contact.sphere_load`` (``repulsion.sphere_load``): how the sphere law's
+#: pressure becomes nodal forces (docs/model.md section 5).
+SPHERE_LOADS = ("nodal", "consistent")
+
+#: ``k`` of the consistent sphere load: each face near the sphere is cut into ``4^k``
+#: sub-triangles with the 7-point rule on each (docs/model.md section 5; its convergence at
+#: ``alpha2 = 50`` on level-4 and level-5 capsules: tests/test_sphere_load.py).
+SPHERE_LOAD_SUBDIVISION = 2
+
+
+@functools.lru_cache(maxsize=None)
+def subdivided_rule(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The 7-point rule (Dunavant, degree 5) on each of the ``4^k`` sub-triangles of the
+    uniform midpoint subdivision of a triangle.
+
+    Returns barycentric points ``(7 4^k, 3)`` and weights ``(7 4^k,)`` summing to 1 (the
+    integral over a triangle of area ``A`` is ``A sum_q w_q f(y_q)``); read-only, cached.
+    """
+    corners = np.eye(3)[None]                                  # (T, 3 corners, 3 bary)
+    for _ in range(int(k)):
+        a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+        ab, bc, ca = 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)
+        corners = np.concatenate([np.stack(t, axis=1) for t in
+                                  ((a, ab, ca), (ab, b, bc), (ca, bc, c), (bc, ca, ab))])
+    bary = np.einsum("qj,tjb->tqb", GAUSS7_BARY, corners).reshape(-1, 3)
+    weights = np.tile(GAUSS7_WEIGHTS, len(corners)) / len(corners)
+    bary.setflags(write=False)
+    weights.setflags(write=False)
+    return bary, weights
+
+
+def sphere_load_faces(nodes: np.ndarray, faces: np.ndarray, center, radius: float,
+                      cutoff: float) -> np.ndarray:
+    """Indices ``(M',)`` of the faces that can come within ``cutoff`` of the sphere.
+
+    A point ``y`` of a flat face lies within ``rho_t = max_a |x_a - c_t|`` of its centroid
+    ``c_t``, so ``r(y) >= |c_t - x_g| - rho_t - a_s``; faces where this bound exceeds
+    ``cutoff`` are skipped. nodes (N, 3), faces (M, 3), center (3,) ``x_g``, radius and
+    cutoff in ``a_s``.
+    """
+    tri = nodes[faces]                                             # (M, 3, 3)
+    centroid = tri.mean(axis=1)
+    rho = np.linalg.norm(tri - centroid[:, None], axis=2).max(axis=1)
+    bound = np.linalg.norm(centroid - center, axis=1) - rho - radius
+    return np.flatnonzero(bound <= cutoff)
+
+
+def consistent_sphere_forces(mesh: Mesh, center, radius: float, *, alpha1: float,
+                             alpha2: float, cutoff: float,
+                             subdivision: int = SPHERE_LOAD_SUBDIVISION):
+    """The sphere law's pressure as a consistent load on the flat P1 triangles
+    (docs/model.md section 5, ``repulsion.sphere_load = "consistent"``):
+
+        F_i = sum_t int_t phi_i(y) p(r(y)) n(y) dS(y),   p = F(r) / (A_ref a_s^2),
+
+    ``r(y) = |y - x_g| - a_s``, ``n(y) = (y - x_g) / |y - x_g|``, ``phi_i`` the hat function
+    of node ``i``; points with ``r > cutoff`` contribute nothing. Each face of
+    :func:`sphere_load_faces` is integrated by :func:`subdivided_rule` (``subdivision``).
+
+    mesh : Mesh (N nodes, ``a_s``); center : (3,) ``x_g``; radius ``a_s`` > 0; alpha1
+    (``mu U0``), alpha2 (``1/a_s``), cutoff (``a_s``) as :func:`sphere_repulsion`.
+    Returns ``forces (N, 3)`` on the capsule (``mu U0 a_s``), the moment about ``x_g`` of
+    the reactions at ``x_g + a_s n(y)`` ``(3,)`` (zero to rounding) and the number of nodes
+    loaded (those of faces with a quadrature point within ``cutoff``).
+    """
+    center = np.asarray(center, dtype=np.float64)
+    near = sphere_load_faces(mesh.nodes, mesh.faces, center, radius, cutoff)
+    forces = np.zeros((mesh.n_nodes, 3))
+    if len(near) == 0:
+        return forces, np.zeros(3), 0
+    bary, weights = subdivided_rule(subdivision)
+    corners = mesh.faces[near]                                     # (M', 3)
+    rel = np.einsum("qa,mad->mqd", bary, mesh.nodes[corners]) - center   # (M', Q, 3)
+    dist = np.linalg.norm(rel, axis=2)
+    if np.any(dist == 0.0):
+        raise ValueError("a point of the capsule lies at the squirmer's centre: the sphere "
+                         "law has no direction there")
+    r = dist - radius
+    pressure = np.where(r <= cutoff, sphere_repulsion_magnitude(
+        r, alpha1=alpha1, alpha2=alpha2) / (SPHERE_REFERENCE_AREA * radius ** 2), 0.0)
+    dF = (mesh.face_areas[near, None] * weights * pressure / dist)[..., None] * rel  # (M',Q,3)
+    shares = np.einsum("qa,mqd->mad", bary, dF)                    # (M', 3 corners, 3)
+    for d in range(3):
+        forces[:, d] = np.bincount(corners.ravel(), shares[..., d].ravel(),
+                                   minlength=mesh.n_nodes)
+    moment = np.cross(radius * rel / dist[..., None], -dF).sum(axis=(0, 1))
+    loaded = np.unique(corners[(pressure > 0.0).any(axis=1)])
+    return forces, moment, int(len(loaded))
 
 
 #: The values of ``Contact.pairs`` (``repulsion.pairs``): which node pairs the node-to-node
@@ -675,14 +782,16 @@ DISTANCES = ("surface", "nodes", "sphere")
 class Contact:
     """The repulsion between the squirmer and the membrane, as a component of a problem
     (docs/model.md section 5): strength ``alpha1`` (``mu U0``), inverse range ``alpha2``
-    (``1/a_s``), ``cutoff`` (``a_s``), the law ``distance`` (:data:`DISTANCES`) and, for
-    ``"nodes"``, the node pairs it forms, ``pairs`` (:data:`PAIRS`)."""
+    (``1/a_s``), ``cutoff`` (``a_s``), the law ``distance`` (:data:`DISTANCES`), for
+    ``"nodes"`` the node pairs it forms, ``pairs`` (:data:`PAIRS`), and for ``"sphere"`` how
+    its pressure is loaded, ``sphere_load`` (:data:`SPHERE_LOADS`)."""
 
     alpha1: float
     alpha2: float
     cutoff: float
     distance: str
     pairs: str = "squirmer"
+    sphere_load: str = "nodal"
 
     def __post_init__(self):
         if self.distance not in DISTANCES:
@@ -690,13 +799,19 @@ class Contact:
         if self.pairs not in PAIRS or (self.distance != "nodes" and self.pairs != "squirmer"):
             raise ValueError(f"pairs must be one of {PAIRS} with distance 'nodes', else "
                              f"'squirmer'; got {self.pairs!r} with {self.distance!r}")
+        if self.sphere_load not in SPHERE_LOADS or (self.distance != "sphere"
+                                                    and self.sphere_load != "nodal"):
+            raise ValueError(f"sphere_load must be one of {SPHERE_LOADS} with distance "
+                             f"'sphere', else 'nodal'; got {self.sphere_load!r} with "
+                             f"{self.distance!r}")
 
     def repulsion(self, squirmer_nodes, capsule_mesh: Mesh, center, radius: float) -> Repulsion:
         """The repulsion by this component's law: :func:`sphere_repulsion` on the exact sphere
         (centre ``(3,)``, ``radius`` ``a_s``) or :func:`repulsion` on the squirmer's nodes."""
         if self.distance == "sphere":
             return sphere_repulsion(capsule_mesh, center, radius, alpha1=self.alpha1,
-                                    alpha2=self.alpha2, cutoff=self.cutoff)
+                                    alpha2=self.alpha2, cutoff=self.cutoff,
+                                    load=self.sphere_load)
         return repulsion(squirmer_nodes, capsule_mesh, alpha1=self.alpha1, alpha2=self.alpha2,
                          cutoff=self.cutoff, distance=self.distance, pairs=self.pairs)
 

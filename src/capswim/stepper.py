@@ -320,7 +320,8 @@ def make_problem(config, *, field_protocol=None) -> Problem:
                                rigid_nodes=squirmer.body_mesh.nodes if squirmer is not None else None)
     rp = config.repulsion
     pair = (contact.Contact(alpha1=rp.strength(cap.Ca), alpha2=rp.alpha2, cutoff=rp.cutoff,
-                            distance=rp.distance, pairs=rp.pairs)
+                            distance=rp.distance, pairs=rp.pairs,
+                            sphere_load=rp.sphere_load)
             if capsule is not None and squirmer is not None else None)
     return Problem(capsule=capsule, squirmer=squirmer, contact=pair,
                    start_position=(np.asarray(config.initial_position(), dtype=float)

@@ -264,6 +264,11 @@ KEYS: tuple[Key, ...] = (
         "node with its nearest squirmer node), `\"both\"` (their union) or `\"all\"` (every "
         "pair within `cutoff`); with `\"surface\"` and `\"sphere\"` only `\"squirmer\"` "
         "(docs/model.md section 5)"),
+    Key("repulsion", "sphere_load", choice("nodal", "consistent"), "nodal", "",
+        "how `distance = \"sphere\"` loads its pressure: `\"nodal\"` (at each capsule node, "
+        "times its area) or `\"consistent\"` (integrated over the flat triangles against "
+        "the hat functions, the load on the element where the pressure acts); with "
+        "`\"surface\"` and `\"nodes\"` only `\"nodal\"` (docs/model.md section 5)"),
     Key("repulsion", "force_unit", choice("viscous", "elastic"), "viscous", "",
         "the unit of `alpha1`: `\"viscous\"` (`mu U0`) or `\"elastic\"` (`G_s`: the law's "
         "strength is `alpha1 / Ca` in `mu U0`; docs/model.md section 5)"),

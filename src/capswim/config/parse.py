@@ -173,6 +173,11 @@ def _check_consistency(config: Config) -> None:
                           f"= {rp.distance!r}: the node pairs are a choice of the node-to-node "
                           f"law only; set repulsion.distance = 'nodes' or repulsion.pairs = "
                           f"'squirmer'")
+    if rp.sphere_load != "nodal" and rp.distance != "sphere":
+        raise ConfigError(f"repulsion.sphere_load = {rp.sphere_load!r} is not allowed with "
+                          f"repulsion.distance = {rp.distance!r}: how the pressure is loaded is "
+                          f"a choice of the sphere law only; set repulsion.distance = 'sphere' "
+                          f"or repulsion.sphere_load = 'nodal'")
     if not (c.enabled or s.enabled):
         raise ConfigError("capsule.enabled = false and squirmer.enabled = false: "
                           "at least one of the capsule and the squirmer must be enabled")
