@@ -204,6 +204,9 @@ def test_consistent_load_changes_in_proportion_to_a_displacement():
 
 
 def test_consistent_load_balances_force_and_moment():
+    """The squirmer gets minus the total force, and no moment: the nodal forces' moment
+    about x_g is the distributed load's (sum_i phi_i(y) x_i = y on a flat P1 face), whose
+    forces act along radii through x_g."""
     mesh = wobbly_capsule(4)
     centre = np.array([2.8, 0.5, 0.1])
     rep = sphere_repulsion(mesh, centre, 1.0, cutoff=0.5, load="consistent", **PAPER)
@@ -212,6 +215,8 @@ def test_consistent_load_balances_force_and_moment():
     assert total > 10.0 and rep.n_pairs > 3
     np.testing.assert_allclose(force, -rep.on_capsule.sum(axis=0), rtol=0, atol=1e-12 * total)
     assert np.linalg.norm(moment) < 1e-13 * total            # radial forces: no moment
+    np.testing.assert_allclose(np.cross(mesh.nodes - centre, rep.on_capsule).sum(axis=0), 0.0,
+                               atol=1e-13 * total)
     # min_gap stays the nodes' smallest distance to the sphere (docs/model.md section 5)
     r = np.linalg.norm(mesh.nodes - centre, axis=1) - 1.0
     assert rep.min_gap == r.min()

@@ -567,20 +567,23 @@ def subdivided_rule(k: int) -> tuple[np.ndarray, np.ndarray]:
     return bary, weights
 
 
-def sphere_load_faces(nodes: np.ndarray, faces: np.ndarray, center, radius: float,
-                      cutoff: float) -> np.ndarray:
-    """Indices ``(M',)`` of the faces that can come within ``cutoff`` of the sphere.
+def sphere_load_faces(mesh: Mesh, center, radius: float, cutoff: float) -> np.ndarray:
+    """Indices ``(M',)`` of the faces of ``mesh`` that can come within ``cutoff`` of the sphere
+    (centre ``center (3,)``, ``radius``; lengths in ``a_s``).
 
-    A point ``y`` of a flat face lies within ``rho_t = max_a |x_a - c_t|`` of its centroid
-    ``c_t``, so ``r(y) >= |c_t - x_g| - rho_t - a_s``; faces where this bound exceeds
-    ``cutoff`` are skipped. nodes (N, 3), faces (M, 3), center (3,) ``x_g``, radius and
-    cutoff in ``a_s``.
+    Two bounds on ``r(y)`` over a flat face, both from below: a point lies within the longest
+    edge ``l_max`` of its nearest corner, ``r(y) >= min_a r_a - l_max`` (cheap, from the
+    nodes' distances, for all faces); and within ``rho_t = max_a |x_a - c_t|`` of the
+    centroid ``c_t``, ``r(y) >= |c_t - x_g| - rho_t - a_s`` (tighter, on the faces the first
+    keeps). Faces where either bound exceeds ``cutoff`` are skipped.
     """
-    tri = nodes[faces]                                             # (M, 3, 3)
+    r_nodes = np.sqrt(((mesh.nodes - center) ** 2).sum(axis=1)) - radius
+    first = np.flatnonzero(r_nodes[mesh.faces].min(axis=1) - mesh.longest_edge <= cutoff)
+    tri = mesh.nodes[mesh.faces[first]]                            # (M1, 3, 3)
     centroid = tri.mean(axis=1)
-    rho = np.linalg.norm(tri - centroid[:, None], axis=2).max(axis=1)
-    bound = np.linalg.norm(centroid - center, axis=1) - rho - radius
-    return np.flatnonzero(bound <= cutoff)
+    rho = np.sqrt(((tri - centroid[:, None]) ** 2).sum(axis=2)).max(axis=1)
+    bound = np.sqrt(((centroid - center) ** 2).sum(axis=1)) - rho - radius
+    return first[bound <= cutoff]
 
 
 def consistent_sphere_forces(mesh: Mesh, center, radius: float, *, alpha1: float,
@@ -597,32 +600,35 @@ def consistent_sphere_forces(mesh: Mesh, center, radius: float, *, alpha1: float
 
     mesh : Mesh (N nodes, ``a_s``); center : (3,) ``x_g``; radius ``a_s`` > 0; alpha1
     (``mu U0``), alpha2 (``1/a_s``), cutoff (``a_s``) as :func:`sphere_repulsion`.
-    Returns ``forces (N, 3)`` on the capsule (``mu U0 a_s``), the moment about ``x_g`` of
-    the reactions at ``x_g + a_s n(y)`` ``(3,)`` (zero to rounding) and the number of nodes
-    loaded (those of faces with a quadrature point within ``cutoff``).
+    Returns ``forces (N, 3)`` on the capsule (``mu U0 a_s``); the moment about ``x_g`` of
+    the reactions on the squirmer ``(3,)``, ``-sum_i (x_i - x_g) x F_i``, which is
+    ``-sum_q (y_q - x_g) x dF_q`` (``sum_i phi_i(y) x_i = y`` on a flat P1 face), zero to
+    rounding (radial forces); and the number of nodes loaded (the corners of faces with a
+    quadrature point within ``cutoff``).
     """
     center = np.asarray(center, dtype=np.float64)
-    near = sphere_load_faces(mesh.nodes, mesh.faces, center, radius, cutoff)
+    near = sphere_load_faces(mesh, center, radius, cutoff)
     forces = np.zeros((mesh.n_nodes, 3))
     if len(near) == 0:
         return forces, np.zeros(3), 0
     bary, weights = subdivided_rule(subdivision)
     corners = mesh.faces[near]                                     # (M', 3)
-    rel = np.einsum("qa,mad->mqd", bary, mesh.nodes[corners]) - center   # (M', Q, 3)
-    dist = np.linalg.norm(rel, axis=2)
+    rel = np.matmul(bary, mesh.nodes[corners]) - center            # y_q - x_g (M', Q, 3)
+    dist = np.sqrt(np.einsum("mqd,mqd->mq", rel, rel))
     if np.any(dist == 0.0):
         raise ValueError("a point of the capsule lies at the squirmer's centre: the sphere "
                          "law has no direction there")
     r = dist - radius
-    pressure = np.where(r <= cutoff, sphere_repulsion_magnitude(
-        r, alpha1=alpha1, alpha2=alpha2) / (SPHERE_REFERENCE_AREA * radius ** 2), 0.0)
-    dF = (mesh.face_areas[near, None] * weights * pressure / dist)[..., None] * rel  # (M',Q,3)
-    shares = np.einsum("qa,mqd->mad", bary, dF)                    # (M', 3 corners, 3)
+    hit = r <= cutoff
+    pressure = np.where(hit, sphere_repulsion_magnitude(r, alpha1=alpha1, alpha2=alpha2), 0.0)
+    scale = mesh.face_areas[near, None] * weights / (SPHERE_REFERENCE_AREA * radius ** 2)
+    dF = (scale * pressure / dist)[..., None] * rel                # w_q A_t p n (M', Q, 3)
+    shares = np.matmul(bary.T, dF)                                 # (M', 3 corners, 3)
     for d in range(3):
         forces[:, d] = np.bincount(corners.ravel(), shares[..., d].ravel(),
                                    minlength=mesh.n_nodes)
-    moment = np.cross(radius * rel / dist[..., None], -dF).sum(axis=(0, 1))
-    loaded = np.unique(corners[(pressure > 0.0).any(axis=1)])
+    loaded = np.unique(corners[hit.any(axis=1)])
+    moment = -np.cross(mesh.nodes[loaded] - center, forces[loaded]).sum(axis=0)
     return forces, moment, int(len(loaded))
 
 
