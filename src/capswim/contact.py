@@ -32,7 +32,11 @@ the magnitude of the pair force above (``F(0) = alpha1``, smooth through
 squirmer mesh): a pressure ``F(r) / A_ref`` on the membrane, whatever either
 mesh. The squirmer gets the opposite total force; its moment about ``x_g``
 (forces along radii) is zero to rounding. Nodes beyond ``cutoff`` are
-skipped (``F(0.5) = 4e-7`` at the paper's ``alpha2``).
+skipped (``F(0.5) = 4e-7`` at the paper's ``alpha2``). With ``load="consistent"``
+(``repulsion.sphere_load``) the pressure is instead integrated over the flat P1
+triangles against the hat functions, ``F_i = int phi_i(y) F(r(y)) / A_ref n(y) dS``
+(:func:`consistent_sphere_forces`): the load on the element where the pressure acts,
+not lumped at one or two nodes of a coarse capsule.
 
 The node laws are unsigned: a squirmer node that has crossed the membrane is
 pushed on outwards, through it. Check penetration separately
@@ -346,7 +350,8 @@ class Repulsion:
         beyond the cut-off (no force then; found by a pruned exact search).
     n_pairs : int
         Number of squirmer nodes (capsule nodes for ``distance="sphere"``)
-        within the cut-off (that receive a force).
+        within the cut-off (that receive a force; with the consistent sphere load, the
+        corners of the faces with a quadrature point within it).
     sphere_load : ((3,), (3,)) or None
         With ``distance="sphere"``: the net force on the squirmer and its
         moment about its centre (``on_squirmer`` is then zero: the law acts on
