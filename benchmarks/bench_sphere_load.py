@@ -4,7 +4,8 @@ From a state in contact (the last checkpoint of a run directory with both bodies
 benchmark times, interleaved and repeated (median of ``--repeat``), on the run's own
 configuration with ``repulsion.distance = "sphere"``:
 
-- ``rhs``: one right-hand side, ``problem.rates(state)``, with ``sphere_load = "nodal"``;
+- ``rhs nodal`` and ``rhs consistent``: one right-hand side, ``problem.rates(state)``, with
+  each load (their difference is the load's marginal cost);
 - ``nodal`` and ``consistent``: one evaluation of the repulsion by each load, on a fresh
   capsule mesh of the state's nodes (so the mesh's areas and edges are computed in the
   call, as in a right-hand side);
@@ -55,17 +56,19 @@ def main(argv=None) -> int:
     state = state_of(args.run_dir, problem)
     sq, law = problem.squirmer, problem.contact
     laws = {name: dataclasses.replace(law, sphere_load=name) for name in contact.SPHERE_LOADS}
+    problems = {name: dataclasses.replace(problem, contact=laws[name]) for name in laws}
     nodes = sq.lab_nodes(state.squirmer_center, state.squirmer_rotation)
 
     def repulsion(name):
         mesh = problem.capsule.reference.with_nodes(state.capsule_nodes.copy())
         return laws[name].repulsion(nodes, mesh, state.squirmer_center, sq.radius)
 
-    problem.rates(state), repulsion("nodal"), repulsion("consistent")      # warm up
-    times = {"rhs": [], "nodal": [], "consistent": []}
+    for name in laws:                                                    # warm up
+        problems[name].rates(state), repulsion(name)
+    times = {key: [] for name in laws for key in (name, "rhs " + name)}
     for _ in range(args.repeat):
-        times["rhs"].append(timed(lambda: problem.rates(state)))
         for name in contact.SPHERE_LOADS:
+            times["rhs " + name].append(timed(lambda: problems[name].rates(state)))
             times[name].append(timed(lambda: repulsion(name)))
     med = {k: float(np.median(v)) for k, v in times.items()}
     mesh = problem.capsule.reference.with_nodes(state.capsule_nodes)
@@ -76,9 +79,12 @@ def main(argv=None) -> int:
           f"points")
     for name in contact.SPHERE_LOADS:
         total = np.linalg.norm(repulsion(name).on_capsule.sum(axis=0))
-        print(f"{name:>10}: {1e3 * med[name]:7.2f} ms  ({med[name] / med['rhs']:.1%} of a "
-              f"right-hand side), total force {total:.4g} mu U0 a_s")
-    print(f"{'rhs':>10}: {1e3 * med['rhs']:7.2f} ms  (nodal load)")
+        print(f"{name:>10}: {1e3 * med[name]:7.2f} ms  ({med[name] / med['rhs nodal']:.1%} of "
+              f"a right-hand side), total force {total:.4g} mu U0 a_s; rhs "
+              f"{1e3 * med['rhs ' + name]:7.2f} ms")
+    extra = med["rhs consistent"] - med["rhs nodal"]
+    print(f"the consistent load adds {1e3 * extra:.2f} ms to a right-hand side "
+          f"({extra / med['rhs nodal']:.1%})")
     return 0
 
 
