@@ -295,3 +295,26 @@ def test_a_checkpoint_without_the_key_resumes_as_nodal(tmp_path):
                        match=r"repulsion\.sphere_load \('nodal' at the checkpoint, "
                              r"'consistent' now\)"):
         fingerprint_changes(stored, consistent, tmp_path)
+
+
+def test_the_consistent_load_in_a_coupled_evaluation():
+    """A right-hand side with the consistent load: the repulsion is consistent_sphere_forces'
+    (the squirmer's external force its total), min_gap the nodes' clearance of the sphere."""
+    from capswim.stepper import make_problem, rates
+
+    config = load_config(overrides=[
+        "capsule.mesh_level=2", "squirmer.mesh_level=1", "squirmer.position=[2.85, 0.0, 0.0]",
+        "repulsion.distance=sphere", "repulsion.sphere_load=consistent"])
+    problem = make_problem(config)
+    s = problem.initial_state()
+    r = rates(problem, s)
+    mesh = problem.capsule.reference.with_nodes(s.capsule_nodes)
+    forces, _, _ = consistent_sphere_forces(mesh, s.squirmer_center, 1.0, cutoff=0.5, **PAPER)
+    assert r.repulsion_force > 1.0
+    assert r.repulsion_force == pytest.approx(np.linalg.norm(forces.sum(axis=0)), rel=1e-12)
+    clearance = np.linalg.norm(s.capsule_nodes - s.squirmer_center, axis=1).min() - 1.0
+    assert r.min_gap == pytest.approx(clearance, rel=1e-14)
+    nodal = make_problem(load_config(overrides=[
+        "capsule.mesh_level=2", "squirmer.mesh_level=1", "squirmer.position=[2.85, 0.0, 0.0]",
+        "repulsion.distance=sphere"]))
+    assert rates(nodal, s).repulsion_force != pytest.approx(r.repulsion_force, rel=1e-2)
