@@ -32,7 +32,11 @@ the magnitude of the pair force above (``F(0) = alpha1``, smooth through
 squirmer mesh): a pressure ``F(r) / A_ref`` on the membrane, whatever either
 mesh. The squirmer gets the opposite total force; its moment about ``x_g``
 (forces along radii) is zero to rounding. Nodes beyond ``cutoff`` are
-skipped (``F(0.5) = 4e-7`` at the paper's ``alpha2``).
+skipped (``F(0.5) = 4e-7`` at the paper's ``alpha2``). With ``load="consistent"``
+(``repulsion.sphere_load``) the pressure is instead integrated over the flat P1
+triangles against the hat functions, ``F_i = int phi_i(y) F(r(y)) / A_ref n(y) dS``
+(:func:`consistent_sphere_forces`): the load on the element where the pressure acts,
+not lumped at one or two nodes of a coarse capsule.
 
 The node laws are unsigned: a squirmer node that has crossed the membrane is
 pushed on outwards, through it. Check penetration separately
@@ -62,6 +66,7 @@ the laws here, has landed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 
 import numba
@@ -72,6 +77,7 @@ from .kernels.cpu import dual_kernel
 from .mesh import Mesh
 from .arguments import check_mesh, check_points, positive, real
 from .quadrature import near_pairs
+from .quadrature.rules import GAUSS7_BARY, GAUSS7_WEIGHTS
 
 __all__ = [
     "Repulsion",
@@ -81,6 +87,11 @@ __all__ = [
     "sphere_repulsion",
     "sphere_repulsion_magnitude",
     "SPHERE_REFERENCE_AREA",
+    "SPHERE_LOADS",
+    "SPHERE_LOAD_SUBDIVISION",
+    "subdivided_rule",
+    "sphere_load_faces",
+    "consistent_sphere_forces",
     "NODE_DISTANCE_EDGE_RATIO",
     "node_edge_ratio",
     "Contact",
@@ -339,7 +350,8 @@ class Repulsion:
         beyond the cut-off (no force then; found by a pruned exact search).
     n_pairs : int
         Number of squirmer nodes (capsule nodes for ``distance="sphere"``)
-        within the cut-off (that receive a force).
+        within the cut-off (that receive a force; with the consistent sphere load, the
+        corners of the faces with a quadrature point within it).
     sphere_load : ((3,), (3,)) or None
         With ``distance="sphere"``: the net force on the squirmer and its
         moment about its centre (``on_squirmer`` is then zero: the law acts on
@@ -479,20 +491,25 @@ def sphere_repulsion_magnitude(r, *, alpha1: float, alpha2: float):
 
 
 def sphere_repulsion(capsule_mesh: Mesh, center, radius: float, *, alpha1: float,
-                     alpha2: float, cutoff: float) -> Repulsion:
-    """The sphere law: repulsion between the capsule's nodes and the squirmer's exact sphere.
+                     alpha2: float, cutoff: float, load: str = "nodal") -> Repulsion:
+    """The sphere law: repulsion between the capsule and the squirmer's exact sphere.
 
-    Module docstring and docs/model.md section 5: node ``i`` gets
+    Module docstring and docs/model.md section 5. ``load="nodal"``: node ``i`` gets
     ``A_i F(r_i) / A_ref n_i``, ``r_i = |x_i - x_g| - a_s``, ``n_i`` the
     sphere's outward normal at its nearest point; nodes with ``r_i > cutoff``
-    get nothing. The squirmer gets minus the sum, with the moment of the
-    reactions (applied at ``x_g + a_s n_i``) about ``x_g``, zero to rounding.
+    get nothing. ``load="consistent"``: the pressure ``F(r) / A_ref`` integrated
+    over the flat triangles against the hat functions
+    (:func:`consistent_sphere_forces`). The squirmer gets minus the sum, with the
+    moment of the reactions (applied at ``x_g + a_s n``) about ``x_g``, zero to rounding.
 
     capsule_mesh : Mesh (N nodes); center : (3,) ``x_g``; radius : ``a_s`` > 0;
-    alpha1 >= 0 (``mu U0``), alpha2 > 0 (``1/a_s``), cutoff > 0 (``a_s``).
-    Returns a :class:`Repulsion` whose ``min_gap`` is ``min_i r_i`` and
-    whose ``on_squirmer`` is ``(0, 3)`` (see ``sphere_load``).
+    alpha1 >= 0 (``mu U0``), alpha2 > 0 (``1/a_s``), cutoff > 0 (``a_s``); load : one
+    of :data:`SPHERE_LOADS`.
+    Returns a :class:`Repulsion` whose ``min_gap`` is ``min_i r_i`` over the nodes
+    (either load) and whose ``on_squirmer`` is ``(0, 3)`` (see ``sphere_load``).
     """
+    if load not in SPHERE_LOADS:
+        raise ValueError(f"load must be one of {SPHERE_LOADS}, got {load!r}")
     mesh = check_mesh("capsule_mesh", capsule_mesh)
     alpha1 = real("alpha1", alpha1, nonnegative=True)
     alpha2 = positive("alpha2", alpha2)
@@ -508,6 +525,11 @@ def sphere_repulsion(capsule_mesh: Mesh, center, radius: float, *, alpha1: float
     hit = r <= cutoff
     on_capsule = np.zeros((mesh.n_nodes, 3))
     zero = np.zeros(3)
+    if load == "consistent" and alpha1 != 0.0:
+        on_capsule, moment, loaded = consistent_sphere_forces(
+            mesh, center, radius, alpha1=alpha1, alpha2=alpha2, cutoff=cutoff)
+        return Repulsion(np.zeros((0, 3)), on_capsule, float(r.min()), loaded,
+                         (-on_capsule.sum(axis=0), moment))
     if alpha1 == 0.0 or not hit.any():
         return Repulsion(np.zeros((0, 3)), on_capsule, float(r.min()), 0, (zero, zero.copy()))
     n = rel[hit] / dist[hit, None]
@@ -517,6 +539,102 @@ def sphere_repulsion(capsule_mesh: Mesh, center, radius: float, *, alpha1: float
     moment = np.cross(radius * n, -forces).sum(axis=0)
     return Repulsion(np.zeros((0, 3)), on_capsule, float(r.min()), int(hit.sum()),
                      (-forces.sum(axis=0), moment))
+
+
+#: The values of ``Contact.sphere_load`` (``repulsion.sphere_load``): how the sphere law's
+#: pressure becomes nodal forces (docs/model.md section 5).
+SPHERE_LOADS = ("nodal", "consistent")
+
+#: ``k`` of the consistent sphere load: each face near the sphere is cut into ``4^k``
+#: sub-triangles with the 7-point rule on each (docs/model.md section 5; its convergence at
+#: ``alpha2 = 50`` on level-4 and level-5 capsules: tests/test_sphere_load.py).
+SPHERE_LOAD_SUBDIVISION = 2
+
+
+@functools.lru_cache(maxsize=None)
+def subdivided_rule(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The 7-point rule (Dunavant, degree 5) on each of the ``4^k`` sub-triangles of the
+    uniform midpoint subdivision of a triangle.
+
+    Returns barycentric points ``(7 4^k, 3)`` and weights ``(7 4^k,)`` summing to 1 (the
+    integral over a triangle of area ``A`` is ``A sum_q w_q f(y_q)``); read-only, cached.
+    """
+    corners = np.eye(3)[None]                                  # (T, 3 corners, 3 bary)
+    for _ in range(int(k)):
+        a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
+        ab, bc, ca = 0.5 * (a + b), 0.5 * (b + c), 0.5 * (c + a)
+        corners = np.concatenate([np.stack(t, axis=1) for t in
+                                  ((a, ab, ca), (ab, b, bc), (ca, bc, c), (bc, ca, ab))])
+    bary = np.einsum("qj,tjb->tqb", GAUSS7_BARY, corners).reshape(-1, 3)
+    weights = np.tile(GAUSS7_WEIGHTS, len(corners)) / len(corners)
+    bary.setflags(write=False)
+    weights.setflags(write=False)
+    return bary, weights
+
+
+def sphere_load_faces(mesh: Mesh, center, radius: float, cutoff: float) -> np.ndarray:
+    """Indices ``(M',)`` of the faces of ``mesh`` that can come within ``cutoff`` of the sphere
+    (centre ``center (3,)``, ``radius``; lengths in ``a_s``).
+
+    Two bounds on ``r(y)`` over a flat face, both from below: a point lies within the longest
+    edge ``l_max`` of its nearest corner, ``r(y) >= min_a r_a - l_max`` (cheap, from the
+    nodes' distances, for all faces); and within ``rho_t = max_a |x_a - c_t|`` of the
+    centroid ``c_t``, ``r(y) >= |c_t - x_g| - rho_t - a_s`` (tighter, on the faces the first
+    keeps). Faces where either bound exceeds ``cutoff`` are skipped.
+    """
+    r_nodes = np.sqrt(((mesh.nodes - center) ** 2).sum(axis=1)) - radius
+    first = np.flatnonzero(r_nodes[mesh.faces].min(axis=1) - mesh.longest_edge <= cutoff)
+    tri = mesh.nodes[mesh.faces[first]]                            # (M1, 3, 3)
+    centroid = tri.mean(axis=1)
+    rho = np.sqrt(((tri - centroid[:, None]) ** 2).sum(axis=2)).max(axis=1)
+    bound = np.sqrt(((centroid - center) ** 2).sum(axis=1)) - rho - radius
+    return first[bound <= cutoff]
+
+
+def consistent_sphere_forces(mesh: Mesh, center, radius: float, *, alpha1: float,
+                             alpha2: float, cutoff: float,
+                             subdivision: int = SPHERE_LOAD_SUBDIVISION):
+    """The sphere law's pressure as a consistent load on the flat P1 triangles
+    (docs/model.md section 5, ``repulsion.sphere_load = "consistent"``):
+
+        F_i = sum_t int_t phi_i(y) p(r(y)) n(y) dS(y),   p = F(r) / (A_ref a_s^2),
+
+    ``r(y) = |y - x_g| - a_s``, ``n(y) = (y - x_g) / |y - x_g|``, ``phi_i`` the hat function
+    of node ``i``; points with ``r > cutoff`` contribute nothing. Each face of
+    :func:`sphere_load_faces` is integrated by :func:`subdivided_rule` (``subdivision``).
+
+    mesh : Mesh (N nodes, ``a_s``); center : (3,) ``x_g``; radius ``a_s`` > 0; alpha1
+    (``mu U0``), alpha2 (``1/a_s``), cutoff (``a_s``) as :func:`sphere_repulsion`.
+    Returns ``forces (N, 3)`` on the capsule (``mu U0 a_s``); the moment about ``x_g`` of
+    the reactions on the squirmer ``(3,)``, ``-sum_i (x_i - x_g) x F_i``, which is
+    ``-sum_q (y_q - x_g) x dF_q`` (``sum_i phi_i(y) x_i = y`` on a flat P1 face), zero to
+    rounding (radial forces); and the number of nodes loaded (the corners of faces with a
+    quadrature point within ``cutoff``).
+    """
+    center = np.asarray(center, dtype=np.float64)
+    near = sphere_load_faces(mesh, center, radius, cutoff)
+    forces = np.zeros((mesh.n_nodes, 3))
+    if len(near) == 0:
+        return forces, np.zeros(3), 0
+    bary, weights = subdivided_rule(subdivision)
+    corners = mesh.faces[near]                                     # (M', 3)
+    rel = np.matmul(bary, mesh.nodes[corners]) - center            # y_q - x_g (M', Q, 3)
+    dist = np.sqrt(np.einsum("mqd,mqd->mq", rel, rel))
+    if np.any(dist == 0.0):
+        raise ValueError("a point of the capsule lies at the squirmer's centre: the sphere "
+                         "law has no direction there")
+    r = dist - radius
+    hit = r <= cutoff
+    pressure = np.where(hit, sphere_repulsion_magnitude(r, alpha1=alpha1, alpha2=alpha2), 0.0)
+    scale = mesh.face_areas[near, None] * weights / (SPHERE_REFERENCE_AREA * radius ** 2)
+    dF = (scale * pressure / dist)[..., None] * rel                # w_q A_t p n (M', Q, 3)
+    shares = np.matmul(bary.T, dF)                                 # (M', 3 corners, 3)
+    for d in range(3):
+        forces[:, d] = np.bincount(corners.ravel(), shares[..., d].ravel(),
+                                   minlength=mesh.n_nodes)
+    loaded = np.unique(corners[hit.any(axis=1)])
+    moment = -np.cross(mesh.nodes[loaded] - center, forces[loaded]).sum(axis=0)
+    return forces, moment, int(len(loaded))
 
 
 #: The values of ``Contact.pairs`` (``repulsion.pairs``): which node pairs the node-to-node
@@ -675,14 +793,16 @@ DISTANCES = ("surface", "nodes", "sphere")
 class Contact:
     """The repulsion between the squirmer and the membrane, as a component of a problem
     (docs/model.md section 5): strength ``alpha1`` (``mu U0``), inverse range ``alpha2``
-    (``1/a_s``), ``cutoff`` (``a_s``), the law ``distance`` (:data:`DISTANCES`) and, for
-    ``"nodes"``, the node pairs it forms, ``pairs`` (:data:`PAIRS`)."""
+    (``1/a_s``), ``cutoff`` (``a_s``), the law ``distance`` (:data:`DISTANCES`), for
+    ``"nodes"`` the node pairs it forms, ``pairs`` (:data:`PAIRS`), and for ``"sphere"`` how
+    its pressure is loaded, ``sphere_load`` (:data:`SPHERE_LOADS`)."""
 
     alpha1: float
     alpha2: float
     cutoff: float
     distance: str
     pairs: str = "squirmer"
+    sphere_load: str = "nodal"
 
     def __post_init__(self):
         if self.distance not in DISTANCES:
@@ -690,13 +810,19 @@ class Contact:
         if self.pairs not in PAIRS or (self.distance != "nodes" and self.pairs != "squirmer"):
             raise ValueError(f"pairs must be one of {PAIRS} with distance 'nodes', else "
                              f"'squirmer'; got {self.pairs!r} with {self.distance!r}")
+        if self.sphere_load not in SPHERE_LOADS or (self.distance != "sphere"
+                                                    and self.sphere_load != "nodal"):
+            raise ValueError(f"sphere_load must be one of {SPHERE_LOADS} with distance "
+                             f"'sphere', else 'nodal'; got {self.sphere_load!r} with "
+                             f"{self.distance!r}")
 
     def repulsion(self, squirmer_nodes, capsule_mesh: Mesh, center, radius: float) -> Repulsion:
         """The repulsion by this component's law: :func:`sphere_repulsion` on the exact sphere
         (centre ``(3,)``, ``radius`` ``a_s``) or :func:`repulsion` on the squirmer's nodes."""
         if self.distance == "sphere":
             return sphere_repulsion(capsule_mesh, center, radius, alpha1=self.alpha1,
-                                    alpha2=self.alpha2, cutoff=self.cutoff)
+                                    alpha2=self.alpha2, cutoff=self.cutoff,
+                                    load=self.sphere_load)
         return repulsion(squirmer_nodes, capsule_mesh, alpha1=self.alpha1, alpha2=self.alpha2,
                          cutoff=self.cutoff, distance=self.distance, pairs=self.pairs)
 
