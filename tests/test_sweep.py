@@ -733,7 +733,8 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
                                        "step_53.toml", "contact_43.toml", "contact_53.toml",
                                        "sphere_43.toml", "sphere_stall.toml", "sphere_53.toml",
                                        "shear_d12.toml", "shear_d12_conv.toml", "audit_53.toml",
-                                       "sphere_53_contacts.toml"}
+                                       "sphere_53_contacts.toml", "sphere_load_43.toml",
+                                       "sphere_load_53.toml"}
     for path in files:
         assert f'"$HERE/{path.name}"' in script, path.name
         plan = studies.load_sweep(path)
@@ -746,7 +747,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
             continue
         levels = {(c.config.capsule.mesh_level, c.config.squirmer.mesh_level) for c in plan.cases}
         at_53 = path.name in ("step_53.toml", "contact_53.toml", "sphere_53.toml", "audit_53.toml",
-                             "sphere_53_contacts.toml")
+                             "sphere_53_contacts.toml", "sphere_load_53.toml")
         assert levels == ({(5, 3)} if at_53 else {(4, 3)}), path.name
         laws = {c.config.repulsion.distance for c in plan.cases}
         assert laws == {"sphere"} if path.name.startswith("sphere_") else laws >= {"nodes"}
@@ -769,6 +770,10 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
              c.config.numerics.precision) for c in contacts} == {("adaptive", 0.2, 10.0, "mixed")}
     assert sorted((c.config.squirmer.beta, c.config.capsule.Ca) for c in contacts) == [
         (0.0, 0.1), (0.0, 0.2), (0.0, 0.3), (0.0, 0.4), (3.0, 0.1), (3.0, 0.2)]
+    loads = {p: {c.config.repulsion.sphere_load for c in studies.load_sweep(folder / p).cases}
+             for p in ("sphere_43.toml", "sphere_load_43.toml", "sphere_load_53.toml")}
+    assert loads == {"sphere_43.toml": {"nodal"}, "sphere_load_43.toml": {"consistent"},
+                     "sphere_load_53.toml": {"consistent"}}
     paper = studies.load_sweep(folder / "step_53.toml").cases         # as campaign ca0_53: mixed
     assert {c.config.run.integrator for c in paper} == {"adaptive", "midpoint"}
     assert {(c.config.capsule.Ca, c.config.squirmer.beta, c.config.run.dt,
@@ -783,8 +788,8 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 30 and report.stdout.count("\nno data: ") == 28
-    assert report.stdout.count("<!-- report: ") == report.stdout.count("<!-- /report -->") == 28
+    assert report.stdout.count("### ") == 32 and report.stdout.count("\nno data: ") == 30
+    assert report.stdout.count("<!-- report: ") == report.stdout.count("<!-- /report -->") == 30
     assert "no data: kind=none_Ca=0.07_amplitude=30_t_on=15_omega=1; kind=static_" in report.stdout
     assert report.stdout.endswith("### Runs in progress\n\nnone\n\n")
     # OUT that is a file: exit 2 and one line

@@ -325,13 +325,16 @@ def outcome(s: dict) -> str:
     return f"{_fmt(s.get('state'))} to t = {_fmt(s.get('t_end'))}{stop}"
 
 
-def sphere_contacts(name: str, levels: str):
+def sphere_contacts(name: str, levels: str, load: str = "nodal"):
     """The table builder of a campaign of the sphere law's first contacts at ``levels``
-    ("(4, 3)"): per case its outcome and ``min_gap`` (with this law the smallest distance of a
-    capsule node to the sphere, a_s)."""
+    ("(4, 3)") with its ``load`` (``repulsion.sphere_load``): per case its outcome and
+    ``min_gap`` (with this law the smallest distance of a capsule node to the sphere, a_s)."""
+    law = "sphere" if load == "nodal" else f"sphere, {load} load"
+    title = f"The sphere law's first contacts at levels {levels}" + (
+        "" if load == "nodal" else f", {load} load")
+
     def build(root: Path) -> Table:
-        table = Table(name, f"The sphere law's first contacts at levels {levels}",
-                      ["swimmer, Ca", f"{levels}, sphere", "clearance (sphere)"], [])
+        table = Table(name, title, ["swimmer, Ca", f"{levels}, {law}", "clearance (sphere)"], [])
         for case in sweep_cases(name):
             label = f"{SWIMMER[case.config.squirmer.beta]}, {case.config.capsule.Ca:g}"
             s = _summary(case_dir(root / name, case.name))
@@ -605,6 +608,8 @@ TABLES: list[Callable[[Path], Table]] = [
     sphere_contacts("sphere_43", "(4, 3)"),
     sweep_table("sphere_53", "The sphere law at levels (5, 3)", clearance=True),
     sphere_contacts("sphere_53_contacts", "(5, 3)"),
+    sphere_contacts("sphere_load_43", "(4, 3)", "consistent"),
+    sphere_contacts("sphere_load_53", "(5, 3)", "consistent"),
     critical_table("ca0_43_sphere", "The pusher's Ca_0 with the sphere law at levels (4, 3)",
                    [("beta = -3, sphere", "ca0_43_sphere_beta-3")]),
     sphere_stall,
