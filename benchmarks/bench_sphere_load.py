@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from capswim import checkpoints, contact, io, stepper
-from capswim.config import load_config
+from capswim.config import ConfigError, load_config
 
 
 def state_of(run_dir: Path, problem) -> stepper.State:
@@ -50,10 +50,21 @@ def main(argv=None) -> int:
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--repeat", type=int, default=20)
     args = ap.parse_args(argv)
-    config = load_config(args.run_dir / io.CONFIG_FILE,
-                         overrides=["repulsion.distance=sphere", "repulsion.sphere_load=nodal"])
-    problem = stepper.make_problem(config)
-    state = state_of(args.run_dir, problem)
+    if args.repeat < 1:
+        ap.error(f"--repeat must be >= 1, got {args.repeat}")
+    for name in (io.CONFIG_FILE, io.CHECKPOINT_FILE):
+        if not (args.run_dir / name).is_file():
+            ap.error(f"{args.run_dir} has no {name}: RUN_DIR must be a run directory with a "
+                     f"checkpoint (a state with both bodies in contact)")
+    try:
+        config = load_config(args.run_dir / io.CONFIG_FILE,
+                             overrides=["repulsion.distance=sphere", "repulsion.sphere_load=nodal"])
+        problem = stepper.make_problem(config)
+        state = state_of(args.run_dir, problem)
+    except (ConfigError, checkpoints.CheckpointError, ValueError) as exc:
+        ap.error(f"cannot start from {args.run_dir}: {exc}")
+    if problem.squirmer is None or problem.capsule is None:
+        ap.error(f"{args.run_dir} is not a run with both the capsule and the squirmer")
     sq, law = problem.squirmer, problem.contact
     laws = {name: dataclasses.replace(law, sphere_load=name) for name in contact.SPHERE_LOADS}
     problems = {name: dataclasses.replace(problem, contact=laws[name]) for name in laws}
