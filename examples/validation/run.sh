@@ -159,7 +159,7 @@ AUDIT=(
     # radius")
     radius9:0.15:0.24:numerics.near_singular_radius=9
     onset_base:0.06:0.175:
-    # the onset of each choice: from 0.1 (below the baseline's onset, (0.1247, 0.1319]) to the
+    # the onset of each choice: from 0.1 (below the baseline's onset, (0.1283, 0.1319]) to the
     # lowest damaged value of its rupture search; with force_unit = elastic the repulsion is
     # alpha1 / Ca, so a low Ca is a stiff, slow run (0.06: t = 6 in 16 minutes)
     onset_force_elastic:0.1:0.15:repulsion.force_unit=elastic
