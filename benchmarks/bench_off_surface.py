@@ -20,26 +20,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import time
 
 import numba
 import numpy as np
 
+from bench_membrane import best_time as best_of   # the benchmarks' timing rule (on the path)
 from capswim import icosphere
 from capswim.quadrature import QuadratureSettings, near_pairs, target_correction
 from capswim.quadrature import target_correction_direct
 from capswim.quadrature.rules import corner_shares
-
-
-def best_of(fn, repeats: int) -> float:
-    """The shortest of ``repeats`` wall times of ``fn()`` after one warm-up call (s)."""
-    fn()
-    best = np.inf
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def contact_case(level: int, gap: float, seed: int = 0):
