@@ -20,23 +20,9 @@ from capswim import icosphere, io
 from capswim import quadrature as q
 from capswim.config import ConfigError, load_config
 from capswim.quadrature import near_singular
+from test_single_layer import wobbly_sphere   # the perturbed sphere of the simple-twin test
 
 RESULTS = Path(__file__).resolve().parents[1] / "examples" / "validation" / "results"
-
-
-def wobbly_sphere(seed=11):
-    """A level-3 sphere stretched and perturbed, a random density, and targets from far
-    inside to just off the surface on both sides, and one on a node (as in
-    test_single_layer.py's twin test)."""
-    rng = np.random.default_rng(seed)
-    m = icosphere(3)
-    m = m.with_nodes(m.nodes * [1.1, 0.9, 1.0] + 0.01 * rng.normal(size=m.nodes.shape))
-    f = rng.normal(size=(m.n_nodes, 3))
-    dirs = rng.normal(size=(120, 3))
-    dirs /= np.linalg.norm(dirs, axis=1)[:, None]
-    x = np.vstack([dirs * rng.uniform(0.6, 1.4, (120, 1)), m.nodes[:20] * (1 + 1e-3),
-                   m.nodes[20:40] * (1 - 1e-4), m.nodes[40:41]])
-    return m, f, x
 
 
 # ---------------------------------------------------------------------------

@@ -292,19 +292,25 @@ def test_duffy_rule_against_an_independent_polar_integral():
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-5 * np.abs(ref).max())
 
 
-@pytest.mark.parametrize("weights", ["barycentric", "mixed"])
-@pytest.mark.parametrize("ratio,depth", [(1.0, 8), (3.0, 8), (1.0, 0), (0.5, 3)])
-def test_target_correction_equals_its_simple_twin(weights, ratio, depth):
-    from capswim.quadrature import near_pairs, target_correction, target_correction_direct
-    rng = np.random.default_rng(11)
+def wobbly_sphere(seed=11):
+    """A level-3 sphere stretched and perturbed, a random density ``(N, 3)``, and targets
+    ``(161, 3)`` from far inside to just off the surface on both sides, and one on a node."""
+    rng = np.random.default_rng(seed)
     m = icosphere(3)
     m = m.with_nodes(m.nodes * [1.1, 0.9, 1.0] + 0.01 * rng.normal(size=m.nodes.shape))
     f = rng.normal(size=(m.n_nodes, 3))
-    # targets from far inside to just off the surface, on both sides, and one on a node
     dirs = rng.normal(size=(120, 3))
     dirs /= np.linalg.norm(dirs, axis=1)[:, None]
     x = np.vstack([dirs * rng.uniform(0.6, 1.4, (120, 1)), m.nodes[:20] * (1 + 1e-3),
                    m.nodes[20:40] * (1 - 1e-4), m.nodes[40:41]])
+    return m, f, x
+
+
+@pytest.mark.parametrize("weights", ["barycentric", "mixed"])
+@pytest.mark.parametrize("ratio,depth", [(1.0, 8), (3.0, 8), (1.0, 0), (0.5, 3)])
+def test_target_correction_equals_its_simple_twin(weights, ratio, depth):
+    from capswim.quadrature import near_pairs, target_correction, target_correction_direct
+    m, f, x = wobbly_sphere()
     settings = QuadratureSettings(subdivision_ratio=ratio, max_subdivision=depth)
     shares = corner_shares(m, weights)
     pairs = near_pairs(m, x, settings.near_singular_radius * m.mean_edge_length)
