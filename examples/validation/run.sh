@@ -159,26 +159,35 @@ AUDIT=(
     # radius")
     radius9:0.15:0.24:numerics.near_singular_radius=9
     onset_base:0.06:0.175:
-    # the onset of each choice: from 0.1 (below the baseline's onset, (0.1283, 0.1319]) to the
-    # lowest damaged value of its rupture search; with force_unit = elastic the repulsion is
-    # alpha1 / Ca, so a low Ca is a stiff, slow run (0.06: t = 6 in 16 minutes)
-    onset_force_elastic:0.1:0.15:repulsion.force_unit=elastic
-    onset_bending_ac:0.15:0.2125:capsule.bending_length=capsule
-    onset_gauss:0.1:0.15:numerics.off_surface=gauss
-    onset_pairs_all:0.1:0.17:repulsion.pairs=all
-    onset_damage_nodes:0.1:0.16:capsule.damage_at=nodes
-    onset_alpha1_half:0.1:0.16:repulsion.alpha1=500
-    onset_alpha1_double:0.1:0.17:repulsion.alpha1=2000
-    onset_bending_zero:0.1:0.145:capsule.bending=0
-    onset_bending_half:0.1:0.155:capsule.bending=0.005
-    onset_pairs_capsule:0.1:0.17:repulsion.pairs=capsule
-    onset_pairs_both:0.1:0.17:repulsion.pairs=both
-    onset_fit:0.1:0.17:capsule.bending_scheme=fit
-    onset_volume_correction:0.1:0.1725:numerics.volume_correction=true
+    # the onset of each choice, with the overrides of the choice's entry above: from 0.1
+    # (below the baseline's onset, (0.1283, 0.1319]) to the lowest damaged value of its rupture
+    # search; with force_unit = elastic the repulsion is alpha1 / Ca, so a low Ca is a stiff,
+    # slow run (0.06: t = 6 in 16 minutes)
+    onset_force_elastic:0.1:0.15:
+    onset_bending_ac:0.15:0.2125:
+    onset_gauss:0.1:0.15:
+    onset_pairs_all:0.1:0.17:
+    onset_damage_nodes:0.1:0.16:
+    onset_alpha1_half:0.1:0.16:
+    onset_alpha1_double:0.1:0.17:
+    onset_bending_zero:0.1:0.145:
+    onset_bending_half:0.1:0.155:
+    onset_pairs_capsule:0.1:0.17:
+    onset_pairs_both:0.1:0.17:
+    onset_fit:0.1:0.17:
+    onset_volume_correction:0.1:0.1725:
     # the reference's fixed step: about 50 times the adaptive cost (a run below the
     # threshold some 8 core-hours), so last
     midpoint:0.175:0.1825:run.integrator=midpoint
 )
+
+overrides() {         # overrides CHOICE: the ";"-separated overrides of an AUDIT entry
+    local item name low high sets
+    for item in "${AUDIT[@]}"; do
+        IFS=: read -r name low high sets <<< "$item"
+        [ "$name" = "$1" ] && { echo "$sets"; return; }
+    done
+}
 
 audit() {             # audit CHOICE|all
     local item name low high sets extra found=no
@@ -187,6 +196,7 @@ audit() {             # audit CHOICE|all
         [ "$1" = all ] || [ "$1" = "$name" ] || continue
         found=yes
         extra=(--preset paper --set capsule.mesh_level=4 --set squirmer.beta=-3)
+        if [[ $name == onset_* ]]; then sets=$(overrides "${name#onset_}"); fi
         IFS=';' read -ra sets <<< "$sets"
         for item in "${sets[@]}"; do extra+=(--set "$item"); done
         if [[ $name == onset_* ]]; then
