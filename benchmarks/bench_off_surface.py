@@ -50,8 +50,9 @@ def main(argv=None) -> None:
     ap.add_argument("--gap", type=float, default=0.15)
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args(argv)
-    if not (0.0 < args.gap < 2.0) or args.repeats < 1 or any(not 0 <= L <= 6 for L in args.levels):
-        ap.error("--gap must be in (0, 2), --repeats >= 1, --levels in 0..6")
+    if (not (0.0 < args.gap < 2.0) or not 1 <= args.repeats <= 1000
+            or any(not 0 <= L <= 6 for L in args.levels)):
+        ap.error("--gap must be in (0, 2), --repeats in 1..1000, --levels in 0..6")
     print(f"numba threads: {numba.get_num_threads()}; squirmer level 3, gap {args.gap}")
     print(f"{'level':>5} {'pairs':>7} {'fast s':>9} {'simple s':>9} {'simple/fast':>12} "
           f"{'blend 0.5 s':>12} {'blend/ref':>10}")

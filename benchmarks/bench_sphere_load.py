@@ -50,8 +50,8 @@ def main(argv=None) -> int:
     ap.add_argument("run_dir", type=Path)
     ap.add_argument("--repeat", type=int, default=20)
     args = ap.parse_args(argv)
-    if args.repeat < 1:
-        ap.error(f"--repeat must be >= 1, got {args.repeat}")
+    if not 1 <= args.repeat <= 1000:
+        ap.error(f"--repeat must be in 1..1000, got {args.repeat}")
     for name in (io.CONFIG_FILE, io.CHECKPOINT_FILE):
         if not (args.run_dir / name).is_file():
             ap.error(f"{args.run_dir} has no {name}: RUN_DIR must be a run directory with a "
