@@ -161,8 +161,9 @@ AUDIT=(
     onset_base:0.06:0.175:
     # the onset of each choice, with the overrides of the choice's entry above: from 0.1
     # (below the baseline's onset, (0.1283, 0.1319]) to the lowest damaged value of its rupture
-    # search; with force_unit = elastic the repulsion is alpha1 / Ca, so a low Ca is a stiff,
-    # slow run (0.06: t = 6 in 16 minutes)
+    # search (without bending the pusher is already damaged at 0.1: from 0.06); with
+    # force_unit = elastic the repulsion is alpha1 / Ca, so a low Ca is a stiff, slow run
+    # (0.06: t = 6 in 16 minutes; 0.1: t = 4.5 in 23 minutes)
     onset_force_elastic:0.1:0.15:
     onset_bending_ac:0.15:0.2125:
     onset_gauss:0.1:0.15:
@@ -170,7 +171,7 @@ AUDIT=(
     onset_damage_nodes:0.1:0.16:
     onset_alpha1_half:0.1:0.16:
     onset_alpha1_double:0.1:0.17:
-    onset_bending_zero:0.1:0.145:
+    onset_bending_zero:0.06:0.145:
     onset_bending_half:0.1:0.155:
     onset_pairs_capsule:0.1:0.17:
     onset_pairs_both:0.1:0.17:
