@@ -16,10 +16,11 @@ and the repulsion at the window's end.
 
 With ``--from RUN_DIR`` every integrator starts from that run's checkpoint state
 instead, with the run's own configuration (its law, levels and precision; only
-``run.integrator`` changes), and steps ``--window`` from there, all in one process:
+``run.integrator`` changes, and ``repulsion.distance`` for an entry ``LAW:INTEGRATOR``,
+such as ``nodes:adaptive``), and steps ``--window`` from there, all in one process:
 
     python benchmarks/bench_stall.py --from RUN_DIR [--window 0.5]
-        [--integrators adaptive,rkc] [--reference-tolerance 1e-5]
+        [--integrators adaptive,rkc,nodes:adaptive] [--reference-tolerance 1e-5]
 
 Printed per integrator: right-hand sides per unit time, the mean step, the
 rejected steps, wall seconds per unit time and their ratio to ``adaptive`` (the
@@ -76,12 +77,21 @@ def from_run(run_dir: Path, window: float, integrators: list[str],
              reference_tolerance: float | None) -> int:
     """``--from``: every integrator from the run's checkpoint state, one process (docstring)."""
     config = load_config(run_dir / io.CONFIG_FILE)
-    problem = stepper.make_problem(config)
     cp = checkpoints.read_checkpoint(run_dir / io.CHECKPOINT_FILE)
-    s0 = dataclasses.replace(problem.initial_state(), **cp.fields)
-    t0 = time.perf_counter()
-    r0 = problem.rates(s0)
-    one = time.perf_counter() - t0
+    problems = {}
+
+    def setup(law: str | None):
+        """The run's problem with ``law`` (None: its own), the checkpoint state and its rates."""
+        if law not in problems:
+            cfg = config if law is None else with_law(config, law)
+            problem = stepper.make_problem(cfg)
+            s0 = dataclasses.replace(problem.initial_state(), **cp.fields)
+            t0 = time.perf_counter()
+            r0 = problem.rates(s0)
+            problems[law] = (cfg, problem, s0, r0, time.perf_counter() - t0)
+        return problems[law]
+
+    config, problem, s0, r0, one = setup(None)
     t1 = s0.t + window
     a_c, a_s = config.capsule.radius, config.squirmer.radius
     print(f"# {run_dir}: levels ({config.capsule.mesh_level}, {config.squirmer.mesh_level}), "
@@ -97,7 +107,9 @@ def from_run(run_dir: Path, window: float, integrators: list[str],
               f"{ref['wall']:.0f} s", flush=True)
     rows, base = [], None
     for name in integrators:
-        out = advance(problem, with_run(config, integrator=name), s0, r0, t1)
+        law, integrator = split_name(name)
+        cfg, prob, start, rates, _ = setup(law)
+        out = advance(prob, with_run(cfg, integrator=integrator), start, rates, t1)
         base = out if base is None else base
         rows.append((name, out))
         print(f"# {name}: {out['rhs']} right-hand sides, {out['steps']} steps, "
@@ -123,6 +135,21 @@ def from_run(run_dir: Path, window: float, integrators: list[str],
     return 0
 
 
+def split_name(name: str) -> tuple[str | None, str]:
+    """``"LAW:INTEGRATOR"`` -> ``(LAW, INTEGRATOR)``; ``"INTEGRATOR"`` -> ``(None, INTEGRATOR)``
+    (the run's own law)."""
+    law, _, integrator = name.rpartition(":")
+    return (law or None), integrator
+
+
+def with_law(config, law: str):
+    """``config`` with ``repulsion.distance = law`` (and the nodal load where the law is not
+    the sphere's: the load is a choice of the sphere law only)."""
+    load = config.repulsion.sphere_load if law == "sphere" else "nodal"
+    return dataclasses.replace(config, repulsion=dataclasses.replace(
+        config.repulsion, distance=law, sphere_load=load))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--levels", default="4,3")
@@ -134,7 +161,8 @@ def main(argv=None) -> int:
     ap.add_argument("--from", dest="run_dir", type=Path, default=None,
                     help="start every integrator from this run's checkpoint (its configuration)")
     ap.add_argument("--integrators", default="adaptive,rkc",
-                    help="with --from: the integrators, the first the reference")
+                    help="with --from: the integrators, the first the reference; LAW:INTEGRATOR "
+                         "(e.g. nodes:adaptive) steps the same state with another repulsion law")
     ap.add_argument("--reference-tolerance", type=float, default=None,
                     help="with --from: also an adaptive run at this tighter tolerance")
     args = ap.parse_args(argv)
@@ -148,7 +176,11 @@ def main(argv=None) -> int:
             ap.error(f"--from {args.run_dir}: no {io.CHECKPOINT_FILE} there")
         try:
             for name in names:
-                load_config(args.run_dir / io.CONFIG_FILE, overrides=[f"run.integrator={name}"])
+                law, integrator = split_name(name)
+                load_config(args.run_dir / io.CONFIG_FILE, overrides=[
+                    f"run.integrator={integrator}"]
+                    + ([f'repulsion.distance="{law}"'] if law is not None else [])
+                    + (['repulsion.sphere_load="nodal"'] if law not in (None, "sphere") else []))
         except ValueError as exc:
             ap.error(f"--integrators: {exc}")
         return from_run(args.run_dir, args.window, names, args.reference_tolerance)
