@@ -3,18 +3,20 @@
 import numpy as np
 import pytest
 
-from capswim.contact import (
+from capswim.closest import (
     _run_nearest,
     closest_point_on_triangle,
-    force_and_torque,
     inside,
-    NODE_DISTANCE_EDGE_RATIO,
-    node_edge_ratio,
     min_surface_distance,
     nearest_points_on_surface,
+    winding_number,
+)
+from capswim.contact import (
+    force_and_torque,
+    NODE_DISTANCE_EDGE_RATIO,
+    node_edge_ratio,
     repulsion,
     repulsion_magnitude,
-    winding_number,
 )
 from capswim.mesh import icosphere
 from capswim.notes import node_distance_note

@@ -23,7 +23,7 @@ import capswim
 SRC = Path(capswim.__file__).parent
 #: Floor 1, the physics: what everything builds on; it imports only itself.
 PHYSICS = ["mesh.py", "membrane.py", "bending.py", "bending_fit.py", "subdivision.py",
-           "quadrature/*.py", "squirmer.py", "contact.py", "fields.py",
+           "quadrature/*.py", "squirmer.py", "closest.py", "contact.py", "fields.py",
            "diagnostics.py", "arguments.py", "timing.py", "tomlfile.py",
            "kernels/*.py"]
 #: Floor 2, the stepper and the integrators: they build on the physics.

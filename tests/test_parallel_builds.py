@@ -12,7 +12,7 @@ brute-force closest point, the exact inside of a sphere.
 import numpy as np
 import pytest
 
-from capswim import contact, icosphere, membrane, quadrature
+from capswim import closest, icosphere, membrane, quadrature
 from capswim.kernels import cpu, stokeslet_sum, stokeslet_sum_direct
 from capswim.quadrature import QuadratureSettings, self_plan, single_layer, single_layer_matrix
 
@@ -120,13 +120,13 @@ def test_nearest_points_against_brute_force(monkeypatch):
     m = icosphere(4, 2.0)
     rng = np.random.default_rng(24)
     p = rng.normal(size=(1000, 3)) * 1.5
-    call = lambda: contact.nearest_points_on_surface(p, m, max_distance=1.5)   # noqa: E731
-    par, ser = both_builds(monkeypatch, contact._nearest_over_candidates, call)
+    call = lambda: closest.nearest_points_on_surface(p, m, max_distance=1.5)   # noqa: E731
+    par, ser = both_builds(monkeypatch, closest._nearest_over_candidates, call)
     for a, b in zip(par, ser):
         np.testing.assert_array_equal(a, b)
-    dist, _, _, closest = par
+    dist, _, _, _ = par
     for k in range(0, len(p), 100):                # brute force over every face
-        q = np.array([contact.closest_point_on_triangle(p[k], *m.nodes[t])[0] for t in m.faces])
+        q = np.array([closest.closest_point_on_triangle(p[k], *m.nodes[t])[0] for t in m.faces])
         r = np.linalg.norm(q - p[k], axis=1)
         if r.min() <= 1.5:
             assert dist[k] == pytest.approx(r.min(), rel=1e-12, abs=1e-14)
@@ -137,11 +137,11 @@ def test_nearest_points_against_brute_force(monkeypatch):
 def test_min_gap_against_brute_force(monkeypatch):
     m = icosphere(4, 4.0)
     squirmer = icosphere(3).nodes        # concentric: no face pruned, 642 x 5 120 > 2e6
-    rho = contact._face_radius(m)
-    call = lambda: contact._min_gap_surface(squirmer, m, rho)      # noqa: E731
-    par, ser = both_builds(monkeypatch, contact._min_distance_pruned, call)
+    rho = closest._face_radius(m)
+    call = lambda: closest._min_gap_surface(squirmer, m, rho)      # noqa: E731
+    par, ser = both_builds(monkeypatch, closest._min_distance_pruned, call)
     assert par == ser
-    dist, *_ = contact.nearest_points_on_surface(squirmer, m)
+    dist, *_ = closest.nearest_points_on_surface(squirmer, m)
     assert par == pytest.approx(dist.min(), rel=1e-12)
     assert par == pytest.approx(4.0 - 1.0, abs=2e-2)              # the exact spheres' gap
 
@@ -154,6 +154,6 @@ def test_winding_number_against_the_exact_sphere(monkeypatch):
     r = rng.uniform(0.0, 2.0, 200)
     r = np.where(np.abs(r - 1.0) < 0.05, 0.5, r)  # clear of the surface (the mesh is inscribed)
     p = d * r[:, None]
-    par, ser = both_builds(monkeypatch, contact._winding, lambda: contact.winding_number(p, m))
+    par, ser = both_builds(monkeypatch, closest._winding, lambda: closest.winding_number(p, m))
     np.testing.assert_array_equal(par, ser)
     np.testing.assert_allclose(par, (r < 1.0).astype(float), rtol=0, atol=1e-12)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from capswim.config import config_from_dict
-from capswim.contact import nearest_points_on_surface
+from capswim.closest import nearest_points_on_surface
 from capswim.mesh import Mesh
 from capswim import stepper
 from capswim.stepper import (NumericalError, State, make_problem, observe, rates,
@@ -289,7 +289,7 @@ def test_a_capsule_node_inside_the_squirmer_is_a_numerical_error():
     nodes = s.capsule_nodes.copy()
     nodes[k] = tip
     spiked = State(s.t, s.step, nodes, s.w_max, s.squirmer_center, s.squirmer_rotation)
-    from capswim.contact import inside
+    from capswim.closest import inside
     assert np.all(inside(lab.nodes, problem.capsule.reference.with_nodes(nodes)))
     with pytest.raises(NumericalError, match="entered the squirmer"):
         stepper.check_state(problem, spiked, problem.dt)

@@ -734,7 +734,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
                                        "sphere_43.toml", "sphere_stall.toml", "sphere_53.toml",
                                        "shear_d12.toml", "shear_d12_conv.toml", "audit_53.toml",
                                        "sphere_53_contacts.toml", "sphere_load_43.toml",
-                                       "sphere_load_53.toml"}
+                                       "sphere_load_53.toml", "sphere_load_53_stall.toml"}
     for path in files:
         assert f'"$HERE/{path.name}"' in script, path.name
         plan = studies.load_sweep(path)
@@ -747,7 +747,8 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
             continue
         levels = {(c.config.capsule.mesh_level, c.config.squirmer.mesh_level) for c in plan.cases}
         at_53 = path.name in ("step_53.toml", "contact_53.toml", "sphere_53.toml", "audit_53.toml",
-                             "sphere_53_contacts.toml", "sphere_load_53.toml")
+                             "sphere_53_contacts.toml", "sphere_load_53.toml",
+                             "sphere_load_53_stall.toml")
         assert levels == ({(5, 3)} if at_53 else {(4, 3)}), path.name
         laws = {c.config.repulsion.distance for c in plan.cases}
         assert laws == {"sphere"} if path.name.startswith("sphere_") else laws >= {"nodes"}

@@ -22,7 +22,8 @@ except PackageNotFoundError:  # running from a source tree without installation
 
 from .bending import bending_force_density, bending_forces, helfrich_energy
 from .config import Config, ConfigError, config_from_dict, config_to_toml, load_config
-from .contact import Repulsion, inside, nearest_points_on_surface, repulsion, winding_number
+from .closest import inside, nearest_points_on_surface, winding_number
+from .contact import Repulsion, repulsion
 from .diagnostics import max_damage, taylor_deformation
 from .fields import (CustomField, NoField, NoFlow, RotatingField, ShearFlow, StaticField,
                      magnetic_torque, step_out_frequency)

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from .contact import min_surface_distance
+from .closest import min_surface_distance
 from .mesh import Mesh
 from .arguments import check_mesh, positive
 
@@ -187,7 +187,7 @@ def sphere_gap(center, radius: float, mesh: Mesh) -> float:
     """Gap between a sphere (the exact squirmer) and a triangulated surface.
 
     ``min_x |x - center| - radius`` over the surface (exact closest point,
-    :func:`capswim.contact.min_surface_distance`). Negative when the
+    :func:`capswim.closest.min_surface_distance`). Negative when the
     surface cuts into the sphere. Unlike ``Repulsion.min_gap`` (from the
     squirmer's nodes, measured like the repulsion) it depends on neither the
     squirmer mesh nor ``repulsion.distance``: the ``surface_gap`` of every

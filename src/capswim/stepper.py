@@ -55,7 +55,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from . import bending, contact, diagnostics, fields, membrane, quadrature
+from . import bending, closest, contact, diagnostics, fields, membrane, quadrature
 from .kernels import make_far_field
 from .mesh import Mesh, icosphere, volume_gradient
 from .outputs import observe, snapshot
@@ -667,14 +667,14 @@ def _check_apart(problem: Problem, state: State, mesh: Mesh, dt: float) -> None:
     centre, rot = state.squirmer_center, state.squirmer_rotation
     nodes = sq.lab_nodes(centre, rot)
     probe_radius = min(problem.contact.cutoff, max(0.05, 20.0 * dt))
-    dist, *_ = contact.nearest_points_on_surface(nodes, mesh, max_distance=probe_radius)
+    dist, *_ = closest.nearest_points_on_surface(nodes, mesh, max_distance=probe_radius)
     probe = np.vstack([centre[None, :], nodes[np.isfinite(dist)]])
-    if not np.all(contact.inside(probe, mesh)):
+    if not np.all(closest.inside(probe, mesh)):
         raise NumericalError(f"the squirmer left the capsule at t = {state.t:.6g} "
                              "(a squirmer node crossed the membrane)")
     x = state.capsule_nodes
     reach = np.sqrt(((sq.body_mesh.nodes) ** 2).sum(axis=1)).max()
     close = ((x - centre) ** 2).sum(axis=1) <= reach * reach
-    if np.any(close) and np.any(contact.inside(x[close], sq.lab_mesh(centre, rot))):
+    if np.any(close) and np.any(closest.inside(x[close], sq.lab_mesh(centre, rot))):
         raise NumericalError(f"the membrane entered the squirmer at t = {state.t:.6g} "
                              "(a capsule node crossed the squirmer's surface)")
