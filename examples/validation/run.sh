@@ -27,6 +27,8 @@
 #   sphere_load_43         (4, 3): sphere_43 with the pressure loaded consistently
 #                          (repulsion.sphere_load = "consistent")
 #   sphere_load_53         (5, 3): the same, the neutral squirmer at 0.3 and 0.4, the puller at 0.2
+#   sphere_load_53_stall   (5, 3): the puller's stall at Ca = 0.15 to t = 150, consistent load,
+#                          timed (about 1.5 hours with THREADS=2 WORKERS=1)
 #   sensitivity_fixed      (4, 3): the fixed reference step and half of it (the costly part)
 #   fields                 (4, 3): static field on a pusher at Ca = 0.07, rotating fields
 #   bending                (4, 3): the bending schemes (fit, cotangent) on a pusher and a
@@ -245,6 +247,7 @@ for campaign in "$@"; do
         sphere_53_contacts) sweep "$HERE/sphere_53_contacts.toml" sphere_53_contacts ;;
         sphere_load_43) sweep "$HERE/sphere_load_43.toml" sphere_load_43 ;;
         sphere_load_53) sweep "$HERE/sphere_load_53.toml" sphere_load_53 ;;
+        sphere_load_53_stall) sweep "$HERE/sphere_load_53_stall.toml" sphere_load_53_stall ;;
         # bracket: the surface distance's (0.18, 0.185] widened (the search checks both ends)
         ca0_43_sphere) ca0 43_sphere 0.005 "-3:0.15:0.22" --preset paper \
                            --set capsule.mesh_level=4 --set repulsion.distance=sphere ;;
