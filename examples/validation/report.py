@@ -610,6 +610,8 @@ TABLES: list[Callable[[Path], Table]] = [
     sphere_contacts("sphere_53_contacts", "(5, 3)"),
     sphere_contacts("sphere_load_43", "(4, 3)", "consistent"),
     sphere_contacts("sphere_load_53", "(5, 3)", "consistent"),
+    sweep_table("sphere_load_53_stall", "A (5, 3) stall to t = 150: the puller at Ca = 0.15, "
+                "sphere law, consistent load", clearance=True),
     critical_table("ca0_43_sphere", "The pusher's Ca_0 with the sphere law at levels (4, 3)",
                    [("beta = -3, sphere", "ca0_43_sphere_beta-3")]),
     sphere_stall,

@@ -43,9 +43,11 @@ Units: lengths ``a_s``, velocities ``U0``, ``mu = 1``; ``G_s = 1/Ca``.
 One module: the problem, one evaluation of its right-hand side and the
 midpoint step are docs/model.md section 7.1 read in order, and the safety
 checks belong to the step; the integrators and the loop are apart
-(:mod:`capswim.steppable`, :mod:`capswim.session`). A split of the problem's
-construction from its evaluation is left until the contact work built on
-this seam (issue 25) has landed.
+(:mod:`capswim.steppable`, :mod:`capswim.session`). The problem's
+construction stays beside its evaluation because :class:`Problem`'s methods
+are the :class:`~capswim.steppable.Steppable` protocol, each one line that
+calls this module's function: split, the class and its functions would be
+two files that import each other.
 """
 
 from __future__ import annotations
