@@ -789,8 +789,8 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 32 and report.stdout.count("\nno data: ") == 30
-    assert report.stdout.count("<!-- report: ") == report.stdout.count("<!-- /report -->") == 30
+    assert report.stdout.count("### ") == 33 and report.stdout.count("\nno data: ") == 31
+    assert report.stdout.count("<!-- report: ") == report.stdout.count("<!-- /report -->") == 31
     assert "no data: kind=none_Ca=0.07_amplitude=30_t_on=15_omega=1; kind=static_" in report.stdout
     assert report.stdout.endswith("### Runs in progress\n\nnone\n\n")
     # OUT that is a file: exit 2 and one line
