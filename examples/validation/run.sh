@@ -28,7 +28,7 @@
 #                          (repulsion.sphere_load = "consistent")
 #   sphere_load_53         (5, 3): the same, the neutral squirmer at 0.3 and 0.4, the puller at 0.2
 #   sphere_load_53_stall   (5, 3): the puller's stall at Ca = 0.15 to t = 150, consistent load,
-#                          timed (about 1.5 hours with THREADS=2 WORKERS=1)
+#                          timed (98 minutes with THREADS=2 WORKERS=1)
 #   sensitivity_fixed      (4, 3): the fixed reference step and half of it (the costly part)
 #   fields                 (4, 3): static field on a pusher at Ca = 0.07, rotating fields
 #   bending                (4, 3): the bending schemes (fit, cotangent) on a pusher and a
