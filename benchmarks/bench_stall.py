@@ -45,6 +45,10 @@ from capswim.config import load_config
 from capswim.integrators import make_integrator
 
 
+#: The longest window stepped (time units): the reference work's span.
+MAX_WINDOW = 150.0
+
+
 def config_for(levels, beta: float, ca: float, law: str, integrator: str):
     c, s = levels
     return load_config(preset="paper", overrides=[
@@ -166,14 +170,24 @@ def main(argv=None) -> int:
     ap.add_argument("--reference-tolerance", type=float, default=None,
                     help="with --from: also an adaptive run at this tighter tolerance")
     args = ap.parse_args(argv)
-    if not (np.isfinite(args.window) and args.window > 0):
-        ap.error(f"--window must be a positive number of time units, got {args.window!r}")
+    if not (np.isfinite(args.window) and 0 < args.window <= MAX_WINDOW):
+        ap.error(f"--window must be a number of time units in (0, {MAX_WINDOW:g}] (the reference "
+                 f"span), got {args.window!r}")
     if args.reference_tolerance is not None and not 0 < args.reference_tolerance < 1:
         ap.error(f"--reference-tolerance must be in (0, 1), got {args.reference_tolerance!r}")
     if args.run_dir is not None:
         names = args.integrators.split(",")
         if not (args.run_dir / io.CHECKPOINT_FILE).is_file():
             ap.error(f"--from {args.run_dir}: no {io.CHECKPOINT_FILE} there")
+        try:
+            cp = checkpoints.read_checkpoint(args.run_dir / io.CHECKPOINT_FILE)
+            level = load_config(args.run_dir / io.CONFIG_FILE).capsule.mesh_level
+        except (checkpoints.CheckpointError, ValueError, OSError) as exc:
+            ap.error(f"--from {args.run_dir}: {str(exc).splitlines()[0]}")
+        shape, want = np.shape(cp.fields.get("capsule_nodes")), (10 * 4 ** level + 2, 3)
+        if shape != want:
+            ap.error(f"--from {args.run_dir}: its checkpoint's capsule nodes have shape {shape}, "
+                     f"not the {want} of its config.toml's level {level}")
         try:
             for name in names:
                 law, integrator = split_name(name)
