@@ -733,6 +733,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
                                        "step_53.toml", "contact_43.toml", "contact_53.toml",
                                        "sphere_43.toml", "sphere_stall.toml", "sphere_53.toml",
                                        "shear_d12.toml", "shear_d12_conv.toml", "audit_53.toml",
+                                       "audit_53_bending.toml", "midpoint_43.toml",
                                        "sphere_53_contacts.toml", "sphere_load_43.toml",
                                        "sphere_load_53.toml", "sphere_load_53_stall.toml"}
     for path in files:
@@ -747,6 +748,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
             continue
         levels = {(c.config.capsule.mesh_level, c.config.squirmer.mesh_level) for c in plan.cases}
         at_53 = path.name in ("step_53.toml", "contact_53.toml", "sphere_53.toml", "audit_53.toml",
+                             "audit_53_bending.toml",
                              "sphere_53_contacts.toml", "sphere_load_53.toml",
                              "sphere_load_53_stall.toml")
         assert levels == ({(5, 3)} if at_53 else {(4, 3)}), path.name
@@ -760,12 +762,22 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     assert len(studies.load_sweep(folder / "bending.toml").cases) == 6
     stall = studies.load_sweep(folder / "stall_fixed.toml").cases      # campaign ca0_43's 0.05 run
     assert {c.config.run.integrator for c in stall} == {"adaptive", "midpoint"}
+    low = studies.load_sweep(folder / "midpoint_43.toml").cases     # audit_43_base's low end
+    assert {c.config.run.integrator for c in low} == {"adaptive", "midpoint"}
+    assert {(c.config.capsule.Ca, c.config.squirmer.beta, c.config.run.dt, c.config.run.t_end)
+            for c in low} == {(0.17875, -3.0, 5e-4, 16.0)}
     assert {(c.config.capsule.Ca, c.config.squirmer.beta, c.config.run.dt) for c in stall} == {(0.05, 0.0, 5e-4)}
     audit = studies.load_sweep(folder / "audit_53.toml").cases   # the runs of capswim critical
     assert {(c.config.run.integrator, c.config.run.output_interval, c.config.run.stop_on_rupture,
              c.config.numerics.precision) for c in audit} == {("adaptive", 0.2, True, "mixed")}
     assert {(c.config.capsule.bending_length, c.config.capsule.Ca) for c in audit} == {
         (b, ca) for b in ("squirmer", "capsule") for ca in (0.21, 0.25)}
+    zero = studies.load_sweep(folder / "audit_53_bending.toml").cases   # as audit_53
+    assert {(c.config.run.integrator, c.config.run.output_interval, c.config.run.stop_on_rupture,
+             c.config.numerics.precision, c.config.run.t_end) for c in zero} == {
+        ("adaptive", 0.2, True, "mixed", 8.0)}
+    assert {(c.config.capsule.bending, c.config.capsule.Ca) for c in zero} == {
+        (b, ca) for b in (0.01, 0.0) for ca in (0.15, 0.17, 0.19)}
     contacts = studies.load_sweep(folder / "sphere_53_contacts.toml").cases   # as audit_53
     assert {(c.config.run.integrator, c.config.run.output_interval, c.config.run.t_end,
              c.config.numerics.precision) for c in contacts} == {("adaptive", 0.2, 10.0, "mixed")}
@@ -789,8 +801,8 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     report = subprocess.run([sys.executable, str(folder / "report.py"), str(folder / "none")],
                             capture_output=True, text=True)
     assert report.returncode == 0, report.stderr
-    assert report.stdout.count("### ") == 33 and report.stdout.count("\nno data: ") == 31
-    assert report.stdout.count("<!-- report: ") == report.stdout.count("<!-- /report -->") == 31
+    assert report.stdout.count("### ") == 35 and report.stdout.count("\nno data: ") == 33
+    assert report.stdout.count("<!-- report: ") == report.stdout.count("<!-- /report -->") == 33
     assert "no data: kind=none_Ca=0.07_amplitude=30_t_on=15_omega=1; kind=static_" in report.stdout
     assert report.stdout.endswith("### Runs in progress\n\nnone\n\n")
     # OUT that is a file: exit 2 and one line

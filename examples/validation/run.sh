@@ -50,8 +50,12 @@
 #                          reference description changed alone from the paper preset, and the
 #                          onset of damage of each (onset_<choice>); one search:
 #                          audit_43_<choice> (names in AUDIT below; docs/validation.md 5)
+#   midpoint_43            (4, 3): the audit's time integration at the pusher's low end
+#                          (Ca 0.17875, to t = 16), adaptive against the fixed reference step
 #   audit_53               (5, 3): the choice that moves Ca_0 most at (4, 3), the bending
 #                          length, over the first contacts (Ca 0.21 and 0.25 to t = 8)
+#   audit_53_bending       (5, 3): the second, the bending modulus zero, over the first
+#                          contacts (Ca 0.15, 0.17 and 0.19 to t = 8, beside the paper preset)
 #
 # Every campaign but "bending" uses capsule.bending_scheme = "cotangent" (the default, with
 # which they were measured; the critical searches set it explicitly); "bending" compares it
@@ -261,6 +265,8 @@ for campaign in "$@"; do
         shear_d12_conv) sweep "$HERE/shear_d12_conv.toml" shear_d12_conv ;;
         audit_43) audit all ;;
         audit_53) sweep "$HERE/audit_53.toml" audit_53 ;;
+        midpoint_43) sweep "$HERE/midpoint_43.toml" midpoint_43 ;;
+        audit_53_bending) sweep "$HERE/audit_53_bending.toml" audit_53_bending ;;
         audit_43_*) audit "${campaign#audit_43_}" ;;
         # a later --set wins: the fit scheme instead of the campaigns' cotangent
         ca0_32_fit) critical ca0_32_fit_beta-3 "$EXAMPLES/08_critical.toml" 0.13 0.21 0.01 \
