@@ -777,7 +777,7 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
              c.config.numerics.precision, c.config.run.t_end) for c in zero} == {
         ("adaptive", 0.2, True, "mixed", 8.0)}
     assert {(c.config.capsule.bending, c.config.capsule.Ca) for c in zero} == {
-        (b, ca) for b in (0.01, 0.0) for ca in (0.15, 0.17, 0.19)}
+        (b, ca) for b in (0.01, 0.0) for ca in (0.15, 0.19)}
     contacts = studies.load_sweep(folder / "sphere_53_contacts.toml").cases   # as audit_53
     assert {(c.config.run.integrator, c.config.run.output_interval, c.config.run.t_end,
              c.config.numerics.precision) for c in contacts} == {("adaptive", 0.2, 10.0, "mixed")}
