@@ -762,11 +762,11 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     assert len(studies.load_sweep(folder / "bending.toml").cases) == 6
     stall = studies.load_sweep(folder / "stall_fixed.toml").cases      # campaign ca0_43's 0.05 run
     assert {c.config.run.integrator for c in stall} == {"adaptive", "midpoint"}
+    assert {(c.config.capsule.Ca, c.config.squirmer.beta, c.config.run.dt) for c in stall} == {(0.05, 0.0, 5e-4)}
     low = studies.load_sweep(folder / "midpoint_43.toml").cases     # audit_43_base's low end
     assert {c.config.run.integrator for c in low} == {"adaptive", "midpoint"}
     assert {(c.config.capsule.Ca, c.config.squirmer.beta, c.config.run.dt, c.config.run.t_end)
             for c in low} == {(0.17875, -3.0, 5e-4, 16.0)}
-    assert {(c.config.capsule.Ca, c.config.squirmer.beta, c.config.run.dt) for c in stall} == {(0.05, 0.0, 5e-4)}
     audit = studies.load_sweep(folder / "audit_53.toml").cases   # the runs of capswim critical
     assert {(c.config.run.integrator, c.config.run.output_interval, c.config.run.stop_on_rupture,
              c.config.numerics.precision) for c in audit} == {("adaptive", 0.2, True, "mixed")}
