@@ -76,9 +76,10 @@ def test_frames_show_damage_squirmer_and_field(run_dir):
     assert has == [False, True]                                 # b drawn once the field is on
 
 
-def test_an_interrupted_render_leaves_no_movie(run_dir, tmp_path, monkeypatch):
-    calls = []
-    real = movie.frame_figure
+@pytest.mark.parametrize("name", ["old.mp4", "old.gif"])
+def test_an_interrupted_render_leaves_no_movie(run_dir, tmp_path, monkeypatch, name):
+    calls, writers = [], []
+    real, real_writer = movie.frame_figure, movie._writer
 
     def failing(*args, **kw):
         calls.append(1)
@@ -86,11 +87,19 @@ def test_an_interrupted_render_leaves_no_movie(run_dir, tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(*args, **kw)
 
+    def recorded(*args, **kw):
+        writers.append(real_writer(*args, **kw))
+        return writers[-1]
+
     monkeypatch.setattr(movie, "frame_figure", failing)
-    target = tmp_path / "old.mp4"
+    monkeypatch.setattr(movie, "_writer", recorded)
+    target = tmp_path / name
     target.write_bytes(b"the previous movie")
     with pytest.raises(KeyboardInterrupt):
         movie.write_movie(run_dir, out=target, progress=False)
+    # the writer is closed (its ffmpeg stopped) before the unfinished file is removed:
+    # an open writer's ffmpeg could create the file after the removal
+    assert len(writers) == 1 and writers[0].closed
     assert target.read_bytes() == b"the previous movie" and leftovers(tmp_path) == []
 
 

@@ -20,6 +20,7 @@ gives 11 frames; one frame per output row needs a snapshot per row
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import sys
@@ -248,18 +249,24 @@ def write_movie(run_dir: str | Path, *, every: int = 1, fps: float | None = None
     scale = run_scale(records, cfg)
     views = map_views_of(io.read_snapshot(records[-1].path))
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    writer = _writer(tmp, fps)
     try:
-        with _writer(tmp, fps) as writer:
-            for rec in tqdm(records, desc="movie", unit="frame", disable=not progress,
-                            file=sys.stderr, leave=False):
-                snap = io.read_snapshot(rec.path)
-                b = field_directions(cfg, np.array([rec.time]))
-                e = _nearest_rows(ts, rec.time, ("ex", "ey", "ez"))
-                fig = frame_figure(snap, e=e,
-                                   b=None if b is None else b[0], title=frame_title(snap, scale),
-                                   scale=scale, cfg=cfg, ts=ts, views=views)
-                writer.append_data(figure_pixels(fig))
+        for rec in tqdm(records, desc="movie", unit="frame", disable=not progress,
+                        file=sys.stderr, leave=False):
+            snap = io.read_snapshot(rec.path)
+            b = field_directions(cfg, np.array([rec.time]))
+            e = _nearest_rows(ts, rec.time, ("ex", "ey", "ez"))
+            fig = frame_figure(snap, e=e,
+                               b=None if b is None else b[0], title=frame_title(snap, scale),
+                               scale=scale, cfg=cfg, ts=ts, views=views)
+            writer.append_data(figure_pixels(fig))
+        writer.close()
         os.replace(tmp, path)
     finally:
+        # imageio's `with` closes a writer only when its block succeeds; on an error or
+        # Ctrl-C, close it here, so that ffmpeg has stopped before its file is removed
+        # (a running ffmpeg can create the file after the removal)
+        with contextlib.suppress(Exception):
+            writer.close()
         tmp.unlink(missing_ok=True)
     return path
