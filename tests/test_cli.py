@@ -244,3 +244,20 @@ def test_real_run_resumes_bit_for_bit(tmp_path, stepper, monkeypatch, no_plots):
     assert len(io.read_timeseries(tmp_path / "cut")["t"]) == 5 + 1      # rows past the checkpoint at 0.04
     run(None, tmp_path / "cut", resume=True, progress=False)
     assert_same_run(tmp_path / "whole", tmp_path / "cut")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["run", "--out", "{tmp}/run"], "capswim: interrupted; continue with 'capswim run --resume DIR'"),
+    (["plot", "{tmp}"], "capswim: interrupted; no file was left half-written: run the same command again"),
+    (["movie", "{tmp}"], "capswim: interrupted; no file was left half-written: run the same command again"),
+])
+def test_ctrl_c_exits_130_with_the_advice_of_its_command(argv, message, tmp_path, monkeypatch, capsys):
+    import capswim.cli as cli
+
+    def interrupted(args, **kw):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, f"cmd_{argv[0]}", interrupted)
+    status = main([a.format(tmp=tmp_path) for a in argv])
+    assert status == cli.EXIT_INTERRUPTED == 130
+    assert capsys.readouterr().err.strip().splitlines() == [message]

@@ -243,3 +243,33 @@ def test_the_patch_outline_is_the_boundary_of_the_damaged_elements():
     assert {tuple(e) for e in edges} == {e for e, n in counts.items() if n == 1}  # the rim only
     assert len(patch_edges(mesh.faces, np.zeros(mesh.n_faces))) == 0
     assert len(patch_edges(mesh.faces, np.ones(mesh.n_faces))) == 0
+
+
+def test_an_interrupted_save_keeps_the_previous_figure_and_no_temporary(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    from capswim.plots import drawing
+
+    fig = Figure()
+    fig.add_subplot().plot([0, 1], [0, 1])
+    old = tmp_path / "fig.png"
+    old.write_bytes(b"the previous figure")
+    real = Figure.savefig
+
+    def half_then_interrupt(self, fname, *args, **kw):
+        real(self, fname, *args, **kw)
+        with open(fname, "r+b") as fh:                           # a file cut short by Ctrl-C
+            fh.truncate(100)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Figure, "savefig", half_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        drawing.save_figure(fig, tmp_path / "fig", formats=("png",))
+    assert old.read_bytes() == b"the previous figure"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fig.png"]
+    monkeypatch.setattr(Figure, "savefig", real)
+    assert drawing.save_figure(fig, tmp_path / "fig", formats=("png", "pdf")) == [
+        tmp_path / "fig.png", tmp_path / "fig.pdf"]
+    assert old.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "fig.pdf").read_bytes()[:5] == b"%PDF-"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fig.pdf", "fig.png"]

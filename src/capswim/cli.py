@@ -15,7 +15,8 @@ Exit status: 0 on success (whatever the membrane state), 2 on bad input
 (configuration errors, unreadable file, bad ``--set``, an existing non-empty
 ``--out``), printed as ``capswim: error: <message>`` without a traceback, 3
 on a numerical failure (one-line reason; the run directory keeps what was
-written), 130 when interrupted (resume with ``--resume``).
+written), 130 when interrupted (a run resumes with ``--resume``; plot and movie
+leave no half-written file).
 
 Adding a command: write a register function ``add_<name>_parser(subparsers)
 -> ArgumentParser`` that adds the subparser, its arguments and
@@ -570,8 +571,10 @@ def main(argv: Sequence[str] | None = None, *, make_problem: Callable | None = N
     except UnicodeError as exc:
         print(f"capswim: error: a file is not UTF-8 text: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("capswim: interrupted; continue with 'capswim run --resume DIR'", file=sys.stderr)
+    except KeyboardInterrupt:                        # sweep and critical say their own line
+        advice = ("continue with 'capswim run --resume DIR'" if args.command == "run" else
+                  "no file was left half-written: run the same command again")
+        print(f"capswim: interrupted; {advice}", file=sys.stderr)
         return EXIT_INTERRUPTED
     finally:
         logging.getLogger("capswim").removeHandler(handler)

@@ -12,6 +12,7 @@ global state), so plotting works headless and from worker threads.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -115,14 +116,21 @@ def save_figure(fig, base: str | Path, formats: Sequence[str] = FORMATS) -> list
     """Save ``fig`` as ``<base>.png`` (150 dpi), ``<base>.pdf``, ...; return the paths.
 
     ``base`` is a path without extension (a dot in its name is kept); its
-    folder is created.
+    folder is created. Each file is written beside its name and renamed
+    (:func:`capswim.io.tmp_name`), so an interrupted save leaves the previous
+    figure, not half a file.
     """
     base = Path(base)
     base.parent.mkdir(parents=True, exist_ok=True)
     paths = []
     for ext in formats:
         path = base.with_name(f"{base.name}.{ext}")
-        fig.savefig(path, dpi=150, bbox_inches="tight")
+        tmp = io.tmp_name(path)
+        try:
+            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
         paths.append(path)
     return paths
 
