@@ -142,7 +142,7 @@ class FakeProblem:
             pass
         return self._velocities(state, clock.totals())
 
-    def checked_rates(self, state: State, dt: float, clock) -> FakeRates:
+    def checked_rates(self, state: State, dt: float, clock, previous=None) -> FakeRates:
         with clock.part("step"):
             if self.fail_at is not None and state.step >= self.fail_at:
                 raise NumericalError(f"fake blow-up at step {state.step}: velocity not finite")

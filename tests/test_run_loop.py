@@ -331,10 +331,10 @@ def test_interrupt_marks_the_summary_and_resume_continues(tmp_path, monkeypatch)
 
     original = fakesim.FakeProblem.checked_rates
 
-    def interrupted(self, state, dt, clock):
+    def interrupted(self, state, dt, clock, previous=None):
         if state.step == 61:                  # the step from step 60
             raise KeyboardInterrupt
-        return original(self, state, dt, clock)
+        return original(self, state, dt, clock, previous)
 
     monkeypatch.setattr(fakesim.FakeProblem, "checked_rates", interrupted)
     with pytest.raises(KeyboardInterrupt):

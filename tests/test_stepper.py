@@ -237,6 +237,73 @@ def test_penetration_is_a_numerical_error():
         stepper.check_state(problem, nan, problem.dt)
 
 
+def _moved(s, *, nodes=None, centre=None):
+    return State(s.t + 0.01, s.step + 1, s.capsule_nodes if nodes is None else nodes, s.w_max,
+                 s.squirmer_center if centre is None else centre, s.squirmer_rotation)
+
+
+@pytest.mark.parametrize("squirmer_step, membrane_step", [(0.03, 0.03), (0.06, 0.0), (0.0, 0.06)])
+def test_a_crossing_as_deep_as_the_step_allows_is_caught(squirmer_step, membrane_step):
+    # the squirmer's outermost node 1e-4 from the membrane, then the squirmer moved towards
+    # the membrane and the membrane (translated whole) towards it: the node ends outside by
+    # 0.0599, within 0.2 % of crossing_reach (0.06; its neighbours stay 0.017 inside), so
+    # a bound short of either part, or 2 % short of their sum, misses it
+    problem = make_problem(coupled(squirmer={"position": [0.0, 2.5, 0.0]}))
+    s = problem.initial_state()
+    sq, mesh = problem.squirmer, problem.capsule.reference
+    lab = sq.lab_nodes(s.squirmer_center, s.squirmer_rotation)
+    dist, _, _, foot = nearest_points_on_surface(lab, mesh)
+    k = int(np.argmin(dist))
+    n = (foot[k] - lab[k]) / dist[k]                              # the tip's way out
+    touching = _moved(s, centre=s.squirmer_center + (dist[k] - 1e-4) * n)
+    stepper.check_state(problem, touching, problem.dt)            # still inside, by 1e-4
+    new = _moved(touching, centre=touching.squirmer_center + squirmer_step * n,
+                 nodes=s.capsule_nodes - membrane_step * n)
+    assert stepper.crossing_reach(problem, new, touching) == pytest.approx(0.06)
+    with pytest.raises(NumericalError, match="left the capsule"):
+        stepper.check_state(problem, new, problem.dt, touching)
+    short = _moved(touching, centre=touching.squirmer_center + 0.5e-4 * n)
+    stepper.check_state(problem, short, problem.dt, touching)     # not across: passes
+
+
+def test_the_bounded_penetration_test_agrees_with_testing_every_node():
+    # random small moves of both bodies near contact, some of which put squirmer nodes
+    # outside: the test of the nodes within crossing_reach gives the full test's verdict
+    problem = make_problem(coupled(squirmer={"position": [0.0, 2.5, 0.0]}))
+    s = problem.initial_state()
+    rng = np.random.default_rng(7)
+    verdicts = []
+    for _ in range(24):
+        nodes = (s.capsule_nodes * (1.0 - rng.uniform(0.0, 0.08))
+                 + rng.normal(0.0, 0.02, s.capsule_nodes.shape))
+        shift = np.array([0.0, rng.uniform(0.0, 0.4), 0.0]) + rng.normal(0.0, 0.05, 3)
+        new = _moved(s, nodes=nodes, centre=s.squirmer_center + shift)
+        outcome = []
+        for previous in (None, s):
+            try:
+                stepper.check_state(problem, new, problem.dt, previous)
+                outcome.append("ok")
+            except NumericalError as exc:
+                outcome.append(str(exc).split(" at t")[0])
+        assert outcome[0] == outcome[1]
+        verdicts.append(outcome[0])
+    assert 6 <= verdicts.count("ok") <= 18                      # both verdicts are exercised
+
+
+def test_the_bounded_penetration_test_probes_only_nodes_near_the_membrane(monkeypatch):
+    problem = make_problem(coupled(squirmer={"position": [0.0, 2.5, 0.0]}))
+    s = problem.initial_state()
+    probed = []
+    real = stepper.closest.inside
+    monkeypatch.setattr(stepper.closest, "inside",
+                        lambda points, mesh: probed.append(len(points)) or real(points, mesh))
+    new = _moved(s, centre=s.squirmer_center + np.array([0.0, 0.02, 0.0]))
+    stepper.check_state(problem, new, problem.dt, s)
+    stepper.check_state(problem, new, problem.dt)
+    n = len(problem.squirmer.body_mesh.nodes)
+    assert 1 <= probed[0] < n // 4 and probed[-1] == n + 1
+
+
 def test_a_blow_up_is_a_numerical_error_not_a_result():
     # bending E_b = 0.01 G_s a^2 on a level-3 sphere of radius 1 is far stiffer than this
     # explicit step allows: the run must stop with a reason, not produce numbers

@@ -167,7 +167,7 @@ def trial(problem: Steppable, state: State, rates: StageRates, *, dt: float, tol
         y_new = y0 + h * sum(bj * kj for bj, kj in zip(scheme.b, k) if bj != 0.0)
         new = problem.with_history(lay.state(state, y_new, t_new, state.step + 1), state.w_max,
                                    clock)
-        r_new = problem.checked_rates(new, h, clock)
+        r_new = problem.checked_rates(new, h, clock, state)
         rhs += 1
     except NumericalError as exc:
         return Trial(None, None, math.inf, rhs, str(exc).strip().splitlines()[0])

@@ -230,7 +230,7 @@ def trial(problem: Steppable, state: State, rates: StageRates, *, dt: float, tol
             prev, cur = cur, ((1.0 - k.mu[j] - k.nu[j]) * y0 + k.mu[j] * cur + k.nu[j] * prev
                               + h * (k.mu_t[j] * f + k.gamma_t[j] * f0))
         new = problem.with_history(lay.state(state, cur, t_new, state.step + 1), state.w_max, clock)
-        r_new = problem.checked_rates(new, h, clock)
+        r_new = problem.checked_rates(new, h, clock, state)
         rhs += 1
     except NumericalError as exc:
         return Trial(None, None, math.inf, rhs, str(exc).strip().splitlines()[0])

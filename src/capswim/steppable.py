@@ -55,8 +55,10 @@ class Steppable(Protocol):
     def stage_rates(self, state: State, clock: Clock) -> StageRates:
         """The rates at an intermediate stage (no checks of the state)."""
 
-    def checked_rates(self, state: State, dt: float, clock: Clock) -> StageRates:
-        """The safety checks of a candidate new state reached by a step of ``dt``, then its rates."""
+    def checked_rates(self, state: State, dt: float, clock: Clock,
+                      previous: State | None = None) -> StageRates:
+        """The safety checks of a candidate new state reached by a step of ``dt`` from
+        ``previous`` (None: unknown, every check in full), then its rates."""
 
     def check_step(self, state: State, rates: StageRates, dt: float) -> None:
         """Refuse a step of ``dt`` from ``state`` with ``rates`` that moves the membrane too far."""

@@ -66,7 +66,8 @@ from .timing import Clock
 
 __all__ = ["State", "Evaluation", "Problem", "Capsule", "NumericalError", "make_problem", "rates",
            "step", "initial_state", "observe", "snapshot", "d_max", "evaluate", "with_history",
-           "check_step_size", "check_state", "rotation_from_orientation", "rotation_exponential"]
+           "check_step_size", "check_state", "crossing_reach", "rotation_from_orientation",
+           "rotation_exponential"]
 
 MU = 1.0
 
@@ -271,9 +272,10 @@ class Problem:
     def stage_rates(self, state: State, clock: Clock) -> "Evaluation":
         return evaluate(self, state, clock)
 
-    def checked_rates(self, state: State, dt: float, clock: Clock) -> "Evaluation":
+    def checked_rates(self, state: State, dt: float, clock: Clock,
+                      previous: State | None = None) -> "Evaluation":
         with clock.part("checks"):
-            mesh = check_state(self, state, dt)
+            mesh = check_state(self, state, dt, previous)
         return evaluate(self, state, clock, mesh)
 
     def check_step(self, state: State, rates: "Evaluation", dt: float) -> None:
@@ -581,7 +583,7 @@ def step(problem, state: State, rates, *, dt: float | None = None):
     problem.check_step(state, mid, h)
     t_new = (state.step + 1) * problem.dt if dt is None else state.t + h
     new = problem.with_history(_advance(state, h, mid, t_new, state.step + 1), state.w_max, clock)
-    return new, problem.checked_rates(new, h, clock)
+    return new, problem.checked_rates(new, h, clock, state)
 
 
 def with_history(problem: Problem, state: State, w_max: np.ndarray | None, clock: Clock) -> State:
@@ -624,11 +626,14 @@ def check_step_size(problem: Problem, state: State, u_c, dt: float) -> None:
             "lengths in one step, a numerical instability (reduce run.dt)")
 
 
-def check_state(problem: Problem, state: State, dt: float) -> Mesh | None:
-    """Sanity of a candidate new state reached by a step of ``dt``; returns its capsule mesh
-    (None without a capsule). Raises NumericalError on non-finite positions, a degenerate
-    or over-stretched element, a volume change past ``MAX_VOLUME_CHANGE``, or bodies that
-    crossed each other (:func:`_check_apart`)."""
+def check_state(problem: Problem, state: State, dt: float,
+                previous: State | None = None) -> Mesh | None:
+    """Sanity of a candidate new state reached by a step of ``dt`` from ``previous``; returns
+    its capsule mesh (None without a capsule). Raises NumericalError on non-finite positions,
+    a degenerate or over-stretched element, a volume change past ``MAX_VOLUME_CHANGE``, or
+    bodies that crossed each other (:func:`_check_apart`). ``previous`` (a state that passed
+    these checks) bounds which squirmer nodes can have crossed the membrane; without it every
+    node is tested. ``dt`` is not needed for that bound and is kept for callers."""
     t = state.t
     cap, sq = problem.capsule, problem.squirmer
     if sq is not None and not (np.all(np.isfinite(state.squirmer_center))
@@ -651,26 +656,46 @@ def check_state(problem: Problem, state: State, dt: float) -> Mesh | None:
         raise NumericalError(f"enclosed volume changed by {100 * change:+.0f} % at t = {t:.6g}: "
                              "a numerical instability (reduce run.dt)")
     if sq is not None:
-        _check_apart(problem, state, mesh, dt)
+        _check_apart(problem, state, mesh, previous)
     return mesh
 
 
-def _check_apart(problem: Problem, state: State, mesh: Mesh, dt: float) -> None:
+def crossing_reach(problem: Problem, state: State, previous: State) -> float:
+    """How far from the new membrane a squirmer node that crossed it in the step can lie.
+
+    Move both bodies linearly from ``previous`` to ``state``: a node that
+    was inside and ends outside lies on the moving membrane at some
+    fraction ``s`` of the step, and from there both it and the membrane
+    move at most ``(1 - s)`` of their largest displacements. So its distance
+    to the new membrane is at most ``max |x_1 - x_0|`` (squirmer nodes) plus
+    ``max |y_1 - y_0|`` (capsule nodes), in ``a_s`` (docs/model.md section 7.6).
+    """
+    sq = problem.squirmer
+    before = sq.lab_nodes(previous.squirmer_center, previous.squirmer_rotation)
+    after = sq.lab_nodes(state.squirmer_center, state.squirmer_rotation)
+    node_step = np.sqrt(((after - before) ** 2).sum(axis=1)).max()
+    membrane_step = np.sqrt(((state.capsule_nodes - previous.capsule_nodes) ** 2).sum(axis=1)).max()
+    return float(node_step + membrane_step)
+
+
+def _check_apart(problem: Problem, state: State, mesh: Mesh, previous: State | None) -> None:
     """The squirmer inside the capsule and the membrane outside the squirmer (winding numbers).
 
-    Checked every step, a node that crosses a surface is still within a
-    step's displacement of it (velocities are O(U0) = O(1)), so only the
-    squirmer nodes within ``probe = max(0.05, 20 dt)`` (at most the
-    repulsion's cut-off) of the membrane, and the capsule nodes within the
-    squirmer's circumscribed sphere (its mesh is inscribed in it), need the
-    (costly, exact) winding number.
+    Checked every step, a squirmer node that crossed the membrane in the
+    step lies within :func:`crossing_reach` of it, so only those nodes (and
+    the centre) need the costly, exact winding number; without ``previous``
+    all of them get it. Capsule nodes can enter the squirmer only within its
+    circumscribed sphere (its mesh is inscribed in it): those are tested.
     """
     sq = problem.squirmer
     centre, rot = state.squirmer_center, state.squirmer_rotation
     nodes = sq.lab_nodes(centre, rot)
-    probe_radius = min(problem.contact.cutoff, max(0.05, 20.0 * dt))
-    dist, *_ = closest.nearest_points_on_surface(nodes, mesh, max_distance=probe_radius)
-    probe = np.vstack([centre[None, :], nodes[np.isfinite(dist)]])
+    if previous is not None:
+        # the rounding margin covers a node that ends exactly on the bound
+        reach = crossing_reach(problem, state, previous) * (1.0 + 1e-9) + 1e-12
+        dist, *_ = closest.nearest_points_on_surface(nodes, mesh, max_distance=reach)
+        nodes = nodes[np.isfinite(dist)]
+    probe = np.vstack([centre[None, :], nodes])
     if not np.all(closest.inside(probe, mesh)):
         raise NumericalError(f"the squirmer left the capsule at t = {state.t:.6g} "
                              "(a squirmer node crossed the membrane)")
