@@ -682,6 +682,40 @@ def test_plot_out_critical_and_bad_files(capsys, tmp_path, finished_run):
     assert_error(status, err, f"'{run_dir / io.TIMESERIES_FILE}' is not a capswim time series")
 
 
+NOT_TEXT = [
+    (io.CONFIG_FILE, b"\x85\xff\x00", "cannot read config file '{path}': not UTF-8 text"),
+    (io.CONFIG_FILE, b"capsule = [", "config file '{path}' is not valid TOML"),
+    (io.TIMESERIES_FILE, b"\x85\xff\x00", "'{path}' is not a capswim time series: not UTF-8 text"),
+    (io.SUMMARY_FILE, b"\x85\xff\x00", "'{path}' is not JSON: not UTF-8 text"),
+    (io.SUMMARY_FILE, b"{", "'{path}' is not JSON"),
+]
+
+
+@pytest.fixture(scope="module")
+def finished_both(tmp_path_factory):
+    """A finished tiny run of both bodies (``TINY_BOTH``): every figure reads its files."""
+    out = tmp_path_factory.mktemp("both") / "run"
+    with mock.patch.object(capswim.plots, "plot_run", lambda run_dir: []):
+        assert main(["run", *TINY_BOTH, "--out", str(out)]) == EXIT_OK
+    return out
+
+
+@pytest.mark.parametrize("command, name, content, fragment",
+                         [("plot", *case) for case in NOT_TEXT]
+                         + [("movie", *case) for case in NOT_TEXT if case[0] != io.SUMMARY_FILE])
+def test_a_run_file_that_is_not_text_names_itself(capsys, tmp_path, finished_both, command,
+                                                   name, content, fragment):
+    """Exit 2 naming the file, in both commands (a movie does not read summary.json); never
+    the defaults in its place (a movie of a run whose config.toml is unreadable used to take
+    the default rupture level)."""
+    run_dir = copy_of(finished_both, tmp_path)
+    status, _, err = cli(capsys, command, run_dir, *(["--quiet"] if command == "movie" else []))
+    assert status == EXIT_OK, err                      # the run as written plots
+    (run_dir / name).write_bytes(content)
+    status, _, err = cli(capsys, command, run_dir, *(["--quiet"] if command == "movie" else []))
+    assert_error(status, err, fragment.format(path=run_dir / name))
+
+
 @pytest.mark.parametrize("value", ["0", "-1", "abc", "1e300", "86401"])
 def test_scheduler_timeout_out_of_range_is_bad_input(capsys, tmp_path, value):
     """A time-out that is not a number of seconds in (0, 1 day] is exit 2 (1e300 used to

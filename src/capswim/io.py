@@ -147,9 +147,15 @@ def write_json(path: str | Path, obj: Mapping[str, Any]) -> Path:
 
 
 def read_json(path: str | Path) -> dict[str, Any]:
-    """A JSON file's content; OSError and ``json.JSONDecodeError`` propagate."""
-    with open(path, encoding="utf-8") as fh:
-        return json.load(fh)
+    """A JSON file's content. OSError propagates; a file that is not UTF-8 JSON raises
+    :class:`RunDirectoryError` naming it."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except UnicodeDecodeError as exc:
+        raise RunDirectoryError(f"{str(path)!r} is not JSON: not UTF-8 text ({exc.reason})") from None
+    except json.JSONDecodeError as exc:
+        raise RunDirectoryError(f"{str(path)!r} is not JSON: {exc}") from None
 
 
 def read_json_if_present(path: str | Path) -> Any:
@@ -157,7 +163,7 @@ def read_json_if_present(path: str | Path) -> Any:
     or torn): for files that a study reads to decide what is left to do."""
     try:
         return read_json(path)
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+    except (OSError, RunDirectoryError):
         return None
 
 
@@ -317,7 +323,11 @@ class TimeseriesWriter:
 
 
 def _timeseries_lines(path: Path) -> tuple[str, list[str]]:
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise RunDirectoryError(f"{str(path)!r} is not a capswim time series: "
+                                f"not UTF-8 text ({exc.reason})") from None
     lines = text.split("\n")
     header, body = lines[0], lines[1:]
     if not text.endswith("\n") and body:

@@ -184,11 +184,7 @@ def check_timeseries_rows(path: str | Path, n_rows: int) -> None:
     path = Path(path)
     if not path.is_file():
         return
-    try:
-        header, body = io._timeseries_lines(path)
-    except UnicodeDecodeError as exc:
-        raise io.RunDirectoryError(f"{str(path)!r} is not a capswim time series: not UTF-8 text "
-                                f"({exc.reason})") from None
+    header, body = io._timeseries_lines(path)        # RunDirectoryError if not UTF-8
     columns = header.split(",")
     if len(body) < n_rows:
         raise io.RunDirectoryError(f"{str(path)!r} has {len(body)} rows but the checkpoint "

@@ -228,11 +228,13 @@ def field_directions(cfg: Mapping, t: np.ndarray) -> np.ndarray | None:
 # ---------------------------------------------------------------------------
 
 def run_config(run_dir: Path) -> dict:
-    """A run's ``config.toml`` as a nested dict; ``{}`` when it has none (yet)."""
-    try:
-        return read_toml(Path(run_dir) / io.CONFIG_FILE, io.CONFIG_FILE)
-    except ValueError:
+    """A run's ``config.toml`` as a nested dict; ``{}`` when it has none (yet). Raises
+    ValueError naming the file when it is there but cannot be read or is not TOML (a
+    figure drawn with the defaults instead would be silently wrong)."""
+    path = Path(run_dir) / io.CONFIG_FILE
+    if not (path.exists() or path.is_symlink()):
         return {}
+    return read_toml(path, f"config file {str(path)!r}")
 
 
 def config_value(cfg: Mapping, key: str) -> Any:
