@@ -246,6 +246,35 @@ def test_real_run_resumes_bit_for_bit(tmp_path, stepper, monkeypatch, no_plots):
     assert_same_run(tmp_path / "whole", tmp_path / "cut")
 
 
+def test_a_real_run_stopped_on_request_exits_130_and_resumes_bit_for_bit(
+        tmp_path, stepper, monkeypatch, no_plots, capsys):
+    import capswim.session
+    from fakesim import assert_same_run
+
+    assert main(["run", *REAL, "--quiet", "--out", str(tmp_path / "whole")]) == EXIT_OK
+    cut = tmp_path / "cut"
+    original = stepper.step
+
+    def asked(problem, state, rates, **kw):
+        if state.step == 3:
+            (cut / io.STOP_FILE).touch()          # touch DIR/STOP during the step from 3
+        return original(problem, state, rates, **kw)
+
+    monkeypatch.setattr(stepper, "step", asked)
+    monkeypatch.setattr(capswim.session, "STOP_LOOK_SECONDS", 0.0)
+    capsys.readouterr()
+    assert main(["run", *REAL, "--quiet", "--out", str(cut)]) == 130
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"capswim: stopped on request (STOP in '{cut}') at t = 0.04; continue with "
+        f"'capswim run --resume {cut}'"]
+    s = json.loads((cut / io.SUMMARY_FILE).read_text())
+    assert s["status"] == "stopped" and s["t_end"] == pytest.approx(0.04)
+    assert not (cut / io.STOP_FILE).exists()
+    monkeypatch.undo()
+    assert main(["run", "--resume", str(cut), "--quiet"]) == EXIT_OK
+    assert_same_run(tmp_path / "whole", cut)
+
+
 @pytest.mark.parametrize("argv, message", [
     (["run", "--out", "{tmp}/run"], "capswim: interrupted; continue with 'capswim run --resume DIR'"),
     (["plot", "{tmp}"], "capswim: interrupted; no file was left half-written: run the same command again"),

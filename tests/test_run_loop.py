@@ -346,6 +346,52 @@ def test_interrupt_marks_the_summary_and_resume_continues(tmp_path, monkeypatch)
     assert_same_run(tmp_path / "whole", tmp_path / "cut")
 
 
+def _stop_at(monkeypatch, out, at_step):
+    """The fake problem writes ``out/STOP`` when it checks the candidate of ``at_step``."""
+    original = fakesim.FakeProblem.checked_rates
+
+    def checked(self, state, dt, clock, previous=None):
+        if state.step == at_step:
+            (out / io.STOP_FILE).touch()
+        return original(self, state, dt, clock, previous)
+
+    monkeypatch.setattr(fakesim.FakeProblem, "checked_rates", checked)
+
+
+def test_a_stop_request_checkpoints_the_step_and_resume_continues(tmp_path, monkeypatch):
+    import capswim.session
+
+    cfg = config()
+    go(cfg, tmp_path / "whole")
+    cut = tmp_path / "cut"
+    monkeypatch.setattr(capswim.session, "STOP_LOOK_SECONDS", 0.0)      # look every step
+    _stop_at(monkeypatch, cut, 61)
+    res = go(cfg, cut)
+    s = json.loads((cut / "summary.json").read_text())
+    assert s == res.summary and s["status"] == "stopped" and "--resume" in s["failure_reason"]
+    stopped_at = s["t_end"]
+    assert 0.0 < stopped_at < cfg.run.t_end and not (cut / io.STOP_FILE).exists()
+    from capswim.checkpoints import read_checkpoint
+    assert read_checkpoint(cut / io.CHECKPOINT_FILE).fields["t"] == stopped_at   # that step
+    assert "stopped on request" in (cut / "run.log").read_text()
+    monkeypatch.undo()
+    resumed = run(cfg, cut, resume=True, progress=False)
+    assert resumed.summary["status"] == "completed" and resumed.summary["sessions"] == 2
+    assert_same_run(tmp_path / "whole", cut)
+
+
+def test_the_stop_request_is_looked_for_once_a_look_interval(tmp_path, monkeypatch):
+    # a look every hour: the first look (after the first step) finds nothing, and a request
+    # written later waits for the next look, which this short run never reaches
+    import capswim.session
+
+    monkeypatch.setattr(capswim.session, "STOP_LOOK_SECONDS", 3600.0)
+    cut = tmp_path / "cut"
+    _stop_at(monkeypatch, cut, 5)
+    assert go(config(), cut).summary["status"] == "completed"
+    assert (cut / io.STOP_FILE).exists()
+
+
 def test_resume_without_a_checkpoint_starts_again(tmp_path):
     cfg = config()
     go(cfg, tmp_path / "whole")

@@ -149,7 +149,9 @@ def _print_result(summary: dict, out_dir: Path) -> None:
 
 
 def cmd_run(args: argparse.Namespace, *, make_problem: Callable | None = None) -> int:
-    """``capswim run``: 0 on success, 3 on a numerical failure; bad input raises."""
+    """``capswim run``: 0 on success, 3 on a numerical failure, 130 when stopped on request
+    (a file STOP in the run directory); bad input raises."""
+    from . import io
     from .run import RunFailed, run
 
     _check_numba_threads()
@@ -162,6 +164,11 @@ def cmd_run(args: argparse.Namespace, *, make_problem: Callable | None = None) -
         print(f"capswim: numerical failure: {exc.reason} (run directory: {exc.out_dir})",
               file=sys.stderr)
         return EXIT_NUMERICAL
+    if result.summary.get("status") == "stopped":
+        print(f"capswim: stopped on request ({io.STOP_FILE} in {str(result.out_dir)!r}) at "
+              f"t = {result.summary.get('t_end'):.6g}; continue with 'capswim run --resume "
+              f"{result.out_dir}'", file=sys.stderr)
+        return EXIT_INTERRUPTED
     _print_result(result.summary, result.out_dir)
     return EXIT_OK
 
@@ -457,7 +464,9 @@ def cmd_critical(args: argparse.Namespace, *, make_problem: Callable | None = No
     print(f"critical {args.param} ({res.criterion}): "
           f"{res.low!r} < {args.param.rsplit('.', 1)[-1]}_0 <= "
           f"{res.high!r}, estimate {res.estimate:.6g} (width {res.width:.3g}, "
-          f"{len(res.evaluations)} runs, {res.rounds} {steps}); "
+          f"{len(res.evaluations)} runs, "
+          + (f"{len(res.stopped)} stopped when no longer needed, " if res.stopped else "")
+          + f"{res.rounds} {steps}); "
           f"{Path(args.out) / io.CRITICAL_FILE}")
     return EXIT_OK
 

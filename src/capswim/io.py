@@ -69,6 +69,9 @@ SNAPSHOT_DIR = "snapshots"
 PLOTS_DIR = "plots"
 LOG_FILE = "run.log"
 LOCK_FILE = ".capswim.lock"        # the writer's lock (capswim.locks): never part of the data
+#: A request to stop: a run finds it within a second and a step, checkpoints, removes it and
+#: ends with ``status = "stopped"`` (resume with ``--resume``); never part of the data.
+STOP_FILE = "STOP"
 BODIES = ("capsule", "squirmer")
 #: ParaView's index of each body's snapshots (capswim.xdmf).
 XDMF_FILES = {body: f"{body}.xdmf" for body in BODIES}

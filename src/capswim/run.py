@@ -138,7 +138,11 @@ def run(config: Config | Mapping | str | os.PathLike | None, out_dir: str | os.P
         factory of the problem the loop drives (the Problem protocol, module
         docstring); default :func:`capswim.stepper.make_problem`.
 
-    Returns a :class:`RunResult`. Raises :class:`RunFailed` on a numerical
+    Returns a :class:`RunResult`; a run that finds a file ``STOP`` in ``out_dir``
+    (:data:`capswim.io.STOP_FILE`, looked for once a second) checkpoints the
+    step it has reached, removes the file and returns with ``summary.json``'s
+    ``status = "stopped"`` (``resume=True`` continues it, as if it had not
+    stopped). Raises :class:`RunFailed` on a numerical
     failure (``summary.json`` then has ``status = "failed"`` and the
     reason), :class:`~capswim.io.RunDirectoryError` or
     :class:`~capswim.config.ConfigError` (both ``ValueError``) on bad input.
@@ -180,7 +184,7 @@ def _execute(cfg: Config, out: Path, *, resume: bool, progress: bool,
                 log.info("no checkpoint in %s: starting again from t = 0", out)
                 io.remove_outputs(out)
             session.start_fresh()
-        session.advance()
+        finished = session.advance()
     except stepper.NumericalError as exc:
         reason = _one_line(exc)
         log.info("numerical failure at t = %r: %s", getattr(session.state, "t", None), reason)
@@ -203,6 +207,15 @@ def _execute(cfg: Config, out: Path, *, resume: bool, progress: bool,
                                                 f"{_one_line(exc)}")
         session.close()
         raise
+    if not finished:
+        summary = session.write_summary("stopped", f"stopped on request (a file {io.STOP_FILE} in "
+                                                   f"the run directory); continue with --resume")
+        (out / io.STOP_FILE).unlink(missing_ok=True)        # answered: a resume goes on
+        session.close()
+        log.info("stopped on request at t = %r (%s); continue with --resume", session.state.t,
+                 io.STOP_FILE)
+        return RunResult(out_dir=out, summary=summary,
+                         timeseries=io.read_timeseries(out / io.TIMESERIES_FILE))
     summary = session.write_summary("completed")
     session.close()
     log.info("completed at t = %r: %s, d_max = %s", session.state.t, summary["state"], summary["d_max"])

@@ -10,6 +10,10 @@ the first of each at t = 0, and a checkpoint also after every
 ``run.checkpoint_wall_interval`` seconds of wall-clock time (at any step: it
 changes no output). The loop exists only for these outputs, the progress bar
 and the checkpoints; the physics is the stepper's, the steps the integrator's.
+A file :data:`capswim.io.STOP_FILE` in the run directory, looked for once a
+second, stops the loop after the step it finds it at with a checkpoint of
+that step (the caller writes the summary): a critical search stops so the
+runs it no longer needs, and a user a run before a job's time limit.
 
 Output times are ``k * interval``; an output is due at the first step whose
 time reaches ``k * interval`` (to within ``1e-6 dt``), so with intervals that
@@ -60,7 +64,10 @@ from .runlog import LOGGER_NAME
 from .steppable import Steppable, StepRecord
 from .timing import LOG_REDRAW_EVERY, add_timings, stderr_is_terminal
 
-__all__ = ["Session", "RunProblem", "Bookkeeping", "Tally", "check_work"]
+__all__ = ["Session", "RunProblem", "Bookkeeping", "Tally", "check_work", "STOP_LOOK_SECONDS"]
+
+#: How often (wall seconds) the loop looks for a stop request (:data:`capswim.io.STOP_FILE`).
+STOP_LOOK_SECONDS = 1.0
 
 
 class RunProblem(Steppable, Protocol):
@@ -244,6 +251,7 @@ class Session:
         self.integrator = make_integrator(config.run)
         self.tally, self.carry = Tally(), None
         self.checkpoint_wall = wall_start                 # perf_counter() at the last checkpoint
+        self.stop_looked = -math.inf                      # perf_counter() at the last look for STOP
 
     # -- start -------------------------------------------------------------
     def _set(self, state: Any, rates: Any) -> None:
@@ -322,8 +330,10 @@ class Session:
                    or (r.stop_on_damage and self.problem.d_max(self.state) > 0.0))
         return stopped or self.state.t >= r.t_end - self.tol
 
-    def advance(self) -> None:
-        """Step until ``t_end`` or rupture, with the outputs that fall due."""
+    def advance(self) -> bool:
+        """Step until ``t_end`` or rupture, with the outputs that fall due, and write the
+        final outputs: True. False when a stop was requested first (:meth:`stop_requested`):
+        then the state reached is checkpointed, and nothing else is written."""
         rupture = self.config.capsule.rupture_damage
         self.loop_start = time.perf_counter()
         with self._progress() as bar:
@@ -336,7 +346,20 @@ class Session:
                     self.log.info("rupture: d_max = %.4g >= %g at t = %r", d_max, rupture, self.state.t)
                 self._outputs_due()
                 self._tick(bar, d_max)
+                if not self._done() and self.stop_requested():
+                    self._checkpoint()      # at any step, as the wall-clock checkpoints are
+                    return False
         self.final_outputs()
+        return True
+
+    def stop_requested(self) -> bool:
+        """Whether the run directory holds :data:`capswim.io.STOP_FILE`; looked for at most
+        every ``STOP_LOOK_SECONDS`` of wall time (a file system call, never per step)."""
+        now = time.perf_counter()
+        if now - self.stop_looked < STOP_LOOK_SECONDS:
+            return False
+        self.stop_looked = now
+        return (self.out / io.STOP_FILE).exists()
 
     def _step(self) -> None:
         b, r = self.book, self.config.run
