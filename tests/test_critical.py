@@ -19,8 +19,8 @@ import cloudpickle
 import numpy as np
 import pytest
 
-from capswim import studies
-from capswim.config import config_to_toml
+from capswim import io, studies
+from capswim.config import config_from_dict, config_to_toml
 
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
 
@@ -127,21 +127,37 @@ class SimulatedCluster:
     below ``threshold`` takes ``slow`` time units (a run to t_end), one above ``fast`` (a
     rupture). ``clock`` is the makespan so far."""
 
-    def __init__(self, threshold, workers, slow=10.0, fast=1.0, states=None):
+    def __init__(self, threshold, workers, slow=10.0, fast=1.0, states=None, stop_delay=0.01,
+                 durations=None):
         self.threshold, self.workers, self.slow, self.fast = threshold, workers, slow, fast
         self.states = states or (lambda v: "ruptured" if v >= threshold else "damaged")
+        self.durations = durations or {}
         self.clock, self.queue, self.running, self.started = 0.0, [], {}, []
+        self.stop_delay, self.halted, self.stops = stop_delay, set(), []
 
     def _fill(self):
         while self.queue and len(self.running) < self.workers:
             v = self.queue.pop(0)
             up = self.states(v) == "ruptured"
-            self.running[v] = self.clock + (self.fast if up else self.slow)
+            self.running[v] = self.clock + self.durations.get(v, self.fast if up else self.slow)
 
     def start(self, value, rnd):
+        assert value not in self.running and value not in self.queue, f"{value} started twice"
         self.started.append(value)
         self.queue.append(value)
         self._fill()
+
+    def stop(self, value):
+        """A run asked to stop ends ``stop_delay`` later without a state (a queued one
+        as soon as it would start), unless it ends sooner by itself."""
+        self.stops.append(value)
+        if value in self.queue:
+            self.queue.remove(value)
+            self.running[value] = self.clock
+            self.halted.add(value)
+        elif self.running[value] > self.clock + self.stop_delay:
+            self.running[value] = self.clock + self.stop_delay
+            self.halted.add(value)
 
     def finished(self):
         t = min(self.running.values())
@@ -150,7 +166,9 @@ class SimulatedCluster:
         for v in done:
             del self.running[v]
         self._fill()
-        return [(v, self.states(v)) for v in done]
+        out = [(v, None if v in self.halted else self.states(v)) for v in done]
+        self.halted -= set(done)
+        return out
 
     def evaluate(self, values):
         """The rounds schedule on the same cluster: a round ends with its slowest run."""
@@ -237,6 +255,49 @@ def test_eager_search_from_a_stall_bracket_waits_for_one_stall_on_three_workers(
         round_ends.append(slow.clock / 100.0)
     assert 1.0 <= min(eager_ends) and max(eager_ends) <= 1.05
     assert 1.9 <= max(round_ends) <= 2.1
+
+
+@pytest.mark.parametrize("workers, band", [(2, (0.88, 0.96)), (3, (0.86, 0.94)),
+                                           (8, (0.93, 0.99))])
+def test_eager_search_stops_the_runs_the_bracket_has_left(workers, band):
+    # over 25 thresholds (runs that do not rupture 10 times as long as ruptures), stopping
+    # the runs whose value the bracket has left never lengthens a search, shortens it by
+    # 7.5, 10 and 3.4 % on average with 2, 3 and 8 workers (measured; by up to 38 % for one
+    # threshold with 2), and never stops an end or a value inside the final bracket
+    ratios = []
+    for threshold in np.linspace(0.052, 0.148, 25):
+        waits, stops = SimulatedCluster(threshold, workers), SimulatedCluster(threshold, workers)
+        ref = eager(waits, tol=0.01)
+        res = eager(stops, tol=0.01, stop=stops.stop)
+        assert res.low < threshold <= res.high and 0 < res.width <= 0.01
+        assert not stops.running and not stops.queue
+        assert set(res.stopped) == set(stops.stops) - {v for v, _, _ in res.evaluations}
+        assert sorted([v for v, _, _ in res.evaluations] + list(res.stopped)) == \
+            sorted(stops.started)                          # every run: a state, or stopped
+        assert not {0.05, 0.15} & set(stops.stops)
+        assert all(not res.low < v < res.high for v in res.stopped)
+        assert len(ref.stopped) == 0 and res.non_monotone == ()
+        ratios.append(stops.clock / waits.clock)
+    assert max(ratios) <= 1.0 + 1e-12 and min(ratios) < 0.85
+    assert band[0] < np.mean(ratios) < band[1], np.mean(ratios)
+
+
+def test_a_stopped_value_whose_gap_opens_again_is_run_again():
+    # ruptures in [0.08, 0.11) and from 0.14 on; 0.125 ends first (no rupture), so 0.1 and
+    # 0.075 are asked to stop, but 0.1 ends by itself first, as a rupture: the bracket opens
+    # below 0.1 again. 0.075 is not started again while it is stopping, and is once it
+    # has stopped (a real one resumes its checkpoint); it then has a state, not "stopped"
+    holes = SimulatedCluster(0.14, 4, states=lambda v: "ruptured" if (
+        0.08 <= v < 0.11 or v >= 0.14) else "damaged", stop_delay=1.0,
+        durations={0.15: 1.0, 0.125: 2.0, 0.1: 2.5})
+    res = eager(holes, tol=0.01, stop=holes.stop)
+    assert holes.stops[:2] == [0.1, 0.075] and holes.started.count(0.075) == 2
+    assert (res.low, res.high) == (0.075, 0.08125) and 0.075 not in res.stopped
+    assert any("0.125 did not rupture" in n for n in res.non_monotone)
+    assert not holes.running and not holes.queue
+    with pytest.raises(RuntimeError, match="not asked to stop"):
+        studies.eager_search(lambda v, r: None, lambda: [(0.05, None)], 0.05, 0.15,
+                             stop=lambda v: None)
 
 
 def test_eager_search_end_points_and_contradictions():
@@ -435,6 +496,86 @@ def test_drift_warnings_of_an_older_search_come_from_its_run_summaries(tmp_path,
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith(
         "capswim: warning: Ca=0.1: the enclosed volume has changed by +35.0 % at t = 71.5;"), err
+
+
+#: Seconds per unit of Ca above 0.05 that a run without rupture of stoppable_run takes.
+STOPPABLE_PACE = 100.0
+
+
+def stoppable_run(config, out_dir, *, resume, progress):
+    """Ruptures for Ca >= 0.09 in 0.75 s; below, runs 1 + STOPPABLE_PACE (Ca - 0.05) seconds
+    unless it finds the STOP file (looked for every 0.02 s, as a run does once a second):
+    then it answers as a run does, with status "stopped" and the file removed."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "calls.log", "a") as fh:
+        fh.write(f"resume={resume}\n")
+    (out / "config.toml").write_text(config_to_toml(config))
+    ca = config.capsule.Ca
+    rup = ca >= 0.09
+    summary = {"state": "ruptured" if rup else "damaged", "d_max": 0.9 if rup else 0.5,
+               "t_rupture": 1.0 if rup else None, "t_end": 2.0, "steps": 3, "min_gap": 0.2,
+               "wall_seconds": 0.1, "status": "completed", "failure_reason": None,
+               "volume_drift": 0.0}
+    end = time.monotonic() + (0.75 if rup else 1.0 + STOPPABLE_PACE * (ca - 0.05))
+    while time.monotonic() < end:
+        if (out / io.STOP_FILE).exists():
+            (out / io.STOP_FILE).unlink()
+            summary.update(status="stopped", failure_reason="stopped on request", t_end=1.0)
+            break
+        time.sleep(0.02)
+    (out / "summary.json").write_text(json.dumps(summary))
+    return types.SimpleNamespace(summary=summary)
+
+
+def test_a_run_pool_stops_a_run_and_a_queued_one_when_it_begins(tmp_path, client):
+    from capswim.studies.pool import RunPool
+
+    cfg = {v: config_from_dict({"capsule": {"Ca": v}}) for v in (0.08, 0.085, 0.0875)}
+    with RunPool(client, progress=False, desc="t", runner=stoppable_run) as pool:
+        for v, c in cfg.items():                        # 4-4.75 s each, on 2 workers
+            pool.submit(f"Ca={v}", c, tmp_path / f"Ca={v}")
+        while not all((tmp_path / f"Ca={v}" / "config.toml").exists() for v in (0.08, 0.085)):
+            time.sleep(0.05)
+        pool.stop("Ca=0.08")                            # running
+        pool.stop("Ca=0.0875")                          # queued: no directory yet
+        assert not (tmp_path / "Ca=0.0875").exists()
+        recs = {}
+        while pool.pending:
+            recs.update(pool.next_done())
+    assert recs["Ca=0.08"]["status"] == recs["Ca=0.0875"]["status"] == "stopped"
+    assert recs["Ca=0.085"]["status"] == "completed" and pool.failed == 0
+    assert not list(tmp_path.glob(f"*/{io.STOP_FILE}"))
+    # submitted again, a stopped run resumes (a real one from its checkpoint) and ends
+    with RunPool(client, progress=False, desc="t", runner=stoppable_run) as pool:
+        pool.submit("Ca=0.08", cfg[0.08], tmp_path / "Ca=0.08")
+        (name, rec), = pool.next_done()
+    assert rec["status"] == "completed"
+    assert (tmp_path / "Ca=0.08" / "calls.log").read_text().splitlines()[-1] == "resume=True"
+
+
+def test_find_critical_stops_the_runs_the_bracket_has_left(tmp_path, client):
+    # two workers; the runs nearer the threshold (0.09) take longer, so 0.08125, started
+    # after 0.0875, is left below the bracket when 0.0875 ends: it is stopped, recorded, and
+    # its folder holds no STOP file and a resumable run
+    res = studies.find_critical(base={}, preset=None, low=0.05, high=0.15, tol=0.01,
+                                out_dir=tmp_path, client=client, runner=stoppable_run,
+                                progress=False)
+    assert res.low < 0.09 <= res.high and res.width <= 0.01
+    assert 0.08125 in res.stopped and not any(res.low < v < res.high for v in res.stopped)
+    doc = json.loads((tmp_path / "critical.json").read_text())
+    assert doc["status"] == "completed" and doc["stopped"] == list(res.stopped)
+    status = {r["capsule.Ca"]: r["status"] for r in doc["runs"]}
+    assert {v for v, st in status.items() if st == "stopped"} == set(res.stopped)
+    assert {v for v, _, _ in res.evaluations} == {v for v, st in status.items()
+                                                  if st == "completed"}
+    assert not list(tmp_path.glob(f"runs/*/{io.STOP_FILE}"))
+    summary = json.loads((tmp_path / "runs" / "Ca=0.08125" / "summary.json").read_text())
+    assert summary["status"] == "stopped"
+    again = studies.find_critical(base={}, preset=None, low=0.05, high=0.15, tol=0.01,
+                                  out_dir=tmp_path, client=client, runner=stoppable_run,
+                                  progress=False)
+    assert again == res                                 # the finished search, as it stands
 
 
 def fake_run_with_onset(config, out_dir, *, resume, progress):

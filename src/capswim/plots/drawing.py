@@ -36,6 +36,7 @@ STATE_STYLE: dict[str, dict[str, Any]] = {
     "damaged": dict(marker="s", color="#ff7f0e", label="damaged"),
     "ruptured": dict(marker="X", color="#d62728", label="ruptured"),
     "failed": dict(marker="x", color="#555555", label="run failed"),
+    "stopped": dict(marker="|", color="#888888", label="stopped (no longer needed)"),
     "pending": dict(marker=".", color="#bbbbbb", label="not run yet"),
 }
 
@@ -90,11 +91,12 @@ def symbol(key: str) -> str:
 
 
 def state_of(row: Mapping) -> str:
-    """The style key of a results row: its final state when it completed, else "failed" or "pending"."""
+    """The style key of a results row: its final state when it completed, else "failed",
+    "stopped" (a run a critical search stopped) or "pending"."""
     if row.get("status") == "completed" and row.get("state") in STATE_STYLE:
         return row["state"]
-    if row.get("status") in ("failed",):
-        return "failed"
+    if row.get("status") in ("failed", "stopped"):
+        return row["status"]
     return "pending"
 
 

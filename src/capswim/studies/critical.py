@@ -44,6 +44,7 @@ def _critical_json(result: CriticalResult | None, *, param: str, low: float, hig
         "width": result.width if result else None,
         "rounds": result.rounds if result else 0,
         "non_monotone": list(result.non_monotone) if result else [],
+        "stopped": list(result.stopped) if result else [],
         "runs": [dict(r) for r in runs.values()],
         "config": base,
     }
@@ -69,10 +70,11 @@ def _finished_search(path: Path, *, param: str, criterion: str, low: float, high
     try:
         lo, hi = (float(v) for v in doc["bracket"])
         evaluations = tuple((float(r[param]), str(r["state"]), int(r["round"]))
-                            for r in doc["runs"])
+                            for r in doc["runs"] if r.get("status") != "stopped")
         return CriticalResult(low=lo, high=hi, evaluations=evaluations, rounds=int(doc["rounds"]),
                               non_monotone=tuple(doc.get("non_monotone") or ()),
-                              criterion=criterion, schedule=str(doc.get("schedule", "rounds")))
+                              criterion=criterion, schedule=str(doc.get("schedule", "rounds")),
+                              stopped=tuple(float(v) for v in doc.get("stopped") or ()))
     except (KeyError, TypeError, ValueError):
         return None                               # an unreadable record: search again
 
@@ -180,9 +182,12 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
     a completed search, which is kept. parallel: runs at a time (eager) or
     candidates per round (rounds); default: the number of Dask workers.
     schedule: "eager" (default,
-    :func:`eager_search`: a candidate starts whenever a worker is free, and
-    runs already begun in ``out_dir/runs`` are preferred as candidates, so
-    that their checkpoints resume) or "rounds" (:func:`critical_search`:
+    :func:`eager_search`: a candidate starts whenever a worker is free, a run
+    whose value the bracket has left is stopped (a file ``STOP`` in its
+    folder: it checkpoints and is recorded with ``status = "stopped"`` and in
+    ``critical.json``'s ``stopped``), and runs already begun in
+    ``out_dir/runs`` are preferred as candidates, so that their checkpoints
+    resume) or "rounds" (:func:`critical_search`:
     ``parallel`` candidates a round). With one worker both try the same
     values. A run that fails, or an end that does not bracket, stops an eager
     search at once: the runs still going stop with a local cluster (on an
@@ -247,7 +252,7 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
         return name, cfg, case_dir
 
     def failed_runs(names, recs):
-        bad = [n for n in names if recs[n].get("status") != "completed"]
+        bad = [n for n in names if recs[n].get("status") not in ("completed", "stopped")]
         if bad:
             reasons = "; ".join(f"{n}: {recs[n].get('reason')}" for n in bad)
             raise CriticalRunFailed(f"run(s) failed, state unknown: {reasons}")
@@ -284,8 +289,12 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
             for name, rec in done.items():
                 runs[name] = {"name": name, param: values[name], "round": rounds[name], **rec}
             failed_runs(list(done), done)
-            return [(values[n], rec["state"]) for n, rec in done.items()]
-        return start, finished
+            return [(values[n], None if rec.get("status") == "stopped" else rec["state"])
+                    for n, rec in done.items()]
+
+        def stop(v):
+            pool.stop(next(n for n, value in values.items() if value == v))
+        return start, finished, stop
 
     with contextlib.ExitStack() as stack:
         if client is None and scheduler is not None:     # a bad address: nothing written
@@ -307,9 +316,10 @@ def find_critical(*, base: Mapping[str, Any], preset: str | None, low: float, hi
                 pool = stack.enter_context(RunPool(
                     client, progress=progress, desc=f"critical {label}", threads=threads,
                     runner=runner, make_problem=make_problem))
-                result = eager_search(*eager_on(pool), low, high, tol=tol, parallel=k,
+                start, finished, stop = eager_on(pool)
+                result = eager_search(start, finished, low, high, tol=tol, parallel=k,
                                       on_round=on_round, criterion=criterion,
-                                      preferred=_begun_values(out_dir, label, job))
+                                      preferred=_begun_values(out_dir, label, job), stop=stop)
         except (BracketError, CriticalRunFailed) as exc:
             save("failed", str(exc))
             raise

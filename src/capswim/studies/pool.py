@@ -150,6 +150,7 @@ class RunPool:
         self._options = dict(threads=threads, runner=runner, retry_failed=retry_failed,
                              make_problem=make_problem)
         self._futures: dict[Any, str] = {}
+        self._stops: set[str] = set()           # asked to stop, not yet told (queued runs)
         self._ready: list[tuple[str, dict]] = []
         self._jobs: dict[str, tuple] = {}
         self._grow = total is None
@@ -186,9 +187,32 @@ class RunPool:
         if done is not None:
             self._ready.append((name, record(done)))
             return
+        (Path(case_dir) / io.STOP_FILE).unlink(missing_ok=True)    # an old request: not ours
         fut = self._client.submit(run_case, config, str(case_dir), **self._options, pure=False,
                                   key=("capswim", name, uuid.uuid4().hex))
         self._futures[fut] = name
+
+    def stop(self, name: str) -> None:
+        """Ask the run ``name`` to stop (:data:`capswim.io.STOP_FILE` in its directory): it
+        checkpoints within about a second and a step and is collected with ``status =
+        "stopped"``; one that finishes first is collected as it ends. A run still queued
+        has no directory to hold the file (a file there would make it refuse to start): it
+        gets the file once it has written its ``config.toml`` (:meth:`next_done` looks
+        every second meanwhile)."""
+        if name in self._futures.values():
+            self._stops.add(name)
+            self._send_stops()
+
+    def _send_stops(self) -> None:
+        """Write the STOP file of each run asked to stop that has begun its directory."""
+        for name in list(self._stops):
+            case_dir = Path(self._jobs[name][1])
+            if name not in self._futures.values():
+                self._stops.discard(name)                 # collected meanwhile
+            elif (case_dir / io.CONFIG_FILE).exists():
+                with contextlib.suppress(OSError):        # a run that has just ended
+                    (case_dir / io.STOP_FILE).touch()
+                self._stops.discard(name)
 
     def next_done(self) -> list[tuple[str, dict]]:
         """Block until a submitted run finishes; ``(name, record)`` of every run that has
@@ -197,7 +221,8 @@ class RunPool:
 
         if self._ready:
             finished, self._ready = self._ready, []
-            self.failed += sum(rec.get("status") != "completed" for _, rec in finished)
+            self.failed += sum(rec.get("status") not in ("completed", "stopped")
+                               for _, rec in finished)
             self._bar.update(len(finished))
             self._redraw(True)
             return finished
@@ -206,8 +231,10 @@ class RunPool:
         # a finished run ends the wait at once; the timeout only paces the bar's redraws
         timeout = 2.0 if self._interactive else LOG_REDRAW_EVERY / 3
         while True:
+            self._send_stops()
             try:
-                done, _ = wait(list(self._futures), timeout=timeout, return_when="FIRST_COMPLETED")
+                done, _ = wait(list(self._futures), timeout=min(timeout, 1.0) if self._stops
+                               else timeout, return_when="FIRST_COMPLETED")
             except DaskTimeoutError:
                 done = set()
             finished = []
@@ -218,7 +245,9 @@ class RunPool:
                 except Exception as exc:  # noqa: BLE001 - a dead worker is a result
                     rec = record(read_summary(self._jobs[name][1]), status="failed",
                                  reason=f"{type(exc).__name__}: {exc}")
-                self.failed += rec.get("status") != "completed"
+                # a request that came too late for a run that ended: not left for the next
+                (Path(self._jobs[name][1]) / io.STOP_FILE).unlink(missing_ok=True)
+                self.failed += rec.get("status") not in ("completed", "stopped")
                 self._bar.update(1)
                 finished.append((name, rec))
             self._redraw(bool(done))

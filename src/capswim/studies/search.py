@@ -49,7 +49,8 @@ class CriticalResult:
     non_monotone: human-readable notes of states that contradict a monotone
     threshold (a value above the lowest one above it that is below it);
     criterion: "ruptured" or "damaged"; schedule: "rounds" or "eager", the search
-    that chose the values.
+    that chose the values; stopped: the values whose runs the eager search
+    stopped before their end, once the bracket had left them (no state).
     """
 
     low: float
@@ -59,6 +60,7 @@ class CriticalResult:
     non_monotone: tuple[str, ...] = ()
     criterion: str = "ruptured"
     schedule: str = "rounds"
+    stopped: tuple[float, ...] = ()
 
     @property
     def estimate(self) -> float:
@@ -226,10 +228,11 @@ def _bracket(known: Mapping[float, bool], low: float, high: float, criterion: st
 
 
 def eager_search(start: Callable[[float, int], None],
-                 finished: Callable[[], Sequence[tuple[float, str]]], low: float, high: float,
-                 *, tol: float = 0.01, parallel: int = 2,
+                 finished: Callable[[], Sequence[tuple[float, str | None]]], low: float,
+                 high: float, *, tol: float = 0.01, parallel: int = 2,
                  on_round: Callable[[CriticalResult], None] | None = None,
-                 criterion: str = "ruptured", preferred: Sequence[float] = ()) -> CriticalResult:
+                 criterion: str = "ruptured", preferred: Sequence[float] = (),
+                 stop: Callable[[float], None] | None = None) -> CriticalResult:
     """Bracket the threshold as :func:`critical_search` does, without rounds.
 
     ``start(value, round)`` begins a run; ``finished()`` blocks until at least one
@@ -240,11 +243,16 @@ def eager_search(start: Callable[[float, int], None],
     workers, assuming the ends bracket the threshold until they are known.
     So a fast run (a rupture, minutes) never waits for a slow one (a run that
     does not rupture goes to ``t_end``, hours), as a round of k-section
-    does. The search ends once the ends are known, ``high - low <= tol`` and
-    no run is in progress: a run started before the bracket narrowed past its
-    value is waited for (its state counts, a contradiction is noted as in
-    ``non_monotone``, and no run is left going in a directory that a later
-    search could start again), but no new one starts meanwhile. A run's
+    does. A run in progress whose value the bracket has left (other runs
+    finished on both sides of the threshold nearer to it) can no longer
+    narrow it: with ``stop``, ``stop(value)`` asks it to stop (never an end),
+    its worker takes the next candidate, and ``finished()`` reports it with
+    the state None once it has stopped (in ``stopped``; its state is not
+    known, so it can note no contradiction). Without ``stop`` such a run is
+    waited for, its state counts and a contradiction is noted as in
+    ``non_monotone``. The search ends once the ends are known, ``high - low
+    <= tol`` and no run is in progress, stopping ones included (no run is left
+    going in a directory that a later search could start again). A run's
     ``round`` is the batch it was started in (0: the ends and, with more than
     two workers, the first interior values); ``rounds`` counts the batches.
     ``on_round`` gets the bracket after every result.
@@ -257,11 +265,16 @@ def eager_search(start: Callable[[float, int], None],
     low, high = round_value(low), round_value(high)
     known: dict[float, bool] = {}
     started: dict[float, int] = {}
+    stopping: set[float] = set()
+    stopped: list[float] = []
     evaluations: list[tuple[float, str, int]] = []
     batch = 0
 
     def begin(values, rnd):
         for v in values:
+            if v in stopped:                # a contradiction opened its gap again: resumed
+                stopped.remove(v)
+                stopping.discard(v)
             started[v] = rnd
             start(v, rnd)
 
@@ -269,8 +282,14 @@ def eager_search(start: Callable[[float, int], None],
     begin(eager_candidates(low, high, [low, high], tol, parallel - 2, preferred), 0)
     while True:
         for v, state in finished():
-            if v not in started or v in known:
+            if v not in started or v in known or v in stopped:
                 raise RuntimeError(f"finished() returned {v!r}, which is not in progress")
+            if state is None:
+                if v not in stopping:
+                    raise RuntimeError(f"finished() returned no state for {v!r}, which was "
+                                       f"not asked to stop")
+                stopped.append(v)
+                continue
             known[v] = state in above_states
             evaluations.append((v, state, started[v]))
             if v == low and known[v]:
@@ -278,13 +297,22 @@ def eager_search(start: Callable[[float, int], None],
             if v == high and not known[v]:
                 raise BracketError(f"high end {high!r} {misses}: raise --high")
         lo, hi, notes = _bracket(known, low, high, criterion)
-        result = CriticalResult(lo, hi, tuple(evaluations), batch, notes, criterion, "eager")
+        pending = [v for v in started if v not in known and v not in stopped]
+        if stop is not None:
+            for v in pending:
+                if v not in stopping and v not in (low, high) and not lo < v < hi:
+                    stopping.add(v)
+                    stop(v)
+        result = CriticalResult(lo, hi, tuple(evaluations), batch, notes, criterion, "eager",
+                                tuple(stopped))
         if on_round is not None:
             on_round(result)
-        pending = [v for v in started if v not in known]
         if not pending and low in known and high in known and hi - lo <= tol:
             return result
-        new = eager_candidates(lo, hi, pending, tol, parallel - len(pending), preferred)
+        # a stopping run frees its worker, but its value is not started again until it has
+        # stopped (then it resumes from its checkpoint): it still cuts its gap meanwhile
+        going = [v for v in pending if v not in stopping]
+        new = eager_candidates(lo, hi, pending, tol, parallel - len(going), preferred)
         if new:
             batch += 1
             begin(new, batch)
