@@ -211,6 +211,45 @@ def test_every_case_runs_once_and_results_are_recorded(tmp_path, client):
     assert studies.read_results(tmp_path) == list(rows.values())
 
 
+def stopped_once_run(config, out_dir, *, resume, progress):
+    """fake_run, but Ca = 0.1 is stopped on request the first time (its user touched STOP)."""
+    out = Path(out_dir)
+    if config.capsule.Ca == 0.1 and not resume:
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "calls.log", "a") as fh:
+            fh.write("resume=False\n")
+        (out / "config.toml").write_text(config_to_toml(config))
+        summary = {"state": "undamaged", "d_max": 0.0, "t_rupture": None, "t_end": 1.0,
+                   "steps": 3, "min_gap": 0.25, "wall_seconds": 0.1, "status": "stopped",
+                   "failure_reason": "stopped on request"}
+        (out / "summary.json").write_text(json.dumps(summary))
+        return types.SimpleNamespace(summary=summary, timeseries={})
+    return fake_run(config, out_dir, resume=resume, progress=progress)
+
+
+def test_a_case_stopped_on_request_is_counted_and_resumed(tmp_path, client, monkeypatch, capsys):
+    plan = _plan([0.05, 0.1])
+    res = studies.run_sweep(plan, tmp_path, client=client, runner=stopped_once_run,
+                            progress=False)
+    assert (res.n_completed, res.n_failed, res.n_stopped) == (1, 0, 1)
+    assert {r["name"]: r["status"] for r in studies.read_results(tmp_path)} == {
+        "Ca=0.05": "completed", "Ca=0.1": "stopped"}
+    again = studies.run_sweep(plan, tmp_path, client=client, runner=stopped_once_run,
+                              progress=False)
+    assert (again.n_completed, again.n_stopped, again.reused) == (2, 0, 1)
+    assert (tmp_path / "cases" / "Ca=0.1" / "calls.log").read_text().splitlines()[-1].startswith(
+        "resume=True")
+    # the command's last line says so
+    import capswim.cli
+
+    monkeypatch.setattr(studies, "run_sweep", lambda *a, **k: res)
+    sweep = tmp_path / "s.toml"
+    sweep.write_text('[vary]\n"capsule.Ca" = [0.05, 0.1]\n')
+    assert capswim.cli.main(["sweep", str(sweep), "--out", str(tmp_path), "--quiet"]) == 0
+    assert ("sweep: 2 cases, 1 completed, 0 failed, 1 stopped on request (run the same command "
+            "to resume them), 0 reused") in capsys.readouterr().out
+
+
 def test_the_progress_bar_counts_running_cases_not_those_queued_on_a_worker(client):
     # the scheduler hands each one-thread worker two tasks (worker saturation 1.1): the
     # bar said running=2 with --workers 1; it must count one per worker thread

@@ -384,8 +384,10 @@ def cmd_sweep(args: argparse.Namespace, *, make_problem: Callable | None = None)
         return EXIT_INTERRUPTED
     _print_drift_warnings(result.records)
     n = len(plan.cases)
-    print(f"sweep: {n} cases, {result.n_completed} completed, {result.n_failed} failed, "
-          f"{result.reused} reused; results in {out / io.RESULTS_FILE}")
+    stopped = (f", {result.n_stopped} stopped on request (run the same command to resume "
+               f"them)" if result.n_stopped else "")
+    print(f"sweep: {n} cases, {result.n_completed} completed, {result.n_failed} failed"
+          f"{stopped}, {result.reused} reused; results in {out / io.RESULTS_FILE}")
     return EXIT_OK
 
 

@@ -12,8 +12,9 @@ changes no output). The loop exists only for these outputs, the progress bar
 and the checkpoints; the physics is the stepper's, the steps the integrator's.
 A file :data:`capswim.io.STOP_FILE` in the run directory, looked for once a
 second, stops the loop after the step it finds it at with a checkpoint of
-that step (the caller writes the summary): a critical search stops so the
-runs it no longer needs, and a user a run before a job's time limit.
+that step (the caller writes the summary). A critical search stops the runs
+it no longer needs this way, and a user can stop a run before a job's time
+limit.
 
 Output times are ``k * interval``; an output is due at the first step whose
 time reaches ``k * interval`` (to within ``1e-6 dt``), so with intervals that
@@ -37,6 +38,10 @@ what the integrator needs of it, :class:`capswim.steppable.Steppable`. Each
 accepted step returns the integrator's
 :class:`~capswim.steppable.StepRecord`, which the loop sums into its
 :class:`Tally` (right-hand sides, rejections, smallest step).
+
+One module: the loop, its observers (rows, snapshots, checkpoints, the stop
+request) and the resume all read and replace one :class:`Bookkeeping`, the
+record a checkpoint holds; split, each part would import the others.
 """
 
 from __future__ import annotations

@@ -49,6 +49,11 @@ class SweepResult:
     def n_failed(self) -> int:
         return sum(r.get("status") == "failed" for r in self.records.values())
 
+    @property
+    def n_stopped(self) -> int:
+        """Cases stopped on request (a file STOP in their folder); the same sweep resumes them."""
+        return sum(r.get("status") == "stopped" for r in self.records.values())
+
 
 def check_reusable(case: Case, case_dir: Path) -> None:
     """Refuse a case directory that holds a run of another configuration."""
