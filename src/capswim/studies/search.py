@@ -243,8 +243,8 @@ def eager_search(start: Callable[[float, int], None],
     workers, assuming the ends bracket the threshold until they are known.
     So a fast run (a rupture, minutes) never waits for a slow one (a run that
     does not rupture goes to ``t_end``, hours), as a round of k-section
-    does. A run in progress whose value the bracket has left (other runs
-    finished on both sides of the threshold nearer to it) can no longer
+    does. A run in progress whose value the bracket has left (a run nearer
+    the threshold, on the same side of it, has finished) can no longer
     narrow it: with ``stop``, ``stop(value)`` asks it to stop (never an end),
     its worker takes the next candidate, and ``finished()`` reports it with
     the state None once it has stopped (in ``stopped``; its state is not
