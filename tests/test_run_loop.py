@@ -392,6 +392,23 @@ def test_the_stop_request_is_looked_for_once_a_look_interval(tmp_path, monkeypat
     assert (cut / io.STOP_FILE).exists()
 
 
+def test_a_folder_named_stop_is_no_stop_request(tmp_path, monkeypatch):
+    import capswim.session
+
+    monkeypatch.setattr(capswim.session, "STOP_LOOK_SECONDS", 0.0)
+    cut = tmp_path / "cut"
+    original = fakesim.FakeProblem.checked_rates
+
+    def checked(self, state, dt, clock, previous=None):
+        if state.step == 5:
+            (cut / io.STOP_FILE).mkdir(exist_ok=True)
+        return original(self, state, dt, clock, previous)
+
+    monkeypatch.setattr(fakesim.FakeProblem, "checked_rates", checked)
+    assert go(config(), cut).summary["status"] == "completed"
+    assert (cut / io.STOP_FILE).is_dir()
+
+
 def test_resume_without_a_checkpoint_starts_again(tmp_path):
     cfg = config()
     go(cfg, tmp_path / "whole")

@@ -358,13 +358,14 @@ class Session:
         return True
 
     def stop_requested(self) -> bool:
-        """Whether the run directory holds :data:`capswim.io.STOP_FILE`; looked for at most
-        every ``STOP_LOOK_SECONDS`` of wall time (a file system call, never per step)."""
+        """Whether the run directory holds the file :data:`capswim.io.STOP_FILE` (a folder of
+        that name is no request); looked for at most every ``STOP_LOOK_SECONDS`` of wall
+        time (a file system call, never per step)."""
         now = time.perf_counter()
         if now - self.stop_looked < STOP_LOOK_SECONDS:
             return False
         self.stop_looked = now
-        return (self.out / io.STOP_FILE).exists()
+        return (self.out / io.STOP_FILE).is_file()
 
     def _step(self) -> None:
         b, r = self.book, self.config.run

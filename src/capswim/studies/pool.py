@@ -118,6 +118,14 @@ def _resumable(case_dir: Path) -> bool:
     return False
 
 
+def _clear_stop(case_dir: Path) -> None:
+    """Remove a stop request (:data:`capswim.io.STOP_FILE`) from ``case_dir``, if it holds one
+    (a folder of that name is no request, and is left)."""
+    path = case_dir / io.STOP_FILE
+    if path.is_file():
+        path.unlink(missing_ok=True)
+
+
 def finished(summary: Mapping | None, retry_failed: bool) -> Mapping | None:
     if summary is None:
         return None
@@ -187,7 +195,7 @@ class RunPool:
         if done is not None:
             self._ready.append((name, record(done)))
             return
-        (Path(case_dir) / io.STOP_FILE).unlink(missing_ok=True)    # an old request: not ours
+        _clear_stop(Path(case_dir))                     # an old request: not this search's
         fut = self._client.submit(run_case, config, str(case_dir), **self._options, pure=False,
                                   key=("capswim", name, uuid.uuid4().hex))
         self._futures[fut] = name
@@ -245,8 +253,7 @@ class RunPool:
                 except Exception as exc:  # noqa: BLE001 - a dead worker is a result
                     rec = record(read_summary(self._jobs[name][1]), status="failed",
                                  reason=f"{type(exc).__name__}: {exc}")
-                # a request that came too late for a run that ended: not left for the next
-                (Path(self._jobs[name][1]) / io.STOP_FILE).unlink(missing_ok=True)
+                _clear_stop(Path(self._jobs[name][1]))  # came too late for a run that ended
                 self.failed += rec.get("status") not in ("completed", "stopped")
                 self._bar.update(1)
                 finished.append((name, rec))
