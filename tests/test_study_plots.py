@@ -310,6 +310,23 @@ def test_critical_plot_labels_are_documented(tmp_path, monkeypatch):
     assert len(fig.axes[0].collections) == 3 and len(fig.axes[0].patches) == 1  # runs, bracket
 
 
+def test_a_stopped_run_of_a_critical_search_is_drawn_as_stopped(tmp_path, monkeypatch):
+    crit = tmp_path / "crit"
+    crit.mkdir()
+    (crit / "critical.json").write_text(json.dumps({
+        "parameter": "capsule.Ca", "bracket": [0.1, 0.15], "status": "completed",
+        "schedule": "eager", "stopped": [0.2],
+        "runs": [{"name": "a", "capsule.Ca": 0.1, "state": "damaged", "status": "completed"},
+                 {"name": "b", "capsule.Ca": 0.15, "state": "ruptured", "status": "completed"},
+                 {"name": "c", "capsule.Ca": 0.2, "state": "damaged", "status": "stopped",
+                  "round": 1}]}))
+    figs = captured(monkeypatch)
+    plots.critical_plot(crit)
+    ((_, fig),) = figs
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert labels == ["damaged", "ruptured", "stopped (no longer needed)"]
+
+
 def test_a_one_parameter_strip_notes_each_case(client, tmp_path, monkeypatch):
     plan = studies.parse_sweep({"vary": {"capsule.Ca": [0.05, 0.15]}})
     studies.run_sweep(plan, tmp_path / "strip", client=client, runner=write_run, progress=False)

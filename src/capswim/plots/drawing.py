@@ -36,7 +36,7 @@ STATE_STYLE: dict[str, dict[str, Any]] = {
     "damaged": dict(marker="s", color="#ff7f0e", label="damaged"),
     "ruptured": dict(marker="X", color="#d62728", label="ruptured"),
     "failed": dict(marker="x", color="#555555", label="run failed"),
-    "stopped": dict(marker="|", color="#888888", label="stopped (no longer needed)"),
+    "stopped": dict(marker="v", color="#999999", label="stopped (no longer needed)"),
     "pending": dict(marker=".", color="#bbbbbb", label="not run yet"),
 }
 
