@@ -554,6 +554,34 @@ def test_a_run_pool_stops_a_run_and_a_queued_one_when_it_begins(tmp_path, client
     assert (tmp_path / "Ca=0.08" / "calls.log").read_text().splitlines()[-1] == "resume=True"
 
 
+def test_ctrl_c_in_a_study_stops_its_begun_runs_at_their_own_checkpoint(tmp_path, client):
+    # Ctrl-C as the first run ends: the run going on the other worker (4 s long) gets its
+    # STOP file and stops within the grace period, as a run does, instead of being
+    # cancelled from its last checkpoint; the queued one is cancelled as before
+    from capswim.studies.pool import run_cases
+
+    values = (0.095, 0.08, 0.085)                  # 0.75 s (a rupture), then 4 and 4.5 s
+    jobs = {f"Ca={v}": (config_from_dict({"capsule": {"Ca": v}}), tmp_path / f"Ca={v}")
+            for v in values}
+
+    def interrupt(name, rec):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_cases(client, jobs, on_done=interrupt, progress=False, desc="t",
+                  runner=stoppable_run)
+    first, other = (json.loads((tmp_path / n / "summary.json").read_text())
+                    for n in ("Ca=0.095", "Ca=0.08"))
+    assert first["status"] == "completed"
+    assert other["status"] == "stopped"          # waited for, it would have completed at 4 s
+    assert not (tmp_path / "Ca=0.08" / io.STOP_FILE).exists()
+    late = tmp_path / "Ca=0.085"                   # a queued run that began meanwhile: tidy up
+    deadline = time.monotonic() + 10.0
+    while late.exists() and not (late / "summary.json").exists() and time.monotonic() < deadline:
+        (late / io.STOP_FILE).touch() if (late / "config.toml").exists() else None
+        time.sleep(0.05)
+
+
 def test_find_critical_stops_the_runs_the_bracket_has_left(tmp_path, client):
     # two workers; the runs nearer the threshold (0.09) take longer, so 0.08125, started
     # after 0.0875, is left below the bracket when 0.0875 ends: it is stopped, recorded, and

@@ -98,3 +98,56 @@ def test_a_cluster_closed_while_a_run_goes_on_prints_none_of_the_shutdown_noise(
     assert "closed True" in done.stdout               # the run had started when it was cut
     for noise in NOISE:
         assert noise not in done.stderr, done.stderr
+
+
+@pytest.mark.e2e
+@pytest.mark.timeout(240)
+def test_ctrl_c_stops_a_sweeps_runs_at_their_own_checkpoint_in_one_line(tmp_path):
+    """A terminal's Ctrl-C (SIGINT to the whole process group) during ``capswim sweep`` on a
+    local cluster: the workers ignore it, capswim asks each running case to stop, each
+    checkpoints the step it had reached (past its last regular checkpoint), and the
+    command ends with exit 130 and its one line; the same command then finishes both."""
+    import json
+    import os
+    import signal
+    import time
+    from pathlib import Path
+
+    from capswim.config import config_to_toml, load_config
+    from conftest import TINY_RUN
+
+    tests = Path(__file__).resolve().parent
+    base = load_config(overrides=[*TINY_RUN, "run.t_end=20.0", "run.checkpoint_interval=1.0"])
+    (tmp_path / "base.toml").write_text(config_to_toml(base))
+    (tmp_path / "sw.toml").write_text('base = "base.toml"\n[vary]\n"capsule.Ca" = [0.1, 0.2]\n')
+    env = {**os.environ, "FAKESIM_SLEEP": "0.02",
+           "PYTHONPATH": os.pathsep.join([str(tests), os.environ.get("PYTHONPATH", "")])}
+    argv = [sys.executable, "-m", "fakesim", "sweep", str(tmp_path / "sw.toml"), "--out",
+            str(tmp_path / "out"), "--workers", "2", "--quiet"]
+    proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, preexec_fn=lambda: (os.setsid(), signal.signal(
+                                signal.SIGINT, signal.SIG_DFL)))
+    cases = [tmp_path / "out" / "cases" / name for name in ("Ca=0.1", "Ca=0.2")]
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not all(
+                json.loads((c / "summary.json").read_text() or "{}").get("t_end", 0) >= 1.0
+                if (c / "summary.json").is_file() else False for c in cases):
+            time.sleep(0.1)                            # both past their checkpoint at t = 1
+        time.sleep(1.0)
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines() == ["capswim: interrupted; run the same command again to "
+                                        "resume"], err
+    for c in cases:
+        s = json.loads((c / "summary.json").read_text())
+        assert s["status"] == "stopped" and s["t_end"] % 1.0 > 1e-9, s   # off the grid of 1.0
+        assert not (c / "STOP").exists()
+    env.pop("FAKESIM_SLEEP")
+    again = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stderr
+    assert "2 cases, 2 completed, 0 failed" in again.stdout

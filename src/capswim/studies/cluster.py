@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
+import threading
 import warnings
 
 from .scheduler import connect
@@ -41,6 +43,24 @@ def cuda_gpus(configs) -> list[str] | None:
     from .gpus import visible_gpus
 
     return visible_gpus() or None
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """While open, SIGINT is ignored in this process, and so in the worker processes spawned
+    meanwhile, which keep that for good (Python leaves an ignored SIGINT alone). A terminal's
+    Ctrl-C goes to the whole process group: so it reaches only capswim, whose pool asks the
+    runs to stop at a checkpoint of their own before the cluster closes
+    (:meth:`capswim.studies.pool.RunPool.__exit__`), instead of killing the workers under
+    them. Nothing is changed outside the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @contextlib.contextmanager
@@ -72,7 +92,7 @@ def open_client(scheduler: str | None = None, *, workers: int | None = None,
     # so that a worker that dies takes no other case down with it. Without a
     # dashboard the scheduler still serves /health on 8787, or on a free port
     # with a warning when another cluster holds 8787: that warning is noise.
-    with warnings.catch_warnings(), \
+    with warnings.catch_warnings(), _sigint_ignored(), \
             dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
         warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,

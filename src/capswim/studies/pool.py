@@ -35,7 +35,10 @@ from .progress import PROGRESS_READ_EVERY, count_running, redraw_due, simulated_
 from .results import read_summary, record
 from .shutdown import quiet_worker
 
-__all__ = ["run_case", "limit_threads", "finished", "RunPool", "run_cases"]
+__all__ = ["run_case", "limit_threads", "finished", "RunPool", "run_cases", "STOP_GRACE_SECONDS"]
+
+#: After Ctrl-C, how long (s) a study waits for its runs to stop at a checkpoint of their own.
+STOP_GRACE_SECONDS = 10.0
 
 
 def limit_threads(threads: int) -> None:
@@ -174,11 +177,27 @@ class RunPool:
     def __enter__(self) -> "RunPool":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, *exc) -> None:
         self._bar.close()
-        if self._futures:                       # a search stopped early: release its runs
+        if self._futures:          # Ctrl-C, or a search stopped early: release its runs
+            if exc_type is not None:
+                self._stop_running()
             with contextlib.suppress(Exception):
                 self._client.cancel(list(self._futures), force=True)
+
+    def _stop_running(self) -> None:
+        """Ask every begun run to stop, so that each checkpoints the step it has reached
+        (on an external cluster too, where a cancelled run would go on), and wait up to
+        ``STOP_GRACE_SECONDS`` for them (a second Ctrl-C ends the wait); the runs still
+        queued are cancelled."""
+        from distributed import wait
+
+        begun = [fut for fut, name in self._futures.items()
+                 if (Path(self._jobs[name][1]) / io.CONFIG_FILE).exists()]
+        self._stops.update(self._futures[fut] for fut in begun)
+        self._send_stops()
+        with contextlib.suppress(Exception, KeyboardInterrupt):
+            wait(begun, timeout=STOP_GRACE_SECONDS)
 
     @property
     def pending(self) -> int:
