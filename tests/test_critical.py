@@ -546,12 +546,23 @@ def test_a_run_pool_stops_a_run_and_a_queued_one_when_it_begins(tmp_path, client
     assert recs["Ca=0.08"]["status"] == recs["Ca=0.0875"]["status"] == "stopped"
     assert recs["Ca=0.085"]["status"] == "completed" and pool.failed == 0
     assert not list(tmp_path.glob(f"*/{io.STOP_FILE}"))
-    # submitted again, a stopped run resumes (a real one from its checkpoint) and ends
+    # submitted again, a stopped run resumes (a real one from its checkpoint) and ends; a
+    # STOP file left from before is not taken as this pool's request
+    (tmp_path / "Ca=0.08" / io.STOP_FILE).touch()
     with RunPool(client, progress=False, desc="t", runner=stoppable_run) as pool:
         pool.submit("Ca=0.08", cfg[0.08], tmp_path / "Ca=0.08")
         (name, rec), = pool.next_done()
     assert rec["status"] == "completed"
     assert (tmp_path / "Ca=0.08" / "calls.log").read_text().splitlines()[-1] == "resume=True"
+    # a request that comes after the run has ended is not left behind for the next run
+    fast = config_from_dict({"capsule": {"Ca": 0.1}})
+    with RunPool(client, progress=False, desc="t", runner=stoppable_run) as pool:
+        pool.submit("Ca=0.1", fast, tmp_path / "Ca=0.1")
+        while not (tmp_path / "Ca=0.1" / "summary.json").exists():
+            time.sleep(0.02)
+        (tmp_path / "Ca=0.1" / io.STOP_FILE).touch()
+        (_, rec), = pool.next_done()
+    assert rec["status"] == "completed" and not (tmp_path / "Ca=0.1" / io.STOP_FILE).exists()
 
 
 def test_ctrl_c_in_a_study_stops_its_begun_runs_at_their_own_checkpoint(tmp_path, client):
