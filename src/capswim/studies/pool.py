@@ -37,7 +37,8 @@ from .shutdown import quiet_worker
 
 __all__ = ["run_case", "limit_threads", "finished", "RunPool", "run_cases", "STOP_GRACE_SECONDS"]
 
-#: After Ctrl-C, how long (s) a study waits for its runs to stop at a checkpoint of their own.
+#: After Ctrl-C or an early stop, how long (s) a study waits for its runs to stop at a
+#: checkpoint of their own.
 STOP_GRACE_SECONDS = 10.0
 
 
