@@ -78,13 +78,18 @@ def capswim_process(*argv, cwd=None, timeout=300):
                           env=env, capture_output=True, text=True, timeout=timeout)
 
 
+def _finished(tmp_path_factory, folder, overrides):
+    """A run of ``overrides`` finished under a fresh ``folder`` (no figures)."""
+    out = tmp_path_factory.mktemp(folder) / "run"
+    with mock.patch.object(capswim.plots, "plot_run", lambda run_dir: []):
+        assert main(["run", *overrides, "--out", str(out)]) == EXIT_OK
+    return out
+
+
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory):
     """A finished tiny run directory (copied by the tests that damage it)."""
-    out = tmp_path_factory.mktemp("base") / "run"
-    with mock.patch.object(capswim.plots, "plot_run", lambda run_dir: []):
-        assert main(["run", *TINY, "--out", str(out)]) == EXIT_OK
-    return out
+    return _finished(tmp_path_factory, "base", TINY)
 
 
 def copy_of(run_dir, tmp_path, name="copy"):
@@ -694,10 +699,7 @@ NOT_TEXT = [
 @pytest.fixture(scope="module")
 def finished_both(tmp_path_factory):
     """A finished tiny run of both bodies (``TINY_BOTH``): every figure reads its files."""
-    out = tmp_path_factory.mktemp("both") / "run"
-    with mock.patch.object(capswim.plots, "plot_run", lambda run_dir: []):
-        assert main(["run", *TINY_BOTH, "--out", str(out)]) == EXIT_OK
-    return out
+    return _finished(tmp_path_factory, "both", TINY_BOTH)
 
 
 @pytest.mark.parametrize("command, name, content, fragment",

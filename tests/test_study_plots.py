@@ -291,17 +291,26 @@ def test_study_figures_panels_symbols_and_labels(sweep_dir, tmp_path, monkeypatc
         r"$\beta$ = -3, $Ca$ = 0.15, $\theta$ = 30"
 
 
+def critical_dir(tmp_path, runs, **extra):
+    """A critical-search folder whose critical.json brackets (0.1, 0.15] with ``runs``
+    ``(name, Ca, state, status)``, the last one started in round 1; ``extra`` keys added."""
+    crit = tmp_path / "crit"
+    crit.mkdir()
+    records = [{"name": n, "capsule.Ca": ca, "state": st, "status": status}
+               for n, ca, st, status in runs]
+    records[-1]["round"] = 1
+    (crit / "critical.json").write_text(json.dumps({
+        "parameter": "capsule.Ca", "bracket": [0.1, 0.15], "status": "completed", **extra,
+        "runs": records}))
+    return crit
+
+
 def test_critical_plot_labels_are_documented(tmp_path, monkeypatch):
     from figure_runs import undocumented_labels
 
-    crit = tmp_path / "crit"
-    crit.mkdir()
-    (crit / "critical.json").write_text(json.dumps({
-        "parameter": "capsule.Ca", "bracket": [0.1, 0.15], "status": "completed",
-        "runs": [{"name": "a", "capsule.Ca": 0.05, "state": "undamaged", "status": "completed"},
-                 {"name": "b", "capsule.Ca": 0.15, "state": "ruptured", "status": "completed"},
-                 {"name": "c", "capsule.Ca": 0.1, "state": "damaged", "status": "completed",
-                  "round": 1}]}))
+    crit = critical_dir(tmp_path, [("a", 0.05, "undamaged", "completed"),
+                                   ("b", 0.15, "ruptured", "completed"),
+                                   ("c", 0.1, "damaged", "completed")])
     figs = captured(monkeypatch)
     plots.critical_plot(crit)
     ((name, fig),) = figs
@@ -311,15 +320,10 @@ def test_critical_plot_labels_are_documented(tmp_path, monkeypatch):
 
 
 def test_a_stopped_run_of_a_critical_search_is_drawn_as_stopped(tmp_path, monkeypatch):
-    crit = tmp_path / "crit"
-    crit.mkdir()
-    (crit / "critical.json").write_text(json.dumps({
-        "parameter": "capsule.Ca", "bracket": [0.1, 0.15], "status": "completed",
-        "schedule": "eager", "stopped": [0.2],
-        "runs": [{"name": "a", "capsule.Ca": 0.1, "state": "damaged", "status": "completed"},
-                 {"name": "b", "capsule.Ca": 0.15, "state": "ruptured", "status": "completed"},
-                 {"name": "c", "capsule.Ca": 0.2, "state": "damaged", "status": "stopped",
-                  "round": 1}]}))
+    crit = critical_dir(tmp_path, [("a", 0.1, "damaged", "completed"),
+                                   ("b", 0.15, "ruptured", "completed"),
+                                   ("c", 0.2, "damaged", "stopped")],
+                        schedule="eager", stopped=[0.2])
     figs = captured(monkeypatch)
     plots.critical_plot(crit)
     ((_, fig),) = figs
