@@ -204,6 +204,11 @@ def test_a_kept_sweep_is_reused_not_run_again(tmp_path, dask_client, cheap_shear
     assert again.records == live.records
     # seeding again copies nothing: what the folder holds is kept
     assert _seed(kept, tmp_path / "out", "tiny", str(sweep)).stdout == ""
+    # keeping the seeded folder (no snapshots) keeps the sites it was given
+    sites = {c.name: (kept / "tiny" / c.name / "damage_site.json").read_text() for c in plan.cases}
+    assert _keep("tiny", tmp_path / "out" / "tiny", kept).returncode == 0
+    assert {c.name: (kept / "tiny" / c.name / "damage_site.json").read_text()
+            for c in plan.cases} == sites
     # the report prints the kept cases as it prints the live ones, the site included
     monkeypatch.setattr(report, "sweep_cases", lambda name: plan.cases)
     table = report.sweep_table("tiny", "tiny")

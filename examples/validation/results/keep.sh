@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Keep a campaign's runs as data (docs/validation.md): per run its summary.json, config.toml,
 # timeseries.csv (gzipped) and, where its last snapshot is damaged, damage_site.json (the most
-# damaged element, which report.py prints; examples/validation/report.py --site), never
-# snapshots or checkpoints.
+# damaged element, which report.py prints; examples/validation/report.py --site; a run without
+# snapshots keeps the damage_site.json it has, as those seed.py gives back), never snapshots
+# or checkpoints.
 #
 #   bash examples/validation/results/keep.sh CAMPAIGN_NAME FOLDER...
 #
@@ -43,6 +44,9 @@ keep_run() {          # keep_run RUN_DIR DEST: the run's files into DEST (writte
     fi
     if ! "$python" "$here/../report.py" --site "$run" > "$tmp/damage_site.json"; then
         echo "keep.sh: $run: its damage site is not kept (see above)" >&2
+    fi
+    if [ ! -s "$tmp/damage_site.json" ] && [ -f "$run/damage_site.json" ]; then
+        cp "$run/damage_site.json" "$tmp/"    # a run seed.py gave back: no snapshot, its record
     fi
     [ -s "$tmp/damage_site.json" ] || rm "$tmp/damage_site.json"
     rm -rf "$dest"; mv "$tmp" "$dest"
