@@ -55,7 +55,7 @@
 #   audit_53               (5, 3): the choice that moves Ca_0 most at (4, 3), the bending
 #                          length, over the first contacts (Ca 0.21, 0.23 and 0.25 to t = 8)
 #   audit_53_bending       (5, 3): the second, the bending modulus zero, over the first
-#                          contacts (Ca 0.15, 0.17 and 0.19 to t = 8, beside the paper preset)
+#                          contacts (Ca 0.15 to 0.19 to t = 8, beside the paper preset)
 #
 # Every campaign but "bending" uses capsule.bending_scheme = "cotangent" (the default, with
 # which they were measured; the critical searches set it explicitly); "bending" compares it
@@ -169,8 +169,10 @@ AUDIT=(
     # (below the baseline's onset, (0.1283, 0.1319]) to the lowest damaged value of its rupture
     # search (without bending the pusher is already damaged at 0.1: from 0.06); with
     # force_unit = elastic the repulsion is alpha1 / Ca, so a low Ca is a stiff, slow run
-    # (0.06: t = 6 in 16 minutes; 0.1: t = 4.5 in 23 minutes)
-    onset_force_elastic:0.1:0.15:
+    # (0.1: t = 4.5 in 23 minutes, then steps of 6e-4 in the sliding contact, some 12 hours
+    # to t = 150; at 0.15 its rupture search's run took 39 minutes): from 0.125, near the
+    # baseline's onset (if 0.125 is damaged the search says so: go on from lower)
+    onset_force_elastic:0.125:0.15:
     onset_bending_ac:0.15:0.2125:
     onset_gauss:0.1:0.15:
     onset_pairs_all:0.1:0.17:
