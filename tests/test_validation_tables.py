@@ -254,6 +254,12 @@ def test_keep_thins_a_long_time_series_and_refuses_bad_input(tmp_path):
                            .read_bytes()).decode().splitlines()
     assert rows == ["t,d_max", "0.0,0", "0.4,0", "0.8,0", "1.0,0"]       # every 4th, and the last
     assert not (tmp_path / "kept" / "thin" / "run" / "damage_site.json").exists()
+    # a run's own damage_site.json that is not a record is not kept, and keep.sh says so
+    (run / "damage_site.json").write_bytes(b"\x00{not json")
+    res = _keep("thin", run, tmp_path / "kept")
+    assert res.returncode == 0 and "not a damage site record" in res.stderr
+    assert not (tmp_path / "kept" / "thin" / "run" / "damage_site.json").exists()
+    (run / "damage_site.json").unlink()
     for bad, env in ((["thin", str(run)], {"EVERY": "0"}), (["../x", str(run)], {}),
                      (["thin", str(tmp_path / "none")], {}), (["thin"], {})):
         res = subprocess.run(["bash", str(KEEP), *bad], capture_output=True, text=True,

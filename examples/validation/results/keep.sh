@@ -46,7 +46,12 @@ keep_run() {          # keep_run RUN_DIR DEST: the run's files into DEST (writte
         echo "keep.sh: $run: its damage site is not kept (see above)" >&2
     fi
     if [ ! -s "$tmp/damage_site.json" ] && [ -f "$run/damage_site.json" ]; then
-        cp "$run/damage_site.json" "$tmp/"    # a run seed.py gave back: no snapshot, its record
+        # a run seed.py gave back: no snapshot, but its record (kept if it is one)
+        if "$python" -c 'import json, sys; d = json.load(open(sys.argv[1]))
+sys.exit(not (isinstance(d, dict) and "angle_deg" in d))' "$run/damage_site.json" 2>/dev/null
+        then cp "$run/damage_site.json" "$tmp/"
+        else echo "keep.sh: $run/damage_site.json is not a damage site record: not kept" >&2
+        fi
     fi
     [ -s "$tmp/damage_site.json" ] || rm "$tmp/damage_site.json"
     rm -rf "$dest"; mv "$tmp" "$dest"
