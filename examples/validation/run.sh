@@ -53,7 +53,7 @@
 #   midpoint_43            (4, 3): the audit's time integration at the pusher's low end
 #                          (Ca 0.17875, to t = 16), adaptive against the fixed reference step
 #   audit_53               (5, 3): the choice that moves Ca_0 most at (4, 3), the bending
-#                          length, over the first contacts (Ca 0.21, 0.23 and 0.25 to t = 8)
+#                          length, over the first contacts (Ca 0.21 to 0.25 to t = 8)
 #   audit_53_bending       (5, 3): the second, the bending modulus zero, over the first
 #                          contacts (Ca 0.15 to 0.19 to t = 8, beside the paper preset)
 #
