@@ -810,13 +810,13 @@ def test_validation_campaign_files_plan_and_the_script_names_them(tmp_path):
     assert {(c.config.run.integrator, c.config.run.output_interval, c.config.run.stop_on_rupture,
              c.config.numerics.precision) for c in audit} == {("adaptive", 0.2, True, "mixed")}
     assert {(c.config.capsule.bending_length, c.config.capsule.Ca) for c in audit} == {
-        (b, ca) for b in ("squirmer", "capsule") for ca in (0.21, 0.25)}
+        (b, ca) for b in ("squirmer", "capsule") for ca in (0.21, 0.23, 0.24, 0.25)}
     zero = studies.load_sweep(folder / "audit_53_bending.toml").cases   # as audit_53
     assert {(c.config.run.integrator, c.config.run.output_interval, c.config.run.stop_on_rupture,
              c.config.numerics.precision, c.config.run.t_end) for c in zero} == {
         ("adaptive", 0.2, True, "mixed", 8.0)}
     assert {(c.config.capsule.bending, c.config.capsule.Ca) for c in zero} == {
-        (b, ca) for b in (0.01, 0.0) for ca in (0.15, 0.19)}
+        (b, ca) for b in (0.01, 0.0) for ca in (0.15, 0.17, 0.19)} | {(0.0, 0.16), (0.0, 0.165)}
     contacts = studies.load_sweep(folder / "sphere_53_contacts.toml").cases   # as audit_53
     assert {(c.config.run.integrator, c.config.run.output_interval, c.config.run.t_end,
              c.config.numerics.precision) for c in contacts} == {("adaptive", 0.2, 10.0, "mixed")}
